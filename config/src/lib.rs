@@ -1,0 +1,1 @@
+//! dcspose-config: the daemon configuration. Placeholder until the daemon issue fills it.

@@ -1,0 +1,27 @@
+//! dcspose-vision: the pure core of the DCSPose pipeline.
+//!
+//! # Layout
+//! - [`geometry`]: camera intrinsics, poses (BOP convention: `X_c = R X_m + t`, millimetres).
+//! - [`image`]: small owned image buffers (depth in mm, masks, grey and RGB).
+//! - [`mesh`]: triangle meshes, PLY/STL parsing from bytes, `models_info`.
+//! - [`parts`]: procedural textureless industrial parts (the project's own demo objects).
+//! - [`render`]: a CPU rasteriser: depth, mask, normals and shaded grey RGB.
+//! - [`viewpoints`]: the template pose grid (icosphere views x in-plane rotations).
+//! - [`noise`]: the structured-light depth sensor model used by scene synthesis.
+//! - [`metrics`]: VSD and the other BOP pose-error functions.
+//!
+//! Nothing in this crate touches files, sockets, threads other than rayon's pool, or hardware.
+#![forbid(unsafe_code)]
+
+pub mod geometry;
+pub mod image;
+pub mod mesh;
+pub mod metrics;
+pub mod noise;
+pub mod parts;
+pub mod render;
+pub mod viewpoints;
+
+pub use geometry::{Intrinsics, Pose};
+pub use image::{DepthImage, GreyImage, MaskImage, RgbImage};
+pub use mesh::Mesh;

@@ -1,0 +1,1 @@
+//! Placeholder: filled by the foundation issue (see docs/).
