@@ -1,2 +1,15 @@
-//! dcspose-bop: files in the BOP format (scene_camera.json, scene_gt.json, images, meshes,
-//! result CSV). This is where the pipeline's file I/O lives, so that the vision core stays pure.
+//! dcspose-bop: files in the BOP format.
+//!
+//! # Layout
+//! - [`scene`]: `scene_camera.json`, `scene_gt.json`, `scene_gt_info.json`,
+//!   `models_info.json`, `test_targets_bop19.json` as typed structs, read and written.
+//! - [`images`]: 16-bit depth PNGs with `depth_scale`, RGB/grey images, masks.
+//! - [`error`]: the one error type, naming the file and what is wrong with it.
+//!
+//! This crate holds the pipeline's file I/O, so that `dcspose-vision` stays pure.
+
+pub mod error;
+pub mod images;
+pub mod scene;
+
+pub use error::{BopError, Result};

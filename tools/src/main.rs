@@ -1,7 +1,18 @@
-//! dcspose: the offline tool (scene synthesis, evaluation, parts, ...).
+//! dcspose: the offline tool. Thin `main`: parse the command line, run one subcommand,
+//! print the error chain and map it to an exit code.
 use std::process::ExitCode;
 
+use clap::Parser;
+
+mod cmd;
+
 fn main() -> ExitCode {
-    eprintln!("dcspose: no subcommands yet");
-    ExitCode::from(64)
+    let cli = cmd::Cli::parse();
+    match cmd::run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("dcspose: error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -19,6 +19,7 @@ pub mod mesh;
 pub mod metrics;
 pub mod noise;
 pub mod parts;
+pub mod preprocess;
 pub mod render;
 pub mod viewpoints;
 

@@ -3,6 +3,8 @@
 //! Parsers take bytes and a name for error messages; reading files is the caller's job
 //! (see the `dcspose-bop` crate), so this module stays free of I/O.
 
+pub mod primitives;
+
 use glam::Vec3;
 
 /// An indexed triangle mesh, vertex coordinates in millimetres.

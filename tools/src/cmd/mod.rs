@@ -1,0 +1,36 @@
+//! The subcommands of `dcspose`, one module each.
+
+use clap::{Parser, Subcommand};
+
+pub mod eval;
+pub mod parts;
+pub mod synth;
+
+/// dcspose: offline tools for the DCSPose pose estimator.
+#[derive(Debug, Parser)]
+#[command(name = "dcspose", version, about)]
+pub struct Cli {
+    /// The subcommand.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Synthesise a BOP-format dataset of PrimeSense-like RGB-D scenes.
+    Synth(synth::Args),
+    /// Score BOP CSV results against a dataset's ground truth (VSD and more).
+    Eval(eval::Args),
+    /// Generate the project's procedural demo parts as PLY meshes.
+    Parts(parts::Args),
+}
+
+/// Runs one parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Synth(a) => synth::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Parts(a) => parts::run(a),
+    }
+}

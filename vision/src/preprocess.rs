@@ -1,0 +1,1 @@
+//! Placeholder: the crop-and-normalise rule, filled by the extractor issue.
