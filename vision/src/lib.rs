@@ -7,6 +7,7 @@
 //! - [`parts`]: procedural textureless industrial parts (the project's own demo objects).
 //! - [`render`]: a CPU rasteriser: depth, mask, normals and shaded grey RGB.
 //! - [`viewpoints`]: the template pose grid (icosphere views x in-plane rotations).
+//! - [`synth`]: composing synthetic scenes (objects on a table, clutter, light).
 //! - [`noise`]: the structured-light depth sensor model used by scene synthesis.
 //! - [`metrics`]: VSD and the other BOP pose-error functions.
 //!
@@ -21,6 +22,7 @@ pub mod noise;
 pub mod parts;
 pub mod preprocess;
 pub mod render;
+pub mod synth;
 pub mod viewpoints;
 
 pub use geometry::{Intrinsics, Pose};

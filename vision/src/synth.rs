@@ -1,0 +1,1 @@
+//! Placeholder: scene composition for synthesis, filled by the foundation issue.
