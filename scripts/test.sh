@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# The project's one test command (README and CI call it): formatting, lints, the Rust
+# tests of every crate, the hardware-feature builds, the shipped configs, the Python
+# tests. Needs scripts/setup.sh --train to have run (CI's .ci/run does that).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/env.sh
+
+step() { printf '\n== %s\n' "$*"; }
+
+step "cargo fmt --check"
+cargo fmt --all -- --check
+
+step "cargo clippy (default features)"
+cargo clippy --workspace --all-targets --locked -- -D warnings
+
+if dpkg -s libopenni2-dev >/dev/null 2>&1 && dpkg -s libclang-dev >/dev/null 2>&1; then
+  step "cargo clippy (hardware backends: openni2, v4l, gpio-cdev)"
+  cargo clippy -p dcspose-hal --all-targets --locked --features openni2,v4l,gpio-cdev -- -D warnings
+else
+  echo "skipping hardware-feature build: libopenni2-dev/libclang-dev not installed (scripts/setup.sh installs them as root)"
+fi
+
+step "cargo test"
+cargo test --workspace --locked
+
+if [ -x .venv/bin/python ] && .venv/bin/python -c 'import torch' 2>/dev/null; then
+  step "python tests (tools/train)"
+  .venv/bin/python -m pytest -q tools/train/tests
+else
+  echo "skipping python tests: run scripts/setup.sh --train first"
+fi
