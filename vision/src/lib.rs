@@ -6,6 +6,8 @@
 //! - [`mesh`]: triangle meshes, PLY/STL parsing from bytes, `models_info`.
 //! - [`parts`]: procedural textureless industrial parts (the project's own demo objects).
 //! - [`render`]: a CPU rasteriser: depth, mask, normals and shaded grey RGB.
+//! - [`pose`]: rotation and translation from a matched template and the measured depth.
+//! - [`segment`]: locating the part from depth (ROI, reference or fitted plane, largest component).
 //! - [`viewpoints`]: the template pose grid (icosphere views x in-plane rotations).
 //! - [`synth`]: composing synthetic scenes (objects on a table, clutter, light).
 //! - [`noise`]: the structured-light depth sensor model used by scene synthesis.
@@ -20,8 +22,10 @@ pub mod mesh;
 pub mod metrics;
 pub mod noise;
 pub mod parts;
+pub mod pose;
 pub mod preprocess;
 pub mod render;
+pub mod segment;
 pub mod synth;
 pub mod viewpoints;
 
