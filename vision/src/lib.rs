@@ -7,6 +7,7 @@
 //! - [`parts`]: procedural textureless industrial parts (the project's own demo objects).
 //! - [`render`]: a CPU rasteriser: depth, mask, normals and shaded grey RGB.
 //! - [`pose`]: rotation and translation from a matched template and the measured depth.
+//! - [`refine`]: point-to-plane ICP refinement against the measured depth.
 //! - [`segment`]: locating the part from depth (ROI, reference or fitted plane, largest component).
 //! - [`viewpoints`]: the template pose grid (icosphere views x in-plane rotations).
 //! - [`synth`]: composing synthetic scenes (objects on a table, clutter, light).
@@ -24,6 +25,7 @@ pub mod noise;
 pub mod parts;
 pub mod pose;
 pub mod preprocess;
+pub mod refine;
 pub mod render;
 pub mod segment;
 pub mod synth;
