@@ -9,6 +9,7 @@
 //! - [`viewpoints`]: the template pose grid (icosphere views x in-plane rotations).
 //! - [`synth`]: composing synthetic scenes (objects on a table, clutter, light).
 //! - [`noise`]: the structured-light depth sensor model used by scene synthesis.
+//! - [`matching`]: masked local cosine similarity of INT8 feature maps against a template set, top-k.
 //! - [`metrics`]: VSD and the other BOP pose-error functions.
 //!
 //! Nothing in this crate touches files, sockets, threads other than rayon's pool, or hardware.
@@ -16,6 +17,7 @@
 
 pub mod geometry;
 pub mod image;
+pub mod matching;
 pub mod mesh;
 pub mod metrics;
 pub mod noise;
