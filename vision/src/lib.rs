@@ -9,6 +9,7 @@
 //! - [`pose`]: rotation and translation from a matched template and the measured depth.
 //! - [`refine`]: point-to-plane ICP refinement against the measured depth.
 //! - [`segment`]: locating the part from depth (ROI, reference or fitted plane, largest component).
+//! - [`template`]: rendering and preprocessing one template (bank builder, training data).
 //! - [`viewpoints`]: the template pose grid (icosphere views x in-plane rotations).
 //! - [`synth`]: composing synthetic scenes (objects on a table, clutter, light).
 //! - [`noise`]: the structured-light depth sensor model used by scene synthesis.
@@ -31,6 +32,7 @@ pub mod refine;
 pub mod render;
 pub mod segment;
 pub mod synth;
+pub mod template;
 pub mod viewpoints;
 
 pub use geometry::{Intrinsics, Pose};

@@ -191,7 +191,10 @@ pub fn refine_icp(
 }
 
 /// Solves the symmetric 6x6 system by Gaussian elimination with partial pivoting.
-#[expect(clippy::needless_range_loop, reason = "index form mirrors the elimination algebra")]
+#[expect(
+    clippy::needless_range_loop,
+    reason = "index form mirrors the elimination algebra"
+)]
 fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
     for col in 0..6 {
         let piv = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
