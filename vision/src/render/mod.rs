@@ -1,0 +1,544 @@
+//! A CPU rasteriser: depth (mm), object labels, normals and shaded grey images.
+//!
+//! # Conventions
+//! - Pixel centres sit at integer coordinates (OpenCV); a pixel is covered when its
+//!   centre lies inside the projected triangle. Centres exactly on an edge follow the
+//!   top-left rule (they belong to the triangle to the right of the edge, or below a
+//!   horizontal edge), evaluated so that shared edges are covered exactly once (see
+//!   [`raster`](self) internals and `docs/rendering.md`).
+//! - Depth is the camera-frame `z` (mm) of the surface seen through the pixel centre,
+//!   computed exactly from the triangle's plane (perspective-correct); `0` where empty.
+//! - Several objects share one z-buffer (on `1/z`), so they occlude each other; object `i`
+//!   of the input gets label `i + 1`.
+//! - Normals are camera-frame unit vectors facing the camera: interpolated
+//!   perspective-correctly from vertex normals when the mesh has them, else the face normal.
+//! - Triangles crossing the near plane (`z = near_mm`) are clipped, not dropped.
+//!
+//! # Structure
+//! Rendering is deferred: the raster pass ([`raster`]) writes only `1/z` and the id of
+//! the winning triangle per pixel; a resolve pass then computes depth, label, normal and
+//! grey once per visible pixel. [`Renderer`] keeps all scratch buffers between calls
+//! ([`Renderer::render_into`] reuses a [`RenderOutput`] too) and [`render_batch`] renders
+//! many jobs in parallel on rayon's pool.
+
+mod raster;
+
+use crate::geometry::{Intrinsics, Pose};
+use crate::image::{DepthImage, GreyImage, Image, MaskImage};
+use crate::mesh::Mesh;
+use glam::{DVec2, DVec3, Vec3};
+use raster::{clip_near, raster_spans, ScreenTri};
+use rayon::prelude::*;
+
+/// One object to draw: a mesh at a pose with a grey albedo.
+#[derive(Clone, Copy, Debug)]
+pub struct RenderObject<'a> {
+    /// The mesh (mm).
+    pub mesh: &'a Mesh,
+    /// Model-to-camera pose.
+    pub pose: Pose,
+    /// Diffuse reflectance in 0..1.
+    pub albedo: f32,
+}
+
+/// Phong lighting in the camera frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Light {
+    /// Unit vector from the surface towards the light, camera frame.
+    pub direction: Vec3,
+    /// Ambient term (0..1).
+    pub ambient: f32,
+    /// Diffuse (Lambert) weight.
+    pub diffuse: f32,
+    /// Specular weight.
+    pub specular: f32,
+    /// Phong exponent.
+    pub shininess: f32,
+}
+
+impl Default for Light {
+    fn default() -> Self {
+        Self {
+            direction: Vec3::new(0.3, -0.5, -1.0).normalize(),
+            ambient: 0.25,
+            diffuse: 0.65,
+            specular: 0.15,
+            shininess: 20.0,
+        }
+    }
+}
+
+impl Light {
+    /// The grey value in `0..=1` of a surface with unit normal `n` and albedo `albedo`
+    /// seen along the unit direction `view` (from the surface towards the camera).
+    ///
+    /// `albedo * (ambient + diffuse * max(n.l, 0)) + specular * max(r.v, 0)^shininess`,
+    /// with `r` the reflection of the light direction `l` about `n`, clamped to `0..=1`.
+    pub fn shade(&self, n: Vec3, view: Vec3, albedo: f32) -> f32 {
+        let l = self.direction.normalize_or_zero();
+        let nl = n.dot(l);
+        let diff = nl.max(0.0);
+        let spec = if nl > 0.0 && self.specular != 0.0 {
+            let r = 2.0 * nl * n - l;
+            r.dot(view).max(0.0).powf(self.shininess)
+        } else {
+            0.0
+        };
+        (albedo * (self.ambient + self.diffuse * diff) + self.specular * spec).clamp(0.0, 1.0)
+    }
+}
+
+/// Everything one render produces, all at the size of the intrinsics.
+#[derive(Clone, Debug)]
+pub struct RenderOutput {
+    /// Camera-frame z in mm, 0 where no object is seen.
+    pub depth: DepthImage,
+    /// 0 where empty, `i + 1` where object `i` of the input is the nearest surface.
+    pub labels: Image<u16>,
+    /// Camera-frame unit normals facing the camera, zero where empty.
+    pub normals: Image<Vec3>,
+    /// Shaded grey level, 0 where empty.
+    pub grey: GreyImage,
+}
+
+impl RenderOutput {
+    /// An empty (all-zero) output of the given size.
+    pub fn new(width: u32, height: u32) -> Self {
+        Self {
+            depth: DepthImage::new(width, height),
+            labels: Image::new(width, height),
+            normals: Image::filled(width, height, Vec3::ZERO),
+            grey: GreyImage::new(width, height),
+        }
+    }
+
+    /// The visible mask of object `i` (its label is `i + 1`).
+    pub fn mask_of(&self, i: usize) -> MaskImage {
+        let label = (i + 1) as u16;
+        Image {
+            width: self.labels.width,
+            height: self.labels.height,
+            data: self
+                .labels
+                .data
+                .iter()
+                .map(|&l| u8::from(l == label))
+                .collect(),
+        }
+    }
+
+    /// Resizes every channel to `width x height` (contents unspecified until rendered).
+    fn ensure_size(&mut self, width: u32, height: u32) {
+        fn fit<T: Clone>(img: &mut Image<T>, w: u32, h: u32, v: T) {
+            if img.width != w || img.height != h {
+                img.width = w;
+                img.height = h;
+                img.data.clear();
+                img.data.resize(w as usize * h as usize, v);
+            }
+        }
+        fit(&mut self.depth, width, height, 0.0);
+        fit(&mut self.labels, width, height, 0);
+        fit(&mut self.normals, width, height, Vec3::ZERO);
+        fit(&mut self.grey, width, height, 0);
+    }
+}
+
+/// Which triangles the rasteriser may skip as facing away from the camera.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Culling {
+    /// Cull back faces only where the outward side of a face is known: from the mesh's
+    /// vertex normals when it has them (works with inconsistent winding); meshes without
+    /// normals are drawn two-sided. The default.
+    #[default]
+    Auto,
+    /// Draw every triangle (two-sided); always correct for closed and open meshes.
+    None,
+    /// Trust counter-clockwise-from-outside winding and cull faces seen from behind.
+    Back,
+}
+
+/// Settings of a [`Renderer`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RenderOptions {
+    /// Near clipping plane (camera-frame z, mm); geometry in front of it is clipped away.
+    pub near_mm: f64,
+    /// Back-face culling policy.
+    pub culling: Culling,
+    /// Compute normals and grey (when false, those channels are left all zero).
+    pub shading: bool,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        Self {
+            near_mm: 1.0,
+            culling: Culling::Auto,
+            shading: true,
+        }
+    }
+}
+
+/// Per-triangle data the resolve pass needs (only for triangles that won a pixel).
+#[derive(Clone, Copy, Debug)]
+struct TriData {
+    /// `1/z = a x + b y + c` at pixel `(x, y)`.
+    plane: [f64; 3],
+    /// First vertex (camera frame) and the dual basis giving barycentrics of a point.
+    p0: DVec3,
+    g1: DVec3,
+    g2: DVec3,
+    /// Vertex normals (camera frame, oriented towards the camera side of the face);
+    /// all three equal the face normal for flat shading.
+    n: [Vec3; 3],
+    /// Object index.
+    object: u32,
+}
+
+/// A reusable renderer: owns its scratch buffers so repeated renders allocate nothing.
+#[derive(Clone, Debug, Default)]
+pub struct Renderer {
+    /// Settings used by every render.
+    pub options: RenderOptions,
+    inv_z: Vec<f32>,
+    ids: Vec<u32>,
+    tris: Vec<TriData>,
+    cam: Vec<DVec3>,
+    screen: Vec<DVec2>,
+    cam_normals: Vec<Vec3>,
+}
+
+impl Renderer {
+    /// A renderer with default options.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// A renderer with the given options.
+    pub fn with_options(options: RenderOptions) -> Self {
+        Self {
+            options,
+            ..Self::default()
+        }
+    }
+
+    /// Renders `objects` into a fresh [`RenderOutput`].
+    pub fn render(
+        &mut self,
+        objects: &[RenderObject<'_>],
+        k: &Intrinsics,
+        light: &Light,
+    ) -> RenderOutput {
+        let mut out = RenderOutput::new(k.width, k.height);
+        self.render_into(objects, k, light, &mut out);
+        out
+    }
+
+    /// Renders `objects` into `out`, resizing it to the intrinsics' image size if needed
+    /// and overwriting every pixel.
+    pub fn render_into(
+        &mut self,
+        objects: &[RenderObject<'_>],
+        k: &Intrinsics,
+        light: &Light,
+        out: &mut RenderOutput,
+    ) {
+        self.rasterise(objects, k);
+        out.ensure_size(k.width, k.height);
+        self.resolve(objects, k, light, out);
+    }
+
+    /// Renders only the depth (mm, 0 where empty) of `objects` into `depth`.
+    pub fn render_depth_into(
+        &mut self,
+        objects: &[RenderObject<'_>],
+        k: &Intrinsics,
+        depth: &mut DepthImage,
+    ) {
+        self.rasterise(objects, k);
+        let n = k.width as usize * k.height as usize;
+        depth.width = k.width;
+        depth.height = k.height;
+        depth.data.resize(n, 0.0);
+        let w = k.width as usize;
+        for (i, d) in depth.data.iter_mut().enumerate() {
+            let id = self.ids[i];
+            *d = if id == u32::MAX {
+                0.0
+            } else {
+                let t = &self.tris[id as usize];
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                (1.0 / (t.plane[0] * x + t.plane[1] * y + t.plane[2])) as f32
+            };
+        }
+    }
+
+    /// The raster pass: fills `inv_z` and `ids` for all objects.
+    fn rasterise(&mut self, objects: &[RenderObject<'_>], k: &Intrinsics) {
+        let (w, h) = (k.width, k.height);
+        let n = w as usize * h as usize;
+        self.inv_z.clear();
+        self.inv_z.resize(n, 0.0);
+        self.ids.clear();
+        self.ids.resize(n, u32::MAX);
+        self.tris.clear();
+        for (oi, obj) in objects.iter().enumerate() {
+            self.raster_object(oi as u32, obj, k);
+        }
+    }
+
+    fn raster_object(&mut self, object: u32, obj: &RenderObject<'_>, k: &Intrinsics) {
+        let mesh = obj.mesh;
+        let near = self.options.near_mm;
+        let shading = self.options.shading;
+        let vnormals = mesh
+            .normals
+            .as_ref()
+            .filter(|v| v.len() == mesh.vertices.len());
+        self.cam.clear();
+        self.cam.extend(
+            mesh.vertices
+                .iter()
+                .map(|v| obj.pose.transform(v.as_dvec3())),
+        );
+        self.screen.clear();
+        self.screen.extend(self.cam.iter().map(|p| {
+            if p.z >= near {
+                k.project(*p)
+            } else {
+                DVec2::splat(f64::NAN)
+            }
+        }));
+        self.cam_normals.clear();
+        if let Some(vn) = vnormals {
+            let r = obj.pose.r.as_mat3();
+            self.cam_normals
+                .extend(vn.iter().map(|n| (r * *n).normalize_or_zero()));
+        }
+        let (w, h) = (k.width, k.height);
+        let nv = mesh.vertices.len();
+        let ux = 1.0 / k.fx;
+        let uy = 1.0 / k.fy;
+        for f in &mesh.faces {
+            let idx = [f[0] as usize, f[1] as usize, f[2] as usize];
+            if idx.iter().any(|&i| i >= nv) {
+                continue;
+            }
+            let p = [self.cam[idx[0]], self.cam[idx[1]], self.cam[idx[2]]];
+            let in_front = [p[0].z >= near, p[1].z >= near, p[2].z >= near];
+            if !(in_front[0] || in_front[1] || in_front[2]) {
+                continue;
+            }
+            // Geometric normal (winding order) and the plane through the triangle.
+            let ng = (p[1] - p[0]).cross(p[2] - p[0]);
+            let d = ng.dot(p[0]);
+            // d < 0: the camera is on the side ng points to (front side by winding).
+            if d == 0.0 || !d.is_finite() {
+                continue; // edge-on
+            }
+            let cull = match self.options.culling {
+                Culling::None => false,
+                Culling::Back => d > 0.0,
+                Culling::Auto => match vnormals {
+                    Some(_) => {
+                        let s = self.cam_normals[idx[0]]
+                            + self.cam_normals[idx[1]]
+                            + self.cam_normals[idx[2]];
+                        let out = s.as_dvec3().dot(ng);
+                        // Outward side known from the normals; cull when the camera
+                        // is behind it.
+                        out != 0.0 && (out > 0.0) == (d > 0.0)
+                    }
+                    None => false,
+                },
+            };
+            if cull {
+                continue;
+            }
+            // 1/z plane: ng . (z r) = d with r = ((x - cx)/fx, (y - cy)/fy, 1).
+            let a = ng.x * ux / d;
+            let b = ng.y * uy / d;
+            let c = (ng.z - ng.x * k.cx * ux - ng.y * k.cy * uy) / d;
+            let plane = [a, b, c];
+            let id = self.tris.len() as u32;
+            let mut won = false;
+            let inv_z = &mut self.inv_z;
+            let ids = &mut self.ids;
+            let wu = w as usize;
+            let mut draw = |s: [DVec2; 3]| {
+                raster_spans(&ScreenTri { s }, w, h, |y, x0, x1| {
+                    let row = y * wu;
+                    let base = b * y as f64 + c;
+                    let zs = &mut inv_z[row + x0..=row + x1];
+                    let is = &mut ids[row + x0..=row + x1];
+                    let mut xf = x0 as f64;
+                    for (z, i) in zs.iter_mut().zip(is.iter_mut()) {
+                        let iz = (a * xf + base) as f32;
+                        if iz > *z {
+                            *z = iz;
+                            *i = id;
+                            won = true;
+                        }
+                        xf += 1.0;
+                    }
+                });
+            };
+            if in_front.iter().all(|&v| v) {
+                draw([
+                    self.screen[idx[0]],
+                    self.screen[idx[1]],
+                    self.screen[idx[2]],
+                ]);
+            } else {
+                let mut poly = [DVec3::ZERO; 4];
+                let cnt = clip_near(p, [f[0], f[1], f[2]], near, &mut poly);
+                if cnt >= 3 {
+                    // Reuse the exact projected vertex where a vertex was kept unclipped,
+                    // so edges shared with unclipped neighbours stay bitwise identical.
+                    let proj = |q: DVec3| {
+                        for (j, pj) in p.iter().enumerate() {
+                            if *pj == q && in_front[j] {
+                                return self.screen[idx[j]];
+                            }
+                        }
+                        k.project(q)
+                    };
+                    let s = poly.map(proj);
+                    draw([s[0], s[1], s[2]]);
+                    if cnt == 4 {
+                        draw([s[0], s[2], s[3]]);
+                    }
+                }
+            }
+            if won {
+                let e1 = p[1] - p[0];
+                let e2 = p[2] - p[0];
+                let n2 = ng.length_squared();
+                // Face normal towards the camera (the camera is at the origin).
+                let mut nf = ng / n2.sqrt();
+                if d > 0.0 {
+                    nf = -nf;
+                }
+                let nf32 = nf.as_vec3();
+                let n = match vnormals {
+                    Some(_) if shading => idx.map(|i| {
+                        let v = self.cam_normals[i];
+                        if v.dot(nf32) < 0.0 {
+                            -v
+                        } else {
+                            v
+                        }
+                    }),
+                    _ => [nf32; 3],
+                };
+                self.tris.push(TriData {
+                    plane,
+                    p0: p[0],
+                    g1: e2.cross(ng) / n2,
+                    g2: ng.cross(e1) / n2,
+                    n,
+                    object,
+                });
+            }
+        }
+    }
+
+    /// The resolve pass: one evaluation per pixel from the winning triangle.
+    fn resolve(
+        &self,
+        objects: &[RenderObject<'_>],
+        k: &Intrinsics,
+        light: &Light,
+        out: &mut RenderOutput,
+    ) {
+        let w = k.width as usize;
+        let shading = self.options.shading;
+        let (ux, uy) = (1.0 / k.fx, 1.0 / k.fy);
+        for i in 0..self.ids.len() {
+            let id = self.ids[i];
+            if id == u32::MAX {
+                out.depth.data[i] = 0.0;
+                out.labels.data[i] = 0;
+                out.normals.data[i] = Vec3::ZERO;
+                out.grey.data[i] = 0;
+                continue;
+            }
+            let t = &self.tris[id as usize];
+            let (x, y) = ((i % w) as f64, (i / w) as f64);
+            let z = 1.0 / (t.plane[0] * x + t.plane[1] * y + t.plane[2]);
+            out.depth.data[i] = z as f32;
+            out.labels.data[i] = (t.object + 1) as u16;
+            if !shading {
+                out.normals.data[i] = Vec3::ZERO;
+                out.grey.data[i] = 0;
+                continue;
+            }
+            let ray = DVec3::new((x - k.cx) * ux, (y - k.cy) * uy, 1.0);
+            let q = ray * z - t.p0;
+            let b1 = q.dot(t.g1) as f32;
+            let b2 = q.dot(t.g2) as f32;
+            let n = (t.n[0] + b1 * (t.n[1] - t.n[0]) + b2 * (t.n[2] - t.n[0])).normalize_or_zero();
+            let view = -ray.normalize().as_vec3();
+            out.normals.data[i] = n;
+            let albedo = objects[t.object as usize].albedo;
+            out.grey.data[i] = (light.shade(n, view, albedo) * 255.0).round() as u8;
+        }
+    }
+}
+
+/// Renders `objects` with mutual occlusion.
+pub fn render(objects: &[RenderObject<'_>], k: &Intrinsics, light: &Light) -> RenderOutput {
+    Renderer::new().render(objects, k, light)
+}
+
+/// Renders the depth image of one mesh (mm, 0 where empty).
+pub fn render_depth(mesh: &Mesh, pose: &Pose, k: &Intrinsics) -> DepthImage {
+    let obj = RenderObject {
+        mesh,
+        pose: *pose,
+        albedo: 1.0,
+    };
+    let mut depth = DepthImage::new(0, 0);
+    Renderer::with_options(RenderOptions {
+        shading: false,
+        ..RenderOptions::default()
+    })
+    .render_depth_into(&[obj], k, &mut depth);
+    depth
+}
+
+/// One image to render in a batch.
+#[derive(Clone, Copy, Debug)]
+pub struct RenderJob<'a> {
+    /// The objects of this image (object `i` gets label `i + 1`).
+    pub objects: &'a [RenderObject<'a>],
+    /// The camera (and image size).
+    pub k: Intrinsics,
+    /// The light.
+    pub light: Light,
+}
+
+/// Renders many jobs in parallel on rayon's pool (one [`Renderer`] per worker).
+pub fn render_batch(jobs: &[RenderJob<'_>], options: &RenderOptions) -> Vec<RenderOutput> {
+    jobs.par_iter()
+        .map_init(
+            || Renderer::with_options(*options),
+            |r, job| r.render(job.objects, &job.k, &job.light),
+        )
+        .collect()
+}
+
+/// Renders `jobs[i]` into `outputs[i]` in parallel, reusing the output buffers.
+///
+/// Extra outputs beyond `jobs.len()` are left untouched; missing ones are not rendered
+/// (pass equally long slices).
+pub fn render_batch_into(
+    jobs: &[RenderJob<'_>],
+    options: &RenderOptions,
+    outputs: &mut [RenderOutput],
+) {
+    jobs.par_iter().zip(outputs.par_iter_mut()).for_each_init(
+        || Renderer::with_options(*options),
+        |r, (job, out)| r.render_into(job.objects, &job.k, &job.light, out),
+    );
+}
