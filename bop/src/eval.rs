@@ -223,6 +223,26 @@ struct Model {
     syms: Vec<Pose>,
 }
 
+impl Model {
+    fn new(mesh: Mesh, info: &ModelInfo) -> Self {
+        let points = metrics::mesh_points(&mesh);
+        let cont: Vec<([f64; 3], [f64; 3])> = info
+            .symmetries_continuous
+            .iter()
+            .flatten()
+            .map(|c| (c.axis, c.offset))
+            .collect();
+        let syms =
+            metrics::symmetry_transforms(info.symmetries_discrete.as_deref().unwrap_or(&[]), &cont);
+        Self {
+            mesh,
+            info: info.clone(),
+            points,
+            syms,
+        }
+    }
+}
+
 /// Errors of one (estimate, instance) pair.
 #[derive(Clone, Debug)]
 struct PairErrors {
@@ -374,7 +394,7 @@ pub fn evaluate(
             let dist_test = metrics::distance_image(&depth, &k);
             for target in im_targets {
                 let obj_id = target.obj_id;
-                if !models.contains_key(&obj_id) {
+                if let std::collections::btree_map::Entry::Vacant(slot) = models.entry(obj_id) {
                     let info = models_info.get(&obj_id).ok_or_else(|| {
                         BopError::invalid(
                             &models_info_path,
@@ -382,27 +402,7 @@ pub fn evaluate(
                         )
                     })?;
                     let path = root.join("models").join(format!("obj_{obj_id:06}.ply"));
-                    let mesh = load_mesh(&path, obj_id)?;
-                    let points = metrics::mesh_points(&mesh);
-                    let cont: Vec<([f64; 3], [f64; 3])> = info
-                        .symmetries_continuous
-                        .iter()
-                        .flatten()
-                        .map(|c| (c.axis, c.offset))
-                        .collect();
-                    let syms = metrics::symmetry_transforms(
-                        info.symmetries_discrete.as_deref().unwrap_or(&[]),
-                        &cont,
-                    );
-                    models.insert(
-                        obj_id,
-                        Model {
-                            mesh,
-                            info: info.clone(),
-                            points,
-                            syms,
-                        },
-                    );
+                    slot.insert(Model::new(load_mesh(&path, obj_id)?, info));
                 }
                 let model = &models[&obj_id];
                 let diameter = model.info.diameter;

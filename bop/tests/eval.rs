@@ -78,7 +78,10 @@ fn rot_from(from: DVec3) -> DMat3 {
 
 /// Scene 1, images 0 and 1: a box (obj 1) and a cylinder (obj 2) each; image 1 also has a
 /// second box instance with a visible fraction set below 0.1.
-fn ground_truth() -> Vec<(u32, Vec<(u32, Pose, f64)>)> {
+/// (obj_id, pose, visib_fract) of one instance.
+type Inst = (u32, Pose, f64);
+
+fn ground_truth() -> Vec<(u32, Vec<Inst>)> {
     let r1 = rot_from(DVec3::new(300.0, 200.0, 400.0));
     let r2 = DMat3::from_rotation_x(1.2) * DMat3::from_rotation_z(0.4);
     vec![
