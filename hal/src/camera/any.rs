@@ -21,13 +21,25 @@ pub enum CameraSpec {
         /// Device URI or `.oni` path.
         uri: Option<String>,
     },
-    /// A Video4Linux2 device.
-    V4l {
-        /// The device node, e.g. `/dev/video0`.
-        device: PathBuf,
-        /// Wanted frame size (the driver may pick the nearest); `None`: its current one.
-        size: Option<(u32, u32)>,
-    },
+    /// A Video4Linux2 colour device, with an optional second node delivering `Z16` depth.
+    V4l(V4lSpec),
+}
+
+/// How to open a V4L2 camera (see the `v4l` backend's documentation).
+#[derive(Clone, Debug, PartialEq)]
+pub struct V4lSpec {
+    /// The colour device node, e.g. `/dev/video0` (YUYV or MJPEG).
+    pub device: PathBuf,
+    /// A depth device node delivering `Z16` at the same size, if any (its depth is used
+    /// as delivered: V4L2 cannot register it to colour).
+    pub depth_device: Option<PathBuf>,
+    /// Wanted frame size (the driver may refuse); `None`: the device's current one.
+    pub size: Option<(u32, u32)>,
+    /// `[fx, fy, cx, cy]` of the colour camera (V4L2 reports no intrinsics); `None`:
+    /// a 60 degree horizontal field of view centred on the image.
+    pub intrinsics: Option<[f64; 4]>,
+    /// Millimetres per `Z16` unit.
+    pub depth_scale: f64,
 }
 
 /// One of the camera backends.
@@ -92,11 +104,9 @@ impl AnyCamera {
             #[cfg(not(feature = "openni2"))]
             CameraSpec::OpenNi2 { .. } => Err(AnyCameraError::NotBuilt("openni2")),
             #[cfg(feature = "v4l")]
-            CameraSpec::V4l { device, size } => {
-                Ok(AnyCamera::V4l(super::v4l::V4lCamera::open(device, *size)?))
-            }
+            CameraSpec::V4l(spec) => Ok(AnyCamera::V4l(super::v4l::V4lCamera::open(spec)?)),
             #[cfg(not(feature = "v4l"))]
-            CameraSpec::V4l { .. } => Err(AnyCameraError::NotBuilt("v4l")),
+            CameraSpec::V4l(_) => Err(AnyCameraError::NotBuilt("v4l")),
         }
     }
 }

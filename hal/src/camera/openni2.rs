@@ -1,0 +1,333 @@
+//! The OpenNI2 camera (feature `openni2`): a PrimeSense-class device by URI, the first
+//! device found, or an `.oni` recording by path (OpenNI2's own file player), with depth
+//! registered to colour and depth/colour frame sync switched on.
+//!
+//! Frames: colour must be RGB888; depth DEPTH_1_MM (scale 1) or DEPTH_100_UM (scale
+//! 0.1). Intrinsics come from the colour stream's field of view (OpenNI2 reports no K):
+//! `fx = (w / 2) / tan(hfov / 2)`, `fy` alike from the vertical FOV, principal point at
+//! the image centre `((w - 1) / 2, (h - 1) / 2)`. Each grab waits up to 2 s per stream;
+//! three timeouts in a row are reported as [`ErrorKind::Disconnected`] so that the
+//! reconnecting wrapper reopens the device.
+//!
+//! Lifetime: `openni2::Stream` borrows its `Device`, so the device is leaked to
+//! `'static` (a few bytes per open) and closed explicitly, after its streams, on drop.
+//! Known faults of the `openni2` 0.4 crate: `set_playback_repeat_enabled` always fails
+//! (it is not called; a recording plays as the player defaults); stepping a recording
+//! manually blocks (not used).
+
+use super::{Camera, ErrorKind, ErrorType, FrameFormat, RgbdFrame};
+use crate::{Clock, MonotonicClock};
+use dcspose_vision::Intrinsics;
+use openni2::{Device, OniDepthPixel, OniRGB888Pixel, PixelFormat, SensorType, Status, Stream};
+use std::time::Duration;
+
+/// Per-stream wait for a frame.
+const WAIT_MS: i32 = 2000;
+/// Consecutive timeouts after which the device counts as gone.
+const TIMEOUTS_BEFORE_DISCONNECT: u32 = 3;
+
+/// What went wrong with an OpenNI2 device.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenNi2Error {
+    /// OpenNI2 reported an error while doing `what`.
+    #[error("OpenNI2 device {uri}: {what}: {status}")]
+    Status {
+        /// The device URI or file (`first device` when none was given).
+        uri: String,
+        /// What was being done.
+        what: &'static str,
+        /// OpenNI2's status.
+        status: Status,
+    },
+    /// No frame arrived in time.
+    #[error("OpenNI2 device {uri}: no {stream} frame within {WAIT_MS} ms ({count} in a row)")]
+    Timeout {
+        /// The device.
+        uri: String,
+        /// `depth` or `colour`.
+        stream: &'static str,
+        /// Consecutive timeouts.
+        count: u32,
+    },
+    /// The device delivers a pixel format or size this backend does not handle.
+    #[error("OpenNI2 device {uri}: {message}")]
+    Format {
+        /// The device.
+        uri: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+impl super::Error for OpenNi2Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            OpenNi2Error::Status { status, what, .. } => match status {
+                Status::NoDevice if *what == "open" => ErrorKind::NotFound,
+                Status::NoDevice => ErrorKind::Disconnected,
+                Status::TimeOut => ErrorKind::Timeout,
+                _ if *what == "open" => ErrorKind::NotFound,
+                _ => ErrorKind::Other,
+            },
+            OpenNi2Error::Timeout { count, .. } if *count >= TIMEOUTS_BEFORE_DISCONNECT => {
+                ErrorKind::Disconnected
+            }
+            OpenNi2Error::Timeout { .. } => ErrorKind::Timeout,
+            OpenNi2Error::Format { .. } => ErrorKind::Format,
+        }
+    }
+}
+
+/// An open OpenNI2 device with running depth and colour streams.
+pub struct OpenNi2Camera<C: Clock = MonotonicClock> {
+    uri: String,
+    // Declared before `device`; dropped explicitly in `Drop` before the device closes.
+    streams: Option<(Stream<'static>, Stream<'static>)>,
+    device: &'static Device,
+    format: FrameFormat,
+    clock: C,
+    seq: u64,
+    timeouts: u32,
+}
+
+impl<C: Clock> std::fmt::Debug for OpenNi2Camera<C> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OpenNi2Camera")
+            .field("uri", &self.uri)
+            .field("format", &self.format)
+            .field("seq", &self.seq)
+            .finish_non_exhaustive()
+    }
+}
+
+impl OpenNi2Camera<MonotonicClock> {
+    /// Opens `uri` (a device URI or an `.oni` path), or the first device for `None`.
+    pub fn open(uri: Option<&str>) -> Result<Self, OpenNi2Error> {
+        Self::open_with_clock(uri, MonotonicClock)
+    }
+}
+
+impl<C: Clock> OpenNi2Camera<C> {
+    /// Opens a device as [`OpenNi2Camera::open`] does, stamping frames on `clock`.
+    pub fn open_with_clock(uri: Option<&str>, clock: C) -> Result<Self, OpenNi2Error> {
+        let name = uri.unwrap_or("(first device)").to_owned();
+        let err = |what: &'static str| {
+            let name = name.clone();
+            move |status| OpenNi2Error::Status {
+                uri: name,
+                what,
+                status,
+            }
+        };
+        openni2::init().map_err(err("initialise OpenNI2"))?;
+        let mut device = match uri {
+            Some(u) => Device::open_uri(u),
+            None => Device::open_default(),
+        }
+        .map_err(err("open"))?;
+        // Sync is best effort: recordings do not support it.
+        let _ = device.enable_color_depth_sync(true);
+        let device: &'static Device = Box::leak(Box::new(device));
+        let opened = (|| {
+            // Recordings cannot register (their frames are stored as recorded).
+            if device.is_image_registration_mode_supported(
+                openni2::ImageRegistrationMode::DEPTH_TO_COLOR,
+            ) {
+                device
+                    .set_image_registration(true)
+                    .map_err(err("enable depth-to-colour registration"))?;
+            }
+            let depth = device
+                .create_stream(SensorType::DEPTH)
+                .map_err(err("create depth stream"))?;
+            let color = device
+                .create_stream(SensorType::COLOR)
+                .map_err(err("create colour stream"))?;
+            depth.start().map_err(err("start depth stream"))?;
+            color.start().map_err(err("start colour stream"))?;
+            let format = stream_format(&name, &depth, &color)?;
+            Ok((device, depth, color, format))
+        })();
+        match opened {
+            Ok((device, depth, color, format)) => Ok(Self {
+                uri: name,
+                streams: Some((depth, color)),
+                device,
+                format,
+                clock,
+                seq: 0,
+                timeouts: 0,
+            }),
+            Err(e) => {
+                // The streams made so far are already dropped; close the device.
+                device.close();
+                Err(e)
+            }
+        }
+    }
+
+    fn wait(&mut self, stream: &Stream<'static>, which: &'static str) -> Result<(), OpenNi2Error> {
+        let mut handles = [stream.handle()];
+        let mut ready: std::os::raw::c_int = -1;
+        // SAFETY: `handles` holds one valid stream handle (the stream is alive for the
+        // call), the count is 1, and `ready` is a valid out-pointer for the call.
+        #[allow(unsafe_code)]
+        let status: Status = unsafe {
+            openni2_sys::oniWaitForAnyStream(handles.as_mut_ptr(), 1, &mut ready, WAIT_MS)
+        }
+        .into();
+        match status {
+            Status::Ok => Ok(()),
+            Status::TimeOut => {
+                self.timeouts += 1;
+                Err(OpenNi2Error::Timeout {
+                    uri: self.uri.clone(),
+                    stream: which,
+                    count: self.timeouts,
+                })
+            }
+            status => Err(OpenNi2Error::Status {
+                uri: self.uri.clone(),
+                what: "wait for a frame",
+                status,
+            }),
+        }
+    }
+}
+
+fn stream_format(
+    uri: &str,
+    depth: &Stream<'static>,
+    color: &Stream<'static>,
+) -> Result<FrameFormat, OpenNi2Error> {
+    let st = |what: &'static str| {
+        move |status| OpenNi2Error::Status {
+            uri: uri.to_owned(),
+            what,
+            status,
+        }
+    };
+    let fmt_err = |message: String| OpenNi2Error::Format {
+        uri: uri.to_owned(),
+        message,
+    };
+    let dm = depth.get_video_mode().map_err(st("read depth video mode"))?;
+    let cm = color.get_video_mode().map_err(st("read colour video mode"))?;
+    let depth_scale = match dm.pixel_format {
+        PixelFormat::DEPTH_1_MM => 1.0,
+        PixelFormat::DEPTH_100_UM => 0.1,
+        other => return Err(fmt_err(format!("unsupported depth pixel format {other:?}"))),
+    };
+    if !matches!(cm.pixel_format, PixelFormat::RGB888) {
+        return Err(fmt_err(format!(
+            "colour pixel format {:?}, expected RGB888",
+            cm.pixel_format
+        )));
+    }
+    if (dm.resolution_x, dm.resolution_y) != (cm.resolution_x, cm.resolution_y) {
+        return Err(fmt_err(format!(
+            "depth {}x{} and colour {}x{} differ (registration needs equal sizes)",
+            dm.resolution_x, dm.resolution_y, cm.resolution_x, cm.resolution_y
+        )));
+    }
+    let (w, h) = (cm.resolution_x.max(1) as u32, cm.resolution_y.max(1) as u32);
+    let hfov = f64::from(color.get_horizontal_fov().map_err(st("read colour FOV"))?);
+    let vfov = f64::from(color.get_vertical_fov().map_err(st("read colour FOV"))?);
+    let fx = f64::from(w) / 2.0 / (hfov / 2.0).tan();
+    let fy = f64::from(h) / 2.0 / (vfov / 2.0).tan();
+    let intrinsics = Intrinsics::new(
+        fx,
+        fy,
+        (f64::from(w) - 1.0) / 2.0,
+        (f64::from(h) - 1.0) / 2.0,
+        w,
+        h,
+    );
+    Ok(FrameFormat {
+        intrinsics,
+        depth_scale,
+    })
+}
+
+impl<C: Clock> ErrorType for OpenNi2Camera<C> {
+    type Error = OpenNi2Error;
+}
+
+impl<C: Clock> Camera for OpenNi2Camera<C> {
+    fn format(&self) -> FrameFormat {
+        self.format
+    }
+
+    fn grab_into(&mut self, frame: &mut RgbdFrame) -> Result<(), OpenNi2Error> {
+        let Some((depth, color)) = self.streams.take() else {
+            return Err(OpenNi2Error::Format {
+                uri: self.uri.clone(),
+                message: "streams are closed".into(),
+            });
+        };
+        let result = self.grab_pair(&depth, &color, frame);
+        self.streams = Some((depth, color));
+        result
+    }
+}
+
+impl<C: Clock> OpenNi2Camera<C> {
+    fn grab_pair(
+        &mut self,
+        depth: &Stream<'static>,
+        color: &Stream<'static>,
+        frame: &mut RgbdFrame,
+    ) -> Result<(), OpenNi2Error> {
+        let st = |uri: &str, what: &'static str| {
+            let uri = uri.to_owned();
+            move |status| OpenNi2Error::Status { uri, what, status }
+        };
+        self.wait(depth, "depth")?;
+        let d = depth
+            .read_frame::<OniDepthPixel>()
+            .map_err(st(&self.uri, "read depth frame"))?;
+        self.wait(color, "colour")?;
+        let c = color
+            .read_frame::<OniRGB888Pixel>()
+            .map_err(st(&self.uri, "read colour frame"))?;
+        self.timeouts = 0;
+        let (w, h) = (self.format.width(), self.format.height());
+        let n = w as usize * h as usize;
+        let (dp, cp) = (d.pixels(), c.pixels());
+        if d.dimensions() != (w as u16, h as u16) || dp.len() < n || cp.len() < n {
+            return Err(OpenNi2Error::Format {
+                uri: self.uri.clone(),
+                message: format!(
+                    "frame is {:?} (depth) / {:?} (colour), expected {w}x{h}",
+                    d.dimensions(),
+                    c.dimensions()
+                ),
+            });
+        }
+        frame.ensure_size(w, h);
+        let scale = self.format.depth_scale as f32;
+        for (out, &raw) in frame.depth.data.iter_mut().zip(dp) {
+            *out = f32::from(raw) * scale;
+        }
+        for (out, px) in frame.rgb.data.iter_mut().zip(cp) {
+            *out = [px.r, px.g, px.b];
+        }
+        frame.seq = self.seq;
+        frame.timestamp = self.clock.now();
+        frame.source_timestamp = Some(Duration::from_micros(d.timestamp()));
+        frame.intrinsics = self.format.intrinsics;
+        frame.depth_scale = self.format.depth_scale;
+        self.seq += 1;
+        Ok(())
+    }
+}
+
+impl<C: Clock> Drop for OpenNi2Camera<C> {
+    fn drop(&mut self) {
+        if let Some((depth, color)) = self.streams.take() {
+            depth.stop();
+            color.stop();
+        }
+        self.device.close();
+    }
+}
