@@ -211,8 +211,12 @@ fn stream_format(
         uri: uri.to_owned(),
         message,
     };
-    let dm = depth.get_video_mode().map_err(st("read depth video mode"))?;
-    let cm = color.get_video_mode().map_err(st("read colour video mode"))?;
+    let dm = depth
+        .get_video_mode()
+        .map_err(st("read depth video mode"))?;
+    let cm = color
+        .get_video_mode()
+        .map_err(st("read colour video mode"))?;
     let depth_scale = match dm.pixel_format {
         PixelFormat::DEPTH_1_MM => 1.0,
         PixelFormat::DEPTH_100_UM => 0.1,

@@ -91,7 +91,11 @@ struct Node {
 }
 
 impl Node {
-    fn open(path: &Path, want: &[FourCC], size: Option<(u32, u32)>) -> Result<(Self, v4l::Format), V4lError> {
+    fn open(
+        path: &Path,
+        want: &[FourCC],
+        size: Option<(u32, u32)>,
+    ) -> Result<(Self, v4l::Format), V4lError> {
         let io = |what| {
             let path = path.to_path_buf();
             move |source| V4lError::Io { path, what, source }
@@ -118,7 +122,10 @@ impl Node {
         if size.is_some_and(|s| s != (fmt.width, fmt.height)) {
             return Err(V4lError::Format {
                 path: path.into(),
-                message: format!("asked for {size:?}, device gives {}x{}", fmt.width, fmt.height),
+                message: format!(
+                    "asked for {size:?}, device gives {}x{}",
+                    fmt.width, fmt.height
+                ),
             });
         }
         let mut stream =
@@ -180,11 +187,18 @@ impl<C: Clock> V4lCamera<C> {
     pub fn open_with_clock(spec: &V4lSpec, clock: C) -> Result<Self, V4lError> {
         let (yuyv, mjpg) = (FourCC::new(b"YUYV"), FourCC::new(b"MJPG"));
         let (colour, cf) = Node::open(&spec.device, &[yuyv, mjpg], spec.size)?;
-        let colour_format = if cf.fourcc == yuyv { Colour::Yuyv } else { Colour::Mjpeg };
+        let colour_format = if cf.fourcc == yuyv {
+            Colour::Yuyv
+        } else {
+            Colour::Mjpeg
+        };
         if colour_format == Colour::Yuyv && cf.stride != cf.width * 2 {
             return Err(V4lError::Format {
                 path: spec.device.clone(),
-                message: format!("YUYV rows are padded (stride {} for width {})", cf.stride, cf.width),
+                message: format!(
+                    "YUYV rows are padded (stride {} for width {})",
+                    cf.stride, cf.width
+                ),
             });
         }
         let (w, h) = (cf.width, cf.height);
@@ -194,7 +208,10 @@ impl<C: Clock> V4lCamera<C> {
                 if df.stride != w * 2 {
                     return Err(V4lError::Format {
                         path: p.clone(),
-                        message: format!("Z16 rows are padded (stride {} for width {w})", df.stride),
+                        message: format!(
+                            "Z16 rows are padded (stride {} for width {w})",
+                            df.stride
+                        ),
                     });
                 }
                 Some(node)

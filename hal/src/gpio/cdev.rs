@@ -179,10 +179,10 @@ impl<C: Clock> TriggerInput for CdevTrigger<C> {
     }
 
     fn is_active(&mut self) -> Result<bool, CdevError> {
-        let v = self
-            .request
-            .value(self.offset)
-            .map_err(gpio_err(&self.chip, format!("read trigger line {}", self.offset)))?;
+        let v = self.request.value(self.offset).map_err(gpio_err(
+            &self.chip,
+            format!("read trigger line {}", self.offset),
+        ))?;
         Ok(v == Value::Active)
     }
 }
@@ -254,11 +254,13 @@ impl ErrorType for CdevOutputs {
 impl SignalOutputs for CdevOutputs {
     fn set(&mut self, signal: Signal, active: bool) -> Result<(), CdevError> {
         if let (Some(req), Some(off)) = (&self.request, self.lines.offsets[signal.index()]) {
-            let value = if active { Value::Active } else { Value::Inactive };
-            req.set_value(off, value).map_err(gpio_err(
-                &self.chip,
-                format!("set {signal} line {off}"),
-            ))?;
+            let value = if active {
+                Value::Active
+            } else {
+                Value::Inactive
+            };
+            req.set_value(off, value)
+                .map_err(gpio_err(&self.chip, format!("set {signal} line {off}")))?;
         }
         self.levels[signal.index()] = active;
         Ok(())

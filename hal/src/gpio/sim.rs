@@ -366,7 +366,8 @@ mod tests {
     #[test]
     fn a_waiting_trigger_wakes_when_another_thread_injects_an_edge() {
         let clock = ManualClock::new();
-        let (mut trig, _out, h) = SimGpio::open(clock, settings(EdgeDetect::Rising, Duration::ZERO));
+        let (mut trig, _out, h) =
+            SimGpio::open(clock, settings(EdgeDetect::Rising, Duration::ZERO));
         let t = std::thread::spawn(move || trig.wait_event(Duration::from_secs(10)).unwrap());
         std::thread::sleep(ms(20));
         h.inject_edge(Edge::Rising);

@@ -1,0 +1,453 @@
+//! The typed sections of `dcsposed.toml`: what each key means, its type and its default.
+//!
+//! Every struct denies unknown keys (a typo is an error, not a silently ignored line),
+//! spells keys in kebab-case, and takes missing keys from its hand-written `Default`.
+//! Durations are integers with their unit in the key name (`debounce-ms`). Relative
+//! paths are relative to the folder of the config file ([`crate::Config::resolve_paths`]).
+
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// The whole daemon configuration.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct Config {
+    /// Where frames come from.
+    pub camera: CameraConfig,
+    /// Trigger input and signal outputs.
+    pub gpio: GpioConfig,
+    /// The local socket for the PLC bridge.
+    pub socket: SocketConfig,
+    /// The feature extractor.
+    pub model: ModelConfig,
+    /// The parts the daemon recognises.
+    pub parts: Vec<PartConfig>,
+    /// The persistent result journal.
+    pub journal: JournalConfig,
+    /// Trigger handling and part location.
+    pub pipeline: PipelineConfig,
+    /// Log output.
+    pub logging: LoggingConfig,
+}
+
+/// Which camera backend.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CameraBackend {
+    /// A recorded BOP scene folder.
+    #[default]
+    Replay,
+    /// An OpenNI2 device or `.oni` file (daemon built with feature `openni2`).
+    Openni2,
+    /// A V4L2 device (daemon built with feature `v4l`).
+    V4l,
+}
+
+/// `[camera]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct CameraConfig {
+    /// `replay`, `openni2` or `v4l`.
+    pub backend: CameraBackend,
+    /// replay: the BOP scene folder (with `scene_camera.json`, `rgb/`, `depth/`).
+    pub path: Option<PathBuf>,
+    /// replay: frames per second; `0` plays as fast as frames are asked for.
+    pub rate_hz: f64,
+    /// replay: start again after the last frame (else the stream ends).
+    #[serde(rename = "loop")]
+    pub looping: bool,
+    /// openni2: device URI or `.oni` file; absent: the first device.
+    pub uri: Option<String>,
+    /// v4l: colour device node.
+    pub device: Option<PathBuf>,
+    /// v4l: depth (`Z16`) device node, if the camera has one.
+    pub depth_device: Option<PathBuf>,
+    /// v4l: `[width, height]`; absent: the device's current size.
+    pub size: Option<[u32; 2]>,
+    /// v4l: `[fx, fy, cx, cy]` in pixels (V4L2 reports none).
+    pub intrinsics: Option<[f64; 4]>,
+    /// v4l: millimetres per depth unit.
+    pub depth_scale: f64,
+    /// Frame buffers allocated at start-up.
+    pub pool_frames: u32,
+    /// First reconnect delay after the camera is lost.
+    pub reconnect_initial_ms: u64,
+    /// Longest reconnect delay (the back-off doubles up to this).
+    pub reconnect_max_ms: u64,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        Self {
+            backend: CameraBackend::Replay,
+            path: None,
+            rate_hz: 0.0,
+            looping: true,
+            uri: None,
+            device: None,
+            depth_device: None,
+            size: None,
+            intrinsics: None,
+            depth_scale: 1.0,
+            pool_frames: 4,
+            reconnect_initial_ms: 100,
+            reconnect_max_ms: 5000,
+        }
+    }
+}
+
+/// Which GPIO backend.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GpioBackend {
+    /// The Linux GPIO character device (daemon built with feature `gpio-cdev`).
+    Cdev,
+    /// Simulated lines, driven through the socket's `trigger` request.
+    #[default]
+    Sim,
+}
+
+/// Which trigger edges start a measurement.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EdgeConfig {
+    /// Inactive to active.
+    #[default]
+    Rising,
+    /// Active to inactive.
+    Falling,
+    /// Both.
+    Both,
+}
+
+/// `[gpio]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct GpioConfig {
+    /// `cdev` or `sim`.
+    pub backend: GpioBackend,
+    /// cdev: the chip, e.g. `/dev/gpiochip0`.
+    pub chip: PathBuf,
+    /// The trigger input.
+    pub trigger: TriggerConfig,
+    /// The signal outputs.
+    pub outputs: OutputsConfig,
+}
+
+impl Default for GpioConfig {
+    fn default() -> Self {
+        Self {
+            backend: GpioBackend::Sim,
+            chip: PathBuf::from("/dev/gpiochip0"),
+            trigger: TriggerConfig::default(),
+            outputs: OutputsConfig::default(),
+        }
+    }
+}
+
+/// `[gpio.trigger]`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct TriggerConfig {
+    /// Line offset on the chip.
+    pub offset: u32,
+    /// `rising`, `falling` or `both`.
+    pub edge: EdgeConfig,
+    /// Debounce period (0: none).
+    pub debounce_ms: u64,
+    /// Active when electrically low.
+    pub active_low: bool,
+}
+
+impl Default for TriggerConfig {
+    fn default() -> Self {
+        Self {
+            offset: 17,
+            edge: EdgeConfig::Rising,
+            debounce_ms: 5,
+            active_low: false,
+        }
+    }
+}
+
+/// One output line: `{ offset = 22, active-low = false, pulse-ms = 0 }`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct OutputLine {
+    /// Line offset on the chip.
+    pub offset: u32,
+    /// Active when electrically low.
+    #[serde(default)]
+    pub active_low: bool,
+    /// Pulse width; 0 holds the level until the next change.
+    #[serde(default)]
+    pub pulse_ms: u64,
+}
+
+impl OutputLine {
+    fn at(offset: u32, pulse_ms: u64) -> Self {
+        Self {
+            offset,
+            active_low: false,
+            pulse_ms,
+        }
+    }
+}
+
+/// `[gpio.outputs]`: busy, ok, ng and fault (each may be left out: not wired).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct OutputsConfig {
+    /// Asserted while a trigger is processed (normally a level).
+    pub busy: Option<OutputLine>,
+    /// Pulsed (or held) for a good result.
+    pub ok: Option<OutputLine>,
+    /// Pulsed (or held) for a no-good result.
+    pub ng: Option<OutputLine>,
+    /// Held while the daemon cannot work.
+    pub fault: Option<OutputLine>,
+}
+
+impl Default for OutputsConfig {
+    fn default() -> Self {
+        Self {
+            busy: Some(OutputLine::at(22, 0)),
+            ok: Some(OutputLine::at(23, 200)),
+            ng: Some(OutputLine::at(24, 200)),
+            fault: Some(OutputLine::at(25, 0)),
+        }
+    }
+}
+
+impl OutputsConfig {
+    /// `(name, line)` for each wired output, in busy, ok, ng, fault order.
+    pub fn wired(&self) -> impl Iterator<Item = (&'static str, &OutputLine)> {
+        [
+            ("busy", &self.busy),
+            ("ok", &self.ok),
+            ("ng", &self.ng),
+            ("fault", &self.fault),
+        ]
+        .into_iter()
+        .filter_map(|(n, l)| l.as_ref().map(|l| (n, l)))
+    }
+}
+
+/// `[socket]`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct SocketConfig {
+    /// The Unix socket path.
+    pub path: PathBuf,
+    /// Owner user of the socket file (absent: the daemon's user).
+    pub owner: Option<String>,
+    /// Group of the socket file (absent: the daemon's group).
+    pub group: Option<String>,
+    /// Permission bits of the socket file (write it in octal: `0o660`).
+    pub mode: u32,
+    /// Clients served at once; more wait for a free slot.
+    pub max_clients: u32,
+    /// Longest request line accepted (bytes, newline included).
+    pub max_line_bytes: u32,
+    /// A client must finish a request line within this time.
+    pub read_timeout_ms: u64,
+    /// A reply must be taken by the client within this time.
+    pub write_timeout_ms: u64,
+    /// A connection with no request for this long is closed (0: never).
+    pub idle_timeout_ms: u64,
+}
+
+impl Default for SocketConfig {
+    fn default() -> Self {
+        Self {
+            path: PathBuf::from("/run/dcspose/dcsposed.sock"),
+            owner: None,
+            group: None,
+            mode: 0o660,
+            max_clients: 8,
+            max_line_bytes: 64 * 1024,
+            read_timeout_ms: 5_000,
+            write_timeout_ms: 1_000,
+            idle_timeout_ms: 300_000,
+        }
+    }
+}
+
+/// `[model]`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// The extractor network (`.onnx`).
+    pub path: PathBuf,
+    /// The ONNX Runtime shared library; the `ORT_DYLIB_PATH` environment variable,
+    /// when set, overrides it ([`ModelConfig::onnxruntime_path`]).
+    pub onnxruntime: Option<PathBuf>,
+    /// Intra-op threads of the inference session.
+    pub threads: u32,
+    /// Use the INT8 (quantised) model.
+    pub int8: bool,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            path: PathBuf::from("/usr/share/dcspose/extractor.onnx"),
+            onnxruntime: None,
+            threads: 2,
+            int8: true,
+        }
+    }
+}
+
+/// The environment variable that overrides `model.onnxruntime`.
+pub const ORT_DYLIB_PATH: &str = "ORT_DYLIB_PATH";
+
+impl ModelConfig {
+    /// The ONNX Runtime library to load: `ORT_DYLIB_PATH` when set and not empty, else
+    /// `model.onnxruntime`.
+    pub fn onnxruntime_path(&self) -> Option<PathBuf> {
+        self.onnxruntime_path_with(std::env::var_os(ORT_DYLIB_PATH))
+    }
+
+    /// As [`ModelConfig::onnxruntime_path`], with the variable's value passed in.
+    pub fn onnxruntime_path_with(&self, env: Option<std::ffi::OsString>) -> Option<PathBuf> {
+        env.filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+            .or_else(|| self.onnxruntime.clone())
+    }
+}
+
+/// One `[[parts]]` entry.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct PartConfig {
+    /// A short name used in results and logs.
+    pub name: String,
+    /// The object id (BOP `obj_id`) of the part's templates.
+    pub obj_id: u32,
+    /// The template bank file built by `dcspose bank`.
+    pub bank: PathBuf,
+    /// The part's mesh (for refinement and checks), if any.
+    #[serde(default)]
+    pub mesh: Option<PathBuf>,
+    /// Where to look in the image, `[x, y, w, h]` pixels; absent: depth segmentation.
+    #[serde(default)]
+    pub roi: Option<[u32; 4]>,
+}
+
+/// `[journal]`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct JournalConfig {
+    /// The journal file (results survive a restart).
+    pub path: PathBuf,
+    /// Results kept; the oldest are dropped.
+    pub capacity: u32,
+}
+
+impl Default for JournalConfig {
+    fn default() -> Self {
+        Self {
+            path: PathBuf::from("/var/lib/dcspose/journal.bin"),
+            capacity: 1000,
+        }
+    }
+}
+
+/// What to do with a trigger that arrives while one is being processed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BusyPolicy {
+    /// Answer it at once with a `busy` failure result.
+    #[default]
+    Reject,
+    /// Queue it (up to `queue-depth`; beyond that, reject).
+    Queue,
+}
+
+/// How the part is located before matching.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SegmentationMethod {
+    /// Only the part's configured ROI.
+    Roi,
+    /// Depth segmentation: the largest blob within the depth range.
+    #[default]
+    Depth,
+}
+
+/// `[pipeline]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct PipelineConfig {
+    /// `reject` or `queue`.
+    pub trigger_while_busy: BusyPolicy,
+    /// Triggers queued at most (policy `queue`).
+    pub queue_depth: u32,
+    /// Results scoring below this are reported as NG.
+    pub min_score: f64,
+    /// Refine the pose against the depth (ICP) after matching.
+    pub refine: bool,
+    /// Part location.
+    pub segmentation: SegmentationConfig,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        Self {
+            trigger_while_busy: BusyPolicy::Reject,
+            queue_depth: 1,
+            min_score: 0.5,
+            refine: false,
+            segmentation: SegmentationConfig::default(),
+        }
+    }
+}
+
+/// `[pipeline.segmentation]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct SegmentationConfig {
+    /// `depth` or `roi`.
+    pub method: SegmentationMethod,
+    /// Nearest depth considered (mm).
+    pub min_depth_mm: f64,
+    /// Farthest depth considered (mm).
+    pub max_depth_mm: f64,
+    /// Blobs smaller than this many pixels are ignored.
+    pub min_area_px: u32,
+    /// Depth above the table plane below which pixels count as table (mm).
+    pub table_margin_mm: f64,
+}
+
+impl Default for SegmentationConfig {
+    fn default() -> Self {
+        Self {
+            method: SegmentationMethod::Depth,
+            min_depth_mm: 300.0,
+            max_depth_mm: 1500.0,
+            min_area_px: 200,
+            table_margin_mm: 5.0,
+        }
+    }
+}
+
+/// `[logging]`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct LoggingConfig {
+    /// A `tracing` filter: a level (`error` .. `trace`) or directives such as
+    /// `info,dcspose_daemon=debug`. `RUST_LOG` overrides it.
+    pub level: String,
+    /// Print timestamps (off under systemd, whose journal stamps lines itself).
+    pub timestamps: bool,
+}
+
+impl Default for LoggingConfig {
+    fn default() -> Self {
+        Self {
+            level: "info".into(),
+            timestamps: false,
+        }
+    }
+}
