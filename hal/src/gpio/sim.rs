@@ -3,6 +3,10 @@
 //! (bouncing included; it goes through the software [`Debouncer`]), inject clean edges,
 //! read output levels back and inspect a log of output transitions with timestamps.
 //!
+//! Both buffers are bounded, like the kernel's: at most [`EVENT_QUEUE`] unread events
+//! (the oldest is dropped, and counted, when full) and the last [`LOG_CAPACITY`] output
+//! transitions, so a long-running simulation never allocates after start-up.
+//!
 //! Lifetime: dropping [`SimOutputs`] drives every asserted output inactive (logged like
 //! any other transition), as the module rules in [`crate::gpio`] require of every backend.
 
@@ -58,7 +62,8 @@ struct State {
     queue: VecDeque<EdgeEvent>,
     seq: u64,
     outputs: [bool; 4],
-    log: Vec<OutputTransition>,
+    log: VecDeque<OutputTransition>,
+    overflows: u64,
     output_fault: Option<ErrorKind>,
     input_fault: Option<ErrorKind>,
 }
@@ -67,6 +72,10 @@ impl State {
     fn push_edge(&mut self, edge: Edge, at: Duration) {
         if self.settings.trigger.edge.accepts(edge) {
             self.seq += 1;
+            if self.queue.len() == EVENT_QUEUE {
+                self.queue.pop_front();
+                self.overflows += 1;
+            }
             self.queue.push_back(EdgeEvent {
                 edge,
                 timestamp: at,
@@ -80,7 +89,10 @@ impl State {
         let i = signal.index();
         if self.outputs[i] != active {
             self.outputs[i] = active;
-            self.log.push(OutputTransition {
+            if self.log.len() == LOG_CAPACITY {
+                self.log.pop_front();
+            }
+            self.log.push_back(OutputTransition {
                 signal,
                 active,
                 high: active != self.settings.outputs_active_low[i],
@@ -89,6 +101,11 @@ impl State {
         }
     }
 }
+
+/// Unread trigger events kept at most.
+pub const EVENT_QUEUE: usize = 64;
+/// Output transitions kept in the log at most.
+pub const LOG_CAPACITY: usize = 1024;
 
 type Shared = Arc<(Mutex<State>, Condvar)>;
 
@@ -111,10 +128,11 @@ impl SimGpio {
             Mutex::new(State {
                 settings,
                 debouncer: Debouncer::new(settings.trigger.debounce, false),
-                queue: VecDeque::with_capacity(64),
+                queue: VecDeque::with_capacity(EVENT_QUEUE),
                 seq: 0,
                 outputs: [false; 4],
-                log: Vec::with_capacity(256),
+                log: VecDeque::with_capacity(LOG_CAPACITY),
+                overflows: 0,
                 output_fault: None,
                 input_fault: None,
             }),
@@ -278,14 +296,19 @@ impl<C: Clock> SimHandle<C> {
         st.outputs[signal.index()] != st.settings.outputs_active_low[signal.index()]
     }
 
-    /// Every output transition so far.
-    pub fn log(&self) -> Vec<OutputTransition> {
-        lock(&self.shared).log.clone()
+    /// Events dropped because the queue was full.
+    pub fn overflows(&self) -> u64 {
+        lock(&self.shared).overflows
     }
 
-    /// Every output transition so far, clearing the log.
+    /// The logged output transitions (the last [`LOG_CAPACITY`]), oldest first.
+    pub fn log(&self) -> Vec<OutputTransition> {
+        lock(&self.shared).log.iter().copied().collect()
+    }
+
+    /// As [`SimHandle::log`], clearing the log.
     pub fn take_log(&self) -> Vec<OutputTransition> {
-        std::mem::take(&mut lock(&self.shared).log)
+        lock(&self.shared).log.drain(..).collect()
     }
 
     /// Makes every output `set` fail with `kind` (or work again with `None`).
@@ -361,6 +384,18 @@ mod tests {
                 (Edge::Falling, 4)
             ]
         );
+    }
+
+    #[test]
+    fn a_full_event_queue_drops_the_oldest_and_counts_it() {
+        let clock = ManualClock::new();
+        let (mut trig, _out, h) =
+            SimGpio::open(clock, settings(EdgeDetect::Rising, Duration::ZERO));
+        for _ in 0..EVENT_QUEUE + 3 {
+            h.inject_edge(Edge::Rising);
+        }
+        assert_eq!((h.pending_events(), h.overflows()), (EVENT_QUEUE, 3));
+        assert_eq!(trig.wait_event(Duration::ZERO).unwrap().unwrap().seq, 4);
     }
 
     #[test]
