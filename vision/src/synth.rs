@@ -1,1 +1,0 @@
-//! Placeholder: scene composition for synthesis, filled by the foundation issue.
