@@ -269,7 +269,7 @@ pub fn apply<R: Rng + ?Sized>(
 fn is_edge(d: &DepthImage, x: usize, y: usize, jump: f32) -> bool {
     let (w, h) = (d.width as usize, d.height as usize);
     let z = d.data[y * w + x];
-    let mut check = |xx: usize, yy: usize| {
+    let check = |xx: usize, yy: usize| {
         let o = d.data[yy * w + xx];
         (o == 0.0) != (z == 0.0) || (o - z).abs() > jump
     };

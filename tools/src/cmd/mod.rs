@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 pub mod eval;
 pub mod parts;
+pub mod stats;
 pub mod synth;
 
 /// dcspose: offline tools for the DCSPose pose estimator.
@@ -24,6 +25,8 @@ pub enum Command {
     Eval(eval::Args),
     /// Generate the project's procedural demo parts as PLY meshes.
     Parts(parts::Args),
+    /// Statistics of RGB-D frames (missing depth, holes, flat-surface noise, grey levels).
+    FrameStats(stats::Args),
 }
 
 /// Runs one parsed command line.
@@ -32,5 +35,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Parts(a) => parts::run(a),
+        Command::FrameStats(a) => stats::run(a),
     }
 }

@@ -398,6 +398,25 @@ pub fn sample_camera<R: Rng + ?Sized>(cfg: &SceneConfig, rng: &mut R) -> Pose {
     Pose::new(r, -(r * eye))
 }
 
+/// A ChaCha8 RNG for stream `(seed, a, b)`: the synthesiser seeds scene `s` with
+/// `(seed, s, u64::MAX)` and image `i` of scene `s` with `(seed, s, i)`, so any image can be
+/// regenerated alone and in any order.
+pub fn seeded_rng(seed: u64, a: u64, b: u64) -> rand_chacha::ChaCha8Rng {
+    use rand::SeedableRng;
+    let mut x = seed;
+    for v in [a, b] {
+        x = splitmix(x ^ splitmix(v));
+    }
+    rand_chacha::ChaCha8Rng::seed_from_u64(x)
+}
+
+fn splitmix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
 /// One rendered frame.
 #[derive(Clone, Debug)]
 pub struct Frame {
