@@ -77,7 +77,7 @@ impl Default for StructuredLight {
             edge_jump_mm: 20.0,
             grazing_start_deg: 72.0,
             grazing_full_deg: 82.0,
-            holes_per_mpx: 60.0,
+            holes_per_mpx: 25.0,
             hole_max_radius_px: 3.5,
             min_range_mm: 400.0,
             max_range_mm: 4500.0,
@@ -198,6 +198,7 @@ pub fn apply<R: Rng + ?Sized>(
     let shadow = p.shadow_mask(&depth, k);
     let mut out = DepthImage::new(clean.width, clean.height);
     let unit = Normal::new(0.0, 1.0).expect("unit normal");
+    let noise_seed: u64 = rng.random();
     for y in 0..h {
         for x in 0..w {
             let i = y * w + x;
@@ -216,7 +217,9 @@ pub fn apply<R: Rng + ?Sized>(
             if deg > p.grazing_start_deg {
                 let pm = ((deg - p.grazing_start_deg) / (p.grazing_full_deg - p.grazing_start_deg))
                     .clamp(0.0, 1.0);
-                if rng.random::<f64>() < pm {
+                // Spatially coherent dropouts (4 px value-noise cells), as real sensors
+                // lose whole patches of steep surfaces rather than single pixels.
+                if cell_noise(x, y, noise_seed) < pm {
                     continue;
                 }
             }
@@ -263,6 +266,24 @@ pub fn apply<R: Rng + ?Sized>(
         }
     }
     out
+}
+
+/// Smooth value noise in 0..1 over pixels with 4 px cells.
+fn cell_noise(x: usize, y: usize, seed: u64) -> f64 {
+    let hash = |i: u64, j: u64| {
+        let mut h =
+            seed ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ j.wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+        h ^= h >> 33;
+        h = h.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
+        h ^= h >> 33;
+        (h >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (fx, fy) = (x as f64 / 4.0, y as f64 / 4.0);
+    let (i, j) = (fx.floor() as u64, fy.floor() as u64);
+    let (tx, ty) = (fx - fx.floor(), fy - fy.floor());
+    let a = hash(i, j) * (1.0 - tx) + hash(i + 1, j) * tx;
+    let b = hash(i, j + 1) * (1.0 - tx) + hash(i + 1, j + 1) * tx;
+    a * (1.0 - ty) + b * ty
 }
 
 /// True when a 4-neighbour's depth differs by more than `jump` mm (or one side is empty).

@@ -13,12 +13,10 @@ use dcspose_bop::scene::{
     write_json, CameraEntry, GtEntry, GtInfoEntry, SceneCamera, SceneDir, SceneGt, SceneGtInfo,
     TestTarget,
 };
-use dcspose_vision::mesh::primitives::{cuboid, cylinder, uv_sphere};
 use dcspose_vision::noise::StructuredLight;
 use dcspose_vision::synth::gt_info::{gt_info, BOP_VISIB_DELTA_MM};
 use dcspose_vision::synth::{compose, render_frame, sample_camera, seeded_rng, Scene, SceneConfig};
 use dcspose_vision::{Intrinsics, Mesh};
-use glam::Vec3;
 use rayon::prelude::*;
 
 /// Depth scale written to `scene_camera.json` (mm per PNG unit), as in T-LESS.
@@ -98,16 +96,6 @@ pub fn parse_ids(spec: &str) -> anyhow::Result<Vec<u32>> {
     Ok(ids)
 }
 
-/// The built-in primitive models, ids 1-4.
-fn primitive_models() -> Vec<(u32, Mesh)> {
-    vec![
-        (1, cuboid(Vec3::new(60.0, 40.0, 25.0))),
-        (2, cylinder(18.0, 70.0, 32)),
-        (3, cuboid(Vec3::new(30.0, 30.0, 80.0))),
-        (4, uv_sphere(25.0, 12, 24)),
-    ]
-}
-
 /// Model files in `dir` whose name is `prefix` + number + `ext`, by id.
 fn list_models(dir: &Path, prefix: &str, ext: &str) -> anyhow::Result<BTreeMap<u32, PathBuf>> {
     let mut out = BTreeMap::new();
@@ -129,7 +117,7 @@ fn list_models(dir: &Path, prefix: &str, ext: &str) -> anyhow::Result<BTreeMap<u
 fn load_models(a: &Args) -> anyhow::Result<Vec<(u32, Mesh)>> {
     let wanted = a.obj_ids.as_deref().map(parse_ids).transpose()?;
     let mut models = if a.primitives {
-        primitive_models()
+        dcspose_vision::synth::demo_models()
     } else {
         let (dir, prefix, ext) = match (&a.models, &a.tless) {
             (Some(d), None) => (d, "obj_", ".ply"),

@@ -398,6 +398,17 @@ pub fn sample_camera<R: Rng + ?Sized>(cfg: &SceneConfig, rng: &mut R) -> Pose {
     Pose::new(r, -(r * eye))
 }
 
+/// Built-in demo models (ids 1-4: a box, a cylinder, a tall box, a sphere), used by
+/// `dcspose synth --primitives` and tests that must run without model files.
+pub fn demo_models() -> Vec<(u32, Mesh)> {
+    vec![
+        (1, cuboid(Vec3::new(60.0, 40.0, 25.0))),
+        (2, cylinder(18.0, 70.0, 32)),
+        (3, cuboid(Vec3::new(30.0, 30.0, 80.0))),
+        (4, crate::mesh::primitives::uv_sphere(25.0, 12, 24)),
+    ]
+}
+
 /// A ChaCha8 RNG for stream `(seed, a, b)`: the synthesiser seeds scene `s` with
 /// `(seed, s, u64::MAX)` and image `i` of scene `s` with `(seed, s, i)`, so any image can be
 /// regenerated alone and in any order.
