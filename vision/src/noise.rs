@@ -138,8 +138,8 @@ impl StructuredLight {
                 }
             } else {
                 let mut max_up = f64::NEG_INFINITY;
-                for x in 0..w {
-                    let z = row[x] as f64;
+                for (x, &zf) in row.iter().enumerate() {
+                    let z = zf as f64;
                     if z <= 0.0 {
                         continue;
                     }

@@ -182,18 +182,24 @@ fn as_stored(depth: &mut dcspose_vision::DepthImage) {
     }
 }
 
+/// What every image job shares.
+struct Shared<'a> {
+    seed: u64,
+    meshes: &'a [&'a Mesh],
+    ids: &'a [u32],
+    k: Intrinsics,
+}
+
 fn render_image(
-    a: &Args,
+    sh: &Shared<'_>,
     scene: &Scene,
     scene_id: u32,
     im_id: u32,
-    meshes: &[&Mesh],
-    ids: &[u32],
-    k: &Intrinsics,
     dir: &SceneDir,
 ) -> anyhow::Result<ImageResult> {
+    let (meshes, ids, k) = (sh.meshes, sh.ids, &sh.k);
     let cfg = SceneConfig::default();
-    let mut rng = seeded_rng(a.seed, scene_id as u64, im_id as u64);
+    let mut rng = seeded_rng(sh.seed, scene_id as u64, im_id as u64);
     let cam = sample_camera(&cfg, &mut rng);
     let mut frame = render_frame(
         scene,
@@ -270,20 +276,17 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let jobs: Vec<(usize, u32)> = (0..scenes.len())
         .flat_map(|s| (0..a.images_per_scene).map(move |i| (s, i)))
         .collect();
+    let shared = Shared {
+        seed: a.seed,
+        meshes: &meshes,
+        ids: &ids,
+        k,
+    };
     let start = Instant::now();
     let results: Vec<ImageResult> = jobs
         .par_iter()
         .map(|&(s, im)| {
-            render_image(
-                &a,
-                &scenes[s],
-                scene_ids[s],
-                im,
-                &meshes,
-                &ids,
-                &k,
-                &dirs[s],
-            )
+render_image(&shared, &scenes[s], scene_ids[s], im, &dirs[s])
         })
         .collect::<anyhow::Result<_>>()?;
     let secs = start.elapsed().as_secs_f64();
