@@ -9,10 +9,12 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use dcspose_bop::images::{write_depth, write_mask, write_rgb};
+use dcspose_bop::mesh_file::{load_mesh, write_models_info, write_ply};
 use dcspose_bop::scene::{
     write_json, CameraEntry, GtEntry, GtInfoEntry, SceneCamera, SceneDir, SceneGt, SceneGtInfo,
     TestTarget,
 };
+use dcspose_vision::mesh::Units;
 use dcspose_vision::noise::StructuredLight;
 use dcspose_vision::synth::gt_info::{gt_info, BOP_VISIB_DELTA_MM};
 use dcspose_vision::synth::{compose, render_frame, sample_camera, seeded_rng, Scene, SceneConfig};
@@ -156,13 +158,19 @@ fn load_models(a: &Args) -> anyhow::Result<Vec<(u32, Mesh)>> {
 
 /// Reads one mesh file in millimetres.
 pub fn load_mesh_file(path: &Path) -> anyhow::Result<Mesh> {
-    // PENDING-MERGE: dcspose_bop::mesh_file::load_mesh lands from the mesh-loader branch.
-    bail!("mesh loading is not merged yet: {}", path.display())
+    load_mesh(path, Units::Millimetre).with_context(|| format!("loading model {}", path.display()))
 }
 
-/// Writes `models/` (PLY per object and `models_info.json`).
-fn write_models(dir: &Path, _models: &[(u32, Mesh)]) -> anyhow::Result<()> {
+/// Writes `models/`: `obj_XXXXXX.ply` per object and `models_info.json`.
+fn write_models(dir: &Path, models: &[(u32, Mesh)]) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    for (id, m) in models {
+        let p = dir.join(format!("obj_{id:06}.ply"));
+        write_ply(&p, m).with_context(|| format!("writing {}", p.display()))?;
+    }
+    let p = dir.join("models_info.json");
+    write_models_info(&p, models.iter().map(|(id, m)| (*id, m)))
+        .with_context(|| format!("writing {}", p.display()))?;
     Ok(())
 }
 
@@ -285,9 +293,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let start = Instant::now();
     let results: Vec<ImageResult> = jobs
         .par_iter()
-        .map(|&(s, im)| {
-render_image(&shared, &scenes[s], scene_ids[s], im, &dirs[s])
-        })
+        .map(|&(s, im)| render_image(&shared, &scenes[s], scene_ids[s], im, &dirs[s]))
         .collect::<anyhow::Result<_>>()?;
     let secs = start.elapsed().as_secs_f64();
     let mut targets = Vec::new();
