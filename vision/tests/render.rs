@@ -3,11 +3,11 @@
 //! clipping, shading, and the batch / reuse APIs.
 
 use dcspose_vision::geometry::{Intrinsics, Pose};
-use dcspose_vision::mesh::primitives::{cuboid, uv_sphere};
+use dcspose_vision::mesh::primitives::{cuboid, cylinder, uv_sphere};
 use dcspose_vision::mesh::Mesh;
 use dcspose_vision::render::{
-    render, render_batch, render_depth, Culling, Light, RenderJob, RenderObject, RenderOptions,
-    RenderOutput, Renderer,
+    can_cull_back_faces, render, render_batch, render_depth, Culling, Light, RenderJob,
+    RenderObject, RenderOptions, RenderOutput, Renderer,
 };
 use glam::{DMat3, DVec2, DVec3, Vec3};
 
@@ -508,6 +508,13 @@ fn winding_does_not_matter_and_culling_agrees() {
         rot(DVec3::new(2.0, -1.0, 0.5), 1.3),
         DVec3::new(5.0, 5.0, 450.0),
     );
+    assert!(can_cull_back_faces(&good));
+    assert!(!can_cull_back_faces(&bad), "inconsistent winding");
+    assert!(can_cull_back_faces(&cylinder(10.0, 20.0, 16)));
+    assert!(!can_cull_back_faces(&floor()), "open mesh");
+    let mut inside_out = good.clone();
+    inside_out.faces.iter_mut().for_each(|f| f.swap(1, 2));
+    assert!(!can_cull_back_faces(&inside_out), "inward winding");
     let reference = render_depth(&good, &pose, &k);
     assert_eq!(render_depth(&bad, &pose, &k), reference);
     for culling in [Culling::None, Culling::Back, Culling::Auto] {

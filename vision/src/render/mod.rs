@@ -454,8 +454,7 @@ impl Renderer {
         let w = k.width as usize;
         let shading = self.options.shading;
         let (ux, uy) = (1.0 / k.fx, 1.0 / k.fy);
-        for i in 0..self.ids.len() {
-            let id = self.ids[i];
+        for (i, &id) in self.ids.iter().enumerate() {
             if id == u32::MAX {
                 out.depth.data[i] = 0.0;
                 out.labels.data[i] = 0;
@@ -484,6 +483,49 @@ impl Renderer {
             out.grey.data[i] = (light.shade(n, view, albedo) * 255.0).round() as u8;
         }
     }
+}
+
+/// Whether `mesh` is closed with consistent, outward (counter-clockwise from outside)
+/// winding, so that [`Culling::Back`] is safe for it: after welding vertices with equal
+/// positions, every undirected edge is used exactly once in each direction, and the signed
+/// volume is positive. Check once per mesh; triangle soups (e.g. from STL) are welded.
+pub fn can_cull_back_faces(mesh: &Mesh) -> bool {
+    use std::collections::HashMap;
+    let mut weld: HashMap<[u32; 3], u32> = HashMap::with_capacity(mesh.vertices.len());
+    let ids: Vec<u32> = mesh
+        .vertices
+        .iter()
+        .map(|v| {
+            let key = v.to_array().map(|c| (c + 0.0).to_bits()); // +0.0 folds -0.0
+            let next = weld.len() as u32;
+            *weld.entry(key).or_insert(next)
+        })
+        .collect();
+    let nv = mesh.vertices.len();
+    // Per undirected edge: uses in the (low, high) direction and in the other one.
+    let mut edges: HashMap<(u32, u32), (u32, u32)> = HashMap::with_capacity(mesh.faces.len() * 3);
+    let mut volume = 0.0f64;
+    for f in &mesh.faces {
+        if f.iter().any(|&i| i as usize >= nv) {
+            return false;
+        }
+        let w = f.map(|i| ids[i as usize]);
+        if w[0] == w[1] || w[1] == w[2] || w[0] == w[2] {
+            continue; // degenerate after welding
+        }
+        for e in 0..3 {
+            let (a, b) = (w[e], w[(e + 1) % 3]);
+            let c = edges.entry((a.min(b), a.max(b))).or_insert((0, 0));
+            if a < b {
+                c.0 += 1;
+            } else {
+                c.1 += 1;
+            }
+        }
+        let [p, q, r] = f.map(|i| mesh.vertices[i as usize].as_dvec3());
+        volume += p.dot(q.cross(r));
+    }
+    volume > 0.0 && edges.values().all(|&c| c == (1, 1))
 }
 
 /// Renders `objects` with mutual occlusion.

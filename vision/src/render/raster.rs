@@ -82,6 +82,17 @@ pub(crate) fn raster_spans(
     mut span: impl FnMut(usize, usize, usize),
 ) {
     let [s0, s1, s2] = tri.s;
+    // Cheap rejection first: most triangles of a fine mesh cover no pixel centre.
+    let lo = s0.min(s1).min(s2);
+    let hi = s0.max(s1).max(s2);
+    let x_lo = lo.x.ceil().max(0.0);
+    let x_hi = hi.x.floor().min(width as f64 - 1.0);
+    let y_lo = lo.y.ceil().max(0.0);
+    let y_hi = hi.y.floor().min(height as f64 - 1.0);
+    // (NaN coordinates fail these comparisons and are rejected too.)
+    if !(x_lo <= x_hi && y_lo <= y_hi) {
+        return;
+    }
     let (Some(e0), Some(e1), Some(e2)) = (
         Edge::new(s1, s2, s0),
         Edge::new(s2, s0, s1),
@@ -90,20 +101,6 @@ pub(crate) fn raster_spans(
         return;
     };
     let edges = [e0, e1, e2];
-    let lo = s0.min(s1).min(s2);
-    let hi = s0.max(s1).max(s2);
-    if !(lo.x.is_finite() && lo.y.is_finite() && hi.x.is_finite() && hi.y.is_finite()) {
-        return;
-    }
-    let wmax = width as f64 - 1.0;
-    let hmax = height as f64 - 1.0;
-    let x_lo = lo.x.ceil().max(0.0);
-    let x_hi = hi.x.floor().min(wmax);
-    let y_lo = lo.y.ceil().max(0.0);
-    let y_hi = hi.y.floor().min(hmax);
-    if x_lo > x_hi || y_lo > y_hi {
-        return;
-    }
     let (x_lo, x_hi) = (x_lo as i64, x_hi as i64);
     for y in (y_lo as i64)..=(y_hi as i64) {
         let yf = y as f64;
