@@ -8,9 +8,10 @@
 use criterion::{criterion_main, Criterion, Throughput};
 use dcspose_vision::geometry::{look_at, Intrinsics, Pose};
 use dcspose_vision::mesh::primitives::uv_sphere;
-use dcspose_vision::mesh::Mesh;
+use dcspose_vision::mesh::{Mesh, Units};
 use dcspose_vision::render::{
-    render_batch_into, Light, RenderJob, RenderObject, RenderOptions, RenderOutput, Renderer,
+    can_cull_back_faces, render_batch_into, Culling, Light, RenderJob, RenderObject, RenderOptions,
+    RenderOutput, Renderer,
 };
 use glam::DVec3;
 use std::time::Duration;
@@ -38,9 +39,15 @@ fn load_tless() -> Option<(Mesh, String)> {
     })
 }
 
-/// Loads a mesh file with the `dcspose-bop` loader once it exists; `None` until then.
-fn load_mesh_file(_path: &std::path::Path) -> Option<Mesh> {
-    None
+/// Loads a mesh file with the `dcspose-bop` loader, printing why when it fails.
+fn load_mesh_file(path: &std::path::Path) -> Option<Mesh> {
+    match dcspose_bop::mesh_file::load_mesh(path, Units::Millimetre) {
+        Ok(m) => Some(m),
+        Err(e) => {
+            eprintln!("note: {e:#}");
+            None
+        }
+    }
 }
 
 /// A pose looking at the mesh's bounding-box centre from `dist` mm along direction `dir`.
@@ -68,7 +75,20 @@ fn template_k(mesh: &Mesh, dist: f64, size: u32) -> Intrinsics {
 
 fn bench(c: &mut Criterion) {
     let (mesh, label) = bench_mesh();
-    eprintln!("mesh: {label}");
+    // Back-face culling is safe for closed, consistently wound meshes; else two-sided.
+    let culling = if can_cull_back_faces(&mesh) {
+        Culling::Back
+    } else {
+        Culling::Auto
+    };
+    eprintln!(
+        "mesh: {label}; vertex normals: {}; culling: {culling:?}",
+        mesh.normals.is_some()
+    );
+    let opts = RenderOptions {
+        culling,
+        ..RenderOptions::default()
+    };
     let light = Light::default();
     let mut g = c.benchmark_group("render");
     g.sample_size(10)
@@ -82,7 +102,7 @@ fn bench(c: &mut Criterion) {
         pose: pose_t,
         albedo: 0.8,
     }];
-    let mut r = Renderer::new();
+    let mut r = Renderer::with_options(opts);
     let mut out = RenderOutput::new(224, 224);
     g.throughput(Throughput::Elements(1));
     g.bench_function("template_224", |b| {
@@ -103,7 +123,7 @@ fn bench(c: &mut Criterion) {
 
     let mut rd = Renderer::with_options(RenderOptions {
         shading: false,
-        ..RenderOptions::default()
+        ..opts
     });
     let mut depth = dcspose_vision::DepthImage::new(224, 224);
     g.bench_function("template_224_depth_only", |b| {
@@ -137,7 +157,6 @@ fn bench(c: &mut Criterion) {
         .num_threads(2)
         .build()
         .expect("thread pool");
-    let opts = RenderOptions::default();
     g.throughput(Throughput::Elements(n as u64));
     g.bench_function("batch64_template_224_2threads", |b| {
         b.iter(|| pool.install(|| render_batch_into(&jobs, &opts, &mut outs)))

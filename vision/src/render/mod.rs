@@ -356,9 +356,10 @@ impl Renderer {
                 continue;
             }
             // 1/z plane: ng . (z r) = d with r = ((x - cx)/fx, (y - cy)/fy, 1).
-            let a = ng.x * ux / d;
-            let b = ng.y * uy / d;
-            let c = (ng.z - ng.x * k.cx * ux - ng.y * k.cy * uy) / d;
+            let inv_d = 1.0 / d;
+            let a = ng.x * ux * inv_d;
+            let b = ng.y * uy * inv_d;
+            let c = (ng.z - ng.x * k.cx * ux - ng.y * k.cy * uy) * inv_d;
             let plane = [a, b, c];
             let id = self.tris.len() as u32;
             let mut won = false;

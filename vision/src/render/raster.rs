@@ -23,6 +23,9 @@ struct Edge {
     side: f64,
     /// Whether centres exactly on the edge belong to this triangle.
     owns_ties: bool,
+    /// `dx / dy` (only an estimate of the crossing is needed; the span ends are then
+    /// verified exactly).
+    slope: f64,
 }
 
 impl Edge {
@@ -37,7 +40,9 @@ impl Edge {
             d: b - a,
             side: 0.0,
             owns_ties: false,
+            slope: 0.0,
         };
+        e.slope = e.d.x / e.d.y;
         let s = e.eval(third.x, third.y);
         if s == 0.0 || !s.is_finite() {
             return None;
@@ -116,7 +121,7 @@ pub(crate) fn raster_spans(
             }
             // Solve E(x) = 0 for x; the inside half-line is x > x* when E * side
             // increases with x, that is when -dy * side > 0.
-            let xs = e.a.x + e.d.x * (yf - e.a.y) / e.d.y;
+            let xs = e.a.x + e.slope * (yf - e.a.y);
             if e.side * e.d.y < 0.0 {
                 // Lower bound: smallest x >= l with inside(x).
                 let mut x = clamp_i(xs.ceil(), l, r + 1);
