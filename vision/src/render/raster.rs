@@ -23,6 +23,9 @@ struct Edge {
     side: f64,
     /// Whether centres exactly on the edge belong to this triangle.
     owns_ties: bool,
+    /// `dx / dy` (only an estimate of the crossing is needed; the span ends are then
+    /// verified exactly).
+    slope: f64,
 }
 
 impl Edge {
@@ -37,7 +40,9 @@ impl Edge {
             d: b - a,
             side: 0.0,
             owns_ties: false,
+            slope: 0.0,
         };
+        e.slope = e.d.x / e.d.y;
         let s = e.eval(third.x, third.y);
         if s == 0.0 || !s.is_finite() {
             return None;
@@ -82,6 +87,17 @@ pub(crate) fn raster_spans(
     mut span: impl FnMut(usize, usize, usize),
 ) {
     let [s0, s1, s2] = tri.s;
+    // Cheap rejection first: most triangles of a fine mesh cover no pixel centre.
+    let lo = s0.min(s1).min(s2);
+    let hi = s0.max(s1).max(s2);
+    let x_lo = lo.x.ceil().max(0.0);
+    let x_hi = hi.x.floor().min(width as f64 - 1.0);
+    let y_lo = lo.y.ceil().max(0.0);
+    let y_hi = hi.y.floor().min(height as f64 - 1.0);
+    // (NaN coordinates fail these comparisons and are rejected too.)
+    if !(x_lo <= x_hi && y_lo <= y_hi) {
+        return;
+    }
     let (Some(e0), Some(e1), Some(e2)) = (
         Edge::new(s1, s2, s0),
         Edge::new(s2, s0, s1),
@@ -90,20 +106,6 @@ pub(crate) fn raster_spans(
         return;
     };
     let edges = [e0, e1, e2];
-    let lo = s0.min(s1).min(s2);
-    let hi = s0.max(s1).max(s2);
-    if !(lo.x.is_finite() && lo.y.is_finite() && hi.x.is_finite() && hi.y.is_finite()) {
-        return;
-    }
-    let wmax = width as f64 - 1.0;
-    let hmax = height as f64 - 1.0;
-    let x_lo = lo.x.ceil().max(0.0);
-    let x_hi = hi.x.floor().min(wmax);
-    let y_lo = lo.y.ceil().max(0.0);
-    let y_hi = hi.y.floor().min(hmax);
-    if x_lo > x_hi || y_lo > y_hi {
-        return;
-    }
     let (x_lo, x_hi) = (x_lo as i64, x_hi as i64);
     for y in (y_lo as i64)..=(y_hi as i64) {
         let yf = y as f64;
@@ -119,7 +121,7 @@ pub(crate) fn raster_spans(
             }
             // Solve E(x) = 0 for x; the inside half-line is x > x* when E * side
             // increases with x, that is when -dy * side > 0.
-            let xs = e.a.x + e.d.x * (yf - e.a.y) / e.d.y;
+            let xs = e.a.x + e.slope * (yf - e.a.y);
             if e.side * e.d.y < 0.0 {
                 // Lower bound: smallest x >= l with inside(x).
                 let mut x = clamp_i(xs.ceil(), l, r + 1);
