@@ -159,7 +159,12 @@ pub fn parse_str(text: &str, path: &Path) -> Result<Config, ConfigError> {
 
 fn resolve(base: &Path, p: &mut PathBuf) {
     if p.is_relative() && !p.as_os_str().is_empty() {
-        *p = base.join(&*p);
+        // Drop `.` components so that messages show `dir/x`, not `dir/./x`.
+        *p = base
+            .join(&*p)
+            .components()
+            .filter(|c| !matches!(c, std::path::Component::CurDir))
+            .collect();
     }
 }
 
