@@ -169,7 +169,10 @@ impl<C: Clock> TriggerInput for CdevTrigger<C> {
             EdgeKind::Rising => Edge::Rising,
             EdgeKind::Falling => Edge::Falling,
         };
-        debug_assert!(self.edge.accepts(edge), "kernel filters edges");
+        if !self.edge.accepts(edge) {
+            // The kernel filters edges; should one slip through, it is not an event.
+            return Ok(None);
+        }
         Ok(Some(EdgeEvent {
             edge,
             timestamp: self.clock.now(),
