@@ -282,3 +282,22 @@ fn reconnecting_passes_other_errors_through_and_zero_backoff_retries_at_once() {
         ReconnectError::Camera(ReplayError::EndOfStream { .. })
     ));
 }
+
+#[test]
+fn any_camera_opens_replay_reconnecting_and_names_missing_features() {
+    let scene = write_scene("any");
+    let spec = CameraSpec::Replay {
+        path: scene.0.clone(),
+        settings: ReplaySettings::default(),
+    };
+    let mut cam = AnyCamera::open_reconnecting(spec, Backoff::ZERO).unwrap();
+    let mut frame = RgbdFrame::for_format(&cam.format());
+    cam.grab_into(&mut frame).unwrap();
+    assert!((frame.depth.data[1] - 100.0).abs() < 1e-3);
+    #[cfg(not(feature = "openni2"))]
+    {
+        let err = AnyCamera::open(&CameraSpec::OpenNi2 { uri: None }).unwrap_err();
+        assert_eq!(err.kind(), ErrorKind::NotFound);
+        assert!(err.to_string().contains("feature `openni2`"), "{err}");
+    }
+}

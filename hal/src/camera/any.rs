@@ -2,8 +2,10 @@
 //! [`CameraSpec`], the backend-neutral description the daemon builds from its config.
 //! Backends behind features appear as variants only when their feature is on.
 
+use super::reconnect::{Backoff, Reconnecting};
 use super::replay::{ReplayCamera, ReplayError, ReplaySettings};
 use super::{Camera, Error, ErrorKind, ErrorType, FrameFormat, RgbdFrame};
+use crate::MonotonicClock;
 use std::path::PathBuf;
 
 /// Which camera to open, and how.
@@ -108,6 +110,21 @@ impl AnyCamera {
             #[cfg(not(feature = "v4l"))]
             CameraSpec::V4l(_) => Err(AnyCameraError::NotBuilt("v4l")),
         }
+    }
+}
+
+/// The factory a [`Reconnecting`] `AnyCamera` reopens with.
+pub type AnyOpener = Box<dyn FnMut() -> Result<AnyCamera, AnyCameraError> + Send>;
+
+impl AnyCamera {
+    /// Opens `spec` wrapped in a [`Reconnecting`] camera on the monotonic clock: what the
+    /// daemon holds. A camera absent at start-up is an error here (not retried).
+    pub fn open_reconnecting(
+        spec: CameraSpec,
+        backoff: Backoff,
+    ) -> Result<Reconnecting<AnyCamera, AnyOpener, MonotonicClock>, AnyCameraError> {
+        let opener: AnyOpener = Box::new(move || AnyCamera::open(&spec));
+        Reconnecting::open(opener, MonotonicClock, backoff)
     }
 }
 

@@ -32,7 +32,7 @@ pub mod replay;
 #[cfg(feature = "v4l")]
 pub mod v4l;
 
-pub use any::{AnyCamera, AnyCameraError, CameraSpec, V4lSpec};
+pub use any::{AnyCamera, AnyCameraError, AnyOpener, CameraSpec, V4lSpec};
 pub use pool::{FramePool, PooledFrame};
 
 use dcspose_vision::{DepthImage, Intrinsics, RgbImage};
