@@ -301,3 +301,20 @@ fn any_camera_opens_replay_reconnecting_and_names_missing_features() {
         assert!(err.to_string().contains("feature `openni2`"), "{err}");
     }
 }
+
+#[test]
+fn backends_can_move_to_a_camera_thread() {
+    fn send<T: Send>() {}
+    send::<ReplayCamera>();
+    send::<AnyCamera>();
+    send::<Reconnecting<AnyCamera, dcspose_hal::camera::AnyOpener, dcspose_hal::MonotonicClock>>();
+    send::<FramePool>();
+    send::<dcspose_hal::PooledFrame>();
+    send::<dcspose_hal::gpio::sim::SimTrigger<ManualClock>>();
+    send::<dcspose_hal::gpio::sim::SimOutputs<ManualClock>>();
+    #[cfg(feature = "gpio-cdev")]
+    {
+        send::<dcspose_hal::gpio::cdev::CdevTrigger>();
+        send::<dcspose_hal::gpio::cdev::CdevOutputs>();
+    }
+}

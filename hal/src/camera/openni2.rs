@@ -90,6 +90,14 @@ pub struct OpenNi2Camera<C: Clock = MonotonicClock> {
     timeouts: u32,
 }
 
+// SAFETY: the device and stream handles are owned by this value alone (the leaked
+// `&'static Device` is never shared: no other copy of the reference exists), so moving
+// the value moves sole use of them. OpenNI2 handles have no thread affinity (the
+// library runs its own reader threads and its C API may be called from any thread), so
+// using them from the thread the camera moved to is sound. `Sync` is not claimed.
+#[allow(unsafe_code)]
+unsafe impl<C: Clock> Send for OpenNi2Camera<C> {}
+
 impl<C: Clock> std::fmt::Debug for OpenNi2Camera<C> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("OpenNi2Camera")
