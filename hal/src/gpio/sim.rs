@@ -184,7 +184,8 @@ impl<C: Clock> TriggerInput for SimTrigger<C> {
             // Wake for a pending debounce deadline too (bounded to what is left).
             let wait = st.debouncer.deadline().map_or(left, |d| {
                 d.saturating_sub(self.clock.now())
-                    .clamp(Duration::from_millis(1), left)
+                    .max(Duration::from_millis(1))
+                    .min(left)
             });
             st = self
                 .shared
@@ -396,6 +397,23 @@ mod tests {
         }
         assert_eq!((h.pending_events(), h.overflows()), (EVENT_QUEUE, 3));
         assert_eq!(trig.wait_event(Duration::ZERO).unwrap().unwrap().seq, 4);
+    }
+
+    #[test]
+    fn a_short_wait_with_a_pending_debounce_times_out_cleanly() {
+        // Regression: the wake-up interval was clamped to [1 ms, time left], which
+        // panics when less than 1 ms is left.
+        let clock = ManualClock::new();
+        let (mut trig, _out, h) = SimGpio::open(clock.clone(), settings(EdgeDetect::Rising, ms(5)));
+        h.set_input_at(true, Duration::ZERO);
+        assert_eq!(trig.wait_event(Duration::from_micros(300)).unwrap(), None);
+        clock.set(ms(5));
+        assert_eq!(
+            trig.wait_event(Duration::from_micros(300))
+                .unwrap()
+                .map(|e| e.edge),
+            Some(Edge::Rising)
+        );
     }
 
     #[test]
