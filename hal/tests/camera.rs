@@ -70,6 +70,15 @@ fn replay_plays_frames_in_order_then_ends() {
     let err = cam.grab_into(&mut frame).unwrap_err();
     assert_eq!(err.kind(), ErrorKind::EndOfStream);
     assert!(err.to_string().contains("after 3 frames"), "{err}");
+    // An absurd rate (period too long for a Duration) plays unpaced instead of panicking.
+    let settings = ReplaySettings {
+        rate_hz: Some(1e-300),
+        looping: false,
+        fault: None,
+    };
+    let mut cam = ReplayCamera::open_with_clock(&scene.0, settings, ManualClock::new()).unwrap();
+    cam.grab_into(&mut frame).unwrap();
+    cam.grab_into(&mut frame).unwrap();
 }
 
 #[test]

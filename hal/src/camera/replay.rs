@@ -259,7 +259,7 @@ impl<C: Clock> ReplayCamera<C> {
         self.settings
             .rate_hz
             .filter(|r| r.is_finite() && *r > 0.0)
-            .map(|r| Duration::from_secs_f64(1.0 / r))
+            .and_then(|r| Duration::try_from_secs_f64(1.0 / r).ok())
     }
 }
 

@@ -154,6 +154,8 @@ impl<C: Clock> ErrorType for CdevTrigger<C> {
 impl<C: Clock> TriggerInput for CdevTrigger<C> {
     fn wait_event(&mut self, timeout: Duration) -> Result<Option<EdgeEvent>, CdevError> {
         let what = || format!("wait for trigger line {}", self.offset);
+        // Keep the poll timeout well inside what the kernel call can take.
+        let timeout = timeout.min(Duration::from_secs(86_400));
         if !self
             .request
             .wait_edge_event(timeout)

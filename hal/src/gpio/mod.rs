@@ -154,7 +154,8 @@ impl Default for TriggerSettings {
 /// The trigger input.
 pub trait TriggerInput: ErrorType {
     /// Waits up to `timeout` for the next detected edge; `Ok(None)` on timeout.
-    /// A zero timeout polls. Events queue (in order) while nobody waits.
+    /// A zero timeout polls; `Duration::MAX` waits for ever (backends may wake early
+    /// and return `Ok(None)` after a day). Events queue (in order) while nobody waits.
     fn wait_event(&mut self, timeout: Duration) -> Result<Option<EdgeEvent>, Self::Error>;
 
     /// The current (debounced, logical) level of the line.

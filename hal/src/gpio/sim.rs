@@ -165,7 +165,8 @@ impl<C: Clock> ErrorType for SimTrigger<C> {
 
 impl<C: Clock> TriggerInput for SimTrigger<C> {
     fn wait_event(&mut self, timeout: Duration) -> Result<Option<EdgeEvent>, SimError> {
-        let give_up = Instant::now() + timeout;
+        // A timeout too large for an `Instant` waits in one-hour slices, for ever.
+        let give_up = Instant::now().checked_add(timeout);
         let mut st = lock(&self.shared);
         loop {
             if let Some(kind) = st.input_fault {
@@ -177,7 +178,9 @@ impl<C: Clock> TriggerInput for SimTrigger<C> {
             if let Some(ev) = st.queue.pop_front() {
                 return Ok(Some(ev));
             }
-            let left = give_up.saturating_duration_since(Instant::now());
+            let left = give_up.map_or(Duration::from_secs(3600), |g| {
+                g.saturating_duration_since(Instant::now())
+            });
             if left.is_zero() {
                 return Ok(None);
             }
