@@ -70,6 +70,15 @@ fn replay_plays_frames_in_order_then_ends() {
     let err = cam.grab_into(&mut frame).unwrap_err();
     assert_eq!(err.kind(), ErrorKind::EndOfStream);
     assert!(err.to_string().contains("after 3 frames"), "{err}");
+    // An absurd rate (period too long for a Duration) plays unpaced instead of panicking.
+    let settings = ReplaySettings {
+        rate_hz: Some(1e-300),
+        looping: false,
+        fault: None,
+    };
+    let mut cam = ReplayCamera::open_with_clock(&scene.0, settings, ManualClock::new()).unwrap();
+    cam.grab_into(&mut frame).unwrap();
+    cam.grab_into(&mut frame).unwrap();
 }
 
 #[test]
@@ -281,4 +290,40 @@ fn reconnecting_passes_other_errors_through_and_zero_backoff_retries_at_once() {
         err,
         ReconnectError::Camera(ReplayError::EndOfStream { .. })
     ));
+}
+
+#[test]
+fn any_camera_opens_replay_reconnecting_and_names_missing_features() {
+    let scene = write_scene("any");
+    let spec = CameraSpec::Replay {
+        path: scene.0.clone(),
+        settings: ReplaySettings::default(),
+    };
+    let mut cam = AnyCamera::open_reconnecting(spec, Backoff::ZERO).unwrap();
+    let mut frame = RgbdFrame::for_format(&cam.format());
+    cam.grab_into(&mut frame).unwrap();
+    assert!((frame.depth.data[1] - 100.0).abs() < 1e-3);
+    #[cfg(not(feature = "openni2"))]
+    {
+        let err = AnyCamera::open(&CameraSpec::OpenNi2 { uri: None }).unwrap_err();
+        assert_eq!(err.kind(), ErrorKind::NotFound);
+        assert!(err.to_string().contains("feature `openni2`"), "{err}");
+    }
+}
+
+#[test]
+fn backends_can_move_to_a_camera_thread() {
+    fn send<T: Send>() {}
+    send::<ReplayCamera>();
+    send::<AnyCamera>();
+    send::<Reconnecting<AnyCamera, dcspose_hal::camera::AnyOpener, dcspose_hal::MonotonicClock>>();
+    send::<FramePool>();
+    send::<dcspose_hal::PooledFrame>();
+    send::<dcspose_hal::gpio::sim::SimTrigger<ManualClock>>();
+    send::<dcspose_hal::gpio::sim::SimOutputs<ManualClock>>();
+    #[cfg(feature = "gpio-cdev")]
+    {
+        send::<dcspose_hal::gpio::cdev::CdevTrigger>();
+        send::<dcspose_hal::gpio::cdev::CdevOutputs>();
+    }
 }

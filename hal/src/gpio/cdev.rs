@@ -154,6 +154,8 @@ impl<C: Clock> ErrorType for CdevTrigger<C> {
 impl<C: Clock> TriggerInput for CdevTrigger<C> {
     fn wait_event(&mut self, timeout: Duration) -> Result<Option<EdgeEvent>, CdevError> {
         let what = || format!("wait for trigger line {}", self.offset);
+        // Keep the poll timeout well inside what the kernel call can take.
+        let timeout = timeout.min(Duration::from_secs(86_400));
         if !self
             .request
             .wait_edge_event(timeout)
@@ -169,7 +171,10 @@ impl<C: Clock> TriggerInput for CdevTrigger<C> {
             EdgeKind::Rising => Edge::Rising,
             EdgeKind::Falling => Edge::Falling,
         };
-        debug_assert!(self.edge.accepts(edge), "kernel filters edges");
+        if !self.edge.accepts(edge) {
+            // The kernel filters edges; should one slip through, it is not an event.
+            return Ok(None);
+        }
         Ok(Some(EdgeEvent {
             edge,
             timestamp: self.clock.now(),
