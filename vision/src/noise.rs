@@ -13,7 +13,8 @@
 //! 3. **Grazing angles**: where the angle between the surface normal and the view ray
 //!    exceeds `grazing_start_deg`, depth goes missing with a probability rising linearly to
 //!    1 at `grazing_full_deg`.
-//! 4. **Random holes**: a Poisson number of small elliptic blobs (`holes_per_mpx` per
+//! 4. **Speckle filling and random holes**: isolated dropouts (3-4 valid, agreeing
+//!    4-neighbours) are filled as the sensor's firmware does; then a Poisson number of small elliptic blobs (`holes_per_mpx` per
 //!    megapixel, radii up to `hole_max_radius_px`).
 //! 5. **Axial noise and disparity quantisation**: Gaussian noise is added in depth, then
 //!    the depth is converted to disparity `d = f b / z` (px), rounded to
@@ -233,6 +234,35 @@ pub fn apply<R: Rng + ?Sized>(
                 zn += var.sqrt() * unit.sample(rng);
             }
             out.data[i] = p.quantise(zn.max(1.0)) as f32;
+        }
+    }
+    // Sensor-side speckle filling: a missing pixel whose 4 neighbours (or 3 of them) are
+    // valid and agree within `edge_jump_mm` takes their mean, as the PrimeSense firmware
+    // fills isolated dropouts.
+    let snapshot = out.clone();
+    for y in 1..h.saturating_sub(1) {
+        for x in 1..w.saturating_sub(1) {
+            let i = y * w + x;
+            if snapshot.data[i] != 0.0 || depth.data[i] == 0.0 {
+                continue;
+            }
+            let nb = [
+                snapshot.data[i - 1],
+                snapshot.data[i + 1],
+                snapshot.data[i - w],
+                snapshot.data[i + w],
+            ];
+            let valid: Vec<f32> = nb.iter().copied().filter(|&v| v > 0.0).collect();
+            if valid.len() < 3 {
+                continue;
+            }
+            let (lo, hi) = valid
+                .iter()
+                .fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+            if hi - lo <= p.edge_jump_mm {
+                let mean = valid.iter().sum::<f32>() / valid.len() as f32;
+                out.data[i] = p.quantise(mean as f64) as f32;
+            }
         }
     }
     // 4. Random holes.
