@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod eval;
+pub mod gt_results;
 pub mod parts;
 pub mod stats;
 pub mod synth;
@@ -23,6 +24,8 @@ pub enum Command {
     Synth(synth::Args),
     /// Score BOP CSV results against a dataset's ground truth (VSD and more).
     Eval(eval::Args),
+    /// Write a dataset's ground truth as BOP CSV results (checks the evaluator).
+    GtResults(gt_results::Args),
     /// Generate the project's procedural demo parts as PLY meshes.
     Parts(parts::Args),
     /// Statistics of RGB-D frames (missing depth, holes, flat-surface noise, grey levels).
@@ -34,6 +37,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::GtResults(a) => gt_results::run(a),
         Command::Parts(a) => parts::run(a),
         Command::FrameStats(a) => stats::run(a),
     }
