@@ -1,1 +1,12 @@
-//! placeholder
+//! dcspose-engine: the online engine's building blocks.
+//!
+//! # Layout
+//! - [`extractor`]: the ONNX feature extractor, run with ONNX Runtime (`ort`, library loaded
+//!   dynamically from a path), with the model contract checked at load.
+//! - [`bank`]: the per-object template bank file: builder, memory-mapped validated reader,
+//!   and the borrowed [`dcspose_vision::matching::TemplateSet`] the matcher runs over.
+//!
+//! The matcher itself is pure and lives in `dcspose_vision::matching`.
+
+pub mod bank;
+pub mod extractor;

@@ -1,0 +1,664 @@
+//! The template bank file: one file per object holding the template poses, boxes, masks
+//! and INT8 features, written by [`BankBuilder`] and opened by memory mapping with
+//! [`Bank::open`], which validates it before handing out borrowed slices
+//! ([`Bank::templates`] gives the matcher's [`TemplateSet`] straight over the mapping).
+//!
+//! The byte layout is specified in docs/bank-format.md; the constants here are its source.
+//! All numbers are little-endian; opening refuses big-endian hosts.
+
+use std::fs::File;
+use std::io::{self, Read, Write};
+use std::path::{Path, PathBuf};
+
+use dcspose_vision::matching::{self, mask_words, TemplateSet};
+use memmap2::Mmap;
+use sha2::{Digest, Sha256};
+
+/// The file's first 8 bytes.
+pub const MAGIC: [u8; 8] = *b"DCSBANK\0";
+/// The format version this code writes and reads.
+pub const FORMAT_VERSION: u32 = 1;
+/// Size of the fixed header in bytes.
+pub const HEADER_SIZE: usize = 256;
+/// Alignment of every section (bytes from the file start).
+pub const SECTION_ALIGN: usize = 64;
+/// Bytes per pose record.
+pub const POSE_RECORD: usize = 64;
+/// Bytes per box record.
+pub const BOX_RECORD: usize = 16;
+/// Feature encoding 1: per-cell unit vectors x 127 as INT8 (the only one so far).
+pub const ENCODING_I8_UNIT: u8 = 1;
+/// Offset of the header checksum; it covers bytes `0..HEADER_CRC_OFFSET`.
+const HEADER_CRC_OFFSET: usize = 172;
+
+/// Errors of writing or opening a bank file; each names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum BankError {
+    /// Reading or writing the file failed.
+    #[error("bank {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        #[source]
+        source: io::Error,
+    },
+    /// The file is shorter than its header says (or than a header).
+    #[error("bank {path}: truncated: {got} bytes, expected {expected}")]
+    Truncated {
+        /// The file.
+        path: PathBuf,
+        /// Bytes expected.
+        expected: u64,
+        /// Bytes present.
+        got: u64,
+    },
+    /// The file does not start with the bank magic.
+    #[error("bank {path}: not a dcspose template bank (bad magic {found:02x?})")]
+    BadMagic {
+        /// The file.
+        path: PathBuf,
+        /// The first bytes found.
+        found: [u8; 8],
+    },
+    /// The format version is not the one this build reads.
+    #[error("bank {path}: format version {found} is not supported (this build reads version {supported}); rebuild the bank")]
+    BadVersion {
+        /// The file.
+        path: PathBuf,
+        /// Version in the file.
+        found: u32,
+        /// Version supported.
+        supported: u32,
+    },
+    /// The header checksum does not match (the header was damaged).
+    #[error(
+        "bank {path}: header checksum mismatch (stored {stored:08x}, computed {computed:08x})"
+    )]
+    HeaderChecksum {
+        /// The file.
+        path: PathBuf,
+        /// Stored CRC-32.
+        stored: u32,
+        /// Computed CRC-32.
+        computed: u32,
+    },
+    /// The payload checksum does not match (the data was damaged).
+    #[error(
+        "bank {path}: payload checksum mismatch (stored {stored:08x}, computed {computed:08x})"
+    )]
+    PayloadChecksum {
+        /// The file.
+        path: PathBuf,
+        /// Stored CRC-32.
+        stored: u32,
+        /// Computed CRC-32.
+        computed: u32,
+    },
+    /// The bank was built with another extractor model than the one loaded.
+    #[error("bank {path}: built with extractor sha256 {bank}, but the loaded model has sha256 {expected}; rebuild the bank with this model")]
+    ExtractorMismatch {
+        /// The file.
+        path: PathBuf,
+        /// Hash stored in the bank (hex).
+        bank: String,
+        /// Hash of the loaded model (hex).
+        expected: String,
+    },
+    /// A header field or section is inconsistent.
+    #[error("bank {path}: invalid: {what}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        what: String,
+    },
+    /// Bad data given to the builder.
+    #[error("bank builder: {0}")]
+    Build(String),
+}
+
+/// How the query depth is preprocessed (DESIGN.md section 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum DepthVariant {
+    /// Holes removed, the whole crop's depth normalised.
+    Basic = 0,
+    /// Only the part's (masked) depth normalised: the paper's best variant.
+    Masked = 1,
+}
+
+/// Preprocessing parameters the bank's features were computed with; queries must match.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Preprocessing {
+    /// Depth variant.
+    pub variant: DepthVariant,
+    /// Side of the square crop fed to the extractor (224).
+    pub crop_size: u32,
+    /// Depth normalisation output range (0..255).
+    pub depth_range: [f32; 2],
+    /// RGB normalisation mean per channel (applied after scaling to 0..1).
+    pub rgb_mean: [f32; 3],
+    /// RGB normalisation standard deviation per channel.
+    pub rgb_std: [f32; 3],
+}
+
+/// Everything in the header except counts, offsets and checksums.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BankInfo {
+    /// Object id (BOP `obj_id`).
+    pub object_id: u32,
+    /// SHA-256 of the extractor ONNX file (see [`sha256_file`]).
+    pub extractor_sha256: [u8; 32],
+    /// Feature grid side (28).
+    pub grid: u16,
+    /// Feature channels (16).
+    pub channels: u16,
+    /// Preprocessing used for the templates.
+    pub preprocessing: Preprocessing,
+    /// Intrinsics of the template renders: fx, fy, cx, cy (pixels).
+    pub template_camera: [f32; 4],
+}
+
+/// One template's pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TemplatePose {
+    /// Template index in the bank (its position).
+    pub index: u32,
+    /// Viewpoint id (icosphere vertex index in the viewpoint grid).
+    pub view_id: u32,
+    /// In-plane rotation id (0..36, 10 degrees each).
+    pub inplane_id: u32,
+    /// Camera distance of the render (mm).
+    pub distance: f32,
+    /// Rotation model -> camera, row-major.
+    pub rotation: [f32; 9],
+}
+
+/// A template's crop box in the template render: x, y, w, h (pixels; the box convention
+/// of docs/preprocess.md).
+pub type CropBox = [f32; 4];
+
+/// Accumulates templates in memory and writes a bank file.
+#[derive(Debug)]
+pub struct BankBuilder {
+    info: BankInfo,
+    poses: Vec<TemplatePose>,
+    boxes: Vec<CropBox>,
+    masks: Vec<u64>,
+    areas: Vec<u32>,
+    features: Vec<i8>,
+    scratch: Vec<f32>,
+}
+
+fn align(x: usize) -> usize {
+    x.div_ceil(SECTION_ALIGN) * SECTION_ALIGN
+}
+
+/// Section offsets for `count` templates of the given dims.
+fn layout(count: usize, cells: usize, channels: usize) -> [usize; 6] {
+    let poses = HEADER_SIZE;
+    let boxes = align(poses + count * POSE_RECORD);
+    let masks = align(boxes + count * BOX_RECORD);
+    let areas = align(masks + count * mask_words(cells) * 8);
+    let features = align(areas + count * 4);
+    let end = features + count * cells * channels;
+    [poses, boxes, masks, areas, features, end]
+}
+
+impl BankBuilder {
+    /// A builder for one object's bank.
+    pub fn new(info: BankInfo) -> Self {
+        Self {
+            info,
+            poses: Vec::new(),
+            boxes: Vec::new(),
+            masks: Vec::new(),
+            areas: Vec::new(),
+            features: Vec::new(),
+            scratch: Vec::new(),
+        }
+    }
+
+    fn cells(&self) -> usize {
+        self.info.grid as usize * self.info.grid as usize
+    }
+
+    /// Adds a template: its pose (`pose.index` must equal the number of templates added so
+    /// far), crop box, bit-packed grid mask ([`mask_words`] words, bit `c` = cell `y*grid+x`)
+    /// and the extractor's output for it, channel-major `[channels, grid, grid]` f32. The
+    /// features are normalised per cell, quantised to INT8 and zeroed outside the mask.
+    pub fn push(
+        &mut self,
+        pose: TemplatePose,
+        crop_box: CropBox,
+        mask: &[u64],
+        features_chw: &[f32],
+    ) -> Result<(), BankError> {
+        let (cells, ch) = (self.cells(), self.info.channels as usize);
+        if pose.index as usize != self.poses.len() {
+            return Err(BankError::Build(format!(
+                "template index {} pushed at position {}",
+                pose.index,
+                self.poses.len()
+            )));
+        }
+        if features_chw.len() != cells * ch || mask.len() != mask_words(cells) {
+            return Err(BankError::Build(format!(
+                "template {}: features {} (want {}), mask words {} (want {})",
+                pose.index,
+                features_chw.len(),
+                cells * ch,
+                mask.len(),
+                mask_words(cells)
+            )));
+        }
+        self.scratch.resize(cells * ch, 0.0);
+        matching::channel_major_to_cell_major(features_chw, cells, ch, &mut self.scratch);
+        let start = self.features.len();
+        self.features.resize(start + cells * ch, 0);
+        let area = matching::quantize_cells(
+            &self.scratch,
+            Some(mask),
+            cells,
+            ch,
+            &mut self.features[start..],
+        )
+        .map_err(|e| BankError::Build(e.to_string()))?;
+        self.poses.push(pose);
+        self.boxes.push(crop_box);
+        self.masks.extend_from_slice(mask);
+        self.areas.push(area);
+        Ok(())
+    }
+
+    /// Number of templates added.
+    pub fn len(&self) -> usize {
+        self.poses.len()
+    }
+
+    /// True when no template was added.
+    pub fn is_empty(&self) -> bool {
+        self.poses.is_empty()
+    }
+
+    /// Serialises the bank to bytes (header, sections, checksums).
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let (cells, ch, n) = (self.cells(), self.info.channels as usize, self.len());
+        let lay = layout(n, cells, ch);
+        let mut b = vec![0u8; lay[5]];
+        for (i, p) in self.poses.iter().enumerate() {
+            let o = lay[0] + i * POSE_RECORD;
+            put_u32(&mut b, o, p.index);
+            put_u32(&mut b, o + 4, p.view_id);
+            put_u32(&mut b, o + 8, p.inplane_id);
+            put_f32(&mut b, o + 12, p.distance);
+            for (k, r) in p.rotation.iter().enumerate() {
+                put_f32(&mut b, o + 16 + 4 * k, *r);
+            }
+        }
+        for (i, bx) in self.boxes.iter().enumerate() {
+            for (k, v) in bx.iter().enumerate() {
+                put_f32(&mut b, lay[1] + i * BOX_RECORD + 4 * k, *v);
+            }
+        }
+        for (i, w) in self.masks.iter().enumerate() {
+            b[lay[2] + 8 * i..lay[2] + 8 * i + 8].copy_from_slice(&w.to_le_bytes());
+        }
+        for (i, a) in self.areas.iter().enumerate() {
+            put_u32(&mut b, lay[3] + 4 * i, *a);
+        }
+        let feats: &[u8] = bytemuck::cast_slice(&self.features);
+        b[lay[4]..lay[5]].copy_from_slice(feats);
+        // Header.
+        let i = &self.info;
+        let pp = &i.preprocessing;
+        b[0..8].copy_from_slice(&MAGIC);
+        put_u32(&mut b, 8, FORMAT_VERSION);
+        put_u32(&mut b, 12, HEADER_SIZE as u32);
+        put_u32(&mut b, 16, i.object_id);
+        put_u32(&mut b, 20, n as u32);
+        b[24..26].copy_from_slice(&i.grid.to_le_bytes());
+        b[26..28].copy_from_slice(&i.channels.to_le_bytes());
+        put_u32(&mut b, 28, pp.crop_size);
+        b[32..64].copy_from_slice(&i.extractor_sha256);
+        b[64] = pp.variant as u8;
+        b[65] = ENCODING_I8_UNIT;
+        let floats = [
+            pp.depth_range[0],
+            pp.depth_range[1],
+            pp.rgb_mean[0],
+            pp.rgb_mean[1],
+            pp.rgb_mean[2],
+            pp.rgb_std[0],
+            pp.rgb_std[1],
+            pp.rgb_std[2],
+            i.template_camera[0],
+            i.template_camera[1],
+            i.template_camera[2],
+            i.template_camera[3],
+        ];
+        for (k, v) in floats.iter().enumerate() {
+            put_f32(&mut b, 68 + 4 * k, *v);
+        }
+        for (k, off) in lay.iter().skip(1).take(4).enumerate() {
+            put_u64(&mut b, 120 + 8 * k, *off as u64);
+        }
+        put_u64(&mut b, 152, lay[5] as u64);
+        let crc = crc32fast::hash(&b[HEADER_SIZE..]);
+        put_u32(&mut b, 168, crc);
+        let hcrc = crc32fast::hash(&b[..HEADER_CRC_OFFSET]);
+        put_u32(&mut b, HEADER_CRC_OFFSET, hcrc);
+        b
+    }
+
+    /// Writes the bank to `path` (through a temporary file in the same folder, renamed into
+    /// place, so a mapped older bank is never modified underneath its reader).
+    pub fn write(&self, path: &Path) -> Result<(), BankError> {
+        let io = |source| BankError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut tmp = path.as_os_str().to_owned();
+        tmp.push(".tmp");
+        let tmp = PathBuf::from(tmp);
+        let mut f = File::create(&tmp).map_err(io)?;
+        f.write_all(&self.to_bytes()).map_err(io)?;
+        f.sync_all().map_err(io)?;
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+}
+
+fn put_u32(b: &mut [u8], o: usize, v: u32) {
+    b[o..o + 4].copy_from_slice(&v.to_le_bytes());
+}
+fn put_u64(b: &mut [u8], o: usize, v: u64) {
+    b[o..o + 8].copy_from_slice(&v.to_le_bytes());
+}
+fn put_f32(b: &mut [u8], o: usize, v: f32) {
+    b[o..o + 4].copy_from_slice(&v.to_le_bytes());
+}
+fn get_u32(b: &[u8], o: usize) -> u32 {
+    u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]])
+}
+fn get_u64(b: &[u8], o: usize) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[o..o + 8]);
+    u64::from_le_bytes(a)
+}
+fn get_f32(b: &[u8], o: usize) -> f32 {
+    f32::from_bits(get_u32(b, o))
+}
+
+/// Lower-case hex of a hash.
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// SHA-256 of a file (the extractor hash stored in banks).
+pub fn sha256_file(path: &Path) -> Result<[u8; 32], io::Error> {
+    let mut f = File::open(path)?;
+    let mut h = Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = f.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(h.finalize().into())
+}
+
+/// An opened, validated, memory-mapped bank.
+#[derive(Debug)]
+pub struct Bank {
+    path: PathBuf,
+    map: Mmap,
+    info: BankInfo,
+    count: usize,
+    offsets: [usize; 6],
+}
+
+impl Bank {
+    /// Opens and validates `path`: size, magic, version, header checksum, section layout,
+    /// payload checksum (one pass over the file: about 0.1 s for a full 272 MB bank),
+    /// mask areas, and, when `expected_extractor` is given, the extractor hash.
+    ///
+    /// The mapping is read-only; the file must not be modified in place while open (the
+    /// builder replaces files by rename, which is safe).
+    pub fn open(path: &Path, expected_extractor: Option<&[u8; 32]>) -> Result<Bank, BankError> {
+        let p = || path.to_path_buf();
+        let invalid = |what: String| BankError::Invalid { path: p(), what };
+        if cfg!(target_endian = "big") {
+            return Err(invalid("big-endian hosts are not supported".into()));
+        }
+        let file = File::open(path).map_err(|source| BankError::Io { path: p(), source })?;
+        // SAFETY: the mapping is read-only and only read through shared slices; banks are
+        // written to a temporary file and renamed (BankBuilder::write), never changed in
+        // place, so the mapped bytes stay fixed while the Bank lives.
+        #[allow(unsafe_code)]
+        let map =
+            unsafe { Mmap::map(&file) }.map_err(|source| BankError::Io { path: p(), source })?;
+        let b: &[u8] = &map;
+        let len = b.len() as u64;
+        if b.len() < HEADER_SIZE {
+            if b.len() >= 8 && b[..8] != MAGIC {
+                return Err(BankError::BadMagic {
+                    path: p(),
+                    found: b[..8].try_into().unwrap_or([0; 8]),
+                });
+            }
+            return Err(BankError::Truncated {
+                path: p(),
+                expected: HEADER_SIZE as u64,
+                got: len,
+            });
+        }
+        if b[..8] != MAGIC {
+            let mut found = [0u8; 8];
+            found.copy_from_slice(&b[..8]);
+            return Err(BankError::BadMagic { path: p(), found });
+        }
+        let version = get_u32(b, 8);
+        if version != FORMAT_VERSION {
+            return Err(BankError::BadVersion {
+                path: p(),
+                found: version,
+                supported: FORMAT_VERSION,
+            });
+        }
+        let stored = get_u32(b, HEADER_CRC_OFFSET);
+        let computed = crc32fast::hash(&b[..HEADER_CRC_OFFSET]);
+        if stored != computed {
+            return Err(BankError::HeaderChecksum {
+                path: p(),
+                stored,
+                computed,
+            });
+        }
+        let file_size = get_u64(b, 152);
+        if len < file_size {
+            return Err(BankError::Truncated {
+                path: p(),
+                expected: file_size,
+                got: len,
+            });
+        }
+        if len > file_size {
+            return Err(invalid(format!(
+                "{} bytes after the end the header states ({file_size})",
+                len - file_size
+            )));
+        }
+        if get_u32(b, 12) as usize != HEADER_SIZE || b[65] != ENCODING_I8_UNIT {
+            return Err(invalid(format!(
+                "header size {} / feature encoding {} not supported",
+                get_u32(b, 12),
+                b[65]
+            )));
+        }
+        let variant = match b[64] {
+            0 => DepthVariant::Basic,
+            1 => DepthVariant::Masked,
+            v => return Err(invalid(format!("unknown depth variant {v}"))),
+        };
+        let count = get_u32(b, 20) as usize;
+        let grid = u16::from_le_bytes([b[24], b[25]]);
+        let channels = u16::from_le_bytes([b[26], b[27]]);
+        if grid == 0 || channels == 0 {
+            return Err(invalid(format!("grid {grid}, channels {channels}")));
+        }
+        let cells = grid as usize * grid as usize;
+        let lay = layout(count, cells, channels as usize);
+        let stored_offsets = [
+            HEADER_SIZE as u64,
+            get_u64(b, 120),
+            get_u64(b, 128),
+            get_u64(b, 136),
+            get_u64(b, 144),
+            file_size,
+        ];
+        if stored_offsets
+            .iter()
+            .zip(&lay)
+            .any(|(s, l)| *s != *l as u64)
+        {
+            return Err(invalid(format!(
+                "section offsets {stored_offsets:?} do not match the layout {lay:?} for {count} templates"
+            )));
+        }
+        let stored = get_u32(b, 168);
+        let computed = crc32fast::hash(&b[HEADER_SIZE..]);
+        if stored != computed {
+            return Err(BankError::PayloadChecksum {
+                path: p(),
+                stored,
+                computed,
+            });
+        }
+        let mut sha = [0u8; 32];
+        sha.copy_from_slice(&b[32..64]);
+        if let Some(want) = expected_extractor {
+            if *want != sha {
+                return Err(BankError::ExtractorMismatch {
+                    path: p(),
+                    bank: hex(&sha),
+                    expected: hex(want),
+                });
+            }
+        }
+        let f = |k: usize| get_f32(b, 68 + 4 * k);
+        let info = BankInfo {
+            object_id: get_u32(b, 16),
+            extractor_sha256: sha,
+            grid,
+            channels,
+            preprocessing: Preprocessing {
+                variant,
+                crop_size: get_u32(b, 28),
+                depth_range: [f(0), f(1)],
+                rgb_mean: [f(2), f(3), f(4)],
+                rgb_std: [f(5), f(6), f(7)],
+            },
+            template_camera: [f(8), f(9), f(10), f(11)],
+        };
+        let bank = Bank {
+            path: p(),
+            map,
+            info,
+            count,
+            offsets: lay,
+        };
+        let set = bank.templates()?;
+        for t in 0..count {
+            let pop: u32 = set.mask(t).iter().map(|w| w.count_ones()).sum();
+            if pop != set.area(t) || bank.pose(t).index as usize != t {
+                return Err(invalid(format!(
+                    "template {t}: mask popcount {pop}, area {}, index {}",
+                    set.area(t),
+                    bank.pose(t).index
+                )));
+            }
+        }
+        Ok(bank)
+    }
+
+    /// The file this bank was opened from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Header information.
+    pub fn info(&self) -> &BankInfo {
+        &self.info
+    }
+
+    /// Number of templates.
+    pub fn len(&self) -> usize {
+        self.count
+    }
+
+    /// True when the bank holds no template.
+    pub fn is_empty(&self) -> bool {
+        self.count == 0
+    }
+
+    fn section(&self, k: usize, len: usize) -> &[u8] {
+        &self.map[self.offsets[k]..self.offsets[k] + len]
+    }
+
+    /// The matcher's view of the bank, borrowing the mapping (no copy).
+    pub fn templates(&self) -> Result<TemplateSet<'_>, BankError> {
+        let cells = self.info.grid as usize * self.info.grid as usize;
+        let ch = self.info.channels as usize;
+        let n = self.count;
+        let cast = |what: &str, e: bytemuck::PodCastError| BankError::Invalid {
+            path: self.path.clone(),
+            what: format!("{what} section: {e:?}"),
+        };
+        let masks: &[u64] = bytemuck::try_cast_slice(self.section(2, n * mask_words(cells) * 8))
+            .map_err(|e| cast("masks", e))?;
+        let areas: &[u32] =
+            bytemuck::try_cast_slice(self.section(3, n * 4)).map_err(|e| cast("areas", e))?;
+        let features: &[i8] = bytemuck::try_cast_slice(self.section(4, n * cells * ch))
+            .map_err(|e| cast("features", e))?;
+        TemplateSet::new(features, masks, areas, cells, ch).map_err(|e| BankError::Invalid {
+            path: self.path.clone(),
+            what: e.to_string(),
+        })
+    }
+
+    /// Template `t`'s pose (panics if `t >= len()`).
+    pub fn pose(&self, t: usize) -> TemplatePose {
+        let o = self.offsets[0] + t * POSE_RECORD;
+        let b = &self.map[..];
+        let mut rotation = [0f32; 9];
+        for (k, r) in rotation.iter_mut().enumerate() {
+            *r = get_f32(b, o + 16 + 4 * k);
+        }
+        TemplatePose {
+            index: get_u32(b, o),
+            view_id: get_u32(b, o + 4),
+            inplane_id: get_u32(b, o + 8),
+            distance: get_f32(b, o + 12),
+            rotation,
+        }
+    }
+
+    /// Template `t`'s crop box (panics if `t >= len()`).
+    pub fn crop_box(&self, t: usize) -> CropBox {
+        let o = self.offsets[1] + t * BOX_RECORD;
+        let b = &self.map[..];
+        [
+            get_f32(b, o),
+            get_f32(b, o + 4),
+            get_f32(b, o + 8),
+            get_f32(b, o + 12),
+        ]
+    }
+}
+
+#[cfg(test)]
+#[path = "bank_tests.rs"]
+mod tests;

@@ -1,0 +1,186 @@
+//! Bank round-trip and corruption tests (temporary files).
+
+use super::*;
+use dcspose_vision::matching::{match_all, quantize_cells, MatchParams};
+
+const GRID: u16 = 28;
+const CH: usize = 16;
+const CELLS: usize = 784;
+
+fn info(sha: [u8; 32]) -> BankInfo {
+    BankInfo {
+        object_id: 7,
+        extractor_sha256: sha,
+        grid: GRID,
+        channels: CH as u16,
+        preprocessing: Preprocessing {
+            variant: DepthVariant::Masked,
+            crop_size: 224,
+            depth_range: [0.0, 255.0],
+            rgb_mean: [0.485, 0.456, 0.406],
+            rgb_std: [0.229, 0.224, 0.225],
+        },
+        template_camera: [572.4, 573.5, 325.3, 242.0],
+    }
+}
+
+/// Deterministic channel-major features and a mask for template `t`.
+fn template(t: usize) -> (Vec<f32>, Vec<u64>) {
+    let f = (0..CH * CELLS)
+        .map(|i| ((i * 31 + t * 17) % 23) as f32 - 11.0)
+        .collect();
+    let mut m = vec![0u64; 13];
+    for c in 0..CELLS {
+        if (c % 28) >= t % 5 && (c / 28) < 20 + t % 7 {
+            m[c / 64] |= 1 << (c % 64);
+        }
+    }
+    (f, m)
+}
+
+fn builder(n: usize) -> BankBuilder {
+    let mut b = BankBuilder::new(info([3; 32]));
+    for t in 0..n {
+        let (f, m) = template(t);
+        let pose = TemplatePose {
+            index: t as u32,
+            view_id: (t / 36) as u32,
+            inplane_id: (t % 36) as u32,
+            distance: 400.0,
+            rotation: [1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, t as f32],
+        };
+        b.push(pose, [10.0 + t as f32, 20.0, 30.0, 40.5], &m, &f)
+            .unwrap();
+    }
+    b
+}
+
+fn write(dir: &tempfile::TempDir, bytes: &[u8]) -> PathBuf {
+    let p = dir.path().join("obj_000007.bank");
+    std::fs::write(&p, bytes).unwrap();
+    p
+}
+
+#[test]
+fn round_trip_preserves_everything_and_matches() {
+    let dir = tempfile::tempdir().unwrap();
+    let b = builder(40);
+    let path = dir.path().join("obj_000007.bank");
+    b.write(&path).unwrap();
+    let bank = Bank::open(&path, Some(&[3; 32])).unwrap();
+    assert_eq!(bank.len(), 40);
+    assert_eq!(*bank.info(), info([3; 32]));
+    let p = bank.pose(37);
+    assert_eq!((p.index, p.view_id, p.inplane_id), (37, 1, 1));
+    assert_eq!(p.rotation[8], 37.0);
+    assert_eq!(p.distance, 400.0);
+    assert_eq!(bank.crop_box(5), [15.0, 20.0, 30.0, 40.5]);
+    let set = bank.templates().unwrap();
+    for t in [0, 13, 39] {
+        let (f, m) = template(t);
+        assert_eq!(set.mask(t), &m[..]);
+        assert_eq!(set.area(t), m.iter().map(|w| w.count_ones()).sum::<u32>());
+        // Features: cell-major, quantised with the mask.
+        let mut cm = vec![0f32; CELLS * CH];
+        dcspose_vision::matching::channel_major_to_cell_major(&f, CELLS, CH, &mut cm);
+        let mut q = vec![0i8; CELLS * CH];
+        quantize_cells(&cm, Some(&m), CELLS, CH, &mut q).unwrap();
+        assert_eq!(set.features(t), &q[..]);
+        // Matching straight over the mapping finds the template itself.
+        let mut qa = vec![0i8; CELLS * CH];
+        quantize_cells(&cm, None, CELLS, CH, &mut qa).unwrap();
+        let top = match_all(&qa, &set, &MatchParams::default(), 1).unwrap();
+        assert_eq!(top.best().unwrap().template, t as u32);
+    }
+    // Cells outside the mask are zero in the file.
+    let (_, m) = template(2);
+    let f = set.features(2);
+    for c in 0..CELLS {
+        if m[c / 64] >> (c % 64) & 1 == 0 {
+            assert!(f[c * CH..(c + 1) * CH].iter().all(|&v| v == 0));
+        }
+    }
+    // Sections are aligned.
+    assert_eq!(
+        bank.offsets
+            .iter()
+            .filter(|o| **o % SECTION_ALIGN != 0)
+            .count(),
+        0
+    );
+}
+
+#[test]
+fn corrupt_files_are_refused_with_named_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = builder(5).to_bytes();
+    let name = "obj_000007.bank";
+    let check = |bytes: &[u8], want: &str| {
+        let p = write(&dir, bytes);
+        let e = Bank::open(&p, Some(&[3; 32])).unwrap_err().to_string();
+        assert!(e.contains(name), "{e}");
+        assert!(e.contains(want), "{e} should contain {want}");
+    };
+    check(&good[..good.len() - 100], "truncated");
+    check(&good[..100], "truncated: 100 bytes, expected 256");
+    let mut b = good.clone();
+    b[0] = b'X';
+    check(&b, "not a dcspose template bank");
+    let mut b = good.clone();
+    b[8] = 2;
+    check(
+        &b,
+        "format version 2 is not supported (this build reads version 1)",
+    );
+    let mut b = good.clone();
+    b[16] ^= 1; // object id
+    check(&b, "header checksum mismatch");
+    let mut b = good.clone();
+    let last = b.len() - 1;
+    b[last] ^= 0x40; // a feature byte
+    check(&b, "payload checksum mismatch");
+    let mut b = good.clone();
+    b.extend_from_slice(&[0; 8]);
+    check(&b, "8 bytes after the end");
+    // Different extractor.
+    let p = write(&dir, &good);
+    let e = Bank::open(&p, Some(&[4; 32])).unwrap_err().to_string();
+    assert!(e.contains(name) && e.contains(&hex(&[3; 32])) && e.contains(&hex(&[4; 32])));
+    assert!(e.contains("rebuild the bank"), "{e}");
+    // No expected hash: accepted.
+    assert!(Bank::open(&p, None).is_ok());
+    let e = Bank::open(&dir.path().join("missing.bank"), None).unwrap_err();
+    assert!(e.to_string().contains("missing.bank"), "{e}");
+}
+
+#[test]
+fn builder_refuses_bad_templates() {
+    let mut b = BankBuilder::new(info([0; 32]));
+    let (f, m) = template(0);
+    let pose = TemplatePose {
+        index: 1,
+        view_id: 0,
+        inplane_id: 0,
+        distance: 400.0,
+        rotation: [0.0; 9],
+    };
+    let e = b.push(pose, [0.0; 4], &m, &f).unwrap_err().to_string();
+    assert!(e.contains("template index 1 pushed at position 0"), "{e}");
+    let pose = TemplatePose { index: 0, ..pose };
+    let e = b
+        .push(pose, [0.0; 4], &m, &f[..10])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("features 10 (want 12544)"), "{e}");
+}
+
+#[test]
+fn sha256_of_a_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("x");
+    std::fs::write(&p, b"abc").unwrap();
+    assert_eq!(
+        hex(&sha256_file(&p).unwrap()),
+        "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+    );
+}
