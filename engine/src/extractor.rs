@@ -1,1 +1,507 @@
-//! placeholder
+//! The feature extractor: an ONNX model run by ONNX Runtime through `ort`, with the
+//! runtime library loaded dynamically from a path and the model's inputs and outputs
+//! checked against the extractor contract (docs/engine.md) when it is loaded.
+//!
+//! # Ownership
+//! `ort::session::Session::run` takes `&mut self`, so an [`Extractor`] has one owner: the
+//! thread that runs inference (the daemon's inference task, or the bank builder's loop).
+//! Other threads send it work over a channel; nothing shares an `Extractor` behind a lock
+//! on the hot path.
+//!
+//! # The runtime library
+//! ONNX Runtime is loaded once per process ([`load_runtime`]): the path comes from the
+//! caller (the daemon's config), overridden by the `ORT_DYLIB_PATH` environment variable
+//! when set. A second request for another path is refused ([`ExtractorError::LibraryConflict`]).
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use ort::session::{builder::GraphOptimizationLevel, Session};
+use ort::value::{TensorElementType, TensorRef, ValueType};
+use ort::LoadDynamicError;
+
+use crate::bank::sha256_file;
+
+/// Environment variable that overrides the configured ONNX Runtime library path.
+pub const ENV_LIBRARY: &str = "ORT_DYLIB_PATH";
+
+/// Errors of loading the runtime or the model, or of running it; each names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum ExtractorError {
+    /// The ONNX Runtime library file does not exist.
+    #[error("ONNX Runtime library {path} not found (set the library path in the config or {ENV_LIBRARY}; it is onnxruntime/capi/libonnxruntime.so.* in the onnxruntime Python package)")]
+    LibraryMissing {
+        /// The path tried.
+        path: PathBuf,
+    },
+    /// The library exists but could not be loaded.
+    #[error("ONNX Runtime library {path} could not be loaded: {message}")]
+    LibraryLoad {
+        /// The library.
+        path: PathBuf,
+        /// The loader's message.
+        message: String,
+    },
+    /// The library is older than the ONNX Runtime API level this build uses.
+    #[error("ONNX Runtime library {path} is version {found}, too old: dcspose needs ONNX Runtime >= 1.{needed}.0 (for example the onnxruntime==1.31.1 Python wheel)")]
+    LibraryTooOld {
+        /// The library.
+        path: PathBuf,
+        /// Its version string.
+        found: String,
+        /// The minor version required.
+        needed: u32,
+    },
+    /// The process already loaded another ONNX Runtime library.
+    #[error(
+        "ONNX Runtime is already loaded from {loaded}; cannot load {requested} in the same process"
+    )]
+    LibraryConflict {
+        /// Library loaded first.
+        loaded: PathBuf,
+        /// Library requested now.
+        requested: PathBuf,
+    },
+    /// The model file does not exist.
+    #[error("extractor model {path} not found")]
+    ModelMissing {
+        /// The model path.
+        path: PathBuf,
+    },
+    /// ONNX Runtime could not load the model (not ONNX, truncated, unsupported operator).
+    #[error(
+        "extractor model {path} could not be loaded (corrupt or not an ONNX model?): {message}"
+    )]
+    ModelCorrupt {
+        /// The model path.
+        path: PathBuf,
+        /// ONNX Runtime's message.
+        message: String,
+    },
+    /// The model's inputs or outputs do not follow the extractor contract.
+    #[error("extractor model {path}: {tensor}: {problem}")]
+    Contract {
+        /// The model path.
+        path: PathBuf,
+        /// The tensor (input or output name).
+        tensor: String,
+        /// Expected versus found.
+        problem: String,
+    },
+    /// Buffers passed to `extract` have the wrong length.
+    #[error("extractor model {path}: {what}")]
+    BadInput {
+        /// The model path.
+        path: PathBuf,
+        /// What is wrong.
+        what: String,
+    },
+    /// ONNX Runtime failed while setting up or running the session.
+    #[error("extractor model {path}: ONNX Runtime error: {message}")]
+    Runtime {
+        /// The model path.
+        path: PathBuf,
+        /// ONNX Runtime's message.
+        message: String,
+    },
+}
+
+/// The extractor contract: tensor names and sizes (docs/engine.md, docs/training.md).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ModelContract {
+    /// RGB input name; float32 [N,3,S,S].
+    pub rgb: String,
+    /// Depth input name (depth replicated to 3 channels); float32 [N,3,S,S].
+    pub depth: String,
+    /// Output name; float32 [N,C,G,G].
+    pub output: String,
+    /// S: input side (224).
+    pub input_size: usize,
+    /// C: feature channels (16).
+    pub channels: usize,
+    /// G: feature grid side (28).
+    pub grid: usize,
+}
+
+impl Default for ModelContract {
+    fn default() -> Self {
+        Self {
+            rgb: "rgb".into(),
+            depth: "depth".into(),
+            output: "features".into(),
+            input_size: 224,
+            channels: 16,
+            grid: 28,
+        }
+    }
+}
+
+/// How to load an extractor.
+#[derive(Debug, Clone)]
+pub struct ExtractorConfig {
+    /// ONNX Runtime library (overridden by `ORT_DYLIB_PATH`).
+    pub library: PathBuf,
+    /// The ONNX model.
+    pub model: PathBuf,
+    /// Intra-op threads of the session (0: ONNX Runtime's default, one per core).
+    pub intra_threads: usize,
+    /// The contract the model must follow.
+    pub contract: ModelContract,
+}
+
+static RUNTIME: Mutex<Option<(PathBuf, ort::environment::Environment)>> = Mutex::new(None);
+
+/// The library path to use: `ORT_DYLIB_PATH` when set and non-empty, else `configured`.
+pub fn resolve_library(configured: &Path) -> PathBuf {
+    match std::env::var_os(ENV_LIBRARY) {
+        Some(v) if !v.is_empty() => PathBuf::from(v),
+        _ => configured.to_path_buf(),
+    }
+}
+
+/// Loads ONNX Runtime from [`resolve_library`]`(configured)` once per process and returns
+/// the environment sessions are built in. Later calls with the same path return it again.
+pub fn load_runtime(configured: &Path) -> Result<ort::environment::Environment, ExtractorError> {
+    let path = resolve_library(configured);
+    let mut guard = RUNTIME.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((loaded, env)) = guard.as_ref() {
+        return if *loaded == path {
+            Ok(env.clone())
+        } else {
+            Err(ExtractorError::LibraryConflict {
+                loaded: loaded.clone(),
+                requested: path,
+            })
+        };
+    }
+    if !path.is_file() {
+        return Err(ExtractorError::LibraryMissing { path });
+    }
+    let builder = ort::init_from(&path).map_err(|e| match e {
+        LoadDynamicError::BadVersion { version_str, .. } => ExtractorError::LibraryTooOld {
+            path: path.clone(),
+            found: version_str,
+            needed: ort::MINOR_VERSION,
+        },
+        other => ExtractorError::LibraryLoad {
+            path: path.clone(),
+            message: other.to_string(),
+        },
+    })?;
+    let env = builder
+        .with_name("dcspose")
+        .build()
+        .map_err(|e| ExtractorError::LibraryLoad {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+    *guard = Some((path, env.clone()));
+    Ok(env)
+}
+
+fn describe(dims: &[i64]) -> String {
+    let d: Vec<String> = dims
+        .iter()
+        .map(|&x| {
+            if x < 0 {
+                "N".to_string()
+            } else {
+                x.to_string()
+            }
+        })
+        .collect();
+    format!("[{}]", d.join(","))
+}
+
+/// The ONNX feature extractor. One owner (see the module docs).
+pub struct Extractor {
+    session: Session,
+    model: PathBuf,
+    sha256: [u8; 32],
+    contract: ModelContract,
+    /// Fixed batch size of the model, or None when the batch dimension is dynamic.
+    fixed_batch: Option<usize>,
+    pad_rgb: Vec<f32>,
+    pad_depth: Vec<f32>,
+}
+
+impl std::fmt::Debug for Extractor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Extractor")
+            .field("model", &self.model)
+            .field("contract", &self.contract)
+            .field("fixed_batch", &self.fixed_batch)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Extractor {
+    /// Loads the runtime (see [`load_runtime`]) and the model on the CPU execution provider,
+    /// and checks the model against `config.contract`.
+    pub fn load(config: &ExtractorConfig) -> Result<Self, ExtractorError> {
+        let env = load_runtime(&config.library)?;
+        let model = config.model.clone();
+        if !model.is_file() {
+            return Err(ExtractorError::ModelMissing { path: model });
+        }
+        let rt = |e: String| ExtractorError::Runtime {
+            path: model.clone(),
+            message: e,
+        };
+        let sha256 = sha256_file(&model).map_err(|e| rt(e.to_string()))?;
+        let mut builder = Session::builder(&env)
+            .map_err(|e| rt(e.to_string()))?
+            .with_optimization_level(GraphOptimizationLevel::Level3)
+            .map_err(|e| rt(e.to_string()))?;
+        if config.intra_threads > 0 {
+            builder = builder
+                .with_intra_threads(config.intra_threads)
+                .map_err(|e| rt(e.to_string()))?;
+        }
+        let session =
+            builder
+                .commit_from_file(&model)
+                .map_err(|e| ExtractorError::ModelCorrupt {
+                    path: model.clone(),
+                    message: e.to_string(),
+                })?;
+        let fixed_batch = check_contract(&session, &config.contract, &model)?;
+        Ok(Self {
+            session,
+            model,
+            sha256,
+            contract: config.contract.clone(),
+            fixed_batch,
+            pad_rgb: Vec::new(),
+            pad_depth: Vec::new(),
+        })
+    }
+
+    /// The model file.
+    pub fn model_path(&self) -> &Path {
+        &self.model
+    }
+
+    /// SHA-256 of the model file (what banks record as their extractor).
+    pub fn sha256(&self) -> &[u8; 32] {
+        &self.sha256
+    }
+
+    /// The contract the model was checked against.
+    pub fn contract(&self) -> &ModelContract {
+        &self.contract
+    }
+
+    /// The model's fixed batch size, or `None` when its batch dimension is dynamic.
+    pub fn fixed_batch(&self) -> Option<usize> {
+        self.fixed_batch
+    }
+
+    /// Floats per input image (3 x S x S).
+    pub fn input_len(&self) -> usize {
+        3 * self.contract.input_size * self.contract.input_size
+    }
+
+    /// Floats per output feature map (C x G x G, channel-major as the model writes it).
+    pub fn output_len(&self) -> usize {
+        self.contract.channels * self.contract.grid * self.contract.grid
+    }
+
+    /// Extracts features of `n` preprocessed pairs: `rgb` and `depth` hold `n` images of
+    /// [`Self::input_len`] floats (NCHW), `out` receives `n` maps of [`Self::output_len`]
+    /// floats. A model with a fixed batch size is run in chunks of that size (the last one
+    /// zero-padded).
+    pub fn extract_batch(
+        &mut self,
+        n: usize,
+        rgb: &[f32],
+        depth: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), ExtractorError> {
+        let (il, ol) = (self.input_len(), self.output_len());
+        if rgb.len() != n * il || depth.len() != n * il || out.len() != n * ol {
+            return Err(ExtractorError::BadInput {
+                path: self.model.clone(),
+                what: format!(
+                    "batch of {n}: rgb {} / depth {} / out {} floats, expected {} / {} / {}",
+                    rgb.len(),
+                    depth.len(),
+                    out.len(),
+                    n * il,
+                    n * il,
+                    n * ol
+                ),
+            });
+        }
+        let step = self.fixed_batch.unwrap_or(n.max(1));
+        let mut i = 0;
+        while i < n {
+            let m = step.min(n - i);
+            let (r, d) = (&rgb[i * il..(i + m) * il], &depth[i * il..(i + m) * il]);
+            let o = &mut out[i * ol..(i + m) * ol];
+            if m < step {
+                // Fixed-batch model, short last chunk: pad with zeros.
+                let mut pr = std::mem::take(&mut self.pad_rgb);
+                let mut pd = std::mem::take(&mut self.pad_depth);
+                pr.clear();
+                pr.extend_from_slice(r);
+                pr.resize(step * il, 0.0);
+                pd.clear();
+                pd.extend_from_slice(d);
+                pd.resize(step * il, 0.0);
+                let res = self.run_chunk(step, &pr, &pd, o);
+                self.pad_rgb = pr;
+                self.pad_depth = pd;
+                res?;
+            } else {
+                self.run_chunk(m, r, d, o)?;
+            }
+            i += m;
+        }
+        Ok(())
+    }
+
+    /// Extracts one pair (`n` = 1 of [`Self::extract_batch`]).
+    pub fn extract(
+        &mut self,
+        rgb: &[f32],
+        depth: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), ExtractorError> {
+        self.extract_batch(1, rgb, depth, out)
+    }
+
+    /// Runs the session on `b` images; copies the first `out.len()` floats of the output.
+    fn run_chunk(
+        &mut self,
+        b: usize,
+        rgb: &[f32],
+        depth: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), ExtractorError> {
+        let model = self.model.clone();
+        let rt = |e: ort::Error| ExtractorError::Runtime {
+            path: model.clone(),
+            message: e.to_string(),
+        };
+        let s = self.contract.input_size;
+        let shape = [b, 3, s, s];
+        let tr = TensorRef::from_array_view((shape, rgb)).map_err(rt)?;
+        let td = TensorRef::from_array_view((shape, depth)).map_err(rt)?;
+        let inputs =
+            ort::inputs![self.contract.rgb.as_str() => tr, self.contract.depth.as_str() => td];
+        let outputs = self.session.run(inputs).map_err(rt)?;
+        let value =
+            outputs
+                .get(self.contract.output.as_str())
+                .ok_or_else(|| ExtractorError::Contract {
+                    path: model.clone(),
+                    tensor: self.contract.output.clone(),
+                    problem: "missing from the run's outputs".into(),
+                })?;
+        let (oshape, data) = value.try_extract_tensor::<f32>().map_err(rt)?;
+        let want = [
+            b as i64,
+            self.contract.channels as i64,
+            self.contract.grid as i64,
+            self.contract.grid as i64,
+        ];
+        if oshape[..] != want[..] {
+            return Err(ExtractorError::Contract {
+                path: model.clone(),
+                tensor: self.contract.output.clone(),
+                problem: format!(
+                    "run produced {}, expected {}",
+                    describe(&oshape[..]),
+                    describe(&want)
+                ),
+            });
+        }
+        out.copy_from_slice(&data[..out.len()]);
+        Ok(())
+    }
+}
+
+/// Checks the session's inputs and outputs; returns the fixed batch size, if any.
+fn check_contract(
+    session: &Session,
+    c: &ModelContract,
+    path: &Path,
+) -> Result<Option<usize>, ExtractorError> {
+    let err = |tensor: &str, problem: String| ExtractorError::Contract {
+        path: path.to_path_buf(),
+        tensor: tensor.to_string(),
+        problem,
+    };
+    let list = |outlets: &[ort::value::Outlet]| -> String {
+        outlets
+            .iter()
+            .map(|o| match o.dtype() {
+                ValueType::Tensor { ty, shape, .. } => {
+                    format!("{} {ty} {}", o.name(), describe(&shape[..]))
+                }
+                other => format!("{} {other:?}", o.name()),
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let (ins, outs) = (session.inputs(), session.outputs());
+    if ins.len() != 2 {
+        return Err(err(
+            "inputs",
+            format!("expected 2 ({}, {}), found {}", c.rgb, c.depth, list(ins)),
+        ));
+    }
+    let s = c.input_size as i64;
+    let g = c.grid as i64;
+    let mut batch: Option<i64> = None;
+    let mut check = |outlets: &[ort::value::Outlet],
+                     kind: &str,
+                     name: &str,
+                     want: [i64; 3]|
+     -> Result<(), ExtractorError> {
+        let o = outlets.iter().find(|o| o.name() == name).ok_or_else(|| {
+            err(
+                name,
+                format!("no {kind} named `{name}` (the model has {})", list(outlets)),
+            )
+        })?;
+        let expected = format!(
+            "{} {}",
+            TensorElementType::Float32,
+            describe(&[-1, want[0], want[1], want[2]])
+        );
+        let found = match o.dtype() {
+            ValueType::Tensor { ty, shape, .. } => {
+                let dims = &shape[..];
+                let ok = *ty == TensorElementType::Float32 && dims.len() == 4 && dims[1..] == want;
+                if ok {
+                    match batch {
+                        Some(b) if b != dims[0] => {
+                            return Err(err(
+                                name,
+                                format!(
+                                    "batch dimension {} differs from the other tensors' {}",
+                                    describe(&dims[..1]),
+                                    describe(&[b])
+                                ),
+                            ))
+                        }
+                        _ => batch = Some(dims[0]),
+                    }
+                    return Ok(());
+                }
+                format!("{ty} {}", describe(dims))
+            }
+            other => format!("{other:?}"),
+        };
+        Err(err(
+            name,
+            format!("{kind} expected {expected}, found {found}"),
+        ))
+    };
+    check(ins, "input", &c.rgb, [3, s, s])?;
+    check(ins, "input", &c.depth, [3, s, s])?;
+    check(outs, "output", &c.output, [c.channels as i64, g, g])?;
+    Ok(batch.filter(|&b| b > 0).map(|b| b as usize))
+}

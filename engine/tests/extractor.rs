@@ -1,0 +1,158 @@
+//! Extractor tests against the tiny ONNX fixtures in tests/data/models, made by
+//! `tools/train/make_fixture_onnx.py` (onnx + numpy): `tiny_extractor.onnx` is an 8x8
+//! average pool of each input, concatenated and mixed by a fixed 1x1 convolution to
+//! 16x28x28; `tiny_extractor.expected.f32le` is the script's numpy reference output for two
+//! deterministic input pairs (rebuilt here by `fixture_inputs`); the `wrong_*` models each
+//! break one rule of the contract and `corrupt.onnx` is the good model truncated to 300 bytes.
+//!
+//! Needs the ONNX Runtime library (`ORT_DYLIB_PATH` or the onnxruntime wheel in a venv);
+//! without it each test prints why and returns.
+
+mod common;
+
+use dcspose_engine::extractor::{Extractor, ExtractorConfig, ExtractorError, ModelContract};
+
+fn config(model: &str) -> Option<ExtractorConfig> {
+    let Some(library) = common::ort_library() else {
+        eprintln!("skipped: no ONNX Runtime library (set ORT_DYLIB_PATH)");
+        return None;
+    };
+    Some(ExtractorConfig {
+        library,
+        model: common::models_dir().join(model),
+        intra_threads: 1,
+        contract: ModelContract::default(),
+    })
+}
+
+/// The script's `fixture_inputs(n=2)`.
+fn fixture_inputs() -> (Vec<f32>, Vec<f32>) {
+    let s = 224;
+    let (mut rgb, mut depth) = (Vec::new(), Vec::new());
+    for n in 0..2usize {
+        for c in 0..3usize {
+            for y in 0..s {
+                for x in 0..s {
+                    rgb.push(((n * 7 + c * 3 + y * 5 + x * 11) % 17) as f32 / 17.0 - 0.5);
+                    depth.push(((n * 5 + c * 2 + y * 3 + x * 7) % 13) as f32 / 13.0);
+                }
+            }
+        }
+    }
+    (rgb, depth)
+}
+
+fn expected() -> Vec<f32> {
+    let b = std::fs::read(common::models_dir().join("tiny_extractor.expected.f32le")).unwrap();
+    b.chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn batched_and_single_outputs_match_numpy_reference() {
+    let Some(cfg) = config("tiny_extractor.onnx") else {
+        return;
+    };
+    let mut ex = Extractor::load(&cfg).unwrap();
+    assert_eq!(ex.fixed_batch(), None);
+    assert_eq!((ex.input_len(), ex.output_len()), (150_528, 12_544));
+    let (rgb, depth) = fixture_inputs();
+    let want = expected();
+    let mut out = vec![0f32; 2 * 12_544];
+    ex.extract_batch(2, &rgb, &depth, &mut out).unwrap();
+    assert!(max_diff(&out, &want) < 1e-5, "{}", max_diff(&out, &want));
+    // One at a time: the second pair alone gives the second map.
+    let mut one = vec![0f32; 12_544];
+    ex.extract(&rgb[150_528..], &depth[150_528..], &mut one)
+        .unwrap();
+    assert!(max_diff(&one, &want[12_544..]) < 1e-5);
+    // The model hash is the file's SHA-256.
+    let sha = dcspose_engine::bank::sha256_file(&cfg.model).unwrap();
+    assert_eq!(ex.sha256(), &sha);
+    // Wrong buffer sizes are refused, naming the model.
+    let e = ex
+        .extract(&rgb[..10], &depth[..10], &mut one)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("tiny_extractor.onnx") && e.contains("rgb 10"),
+        "{e}"
+    );
+}
+
+#[test]
+fn fixed_batch_model_runs_in_chunks() {
+    let Some(cfg) = config("tiny_extractor_batch1.onnx") else {
+        return;
+    };
+    let mut ex = Extractor::load(&cfg).unwrap();
+    assert_eq!(ex.fixed_batch(), Some(1));
+    let (rgb, depth) = fixture_inputs();
+    let mut out = vec![0f32; 2 * 12_544];
+    ex.extract_batch(2, &rgb, &depth, &mut out).unwrap();
+    assert!(max_diff(&out, &expected()) < 1e-5);
+}
+
+fn load_err(model: &str) -> Option<String> {
+    let cfg = config(model)?;
+    let e = Extractor::load(&cfg).unwrap_err();
+    let s = e.to_string();
+    assert!(s.contains(model), "error should name {model}: {s}");
+    Some(s)
+}
+
+#[test]
+fn contract_violations_are_refused_naming_tensor_and_shapes() {
+    let Some(e) = load_err("wrong_input_size.onnx") else {
+        return;
+    };
+    eprintln!("{e}");
+    assert!(
+        e.contains("rgb: input expected f32 [N,3,224,224], found f32 [N,3,128,128]"),
+        "{e}"
+    );
+    let e = load_err("wrong_output_channels.onnx").unwrap();
+    assert!(
+        e.contains("features: output expected f32 [N,16,28,28], found f32 [N,8,28,28]"),
+        "{e}"
+    );
+    let e = load_err("wrong_input_name.onnx").unwrap();
+    eprintln!("{e}");
+    assert!(
+        e.contains("no input named `rgb`") && e.contains("image"),
+        "{e}"
+    );
+    let e = load_err("wrong_dtype.onnx").unwrap();
+    assert!(
+        e.contains("rgb: input expected f32 [N,3,224,224], found f64 [N,3,224,224]"),
+        "{e}"
+    );
+}
+
+#[test]
+fn missing_and_corrupt_models_are_refused() {
+    let Some(e) = load_err("corrupt.onnx") else {
+        return;
+    };
+    eprintln!("{e}");
+    assert!(
+        e.contains("could not be loaded (corrupt or not an ONNX model?)"),
+        "{e}"
+    );
+    let cfg = config("no_such_model.onnx").unwrap();
+    match Extractor::load(&cfg) {
+        Err(ExtractorError::ModelMissing { path }) => assert!(path.ends_with("no_such_model.onnx")),
+        other => panic!("{other:?}"),
+    }
+    let e = load_err("no_such_model.onnx").unwrap();
+    assert!(e.contains("not found"), "{e}");
+}
