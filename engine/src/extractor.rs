@@ -106,21 +106,26 @@ pub enum ExtractorError {
     },
 }
 
-/// The extractor contract: tensor names and sizes (docs/engine.md, docs/training.md).
+/// The extractor contract (docs/engine.md; the exporter is tools/train, docs/training.md):
+/// inputs `rgb` float32 [N,3,S,S] and `depth` float32 [N,D,S,S] with D = 1 (or 3:
+/// depth replicated), output `features` float32 [N,C,G,G]. The names are fixed here; S, D
+/// and G are read from the model, and each `Some` field below must match what it says.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ModelContract {
-    /// RGB input name; float32 [N,3,S,S].
+    /// RGB input name.
     pub rgb: String,
-    /// Depth input name (depth replicated to 3 channels); float32 [N,3,S,S].
+    /// Depth input name.
     pub depth: String,
-    /// Output name; float32 [N,C,G,G].
+    /// Output name.
     pub output: String,
-    /// S: input side (224).
-    pub input_size: usize,
-    /// C: feature channels (16).
+    /// Required S (e.g. the bank's crop size, 224); `None`: any static S.
+    pub input_size: Option<usize>,
+    /// Required D; `None`: 1 or 3.
+    pub depth_channels: Option<usize>,
+    /// Required C (16: the bank and matcher use 16-channel cells).
     pub channels: usize,
-    /// G: feature grid side (28).
-    pub grid: usize,
+    /// Required G (28 for 224 inputs); `None`: any static G.
+    pub grid: Option<usize>,
 }
 
 impl Default for ModelContract {
@@ -129,11 +134,27 @@ impl Default for ModelContract {
             rgb: "rgb".into(),
             depth: "depth".into(),
             output: "features".into(),
-            input_size: 224,
+            input_size: None,
+            depth_channels: None,
             channels: 16,
-            grid: 28,
+            grid: None,
         }
     }
+}
+
+/// The tensor sizes of a loaded model, read from its inputs and outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ModelShape {
+    /// S: input side.
+    pub input_size: usize,
+    /// D: depth input channels (1 or 3).
+    pub depth_channels: usize,
+    /// C: feature channels.
+    pub channels: usize,
+    /// G: feature grid side.
+    pub grid: usize,
+    /// The model's fixed batch size, or `None` when the batch dimension is dynamic.
+    pub fixed_batch: Option<usize>,
 }
 
 /// How to load an extractor.
@@ -219,8 +240,7 @@ pub struct Extractor {
     model: PathBuf,
     sha256: [u8; 32],
     contract: ModelContract,
-    /// Fixed batch size of the model, or None when the batch dimension is dynamic.
-    fixed_batch: Option<usize>,
+    shape: ModelShape,
     pad_rgb: Vec<f32>,
     pad_depth: Vec<f32>,
 }
@@ -230,7 +250,7 @@ impl std::fmt::Debug for Extractor {
         f.debug_struct("Extractor")
             .field("model", &self.model)
             .field("contract", &self.contract)
-            .field("fixed_batch", &self.fixed_batch)
+            .field("shape", &self.shape)
             .finish_non_exhaustive()
     }
 }
@@ -265,13 +285,13 @@ impl Extractor {
                     path: model.clone(),
                     message: e.to_string(),
                 })?;
-        let fixed_batch = check_contract(&session, &config.contract, &model)?;
+        let shape = check_contract(&session, &config.contract, &model)?;
         Ok(Self {
             session,
             model,
             sha256,
             contract: config.contract.clone(),
-            fixed_batch,
+            shape,
             pad_rgb: Vec::new(),
             pad_depth: Vec::new(),
         })
@@ -292,24 +312,35 @@ impl Extractor {
         &self.contract
     }
 
-    /// The model's fixed batch size, or `None` when its batch dimension is dynamic.
-    pub fn fixed_batch(&self) -> Option<usize> {
-        self.fixed_batch
+    /// The model's sizes as read from it.
+    pub fn shape(&self) -> &ModelShape {
+        &self.shape
     }
 
-    /// Floats per input image (3 x S x S).
-    pub fn input_len(&self) -> usize {
-        3 * self.contract.input_size * self.contract.input_size
+    /// The model's fixed batch size, or `None` when its batch dimension is dynamic.
+    pub fn fixed_batch(&self) -> Option<usize> {
+        self.shape.fixed_batch
+    }
+
+    /// Floats per RGB input image (3 x S x S).
+    pub fn rgb_len(&self) -> usize {
+        3 * self.shape.input_size * self.shape.input_size
+    }
+
+    /// Floats per depth input image (D x S x S).
+    pub fn depth_len(&self) -> usize {
+        self.shape.depth_channels * self.shape.input_size * self.shape.input_size
     }
 
     /// Floats per output feature map (C x G x G, channel-major as the model writes it).
     pub fn output_len(&self) -> usize {
-        self.contract.channels * self.contract.grid * self.contract.grid
+        self.shape.channels * self.shape.grid * self.shape.grid
     }
 
-    /// Extracts features of `n` preprocessed pairs: `rgb` and `depth` hold `n` images of
-    /// [`Self::input_len`] floats (NCHW), `out` receives `n` maps of [`Self::output_len`]
-    /// floats. A model with a fixed batch size is run in chunks of that size (the last one
+    /// Extracts features of `n` preprocessed pairs: `rgb` holds `n` images of
+    /// [`Self::rgb_len`] floats and `depth` `n` of [`Self::depth_len`] (NCHW, as the
+    /// preprocessing of docs/preprocessing.md gives them), `out` receives `n` maps of
+    /// [`Self::output_len`] floats. A model with a fixed batch size is run in chunks of that size (the last one
     /// zero-padded).
     pub fn extract_batch(
         &mut self,
@@ -318,8 +349,8 @@ impl Extractor {
         depth: &[f32],
         out: &mut [f32],
     ) -> Result<(), ExtractorError> {
-        let (il, ol) = (self.input_len(), self.output_len());
-        if rgb.len() != n * il || depth.len() != n * il || out.len() != n * ol {
+        let (il, dl, ol) = (self.rgb_len(), self.depth_len(), self.output_len());
+        if rgb.len() != n * il || depth.len() != n * dl || out.len() != n * ol {
             return Err(ExtractorError::BadInput {
                 path: self.model.clone(),
                 what: format!(
@@ -328,16 +359,16 @@ impl Extractor {
                     depth.len(),
                     out.len(),
                     n * il,
-                    n * il,
+                    n * dl,
                     n * ol
                 ),
             });
         }
-        let step = self.fixed_batch.unwrap_or(n.max(1));
+        let step = self.shape.fixed_batch.unwrap_or(n.max(1));
         let mut i = 0;
         while i < n {
             let m = step.min(n - i);
-            let (r, d) = (&rgb[i * il..(i + m) * il], &depth[i * il..(i + m) * il]);
+            let (r, d) = (&rgb[i * il..(i + m) * il], &depth[i * dl..(i + m) * dl]);
             let o = &mut out[i * ol..(i + m) * ol];
             if m < step {
                 // Fixed-batch model, short last chunk: pad with zeros.
@@ -348,7 +379,7 @@ impl Extractor {
                 pr.resize(step * il, 0.0);
                 pd.clear();
                 pd.extend_from_slice(d);
-                pd.resize(step * il, 0.0);
+                pd.resize(step * dl, 0.0);
                 let res = self.run_chunk(step, &pr, &pd, o);
                 self.pad_rgb = pr;
                 self.pad_depth = pd;
@@ -384,10 +415,10 @@ impl Extractor {
             path: model.clone(),
             message: e.to_string(),
         };
-        let s = self.contract.input_size;
-        let shape = [b, 3, s, s];
-        let tr = TensorRef::from_array_view((shape, rgb)).map_err(rt)?;
-        let td = TensorRef::from_array_view((shape, depth)).map_err(rt)?;
+        let s = self.shape.input_size;
+        let tr = TensorRef::from_array_view(([b, 3, s, s], rgb)).map_err(rt)?;
+        let td = TensorRef::from_array_view(([b, self.shape.depth_channels, s, s], depth))
+            .map_err(rt)?;
         let inputs =
             ort::inputs![self.contract.rgb.as_str() => tr, self.contract.depth.as_str() => td];
         let outputs = self.session.run(inputs).map_err(rt)?;
@@ -402,9 +433,9 @@ impl Extractor {
         let (oshape, data) = value.try_extract_tensor::<f32>().map_err(rt)?;
         let want = [
             b as i64,
-            self.contract.channels as i64,
-            self.contract.grid as i64,
-            self.contract.grid as i64,
+            self.shape.channels as i64,
+            self.shape.grid as i64,
+            self.shape.grid as i64,
         ];
         if oshape[..] != want[..] {
             return Err(ExtractorError::Contract {
@@ -422,86 +453,132 @@ impl Extractor {
     }
 }
 
-/// Checks the session's inputs and outputs; returns the fixed batch size, if any.
+fn list(outlets: &[ort::value::Outlet]) -> String {
+    outlets
+        .iter()
+        .map(|o| match o.dtype() {
+            ValueType::Tensor { ty, shape, .. } => {
+                format!("{} {ty} {}", o.name(), describe(&shape[..]))
+            }
+            other => format!("{} {other:?}", o.name()),
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// A rank-4 float32 tensor's dims, or a contract error saying what was expected.
+fn tensor_dims(
+    outlets: &[ort::value::Outlet],
+    kind: &str,
+    name: &str,
+    expected: &str,
+    path: &Path,
+) -> Result<[i64; 4], ExtractorError> {
+    let err = |problem: String| ExtractorError::Contract {
+        path: path.to_path_buf(),
+        tensor: name.to_string(),
+        problem,
+    };
+    let o = outlets.iter().find(|o| o.name() == name).ok_or_else(|| {
+        err(format!(
+            "no {kind} named `{name}` (the model has {})",
+            list(outlets)
+        ))
+    })?;
+    match o.dtype() {
+        ValueType::Tensor { ty, shape, .. }
+            if *ty == TensorElementType::Float32 && shape.len() == 4 =>
+        {
+            Ok([shape[0], shape[1], shape[2], shape[3]])
+        }
+        ValueType::Tensor { ty, shape, .. } => Err(err(format!(
+            "{kind} expected {expected}, found {ty} {}",
+            describe(&shape[..])
+        ))),
+        other => Err(err(format!("{kind} expected {expected}, found {other:?}"))),
+    }
+}
+
+/// Checks the session's inputs and outputs against the contract; returns the sizes.
 fn check_contract(
     session: &Session,
     c: &ModelContract,
     path: &Path,
-) -> Result<Option<usize>, ExtractorError> {
+) -> Result<ModelShape, ExtractorError> {
     let err = |tensor: &str, problem: String| ExtractorError::Contract {
         path: path.to_path_buf(),
         tensor: tensor.to_string(),
         problem,
     };
-    let list = |outlets: &[ort::value::Outlet]| -> String {
-        outlets
-            .iter()
-            .map(|o| match o.dtype() {
-                ValueType::Tensor { ty, shape, .. } => {
-                    format!("{} {ty} {}", o.name(), describe(&shape[..]))
-                }
-                other => format!("{} {other:?}", o.name()),
-            })
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
+    let f32 = TensorElementType::Float32;
     let (ins, outs) = (session.inputs(), session.outputs());
-    if ins.len() != 2 {
+    if ins.len() != 2 || outs.len() != 1 {
         return Err(err(
-            "inputs",
-            format!("expected 2 ({}, {}), found {}", c.rgb, c.depth, list(ins)),
+            "inputs/outputs",
+            format!(
+                "expected inputs `{}`, `{}` and output `{}`, found inputs {} and outputs {}",
+                c.rgb,
+                c.depth,
+                c.output,
+                list(ins),
+                list(outs)
+            ),
         ));
     }
-    let s = c.input_size as i64;
-    let g = c.grid as i64;
-    let mut batch: Option<i64> = None;
-    let mut check = |outlets: &[ort::value::Outlet],
-                     kind: &str,
-                     name: &str,
-                     want: [i64; 3]|
-     -> Result<(), ExtractorError> {
-        let o = outlets.iter().find(|o| o.name() == name).ok_or_else(|| {
-            err(
-                name,
-                format!("no {kind} named `{name}` (the model has {})", list(outlets)),
-            )
-        })?;
-        let expected = format!(
-            "{} {}",
-            TensorElementType::Float32,
-            describe(&[-1, want[0], want[1], want[2]])
-        );
-        let found = match o.dtype() {
-            ValueType::Tensor { ty, shape, .. } => {
-                let dims = &shape[..];
-                let ok = *ty == TensorElementType::Float32 && dims.len() == 4 && dims[1..] == want;
-                if ok {
-                    match batch {
-                        Some(b) if b != dims[0] => {
-                            return Err(err(
-                                name,
-                                format!(
-                                    "batch dimension {} differs from the other tensors' {}",
-                                    describe(&dims[..1]),
-                                    describe(&[b])
-                                ),
-                            ))
-                        }
-                        _ => batch = Some(dims[0]),
-                    }
-                    return Ok(());
-                }
-                format!("{ty} {}", describe(dims))
-            }
-            other => format!("{other:?}"),
-        };
-        Err(err(
-            name,
-            format!("{kind} expected {expected}, found {found}"),
-        ))
-    };
-    check(ins, "input", &c.rgb, [3, s, s])?;
-    check(ins, "input", &c.depth, [3, s, s])?;
-    check(outs, "output", &c.output, [c.channels as i64, g, g])?;
-    Ok(batch.filter(|&b| b > 0).map(|b| b as usize))
+    let sz = |o: Option<usize>, sym: &str| o.map_or(sym.to_string(), |v| v.to_string());
+    let s_txt = sz(c.input_size, "S");
+    let want_rgb = format!("{f32} [N,3,{s_txt},{s_txt}]");
+    let r = tensor_dims(ins, "input", &c.rgb, &want_rgb, path)?;
+    let s = r[2];
+    let size_ok = s > 0 && r[3] == s && c.input_size.is_none_or(|w| w as i64 == s);
+    if r[1] != 3 || !size_ok {
+        return Err(err(
+            &c.rgb,
+            format!("input expected {want_rgb}, found {f32} {}", describe(&r)),
+        ));
+    }
+    let d_txt = sz(c.depth_channels, "1 or 3");
+    let want_depth = format!("{f32} [N,{d_txt},{s},{s}]");
+    let d = tensor_dims(ins, "input", &c.depth, &want_depth, path)?;
+    let dch_ok = c
+        .depth_channels
+        .map_or(d[1] == 1 || d[1] == 3, |w| w as i64 == d[1]);
+    if !dch_ok || d[2] != s || d[3] != s {
+        return Err(err(
+            &c.depth,
+            format!("input expected {want_depth}, found {f32} {}", describe(&d)),
+        ));
+    }
+    let g_txt = sz(c.grid, "G");
+    let want_out = format!("{f32} [N,{},{g_txt},{g_txt}]", c.channels);
+    let o = tensor_dims(outs, "output", &c.output, &want_out, path)?;
+    let g = o[2];
+    let grid_ok = g > 0 && o[3] == g && c.grid.is_none_or(|w| w as i64 == g);
+    if o[1] != c.channels as i64 || !grid_ok {
+        return Err(err(
+            &c.output,
+            format!("output expected {want_out}, found {f32} {}", describe(&o)),
+        ));
+    }
+    if r[0] != d[0] || r[0] != o[0] {
+        return Err(err(
+            "batch",
+            format!(
+                "batch dimensions differ: {} {}, {} {}, {} {}",
+                c.rgb,
+                describe(&r[..1]),
+                c.depth,
+                describe(&d[..1]),
+                c.output,
+                describe(&o[..1])
+            ),
+        ));
+    }
+    Ok(ModelShape {
+        input_size: s as usize,
+        depth_channels: d[1] as usize,
+        channels: c.channels,
+        grid: g as usize,
+        fixed_batch: (r[0] > 0).then_some(r[0] as usize),
+    })
 }

@@ -1,16 +1,20 @@
 //! Extractor tests against the tiny ONNX fixtures in tests/data/models, made by
-//! `tools/train/make_fixture_onnx.py` (onnx + numpy): `tiny_extractor.onnx` is an 8x8
-//! average pool of each input, concatenated and mixed by a fixed 1x1 convolution to
-//! 16x28x28; `tiny_extractor.expected.f32le` is the script's numpy reference output for two
-//! deterministic input pairs (rebuilt here by `fixture_inputs`); the `wrong_*` models each
-//! break one rule of the contract and `corrupt.onnx` is the good model truncated to 300 bytes.
+//! `tools/train/make_fixture_onnx.py` (onnx + numpy): `tiny_extractor.onnx` (rgb
+//! [N,3,224,224], depth [N,1,224,224]) is an 8x8 average pool of each input, concatenated
+//! and mixed by a fixed 1x1 convolution to 16x28x28; `tiny_extractor_depth3.onnx` takes
+//! depth replicated to 3 channels; `*.expected.f32le` are the script's numpy reference
+//! outputs for two deterministic input pairs (rebuilt here by `fixture_inputs`); the
+//! `wrong_*` models each break one rule of the contract and `corrupt.onnx` is the good
+//! model truncated to 300 bytes.
 //!
 //! Needs the ONNX Runtime library (`ORT_DYLIB_PATH` or the onnxruntime wheel in a venv);
 //! without it each test prints why and returns.
 
 mod common;
 
-use dcspose_engine::extractor::{Extractor, ExtractorConfig, ExtractorError, ModelContract};
+use dcspose_engine::extractor::{
+    Extractor, ExtractorConfig, ExtractorError, ModelContract, ModelShape,
+};
 
 fn config(model: &str) -> Option<ExtractorConfig> {
     let Some(library) = common::ort_library() else {
@@ -25,8 +29,8 @@ fn config(model: &str) -> Option<ExtractorConfig> {
     })
 }
 
-/// The script's `fixture_inputs(n=2)`.
-fn fixture_inputs() -> (Vec<f32>, Vec<f32>) {
+/// The script's `fixture_inputs(n=2, depth_ch=dch)`.
+fn fixture_inputs(dch: usize) -> (Vec<f32>, Vec<f32>) {
     let s = 224;
     let (mut rgb, mut depth) = (Vec::new(), Vec::new());
     for n in 0..2usize {
@@ -34,7 +38,9 @@ fn fixture_inputs() -> (Vec<f32>, Vec<f32>) {
             for y in 0..s {
                 for x in 0..s {
                     rgb.push(((n * 7 + c * 3 + y * 5 + x * 11) % 17) as f32 / 17.0 - 0.5);
-                    depth.push(((n * 5 + c * 2 + y * 3 + x * 7) % 13) as f32 / 13.0);
+                    if c < dch {
+                        depth.push(((n * 5 + c * 2 + y * 3 + x * 7) % 13) as f32 / 13.0);
+                    }
                 }
             }
         }
@@ -42,8 +48,8 @@ fn fixture_inputs() -> (Vec<f32>, Vec<f32>) {
     (rgb, depth)
 }
 
-fn expected() -> Vec<f32> {
-    let b = std::fs::read(common::models_dir().join("tiny_extractor.expected.f32le")).unwrap();
+fn expected(name: &str) -> Vec<f32> {
+    let b = std::fs::read(common::models_dir().join(name)).unwrap();
     b.chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
         .collect()
@@ -63,16 +69,26 @@ fn batched_and_single_outputs_match_numpy_reference() {
         return;
     };
     let mut ex = Extractor::load(&cfg).unwrap();
-    assert_eq!(ex.fixed_batch(), None);
-    assert_eq!((ex.input_len(), ex.output_len()), (150_528, 12_544));
-    let (rgb, depth) = fixture_inputs();
-    let want = expected();
+    let shape = ModelShape {
+        input_size: 224,
+        depth_channels: 1,
+        channels: 16,
+        grid: 28,
+        fixed_batch: None,
+    };
+    assert_eq!(*ex.shape(), shape);
+    assert_eq!(
+        (ex.rgb_len(), ex.depth_len(), ex.output_len()),
+        (150_528, 50_176, 12_544)
+    );
+    let (rgb, depth) = fixture_inputs(1);
+    let want = expected("tiny_extractor.expected.f32le");
     let mut out = vec![0f32; 2 * 12_544];
     ex.extract_batch(2, &rgb, &depth, &mut out).unwrap();
     assert!(max_diff(&out, &want) < 1e-5, "{}", max_diff(&out, &want));
     // One at a time: the second pair alone gives the second map.
     let mut one = vec![0f32; 12_544];
-    ex.extract(&rgb[150_528..], &depth[150_528..], &mut one)
+    ex.extract(&rgb[150_528..], &depth[50_176..], &mut one)
         .unwrap();
     assert!(max_diff(&one, &want[12_544..]) < 1e-5);
     // The model hash is the file's SHA-256.
@@ -96,10 +112,40 @@ fn fixed_batch_model_runs_in_chunks() {
     };
     let mut ex = Extractor::load(&cfg).unwrap();
     assert_eq!(ex.fixed_batch(), Some(1));
-    let (rgb, depth) = fixture_inputs();
+    let (rgb, depth) = fixture_inputs(1);
     let mut out = vec![0f32; 2 * 12_544];
     ex.extract_batch(2, &rgb, &depth, &mut out).unwrap();
-    assert!(max_diff(&out, &expected()) < 1e-5);
+    assert!(max_diff(&out, &expected("tiny_extractor.expected.f32le")) < 1e-5);
+}
+
+#[test]
+fn three_channel_depth_model_matches_reference() {
+    let Some(cfg) = config("tiny_extractor_depth3.onnx") else {
+        return;
+    };
+    let mut ex = Extractor::load(&cfg).unwrap();
+    assert_eq!(ex.shape().depth_channels, 3);
+    let (rgb, depth) = fixture_inputs(3);
+    let mut out = vec![0f32; 2 * 12_544];
+    ex.extract_batch(2, &rgb, &depth, &mut out).unwrap();
+    let want = expected("tiny_extractor_depth3.expected.f32le");
+    assert!(max_diff(&out, &want) < 1e-5);
+}
+
+#[test]
+fn input_size_is_read_from_the_model_and_checked_when_required() {
+    let Some(mut cfg) = config("wrong_input_size.onnx") else {
+        return;
+    };
+    let ex = Extractor::load(&cfg).unwrap();
+    assert_eq!((ex.shape().input_size, ex.shape().grid), (128, 16));
+    cfg.contract.input_size = Some(224);
+    let e = Extractor::load(&cfg).unwrap_err().to_string();
+    assert!(e.contains("wrong_input_size.onnx"), "{e}");
+    assert!(
+        e.contains("rgb: input expected f32 [N,3,224,224], found f32 [N,3,128,128]"),
+        "{e}"
+    );
 }
 
 fn load_err(model: &str) -> Option<String> {
@@ -112,17 +158,16 @@ fn load_err(model: &str) -> Option<String> {
 
 #[test]
 fn contract_violations_are_refused_naming_tensor_and_shapes() {
-    let Some(e) = load_err("wrong_input_size.onnx") else {
+    let Some(e) = load_err("wrong_output_channels.onnx") else {
         return;
     };
-    eprintln!("{e}");
     assert!(
-        e.contains("rgb: input expected f32 [N,3,224,224], found f32 [N,3,128,128]"),
+        e.contains("features: output expected f32 [N,16,G,G], found f32 [N,8,28,28]"),
         "{e}"
     );
-    let e = load_err("wrong_output_channels.onnx").unwrap();
+    let e = load_err("wrong_depth_channels.onnx").unwrap();
     assert!(
-        e.contains("features: output expected f32 [N,16,28,28], found f32 [N,8,28,28]"),
+        e.contains("depth: input expected f32 [N,1 or 3,224,224], found f32 [N,2,224,224]"),
         "{e}"
     );
     let e = load_err("wrong_input_name.onnx").unwrap();
@@ -133,7 +178,7 @@ fn contract_violations_are_refused_naming_tensor_and_shapes() {
     );
     let e = load_err("wrong_dtype.onnx").unwrap();
     assert!(
-        e.contains("rgb: input expected f32 [N,3,224,224], found f64 [N,3,224,224]"),
+        e.contains("rgb: input expected f32 [N,3,S,S], found f64 [N,3,224,224]"),
         "{e}"
     );
 }

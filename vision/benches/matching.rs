@@ -1,0 +1,74 @@
+//! Exact matching of one query against a full-size random bank (21,672 templates of
+//! 28x28x16 INT8, as one object's bank) and against a coarse subset, on 2 rayon threads.
+//!
+//! Run: `cargo bench -p dcspose-vision --bench matching`.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use dcspose_vision::matching::{
+    mask_words, match_all, match_subset, quantize_cells, MatchParams, TemplateSet,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::hint::black_box;
+
+const N: usize = 21_672;
+const CELLS: usize = 784;
+const CH: usize = 16;
+
+fn bench(c: &mut Criterion) {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let w = mask_words(CELLS);
+    // Random features: a mask of about half the cells per template.
+    let mut feats = vec![0i8; N * CELLS * CH];
+    let mut masks = vec![0u64; N * w];
+    let mut areas = vec![0u32; N];
+    for t in 0..N {
+        let m = &mut masks[t * w..(t + 1) * w];
+        for (i, word) in m.iter_mut().enumerate() {
+            *word = rng.random::<u64>() | rng.random::<u64>();
+            if i == w - 1 {
+                *word &= (1u64 << (CELLS % 64)) - 1;
+            }
+        }
+        areas[t] = m.iter().map(|x| x.count_ones()).sum();
+        for c in 0..CELLS {
+            if m[c / 64] >> (c % 64) & 1 == 1 {
+                for k in 0..CH {
+                    feats[(t * CELLS + c) * CH + k] = rng.random_range(-31i8..=31);
+                }
+            }
+        }
+    }
+    let set = TemplateSet::new(&feats, &masks, &areas, CELLS, CH).unwrap();
+    let qf: Vec<f32> = (0..CELLS * CH)
+        .map(|_| rng.random_range(-1.0f32..1.0))
+        .collect();
+    let mut q = vec![0i8; CELLS * CH];
+    quantize_cells(&qf, None, CELLS, CH, &mut q).unwrap();
+    // Coarse subset: one view in 9 (about the coarse level of a hierarchy), all in-planes.
+    let coarse: Vec<u32> = (0..N as u32).filter(|t| (t / 36) % 9 == 0).collect();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let plain = MatchParams::default();
+    let occl = MatchParams {
+        occlusion_threshold: Some(0.2),
+    };
+    let mut g = c.benchmark_group("matching");
+    g.sample_size(10);
+    g.bench_function("exact_21672_plain_2t", |b| {
+        b.iter(|| pool.install(|| match_all(black_box(&q), &set, &plain, 10).unwrap()))
+    });
+    g.bench_function("exact_21672_occlusion_2t", |b| {
+        b.iter(|| pool.install(|| match_all(black_box(&q), &set, &occl, 10).unwrap()))
+    });
+    let label = format!("subset_{}_plain_2t", coarse.len());
+    g.bench_function(label.as_str(), |b| {
+        b.iter(|| pool.install(|| match_subset(black_box(&q), &set, &coarse, &plain, 10).unwrap()))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
