@@ -2,6 +2,10 @@
 //! 28x28x16 INT8, as one object's bank) and against a coarse subset, on 2 rayon threads.
 //!
 //! Run: `cargo bench -p dcspose-vision --bench matching`.
+#![expect(
+    missing_docs,
+    reason = "criterion_group! generates an undocumented pub fn"
+)]
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use dcspose_vision::matching::{
