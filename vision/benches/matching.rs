@@ -1,5 +1,6 @@
 //! Exact matching of one query against a full-size random bank (21,672 templates of
-//! 28x28x16 INT8, as one object's bank) and against a coarse subset, on 2 rayon threads.
+//! 28x28x16 INT8, as one object's bank), against the coarse subset of a coarse-to-fine
+//! plan, and the whole coarse-to-fine search, on 2 rayon threads.
 //!
 //! Run: `cargo bench -p dcspose-vision --bench matching`.
 #![expect(
@@ -9,8 +10,9 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use dcspose_vision::matching::{
-    mask_words, match_all, match_subset, quantize_cells, MatchParams, TemplateSet,
+    mask_words, match_all, match_subset, quantize_cells, MatchParams, SearchPlan, TemplateSet,
 };
+use dcspose_vision::viewpoints::Hierarchy;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
@@ -49,8 +51,11 @@ fn bench(c: &mut Criterion) {
         .collect();
     let mut q = vec![0i8; CELLS * CH];
     quantize_cells(&qf, None, CELLS, CH, &mut q).unwrap();
-    // Coarse subset: one view in 9 (about the coarse level of a hierarchy), all in-planes.
-    let coarse: Vec<u32> = (0..N as u32).filter(|t| (t / 36) % 9 == 0).collect();
+    // Coarse-to-fine plan on the standard hierarchy: level-1 views (142) at every other
+    // roll (20 degrees) = 2,556 coarse templates; children: level-2 descendants at +-1 roll.
+    let plan = SearchPlan::from_hierarchy(&Hierarchy::standard(), 1, 2, 1).unwrap();
+    let coarse = plan.coarse().to_vec();
+    let mut scratch = Vec::with_capacity(plan.max_fine(8));
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(2)
         .build()
@@ -70,6 +75,14 @@ fn bench(c: &mut Criterion) {
     let label = format!("subset_{}_plain_2t", coarse.len());
     g.bench_function(label.as_str(), |b| {
         b.iter(|| pool.install(|| match_subset(black_box(&q), &set, &coarse, &plain, 10).unwrap()))
+    });
+    g.bench_function("plan_coarse_to_fine_k8_2t", |b| {
+        b.iter(|| {
+            pool.install(|| {
+                plan.search(black_box(&q), &set, 8, &mut scratch, &plain, 10)
+                    .unwrap()
+            })
+        })
     });
     g.finish();
 }

@@ -285,6 +285,47 @@ fn topk_keeps_best_in_order_and_rejects_bad_input() {
     assert_eq!(score_template(&q, &set, 0, &MatchParams::default()), 0.0);
 }
 
+#[test]
+fn other_channel_counts_use_the_generic_path() {
+    // 9 cells x 8 channels (not the 16-channel fast path), all in the mask.
+    let (cells, ch) = (9usize, 8usize);
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let t: Vec<f32> = (0..cells * ch)
+        .map(|_| rng.random_range(-1.0f32..1.0))
+        .collect();
+    let q: Vec<f32> = t
+        .iter()
+        .map(|v| v + rng.random_range(-1.0f32..1.0))
+        .collect();
+    let (mut tq, mut qq) = (vec![0i8; cells * ch], vec![0i8; cells * ch]);
+    let mask = [0x1FFu64];
+    let area = quantize_cells(&t, Some(&mask), cells, ch, &mut tq).unwrap();
+    quantize_cells(&q, None, cells, ch, &mut qq).unwrap();
+    let areas = [area];
+    let set = TemplateSet::new(&tq, &mask, &areas, cells, ch).unwrap();
+    for th in [None, Some(0.2)] {
+        let mut want = 0.0f32;
+        for c in 0..cells {
+            let (a, b) = (&q[c * ch..(c + 1) * ch], &t[c * ch..(c + 1) * ch]);
+            let dot: f32 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+            let n = |v: &[f32]| v.iter().map(|x| x * x).sum::<f32>().sqrt();
+            let cos = dot / (n(a) * n(b));
+            if th.is_none_or(|th| cos > th) {
+                want += cos / cells as f32;
+            }
+        }
+        let got = score_template(
+            &qq,
+            &set,
+            0,
+            &MatchParams {
+                occlusion_threshold: th,
+            },
+        );
+        assert!((got - want).abs() < 0.02, "{th:?}: {got} vs {want}");
+    }
+}
+
 mod plan_tests {
     use super::super::*;
     use crate::viewpoints::Hierarchy;
