@@ -65,7 +65,7 @@ fn library_errors_name_the_file_and_the_problem() {
             "{s}"
         );
         assert!(
-            s.contains(&format!("needs ONNX Runtime >= 1.{}.0", ort_minor())),
+            s.contains(&format!("needs ONNX Runtime >= 1.{}.0", ort::MINOR_VERSION)),
             "{s}"
         );
     } else {
@@ -81,8 +81,4 @@ fn library_errors_name_the_file_and_the_problem() {
     load_runtime(&lib).unwrap();
     let s = load_runtime(&not_lib).unwrap_err().to_string();
     assert!(s.contains("already loaded from"), "{s}");
-}
-
-fn ort_minor() -> u32 {
-    31
 }
