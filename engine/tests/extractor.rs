@@ -201,3 +201,69 @@ fn missing_and_corrupt_models_are_refused() {
     let e = load_err("no_such_model.onnx").unwrap();
     assert!(e.contains("not found"), "{e}");
 }
+
+#[test]
+fn extracted_templates_go_through_a_bank_and_match_their_query() {
+    use dcspose_engine::bank::{
+        Bank, BankBuilder, BankInfo, DepthVariant, Preprocessing, TemplatePose,
+    };
+    use dcspose_vision::matching::{
+        channel_major_to_cell_major, match_all, quantize_cells, MatchParams,
+    };
+    let Some(cfg) = config("tiny_extractor.onnx") else {
+        return;
+    };
+    let mut ex = Extractor::load(&cfg).unwrap();
+    let (rgb, depth) = fixture_inputs(1);
+    let mut out = vec![0f32; 2 * 12_544];
+    ex.extract_batch(2, &rgb, &depth, &mut out).unwrap();
+    let info = BankInfo {
+        object_id: 1,
+        extractor_sha256: *ex.sha256(),
+        grid: 28,
+        channels: 16,
+        preprocessing: Preprocessing {
+            variant: DepthVariant::Masked,
+            crop_size: 224,
+            depth_range: [1.0, 255.0],
+            rgb_mean: [0.0; 3],
+            rgb_std: [1.0; 3],
+        },
+        template_camera: [570.0, 570.0, 319.5, 239.5],
+    };
+    let mut b = BankBuilder::new(info);
+    // All 784 cells: 12 full words and 16 bits of the 13th.
+    let mut full = vec![u64::MAX; 13];
+    full[12] = (1u64 << (784 - 768)) - 1;
+    for t in 0..2 {
+        let pose = TemplatePose {
+            index: t as u32,
+            view_id: 0,
+            inplane_id: t as u32,
+            distance: 400.0,
+            rotation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        };
+        b.push(
+            pose,
+            [0.0, 0.0, 50.0, 50.0],
+            &full,
+            &out[t * 12_544..(t + 1) * 12_544],
+        )
+        .unwrap();
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("obj_000001.bank");
+    b.write(&path).unwrap();
+    let bank = Bank::open(&path, Some(ex.sha256())).unwrap();
+    let set = bank.templates().unwrap();
+    assert_eq!(set.area(0), 784);
+    for t in 0..2 {
+        let mut cm = vec![0f32; 12_544];
+        channel_major_to_cell_major(&out[t * 12_544..(t + 1) * 12_544], 784, 16, &mut cm);
+        let mut q = vec![0i8; 12_544];
+        quantize_cells(&cm, None, 784, 16, &mut q).unwrap();
+        let top = match_all(&q, &set, &MatchParams::default(), 2).unwrap();
+        assert_eq!(top.best().unwrap().template, t as u32);
+        assert!((top.best().unwrap().score - 1.0).abs() < 0.01);
+    }
+}
