@@ -24,6 +24,14 @@ fi
 step "cargo test"
 cargo test --workspace --locked
 
+step "BOP layout of a synthesised dataset (tools/bop/check_layout.py)"
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+target/debug/dcspose parts --out "$tmp/parts" >/dev/null
+target/debug/dcspose synth --models "$tmp/parts/models" --out "$tmp/ds" --scenes 1 --images-per-scene 2 --seed 3 --width 320 --height 240 >/dev/null
+target/debug/dcspose gt-results --dataset "$tmp/ds" --out "$tmp/gt.csv"
+.venv/bin/python tools/bop/check_layout.py "$tmp/ds" --results "$tmp/gt.csv"
+
 if [ -x .venv/bin/python ] && .venv/bin/python -c 'import torch' 2>/dev/null; then
   step "python tests (tools/train)"
   .venv/bin/python -m pytest -q tools/train/tests

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# The demo on built-in data only: the project's procedural parts, a synthetic
+# PrimeSense-like recorded sequence of them (BOP format), and the evaluation chain.
+# Output goes to out/demo/. Run scripts/setup.sh first.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/env.sh
+out=out/demo
+rm -rf "$out" && mkdir -p "$out"
+
+echo "== building the tools"
+cargo build -q --release -p dcspose-tools
+bin=target/release/dcspose
+
+echo "== the project's demo parts (models/ + models_info.json)"
+$bin parts --out "$out/parts"
+
+echo "== a recorded sequence: 2 synthetic scenes x 4 frames of the demo parts (seed 1)"
+$bin synth --models "$out/parts/models" --out "$out/dataset" --scenes 2 --images-per-scene 4 --seed 1
+
+echo "== BOP layout check (the BOP toolkit's loaders' rules)"
+.venv/bin/python tools/bop/check_layout.py "$out/dataset"
+
+echo "== evaluation chain: ground truth as results must score 1.0; shifted 25 mm must fail"
+$bin gt-results --dataset "$out/dataset" --out "$out/gt.csv"
+$bin eval --dataset "$out/dataset" --results "$out/gt.csv" --json "$out/gt_eval.json" | tail -n 3
+$bin gt-results --dataset "$out/dataset" --out "$out/gt_z25.csv" --shift-z 25
+$bin eval --dataset "$out/dataset" --results "$out/gt_z25.csv" | tail -n 3
+echo "demo: done; outputs in $out/"
