@@ -23,7 +23,7 @@ echo "== BOP layout check (the BOP toolkit's loaders' rules)"
 
 echo "== evaluation chain: ground truth as results must score 1.0; shifted 25 mm must fail"
 $bin gt-results --dataset "$out/dataset" --out "$out/gt.csv"
-$bin eval --dataset "$out/dataset" --results "$out/gt.csv" --json "$out/gt_eval.json" | tail -n 3
+$bin eval --dataset "$out/dataset" --results "$out/gt.csv" --unseen 1-6 --json "$out/gt_eval.json" | tail -n 3
 $bin gt-results --dataset "$out/dataset" --out "$out/gt_z25.csv" --shift-z 25
-$bin eval --dataset "$out/dataset" --results "$out/gt_z25.csv" | tail -n 3
+$bin eval --dataset "$out/dataset" --results "$out/gt_z25.csv" --unseen 1-6 | tail -n 3
 echo "demo: done; outputs in $out/"
