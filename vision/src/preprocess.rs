@@ -468,10 +468,7 @@ mod tests {
         crop_rgb_into(&img, &win, 4, &mut out).unwrap();
         assert_eq!(out, img.data);
         // Shift the window half out of the image: the left two columns are outside.
-        let shifted = CropWindow {
-            left: -2.5,
-            ..win
-        };
+        let shifted = CropWindow { left: -2.5, ..win };
         let mut d = DepthImage::filled(4, 4, 500.0);
         *d.get_mut(0, 0) = 0.0;
         let mut dc = vec![1.0f32; 16];

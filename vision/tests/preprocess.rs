@@ -29,7 +29,10 @@ fn matches_golden_vectors() {
     let rgb = RgbImage::from_vec(
         w,
         h,
-        rgb_bytes.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        rgb_bytes
+            .chunks_exact(3)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect(),
     )
     .unwrap();
     let depth_bytes = read(input["depth"].as_str().unwrap());

@@ -20,7 +20,7 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
 class InputNorm(nn.Module):
-    """0..255 -> (x/255 - mean) / std per channel; 1-channel input is replicated to 3."""
+    """0..255 -> (x/255 - mean) / std per channel, for [N,3,H,W] input."""
 
     def __init__(self):
         super().__init__()
@@ -30,8 +30,6 @@ class InputNorm(nn.Module):
         self.register_buffer("inv_std", 1.0 / std)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.shape[1] == 1:
-            x = x.expand(-1, 3, -1, -1)
         return (x - self.mean) * self.inv_std
 
 
@@ -82,7 +80,8 @@ class Extractor(nn.Module):
         if self.kind == "rgb":
             return self.fuse(f_rgb)
         trunk = self.depth_trunk if self.depth_trunk is not None else self.rgb_trunk
-        f_depth = trunk(self.norm(depth))
+        # Depth is replicated to 3 channels, as the paper's trunks take it.
+        f_depth = trunk(self.norm(depth.expand(-1, 3, -1, -1)))
         return self.fuse(torch.cat([f_rgb, f_depth], dim=1))
 
 
