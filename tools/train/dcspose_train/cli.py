@@ -46,7 +46,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--model", default="edge", help="model kind (random weights)")
     b.add_argument("--crop", type=int, default=224)
     b.add_argument("--threads", type=int, default=2)
-    b.add_argument("--runs", type=int, default=50)
+    b.add_argument("--runs", type=int, default=50, help="latency runs (0: skip the latency table)")
     b.add_argument("--train-steps", type=int, default=0, help="also time this many training steps")
     b.add_argument("--batch", type=int, default=8, help="training batch for --train-steps")
     b.add_argument("--no-bf16", action="store_true", help="train in FP32 instead of bf16 autocast")
@@ -113,18 +113,20 @@ def _cmd_bench(a):
         {"rgb": rng.uniform(0, 255, (1, 3, a.crop, a.crop)).astype(np.float32), "depth": rng.uniform(0, 255, (1, 1, a.crop, a.crop)).astype(np.float32)}
         for _ in range(8)
     ]
-    with tempfile.TemporaryDirectory() as td:
-        fp32 = export_model(model, Path(td) / "fp32.onnx", a.crop)
-        int8 = quantize(fp32, calib, Path(td) / "int8.onnx")
-        rows = [(name, bench_session(p, a.crop, a.threads, a.runs)) for name, p in (("fp32", fp32), ("int8", int8))]
-    print(f"model {a.model} ({parameter_count(model) / 1e6:.2f} M params), crop {a.crop}, batch 1, {a.threads} threads, {a.runs} runs, onnxruntime CPU")
-    print(f"{'precision':10s} {'median ms':>10s} {'p90 ms':>10s} {'mean ms':>10s}")
-    for name, r in rows:
-        print(f"{name:10s} {r['median_ms']:10.2f} {r['p90_ms']:10.2f} {r['mean_ms']:10.2f}")
+    if a.runs > 0:
+        with tempfile.TemporaryDirectory() as td:
+            fp32 = export_model(model, Path(td) / "fp32.onnx", a.crop)
+            int8 = quantize(fp32, calib, Path(td) / "int8.onnx")
+            rows = [(name, bench_session(p, a.crop, a.threads, a.runs)) for name, p in (("fp32", fp32), ("int8", int8))]
+        print(f"model {a.model} ({parameter_count(model) / 1e6:.2f} M params), crop {a.crop}, batch 1, {a.threads} threads, {a.runs} runs, onnxruntime CPU")
+        print(f"{'precision':10s} {'median ms':>10s} {'p90 ms':>10s} {'mean ms':>10s}")
+        for name, r in rows:
+            print(f"{name:10s} {r['median_ms']:10.2f} {r['p90_ms']:10.2f} {r['mean_ms']:10.2f}")
     if a.train_steps:
-        pps = bench_train(a.model, a.crop, a.batch, a.train_steps, not a.no_bf16, a.threads)
+        wall, cpu = bench_train(a.model, a.crop, a.batch, a.train_steps, not a.no_bf16, a.threads)
         mode = "fp32" if a.no_bf16 else "bf16 autocast"
-        print(f"training {a.model} {a.crop}x{a.crop} batch {a.batch} {mode}, {a.threads} threads: {pps:.2f} pairs/s")
+        print(f"training {a.model} {a.crop}x{a.crop} batch {a.batch} {mode}, {a.threads} threads, {a.train_steps} steps:")
+        print(f"  {wall:.2f} pairs/s wall clock, {cpu:.2f} pairs/s per CPU time ({a.threads} cores busy)")
 
 
 def _cmd_tiny(a):

@@ -60,7 +60,22 @@ def export_model(model, out: Path, crop_size: int) -> Path:
         opset_version=OPSET,
         dynamo=False,
     )
+    _keep_inputs(out, crop_size)
     return out
+
+
+def _keep_inputs(path: Path, crop_size: int):
+    """Re-adds a graph input the exporter dropped as unused (``depth`` of the ``rgb``
+    model), so that every model has the same interface."""
+    import onnx
+    from onnx import TensorProto, helper
+
+    m = onnx.load(str(path))
+    have = [i.name for i in m.graph.input]
+    if "depth" in have:
+        return
+    m.graph.input.append(helper.make_tensor_value_info("depth", TensorProto.FLOAT, ["N", 1, crop_size, crop_size]))
+    onnx.save(m, str(path))
 
 
 def _session(path: Path, threads: int = 2):
@@ -214,8 +229,10 @@ def bench_session(path: Path, crop: int, threads: int, runs: int, warmup: int = 
     return {"median_ms": float(np.median(ts)), "p90_ms": float(np.percentile(ts, 90)), "mean_ms": float(ts.mean())}
 
 
-def bench_train(kind: str, crop: int, batch: int, steps: int, bf16: bool, threads: int) -> float:
-    """Training throughput (query/template pairs per second) on random crops, CPU."""
+def bench_train(kind: str, crop: int, batch: int, steps: int, bf16: bool, threads: int) -> tuple[float, float]:
+    """Training throughput on random crops, CPU: (pairs per wall-clock second, pairs per
+    second of this process's CPU time divided by ``threads``). The second figure is what
+    the wall-clock rate would be with ``threads`` idle cores, on a shared machine."""
     import torch
 
     from . import preprocess as pp
@@ -241,7 +258,8 @@ def bench_train(kind: str, crop: int, batch: int, steps: int, bf16: bool, thread
         opt.step()
 
     step()  # warm-up
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         step()
-    return steps * batch / (time.perf_counter() - t0)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return steps * batch / wall, steps * batch / (cpu / threads)

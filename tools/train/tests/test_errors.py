@@ -61,3 +61,14 @@ def test_bad_config(capsys, tmp_path, tiny_data, text, msg):
 
 def test_missing_config(capsys, tmp_path, tiny_data):
     assert "config file missing" in _err(capsys, ["train", "--config", str(tmp_path / "none.toml"), "--data", str(tiny_data), "--out", str(tmp_path / "o")])
+
+
+def test_shipped_configs_validate():
+    from pathlib import Path
+
+    from dcspose_train import config
+
+    files = sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.toml"))
+    assert len(files) >= 3
+    for f in files:
+        config.load(f)

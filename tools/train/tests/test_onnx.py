@@ -44,11 +44,17 @@ def test_cli_train_export_quantize_compare(tiny_data, tmp_path, capsys):
     assert main(["train", "--config", str(cfg), "--data", str(tiny_data), "--out", str(tmp_path / "run")]) == 0
     assert main(["export", "--checkpoint", str(tmp_path / "run" / "last.pt"), "--out", str(tmp_path / "m.onnx")]) == 0
     assert main(["quantize", "--model", str(tmp_path / "m.onnx"), "--calib", str(tiny_data), "--out", str(tmp_path / "q.onnx"), "--samples", "8"]) == 0
-    out, _ = _run(tmp_path / "q.onnx", 1, 64)
-    assert out.shape == (1, 16, 8, 8)
+    out, _ = _run(tmp_path / "q.onnx", 1, 32)
+    assert out.shape == (1, 16, 4, 4)
     r = compare(tmp_path / "m.onnx", tmp_path / "q.onnx", tiny_data)
     assert r["crops"] == 72 + 48 and r["queries"] == 48
     assert 0.5 < r["cosine_mean"] <= 1.0001 and 0.0 <= r["same_best_template"] <= 1.0
     capsys.readouterr()
     assert main(["compare", "--fp32", str(tmp_path / "m.onnx"), "--int8", str(tmp_path / "q.onnx"), "--data", str(tiny_data)]) == 0
     assert "same_best_template" in capsys.readouterr().out
+
+
+def test_bench_prints_tables(capsys):
+    assert main(["bench", "--model", "rgb", "--crop", "32", "--runs", "2", "--train-steps", "1", "--batch", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "fp32" in out and "int8" in out and "pairs/s" in out
