@@ -126,11 +126,16 @@ class PairSet:
             rgb = np.asarray(Image.open(base / "rgb" / f"{rec.file}.png").convert("RGB"))
             depth = np.asarray(Image.open(base / "depth" / f"{rec.file}.png").convert("L"))
             mpath = base / "mask" / f"{rec.file}.png"
-            mask = (np.asarray(Image.open(mpath).convert("L")) != 0).astype(np.uint8) if mpath.exists() else np.zeros(depth.shape, np.uint8)
+            if mpath.exists():
+                mask = (np.asarray(Image.open(mpath).convert("L")) != 0).astype(np.uint8)
+            elif kind == "templates":
+                raise UserError(f"{mpath}: missing (templates need a mask)")
+            else:
+                mask = np.zeros(depth.shape, np.uint8)
         except (OSError, ValueError) as e:
             raise UserError(f"{base}: cannot read crop {rec.file}: {e}") from None
         s = self.crop_size
-        if rgb.shape != (s, s, 3) or depth.shape != (s, s):
+        if rgb.shape != (s, s, 3) or depth.shape != (s, s) or mask.shape != (s, s):
             raise UserError(f"{base}: crop {rec.file} is not {s}x{s}")
         return rgb, depth, mask
 

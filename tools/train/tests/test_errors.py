@@ -7,9 +7,13 @@ from dcspose_train.cli import main
 
 def _err(capsys, argv):
     rc = main(argv)
-    err = capsys.readouterr().err.strip()
-    assert rc == 2, err
-    assert err.startswith("dcspose_train: error: ") and "\n" not in err, err
+    full = capsys.readouterr().err
+    assert rc == 2, full
+    assert "Traceback" not in full, full
+    # tqdm progress (carriage returns) may precede the message; the message is one line.
+    err = full.replace("\r", "\n").strip().splitlines()[-1]
+    assert err.startswith("dcspose_train: error: "), full
+    assert full.rstrip().endswith(err) and full.count("dcspose_train: error") == 1, full
     return err
 
 
@@ -72,3 +76,15 @@ def test_shipped_configs_validate():
     assert len(files) >= 3
     for f in files:
         config.load(f)
+
+
+def test_missing_template_mask(capsys, tmp_path, tiny_data):
+    import shutil
+
+    d = tmp_path / "d"
+    shutil.copytree(tiny_data, d)
+    (d / "templates" / "mask" / "000000.png").unlink()
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("batch_size = 8\nepochs = 1\nmax_steps_per_epoch = 1\nmodel = \"rgb\"\n")
+    err = _err(capsys, ["train", "--config", str(cfg), "--data", str(d), "--out", str(tmp_path / "o")])
+    assert "000000.png: missing (templates need a mask)" in err
