@@ -30,6 +30,7 @@ def _parser() -> argparse.ArgumentParser:
     e = sub.add_parser("export", help="export a checkpoint to ONNX (opset 17, dynamic batch)")
     e.add_argument("--checkpoint", type=Path, required=True)
     e.add_argument("--out", type=Path, required=True)
+    e.add_argument("--depth-channels", type=int, default=1, choices=(1, 3), help="depth input [N,1,S,S] (default) or replicated [N,3,S,S]")
 
     q = sub.add_parser("quantize", help="INT8 static quantisation (QDQ, per-channel)")
     q.add_argument("--model", type=Path, required=True, help="FP32 ONNX model")
@@ -73,8 +74,8 @@ def _cmd_export(a):
     from .onnx_tools import export_model, load_checkpoint_model
 
     model, crop = load_checkpoint_model(a.checkpoint)
-    export_model(model, a.out, crop)
-    print(f"wrote {a.out} (crop {crop}, opset 17)")
+    export_model(model, a.out, crop, a.depth_channels)
+    print(f"wrote {a.out} (crop {crop}, depth channels {a.depth_channels}, opset 17)")
 
 
 def _cmd_quantize(a):

@@ -80,7 +80,8 @@ class Extractor(nn.Module):
         if self.kind == "rgb":
             return self.fuse(f_rgb)
         trunk = self.depth_trunk if self.depth_trunk is not None else self.rgb_trunk
-        # Depth is replicated to 3 channels, as the paper's trunks take it.
+        # Depth is replicated to 3 channels, as the paper's trunks take it (a no-op when
+        # the caller already replicated it: export --depth-channels 3).
         f_depth = trunk(self.norm(depth.expand(-1, 3, -1, -1)))
         return self.fuse(torch.cat([f_rgb, f_depth], dim=1))
 

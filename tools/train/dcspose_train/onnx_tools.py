@@ -40,14 +40,17 @@ def load_checkpoint_model(path: Path):
     return model.eval(), int(ck.get("crop_size", 224))
 
 
-def export_model(model, out: Path, crop_size: int) -> Path:
-    """Exports ``model`` to ONNX with a dynamic batch axis."""
+def export_model(model, out: Path, crop_size: int, depth_channels: int = 1) -> Path:
+    """Exports ``model`` to ONNX with a dynamic batch axis; ``depth_channels`` 3 makes the
+    graph take depth already replicated to 3 channels ([N,3,S,S]) instead of [N,1,S,S]."""
+    if depth_channels not in (1, 3):
+        raise UserError(f"depth channels {depth_channels}: expected 1 or 3")
     import torch
 
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     rgb = torch.zeros(1, 3, crop_size, crop_size)
-    depth = torch.zeros(1, 1, crop_size, crop_size)
+    depth = torch.zeros(1, depth_channels, crop_size, crop_size)
     model = model.eval()
     dyn = {"rgb": {0: "N"}, "depth": {0: "N"}, OUTPUT: {0: "N"}}
     torch.onnx.export(
@@ -60,11 +63,11 @@ def export_model(model, out: Path, crop_size: int) -> Path:
         opset_version=OPSET,
         dynamo=False,
     )
-    _keep_inputs(out, crop_size)
+    _keep_inputs(out, crop_size, depth_channels)
     return out
 
 
-def _keep_inputs(path: Path, crop_size: int):
+def _keep_inputs(path: Path, crop_size: int, depth_channels: int):
     """Re-adds a graph input the exporter dropped as unused (``depth`` of the ``rgb``
     model), so that every model has the same interface."""
     import onnx
@@ -74,7 +77,7 @@ def _keep_inputs(path: Path, crop_size: int):
     have = [i.name for i in m.graph.input]
     if "depth" in have:
         return
-    m.graph.input.append(helper.make_tensor_value_info("depth", TensorProto.FLOAT, ["N", 1, crop_size, crop_size]))
+    m.graph.input.append(helper.make_tensor_value_info("depth", TensorProto.FLOAT, ["N", depth_channels, crop_size, crop_size]))
     onnx.save(m, str(path))
 
 
@@ -100,7 +103,20 @@ def _crop_size(sess) -> int:
     return s
 
 
-def calib_samples(data_dir: Path, crop_size: int, limit: int):
+def depth_channels(sess) -> int:
+    """Channels of the model's ``depth`` input (1, or 3 for replicated depth)."""
+    for i in sess.get_inputs():
+        if i.name == "depth":
+            return int(i.shape[1]) if isinstance(i.shape[1], int) else 1
+    raise UserError("model has no input named 'depth'")
+
+
+def depth_input(depth: np.ndarray, channels: int) -> np.ndarray:
+    """A u8 S x S depth crop as the model's [1,C,S,S] float32 input."""
+    return np.repeat(depth[None, None].astype(np.float32), channels, axis=1)
+
+
+def calib_samples(data_dir: Path, crop_size: int, limit: int, channels: int = 1):
     """Up to ``limit`` (rgb, depth) input pairs, alternating templates and queries."""
     from .data import PairSet
 
@@ -116,7 +132,7 @@ def calib_samples(data_dir: Path, crop_size: int, limit: int):
     out = []
     for kind, r in recs[::step][:limit]:
         rgb, depth, _ = d.load(kind, r)
-        out.append({"rgb": rgb.transpose(2, 0, 1)[None].astype(np.float32), "depth": depth[None, None].astype(np.float32)})
+        out.append({"rgb": rgb.transpose(2, 0, 1)[None].astype(np.float32), "depth": depth_input(depth, channels)})
     return out
 
 
@@ -127,7 +143,7 @@ def quantize(model: Path, calib: Path | list, out: Path, limit: int = 64) -> Pat
 
     sess = _session(model)
     n = _crop_size(sess)
-    samples = calib if isinstance(calib, list) else calib_samples(Path(calib), n, limit)
+    samples = calib if isinstance(calib, list) else calib_samples(Path(calib), n, limit, depth_channels(sess))
     if not samples:
         raise UserError(f"{calib}: no calibration crops")
 
@@ -177,9 +193,10 @@ def compare(fp32: Path, int8: Path, data_dir: Path, threshold: float = 0.2) -> d
 
     def feats(sess, kind, recs):
         fs, ms = [], []
+        ch = depth_channels(sess)
         for r in recs:
             rgb, depth, mask = d.load(kind, r)
-            fs.append(run_model(sess, rgb.transpose(2, 0, 1)[None].astype(np.float32), depth[None, None].astype(np.float32))[0])
+            fs.append(run_model(sess, rgb.transpose(2, 0, 1)[None].astype(np.float32), depth_input(depth, ch))[0])
             ms.append(pp.cell_mask(mask, n // pp.FEATURE_STRIDE))
         return np.stack(fs), np.stack(ms)
 

@@ -58,3 +58,21 @@ def test_bench_prints_tables(capsys):
     assert main(["bench", "--model", "rgb", "--crop", "32", "--runs", "2", "--train-steps", "1", "--batch", "2"]) == 0
     out = capsys.readouterr().out
     assert "fp32" in out and "int8" in out and "pairs/s" in out
+
+
+def test_export_with_replicated_depth(tiny_data, tmp_path):
+    torch.manual_seed(0)
+    model = build_model("1ch").eval()
+    m1 = export_model(model, tmp_path / "d1.onnx", 32)
+    m3 = export_model(model, tmp_path / "d3.onnx", 32, depth_channels=3)
+    s3 = ort.InferenceSession(str(m3), providers=["CPUExecutionProvider"])
+    assert s3.get_inputs()[1].shape == ["N", 3, 32, 32]
+    rng = np.random.default_rng(2)
+    rgb = rng.uniform(0, 255, (2, 3, 32, 32)).astype(np.float32)
+    depth = rng.uniform(0, 255, (2, 1, 32, 32)).astype(np.float32)
+    s1 = ort.InferenceSession(str(m1), providers=["CPUExecutionProvider"])
+    a = s1.run(["features"], {"rgb": rgb, "depth": depth})[0]
+    b = s3.run(["features"], {"rgb": rgb, "depth": np.repeat(depth, 3, axis=1)})[0]
+    np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+    q = quantize(m3, tiny_data, tmp_path / "q3.onnx", limit=4)
+    assert ort.InferenceSession(str(q), providers=["CPUExecutionProvider"]).get_inputs()[1].shape[1] == 3

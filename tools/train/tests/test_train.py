@@ -50,3 +50,10 @@ def test_epochs_log_and_resume(tiny_data, tmp_path):
     rows = list(csv.DictReader(open(tmp_path / "log.csv")))
     assert [r["epoch"] for r in rows] == ["1", "2"]
     assert 0.0 <= float(rows[-1]["val_top1"]) <= 1.0 and int(rows[-1]["val_queries"]) == 12
+
+
+def test_bf16_autocast_step(tiny_data, tmp_path):
+    cfg = config.from_dict({"model": "edge", "batch_size": 4, "epochs": 1, "bf16": True, "device": "cpu"})
+    tr = Trainer(cfg, tiny_data, tmp_path)
+    loss = tr.train_step(tr.train_idx[:4], torch.Generator().manual_seed(0))
+    assert 0.0 < loss < 10.0
