@@ -6,6 +6,7 @@
 //! - [`mesh`]: triangle meshes, PLY/STL parsing from bytes, `models_info`.
 //! - [`parts`]: procedural textureless industrial parts (the project's own demo objects).
 //! - [`render`]: a CPU rasteriser: depth, mask, normals and shaded grey RGB.
+//! - [`preprocess`]: the crop-and-normalise rule shared with the Python trainer (docs/preprocessing.md).
 //! - [`pose`]: rotation and translation from a matched template and the measured depth.
 //! - [`refine`]: point-to-plane ICP refinement against the measured depth.
 //! - [`segment`]: locating the part from depth (ROI, reference or fitted plane, largest component).
