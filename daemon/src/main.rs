@@ -1,7 +1,5 @@
-//! dcsposed: the pose daemon. Not built yet (daemon issue); it refuses to start.
-use std::process::ExitCode;
+//! dcsposed: the pose daemon. Everything lives in the `dcspose_daemon` library.
 
-fn main() -> ExitCode {
-    eprintln!("dcsposed: the daemon is not implemented yet");
-    ExitCode::from(70)
+fn main() -> std::process::ExitCode {
+    dcspose_daemon::main()
 }

@@ -1,0 +1,171 @@
+//! Owns start-up and shutdown of the daemon core: opening the journal, starting the
+//! estimator thread, binding the socket, spawning the controller, the server and the
+//! trigger thread, and stopping them all (CancellationToken + TaskTracker). Used by the
+//! binary and by the integration tests, which pass fakes for the hardware.
+
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use anyhow::Context;
+use tokio_util::sync::CancellationToken;
+use tokio_util::task::TaskTracker;
+
+use crate::controller::{Controller, Shared, TriggerMsg};
+use crate::io::{OutputLines, TriggerInput};
+use crate::journal::Journal;
+use crate::notify::Watchdog;
+use crate::pipeline::{
+    EstimatorFactory, EstimatorInfo, FrameSource, Worker, WorkerHandle, WorkerThread,
+};
+use crate::result::{Source, TriggerRequest};
+use crate::settings::Settings;
+
+/// The hardware (or its fakes) and the estimator the daemon runs with.
+pub struct Hardware<S: FrameSource, L: OutputLines, T: TriggerInput> {
+    /// The camera.
+    pub camera: S,
+    /// Builds the estimator (start-up and reload).
+    pub factory: EstimatorFactory<S::Frame>,
+    /// The output lines.
+    pub lines: L,
+    /// The trigger input.
+    pub trigger: T,
+}
+
+/// A running daemon core.
+pub struct Running {
+    /// Shared state (journal, result broadcast, status).
+    pub shared: Arc<Shared>,
+    /// Cancelled to stop everything.
+    pub cancel: CancellationToken,
+    tracker: TaskTracker,
+    worker: Option<WorkerHandle>,
+    worker_thread: WorkerThread,
+    trigger_thread: Option<JoinHandle<()>>,
+    grace: Duration,
+}
+
+/// Starts the core: journal, estimator thread, socket, controller, trigger thread. When it
+/// returns, the model and banks are loaded and the socket listens (time for `READY=1`).
+pub async fn start<S: FrameSource, L: OutputLines, T: TriggerInput>(
+    settings: &Settings,
+    hw: Hardware<S, L, T>,
+    watchdog: Watchdog,
+) -> anyhow::Result<Running> {
+    let (journal, rec) = Journal::open(
+        &settings.journal.dir,
+        settings.journal.capacity,
+        settings.journal.fsync,
+    )?;
+    if rec.torn_bytes > 0 || rec.bad_records > 0 {
+        tracing::warn!(
+            "journal: dropped a torn tail of {} bytes and {} bad records",
+            rec.torn_bytes,
+            rec.bad_records
+        );
+    }
+    tracing::info!(
+        "journal: {} results kept, next seq {}",
+        rec.records,
+        journal.next_seq()
+    );
+    let (events_tx, events_rx) = tokio::sync::mpsc::channel(8);
+    let (worker, worker_thread, info) = Worker::start(
+        hw.camera,
+        hw.factory,
+        settings.pipeline.frame_pool,
+        events_tx,
+        watchdog,
+    )
+    .context("loading the estimator (model and banks)")?;
+    tracing::info!("estimator: {} ({} parts)", info.describe, info.parts.len());
+    let (shared, inbox) = Shared::new(journal, info, settings.socket.subscriber_queue);
+    let listener = crate::server::bind(&settings.socket)?;
+    tracing::info!("listening on {}", settings.socket.path.display());
+    let cancel = CancellationToken::new();
+    let tracker = TaskTracker::new();
+    let controller = Controller::new(
+        shared.clone(),
+        worker.clone(),
+        hw.lines,
+        settings.pipeline.clone(),
+    );
+    tracker.spawn(controller.run(inbox, events_rx, cancel.clone()));
+    tracker.spawn(crate::server::serve(
+        listener,
+        settings.socket.clone(),
+        shared.clone(),
+        cancel.clone(),
+        tracker.clone(),
+    ));
+    let trigger_thread = spawn_trigger_thread(hw.trigger, shared.clone(), cancel.clone())?;
+    Ok(Running {
+        shared,
+        cancel,
+        tracker,
+        worker: Some(worker),
+        worker_thread,
+        trigger_thread: Some(trigger_thread),
+        grace: settings.pipeline.shutdown_grace,
+    })
+}
+
+fn spawn_trigger_thread<T: TriggerInput>(
+    mut trigger: T,
+    shared: Arc<Shared>,
+    cancel: CancellationToken,
+) -> std::io::Result<JoinHandle<()>> {
+    std::thread::Builder::new()
+        .name("dcspose-trigger".into())
+        .spawn(move || {
+            while !cancel.is_cancelled() {
+                match trigger.wait(Duration::from_millis(50)) {
+                    Ok(true) => {
+                        let msg = TriggerMsg {
+                            source: Source::Gpio,
+                            request: TriggerRequest::default(),
+                            reply: None,
+                        };
+                        if !shared.trigger(msg) {
+                            tracing::error!("gpio trigger dropped: controller inbox full");
+                        }
+                    }
+                    Ok(false) => {}
+                    Err(e) => {
+                        tracing::error!("gpio trigger input: {e}");
+                        std::thread::sleep(Duration::from_millis(500));
+                    }
+                }
+            }
+        })
+}
+
+impl Running {
+    /// Rebuilds the estimator (models and banks); the old one stays if that fails.
+    pub async fn reload(&self) -> Result<Arc<EstimatorInfo>, String> {
+        let worker = self.worker.as_ref().ok_or("stopping")?;
+        let info = Arc::new(worker.reload().await?);
+        self.shared.info.send_replace(info.clone());
+        Ok(info)
+    }
+
+    /// Stops everything: the controller fails unfinished triggers (`shutting_down`),
+    /// connections close, the socket file goes, the threads end.
+    pub async fn stop(mut self) {
+        self.cancel.cancel();
+        self.tracker.close();
+        let budget = self.grace + Duration::from_millis(300);
+        if tokio::time::timeout(budget, self.tracker.wait())
+            .await
+            .is_err()
+        {
+            tracing::warn!("some tasks did not stop within {budget:?}");
+        }
+        self.worker = None;
+        self.worker_thread.join(Duration::from_millis(200));
+        if let Some(t) = self.trigger_thread.take() {
+            let _ = t.join();
+        }
+    }
+}

@@ -1,0 +1,107 @@
+//! Owns the fake camera and estimator: deterministic stand-ins for the `hal` camera and the
+//! crop-match-pose engine, used by tests and by `dcsposed --fake-estimator` (for trying the
+//! socket and systemd integration without a model). They allocate nothing per frame.
+
+use std::time::Duration;
+
+use crate::pipeline::{Estimator, FrameSource};
+use crate::result::{part_name, Estimate, Failure, PartName, Pose, TriggerRequest};
+
+/// A frame from [`FakeCamera`]: a counter and a buffer of the size of a VGA depth image.
+#[derive(Debug)]
+pub struct FakeFrame {
+    /// Frames grabbed so far, this one included.
+    pub counter: u64,
+    /// Pixel buffer, overwritten on every grab.
+    pub data: Vec<u16>,
+}
+
+/// A camera that "grabs" by writing its counter into the buffer.
+#[derive(Debug, Default)]
+pub struct FakeCamera {
+    counter: u64,
+    /// Fail every grab (a camera that is unplugged).
+    pub fail: bool,
+}
+
+impl FrameSource for FakeCamera {
+    type Frame = FakeFrame;
+
+    fn alloc_frame(&self) -> FakeFrame {
+        FakeFrame {
+            counter: 0,
+            data: vec![0; 640 * 480],
+        }
+    }
+
+    fn grab_into(&mut self, frame: &mut FakeFrame) -> Result<(), Failure> {
+        if self.fail {
+            return Err(Failure::Camera);
+        }
+        self.counter += 1;
+        frame.counter = self.counter;
+        frame.data.fill(self.counter as u16);
+        Ok(())
+    }
+}
+
+/// An estimator that returns a pose derived from the request: identity rotation,
+/// `t = (box centre x, box centre y, 500 + counter)` mm, score `score`.
+#[derive(Debug, Clone)]
+pub struct FakeEstimator {
+    parts: Vec<PartName>,
+    /// Time one estimate takes (a sleep on the estimator thread).
+    pub delay: Duration,
+    /// The score every pose gets.
+    pub score: f32,
+}
+
+impl FakeEstimator {
+    /// Knows `parts` (names longer than 32 bytes are dropped).
+    pub fn new(parts: &[&str], delay: Duration, score: f32) -> Self {
+        Self {
+            parts: parts.iter().filter_map(|p| part_name(p)).collect(),
+            delay,
+            score,
+        }
+    }
+}
+
+impl Estimator<FakeFrame> for FakeEstimator {
+    fn parts(&self) -> &[PartName] {
+        &self.parts
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "fake estimator ({} parts, {:?} per frame)",
+            self.parts.len(),
+            self.delay
+        )
+    }
+
+    fn estimate(&mut self, frame: &FakeFrame, req: &TriggerRequest) -> Result<Estimate, Failure> {
+        let part = match &req.part {
+            Some(p) if !self.parts.contains(p) => return Err(Failure::UnknownPart),
+            Some(p) => p.clone(),
+            None => self.parts.first().cloned().ok_or(Failure::NotFound)?,
+        };
+        let (cx, cy) = match req.roi {
+            Some([x, y, w, h]) if w > 0 && h > 0 => {
+                (x as f32 + w as f32 / 2.0, y as f32 + h as f32 / 2.0)
+            }
+            Some(_) => return Err(Failure::BadBox),
+            None => (320.0, 240.0),
+        };
+        if !self.delay.is_zero() {
+            std::thread::sleep(self.delay);
+        }
+        let r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        let t = [cx, cy, 500.0 + frame.counter as f32];
+        Ok(Estimate {
+            part,
+            pose: Pose { r, t },
+            score: self.score,
+        })
+    }
+}

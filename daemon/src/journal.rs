@@ -1,0 +1,539 @@
+//! Owns the results journal: a bounded, append-only record of every result on disk that
+//! survives a restart and a `kill -9`, plus the in-memory history the socket reads.
+//!
+//! # Format (docs/daemon.md "Journal")
+//! Two files in the state directory, `results.cur` (appended to) and `results.old` (the
+//! previous generation). Each holds fixed-size records of [`RECORD_SIZE`] bytes, little
+//! endian, the last four bytes a CRC-32 of the rest. When `results.cur` holds
+//! `capacity / 2` records it is renamed over `results.old` and a new one begins, so the
+//! journal keeps between `capacity / 2` and `capacity` results.
+//!
+//! On open, a trailing partial record (a torn write) is cut off; a whole record whose CRC
+//! does not match at the end of `results.cur` is cut off too; a bad record elsewhere is
+//! skipped and counted. The next sequence number is one past the largest one read.
+//!
+//! Writes are plain `write(2)` calls of one record: the page cache keeps them across a
+//! process kill. `fsync = true` adds an `fdatasync` per record, for power loss.
+
+use std::collections::VecDeque;
+use std::fs::{self, File, OpenOptions};
+use std::io::{self, Read, Write};
+use std::path::{Path, PathBuf};
+
+use crate::result::{Failure, Outcome, PartName, Pose, PoseResult, Source, Timings};
+
+/// Bytes per record.
+pub const RECORD_SIZE: usize = 160;
+const MAGIC: &[u8; 4] = b"DCSJ";
+const VERSION: u8 = 1;
+const CUR: &str = "results.cur";
+const OLD: &str = "results.old";
+
+/// A journal failure, naming the file.
+#[derive(Debug, thiserror::Error)]
+pub enum JournalError {
+    /// An I/O error on a file.
+    #[error("journal {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        #[source]
+        source: io::Error,
+    },
+    /// The capacity is too small.
+    #[error("journal capacity {0} is too small (at least 2 records)")]
+    Capacity(usize),
+}
+
+/// What [`Journal::open`] found.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Recovery {
+    /// Results read back.
+    pub records: usize,
+    /// Bytes of a torn last record cut off.
+    pub torn_bytes: u64,
+    /// Records skipped because their checksum or contents were bad.
+    pub bad_records: usize,
+}
+
+/// The journal: files plus in-memory history.
+#[derive(Debug)]
+pub struct Journal {
+    dir: PathBuf,
+    file: File,
+    cur_records: usize,
+    per_file: usize,
+    fsync: bool,
+    history: VecDeque<PoseResult>,
+    capacity: usize,
+    next_seq: u64,
+}
+
+fn io_err(path: &Path) -> impl FnOnce(io::Error) -> JournalError + '_ {
+    move |source| JournalError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+impl Journal {
+    /// Opens (or creates) the journal in `dir`, keeping at most `capacity` results.
+    pub fn open(
+        dir: &Path,
+        capacity: usize,
+        fsync: bool,
+    ) -> Result<(Self, Recovery), JournalError> {
+        if capacity < 2 {
+            return Err(JournalError::Capacity(capacity));
+        }
+        fs::create_dir_all(dir).map_err(io_err(dir))?;
+        let per_file = capacity / 2;
+        let mut rec = Recovery::default();
+        let mut history = VecDeque::with_capacity(capacity);
+        let old_path = dir.join(OLD);
+        if old_path.exists() {
+            for r in read_records(&old_path, false, &mut rec)? {
+                history.push_back(r);
+            }
+        }
+        let cur_path = dir.join(CUR);
+        let cur = if cur_path.exists() {
+            read_records(&cur_path, true, &mut rec)?
+        } else {
+            Vec::new()
+        };
+        let cur_records = cur.len();
+        history.extend(cur);
+        // Bad or reordered files never make sequence numbers go backwards.
+        let next_seq = history.iter().map(|r| r.seq + 1).max().unwrap_or(0);
+        while history.len() > capacity {
+            history.pop_front();
+        }
+        rec.records = history.len();
+        let file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&cur_path)
+            .map_err(io_err(&cur_path))?;
+        let j = Self {
+            dir: dir.to_path_buf(),
+            file,
+            cur_records,
+            per_file,
+            fsync,
+            history,
+            capacity,
+            next_seq,
+        };
+        Ok((j, rec))
+    }
+
+    /// One past the largest sequence number journalled.
+    pub fn next_seq(&self) -> u64 {
+        self.next_seq
+    }
+
+    /// The newest result.
+    pub fn last(&self) -> Option<&PoseResult> {
+        self.history.back()
+    }
+
+    /// The result with sequence number `seq`, if still kept.
+    pub fn get(&self, seq: u64) -> Option<&PoseResult> {
+        // Sequence numbers increase along the history: binary search.
+        let i = self.history.binary_search_by_key(&seq, |r| r.seq).ok()?;
+        self.history.get(i)
+    }
+
+    /// Results kept, oldest first.
+    pub fn iter(&self) -> impl Iterator<Item = &PoseResult> {
+        self.history.iter()
+    }
+
+    /// Appends `r` to disk and history. Allocates nothing (except when a file generation
+    /// turns over). The history keeps the result even if the disk write fails.
+    pub fn append(&mut self, r: &PoseResult) -> Result<(), JournalError> {
+        if self.history.len() == self.capacity {
+            self.history.pop_front();
+        }
+        self.history.push_back(r.clone());
+        self.next_seq = self.next_seq.max(r.seq + 1);
+        if self.cur_records >= self.per_file {
+            self.rotate()?;
+        }
+        let buf = encode(r);
+        let path_err = |source| JournalError::Io {
+            path: self.dir.join(CUR),
+            source,
+        };
+        self.file.write_all(&buf).map_err(path_err)?;
+        if self.fsync {
+            self.file.sync_data().map_err(|source| JournalError::Io {
+                path: self.dir.join(CUR),
+                source,
+            })?;
+        }
+        self.cur_records += 1;
+        Ok(())
+    }
+
+    fn rotate(&mut self) -> Result<(), JournalError> {
+        let cur = self.dir.join(CUR);
+        let old = self.dir.join(OLD);
+        fs::rename(&cur, &old).map_err(io_err(&cur))?;
+        self.file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&cur)
+            .map_err(io_err(&cur))?;
+        self.cur_records = 0;
+        Ok(())
+    }
+}
+
+/// Reads the records of one file; with `repair`, cuts a torn or bad tail off the file.
+fn read_records(
+    path: &Path,
+    repair: bool,
+    rec: &mut Recovery,
+) -> Result<Vec<PoseResult>, JournalError> {
+    let mut bytes = Vec::new();
+    File::open(path)
+        .and_then(|mut f| f.read_to_end(&mut bytes))
+        .map_err(io_err(path))?;
+    let whole = bytes.len() / RECORD_SIZE;
+    let mut keep_len = whole * RECORD_SIZE;
+    let torn = (bytes.len() - keep_len) as u64;
+    let mut out = Vec::with_capacity(whole);
+    let mut tail_bad = 0;
+    for chunk in bytes.chunks_exact(RECORD_SIZE) {
+        match decode(chunk) {
+            Some(r) => {
+                out.push(r);
+                tail_bad = 0;
+            }
+            None => {
+                rec.bad_records += 1;
+                tail_bad += 1;
+            }
+        }
+    }
+    // Bad records at the very end are a torn write (the size grew before the data landed).
+    if repair && tail_bad > 0 {
+        rec.bad_records -= tail_bad;
+        rec.torn_bytes += (tail_bad * RECORD_SIZE) as u64;
+        keep_len -= tail_bad * RECORD_SIZE;
+    }
+    rec.torn_bytes += torn;
+    if repair && keep_len < bytes.len() {
+        let f = OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(io_err(path))?;
+        f.set_len(keep_len as u64).map_err(io_err(path))?;
+    }
+    out.sort_by_key(|r| r.seq);
+    Ok(out)
+}
+
+fn put_f32s(buf: &mut [u8], vals: &[f32]) {
+    for (i, v) in vals.iter().enumerate() {
+        buf[i * 4..i * 4 + 4].copy_from_slice(&v.to_le_bytes());
+    }
+}
+
+fn get_f32(buf: &[u8], at: usize) -> f32 {
+    f32::from_le_bytes(buf[at..at + 4].try_into().expect("4 bytes"))
+}
+
+fn get_u32(buf: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes(buf[at..at + 4].try_into().expect("4 bytes"))
+}
+
+fn get_u64(buf: &[u8], at: usize) -> u64 {
+    u64::from_le_bytes(buf[at..at + 8].try_into().expect("8 bytes"))
+}
+
+// Layout: 0 magic[4] | 4 version | 5 status (0 ok, 1 ng, 2 failed) | 6 reason | 7 source |
+// 8 seq u64 | 16 time_ms u64 | 24 part_len (0xff none) | 25 part[32] | 57 has_box |
+// 58 box 4 x i32 | 74 R 9 x f32 | 110 t 3 x f32 | 122 score f32 | 126 timings 4 x u32 |
+// 142 reserved (zero) | 156 crc32 of bytes 0..156.
+/// Encodes one result as a journal record.
+pub fn encode(r: &PoseResult) -> [u8; RECORD_SIZE] {
+    let mut b = [0u8; RECORD_SIZE];
+    b[0..4].copy_from_slice(MAGIC);
+    b[4] = VERSION;
+    b[7] = r.source.code();
+    b[8..16].copy_from_slice(&r.seq.to_le_bytes());
+    b[16..24].copy_from_slice(&r.time_ms.to_le_bytes());
+    match &r.part {
+        Some(p) => {
+            b[24] = p.len() as u8;
+            b[25..25 + p.len()].copy_from_slice(p.as_bytes());
+        }
+        None => b[24] = 0xff,
+    }
+    if let Some(bx) = r.roi {
+        b[57] = 1;
+        for (i, v) in bx.iter().enumerate() {
+            b[58 + i * 4..62 + i * 4].copy_from_slice(&v.to_le_bytes());
+        }
+    }
+    match r.outcome {
+        Outcome::Pose {
+            pose,
+            score,
+            accepted,
+        } => {
+            b[5] = if accepted { 0 } else { 1 };
+            put_f32s(&mut b[74..110], &pose.r);
+            put_f32s(&mut b[110..122], &pose.t);
+            put_f32s(&mut b[122..126], &[score]);
+        }
+        Outcome::Failed(f) => {
+            b[5] = 2;
+            b[6] = f.code();
+        }
+    }
+    let t = &r.timings;
+    for (i, v) in [t.queued_us, t.capture_us, t.estimate_us, t.total_us]
+        .iter()
+        .enumerate()
+    {
+        b[126 + i * 4..130 + i * 4].copy_from_slice(&v.to_le_bytes());
+    }
+    let crc = crc32fast::hash(&b[..156]);
+    b[156..160].copy_from_slice(&crc.to_le_bytes());
+    b
+}
+
+/// Decodes one record; `None` if its magic, version, checksum or contents are bad.
+pub fn decode(b: &[u8]) -> Option<PoseResult> {
+    if b.len() != RECORD_SIZE || &b[0..4] != MAGIC || b[4] != VERSION {
+        return None;
+    }
+    if crc32fast::hash(&b[..156]) != get_u32(b, 156) {
+        return None;
+    }
+    let source = Source::from_code(b[7])?;
+    let part = match b[24] {
+        0xff => None,
+        n if (n as usize) <= 32 => {
+            let s = std::str::from_utf8(&b[25..25 + n as usize]).ok()?;
+            Some(PartName::try_from(s).ok()?)
+        }
+        _ => return None,
+    };
+    let roi = match b[57] {
+        0 => None,
+        1 => {
+            let mut bx = [0i32; 4];
+            for (i, v) in bx.iter_mut().enumerate() {
+                *v = get_u32(b, 58 + i * 4) as i32;
+            }
+            Some(bx)
+        }
+        _ => return None,
+    };
+    let outcome = match b[5] {
+        0 | 1 => {
+            let mut r = [0f32; 9];
+            let mut t = [0f32; 3];
+            for (i, v) in r.iter_mut().enumerate() {
+                *v = get_f32(b, 74 + i * 4);
+            }
+            for (i, v) in t.iter_mut().enumerate() {
+                *v = get_f32(b, 110 + i * 4);
+            }
+            Outcome::Pose {
+                pose: Pose { r, t },
+                score: get_f32(b, 122),
+                accepted: b[5] == 0,
+            }
+        }
+        2 => Outcome::Failed(Failure::from_code(b[6])?),
+        _ => return None,
+    };
+    let timings = Timings {
+        queued_us: get_u32(b, 126),
+        capture_us: get_u32(b, 130),
+        estimate_us: get_u32(b, 134),
+        total_us: get_u32(b, 138),
+    };
+    Some(PoseResult {
+        seq: get_u64(b, 8),
+        time_ms: get_u64(b, 16),
+        source,
+        part,
+        roi,
+        outcome,
+        timings,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::result::part_name;
+
+    fn sample(seq: u64) -> PoseResult {
+        let outcome = if seq % 3 == 2 {
+            Outcome::Failed(Failure::NotFound)
+        } else {
+            Outcome::Pose {
+                pose: Pose {
+                    r: [1., 0., 0., 0., 1., 0., 0., 0., 1.],
+                    t: [seq as f32, -2.5, 700.0],
+                },
+                score: 0.5 + seq as f32 * 0.01,
+                accepted: seq % 3 == 0,
+            }
+        };
+        PoseResult {
+            seq,
+            time_ms: 1_700_000_000_000 + seq,
+            source: if seq % 2 == 0 {
+                Source::Gpio
+            } else {
+                Source::Socket
+            },
+            part: if seq % 4 == 1 {
+                None
+            } else {
+                part_name("obj_05")
+            },
+            roi: if seq % 2 == 0 {
+                Some([10, -20, 30, 40])
+            } else {
+                None
+            },
+            outcome,
+            timings: Timings {
+                queued_us: 1,
+                capture_us: 2,
+                estimate_us: 3,
+                total_us: seq as u32,
+            },
+        }
+    }
+
+    #[test]
+    fn records_round_trip() {
+        for s in 0..12 {
+            let r = sample(s);
+            assert_eq!(decode(&encode(&r)), Some(r));
+        }
+    }
+
+    #[test]
+    fn any_flipped_bit_is_detected() {
+        let b = encode(&sample(4));
+        for byte in [0, 5, 8, 30, 100, 150, 157] {
+            let mut c = b;
+            c[byte] ^= 0x10;
+            assert_eq!(decode(&c), None, "flip in byte {byte}");
+        }
+    }
+
+    #[test]
+    fn restart_continues_sequence_and_keeps_results() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let (mut j, rec) = Journal::open(dir.path(), 10, false).unwrap();
+            assert_eq!(rec, Recovery::default());
+            for s in 0..4 {
+                j.append(&sample(s)).unwrap();
+            }
+        }
+        let (j, rec) = Journal::open(dir.path(), 10, false).unwrap();
+        assert_eq!(rec.records, 4);
+        assert_eq!(j.next_seq(), 4);
+        assert_eq!(j.get(2), Some(&sample(2)));
+        assert_eq!(j.last(), Some(&sample(3)));
+        assert_eq!(j.get(9), None);
+    }
+
+    #[test]
+    fn torn_last_record_is_dropped_and_earlier_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let (mut j, _) = Journal::open(dir.path(), 100, false).unwrap();
+            for s in 0..5 {
+                j.append(&sample(s)).unwrap();
+            }
+        }
+        let cur = dir.path().join(CUR);
+        // A kill -9 in the middle of the write of record 5: only part of it landed.
+        let mut f = OpenOptions::new().append(true).open(&cur).unwrap();
+        f.write_all(&encode(&sample(5))[..77]).unwrap();
+        drop(f);
+        let (mut j, rec) = Journal::open(dir.path(), 100, false).unwrap();
+        assert_eq!(rec.records, 5);
+        assert_eq!(rec.torn_bytes, 77);
+        assert_eq!(j.next_seq(), 5);
+        assert_eq!(fs::metadata(&cur).unwrap().len(), 5 * RECORD_SIZE as u64);
+        // Appending after repair lands on a record boundary and reads back.
+        j.append(&sample(5)).unwrap();
+        drop(j);
+        let (j, rec) = Journal::open(dir.path(), 100, false).unwrap();
+        assert_eq!((rec.records, rec.torn_bytes, rec.bad_records), (6, 0, 0));
+        assert_eq!(j.last(), Some(&sample(5)));
+    }
+
+    #[test]
+    fn zero_filled_tail_is_torn_and_middle_damage_is_skipped() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let (mut j, _) = Journal::open(dir.path(), 100, false).unwrap();
+            for s in 0..6 {
+                j.append(&sample(s)).unwrap();
+            }
+        }
+        let cur = dir.path().join(CUR);
+        let mut bytes = fs::read(&cur).unwrap();
+        bytes[2 * RECORD_SIZE + 40] ^= 1; // damage record 2
+        bytes.extend_from_slice(&[0u8; RECORD_SIZE]); // size grew, data never landed
+        fs::write(&cur, &bytes).unwrap();
+        let (j, rec) = Journal::open(dir.path(), 100, false).unwrap();
+        assert_eq!(rec.bad_records, 1);
+        assert_eq!(rec.torn_bytes, RECORD_SIZE as u64);
+        assert_eq!(rec.records, 5);
+        assert_eq!(j.get(2), None);
+        assert_eq!(j.get(3), Some(&sample(3)));
+        assert_eq!(j.next_seq(), 6);
+    }
+
+    #[test]
+    fn rotation_bounds_the_journal() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let (mut j, _) = Journal::open(dir.path(), 6, false).unwrap();
+            for s in 0..20 {
+                j.append(&sample(s)).unwrap();
+            }
+            assert_eq!(j.iter().count(), 6);
+            assert_eq!(j.iter().next().unwrap().seq, 14);
+        }
+        let size = |n: &str| fs::metadata(dir.path().join(n)).unwrap().len();
+        assert!(size(CUR) <= 3 * RECORD_SIZE as u64);
+        assert_eq!(size(OLD), 3 * RECORD_SIZE as u64);
+        let (j, rec) = Journal::open(dir.path(), 6, false).unwrap();
+        assert!(rec.records >= 3 && rec.records <= 6, "{rec:?}");
+        assert_eq!(j.next_seq(), 20);
+        assert_eq!(j.last().unwrap().seq, 19);
+    }
+
+    #[test]
+    fn unwritable_dir_names_the_path() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("plain");
+        fs::write(&file, b"x").unwrap();
+        let e = Journal::open(&file.join("sub"), 10, false).unwrap_err();
+        assert!(e.to_string().contains("plain"), "{e}");
+        assert!(Journal::open(dir.path(), 1, false)
+            .unwrap_err()
+            .to_string()
+            .contains("capacity"));
+    }
+}

@@ -1,0 +1,29 @@
+//! dcspose-daemon: the pose daemon `dcsposed`.
+//!
+//! # Layout
+//! - [`result`]: the result every trigger gets, and its JSON form.
+//! - [`machine`]: the pure trigger state machine and busy policy.
+//! - [`journal`]: the bounded on-disk results journal and in-memory history.
+//! - [`pipeline`]: the estimator thread and the [`pipeline::Estimator`] /
+//!   [`pipeline::FrameSource`] seams; [`fake`]: stand-ins for both.
+//! - [`io`]: the GPIO line traits and simulated lines.
+//! - [`controller`]: the task that runs the machine and publishes results.
+//! - [`protocol`] and [`server`]: the PLC socket.
+//! - [`notify`]: systemd notification and watchdog.
+//! - [`settings`], [`daemon`]: settings and start/stop; [`cli`]: the binary's entry.
+
+pub mod cli;
+pub mod controller;
+pub mod daemon;
+pub mod fake;
+pub mod io;
+pub mod journal;
+pub mod machine;
+pub mod notify;
+pub mod pipeline;
+pub mod protocol;
+pub mod result;
+pub mod server;
+pub mod settings;
+
+pub use cli::main;

@@ -1,0 +1,113 @@
+//! Owns the systemd notification protocol: `READY=1`, `STATUS=`, `RELOADING=1`,
+//! `STOPPING=1` through `sd-notify`, and the watchdog pinger.
+//!
+//! The watchdog pinger connects to `$NOTIFY_SOCKET` once at start-up and then sends the
+//! fixed datagram `WATCHDOG=1`, rate-limited to half the watchdog period: unlike
+//! `sd_notify::notify`, which reads the environment and formats a `String` each call, a
+//! ping allocates nothing, so the estimator thread can ping from its frame loop.
+
+use std::os::unix::net::UnixDatagram;
+use std::time::{Duration, Instant};
+
+use sd_notify::NotifyState;
+
+/// Sends `READY=1` (after the model and banks are loaded and the socket listens).
+pub fn ready(status: &str) {
+    send(&[NotifyState::Ready, NotifyState::Status(status)]);
+}
+
+/// Sends `STATUS=...`.
+pub fn status(status: &str) {
+    send(&[NotifyState::Status(status)]);
+}
+
+/// Sends `RELOADING=1` with the monotonic timestamp systemd >= 253 wants.
+pub fn reloading() {
+    match NotifyState::monotonic_usec_now() {
+        Ok(m) => send(&[NotifyState::Reloading, m, NotifyState::Status("reloading")]),
+        Err(_) => send(&[NotifyState::Reloading]),
+    }
+}
+
+/// Sends `STOPPING=1`.
+pub fn stopping() {
+    send(&[NotifyState::Stopping, NotifyState::Status("stopping")]);
+}
+
+fn send(states: &[NotifyState]) {
+    if let Err(e) = sd_notify::notify(states) {
+        tracing::warn!("sd_notify: {e}");
+    }
+}
+
+/// The watchdog pinger (inactive unless systemd asked for a watchdog).
+#[derive(Debug)]
+pub struct Watchdog {
+    inner: Option<(UnixDatagram, Duration)>,
+    last: Option<Instant>,
+}
+
+impl Watchdog {
+    /// Inactive: pings do nothing.
+    pub fn disabled() -> Self {
+        Self {
+            inner: None,
+            last: None,
+        }
+    }
+
+    /// From the environment: active when `sd_notify::watchdog_enabled()` and
+    /// `$NOTIFY_SOCKET` is set and reachable.
+    pub fn from_env() -> Self {
+        let Some(period) = sd_notify::watchdog_enabled() else {
+            return Self::disabled();
+        };
+        let Some(path) = std::env::var_os("NOTIFY_SOCKET") else {
+            return Self::disabled();
+        };
+        match connect(&path) {
+            Ok(sock) => Self {
+                inner: Some((sock, period)),
+                last: None,
+            },
+            Err(e) => {
+                tracing::warn!("watchdog: cannot connect to NOTIFY_SOCKET {path:?}: {e}");
+                Self::disabled()
+            }
+        }
+    }
+
+    /// How often the frame loop should wake to ping (a quarter period), if active.
+    pub fn tick(&self) -> Option<Duration> {
+        self.inner.as_ref().map(|(_, p)| *p / 4)
+    }
+
+    /// Sends `WATCHDOG=1` unless one went out less than half a period ago.
+    pub fn ping(&mut self) {
+        let Some((sock, period)) = &self.inner else {
+            return;
+        };
+        let now = Instant::now();
+        if self.last.is_some_and(|t| now - t < *period / 2) {
+            return;
+        }
+        self.last = Some(now);
+        if let Err(e) = sock.send(b"WATCHDOG=1") {
+            tracing::warn!("watchdog ping: {e}");
+        }
+    }
+}
+
+fn connect(path: &std::ffi::OsStr) -> std::io::Result<UnixDatagram> {
+    use std::os::unix::ffi::OsStrExt;
+    let sock = UnixDatagram::unbound()?;
+    let bytes = path.as_bytes();
+    if let Some(name) = bytes.strip_prefix(b"@") {
+        use std::os::linux::net::SocketAddrExt;
+        let addr = std::os::unix::net::SocketAddr::from_abstract_name(name)?;
+        sock.connect_addr(&addr)?;
+    } else {
+        sock.connect(path)?;
+    }
+    Ok(sock)
+}

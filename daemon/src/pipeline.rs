@@ -1,0 +1,233 @@
+//! Owns the estimation thread: the one thread that owns the camera and the estimator (the
+//! ONNX session's `run` needs `&mut self`), runs capture and estimation for one job at a
+//! time, and pings the systemd watchdog from its loop. The async side talks to it over a
+//! bounded channel and never blocks on it.
+//!
+//! The traits here are the daemon's own seams: [`FrameSource`] (adapted from the `hal`
+//! camera) and [`Estimator`] (the crop-match-pose engine; a fake in [`crate::fake`]).
+
+use std::sync::mpsc::{self, RecvTimeoutError, SyncSender};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use tokio::sync::{mpsc as tmpsc, oneshot};
+
+use crate::notify::Watchdog;
+use crate::result::{Estimate, Failure, PartName, Timings, TriggerRequest};
+
+/// A camera as the pipeline sees it: fills a caller-owned frame buffer.
+pub trait FrameSource: Send + 'static {
+    /// The frame type (buffers allocated once, at start-up).
+    type Frame: Send + 'static;
+    /// Allocates one frame buffer (start-up only).
+    fn alloc_frame(&self) -> Self::Frame;
+    /// Waits for the next frame and writes it into `frame`, without allocating.
+    fn grab_into(&mut self, frame: &mut Self::Frame) -> Result<(), Failure>;
+}
+
+/// The pose pipeline: frame (and optional part and box) in, pose or failure out.
+pub trait Estimator<F>: Send + 'static {
+    /// The parts whose banks are loaded.
+    fn parts(&self) -> &[PartName];
+    /// One line about the model and banks, for `status` (start-up and reload only).
+    fn describe(&self) -> String;
+    /// Estimates the pose in `frame`. Must not allocate on success.
+    fn estimate(&mut self, frame: &F, request: &TriggerRequest) -> Result<Estimate, Failure>;
+}
+
+/// Builds a fresh estimator (model and banks) from the current configuration; used at
+/// start-up and on `SIGHUP`.
+pub type EstimatorFactory<F> = Box<dyn FnMut() -> anyhow::Result<Box<dyn Estimator<F>>> + Send>;
+
+/// A job for the worker.
+#[derive(Clone, Debug)]
+pub struct WorkerJob {
+    /// Sequence number.
+    pub seq: u64,
+    /// What the trigger asked for.
+    pub request: TriggerRequest,
+    /// When it was accepted (for `queued_us`).
+    pub accepted: Instant,
+}
+
+/// What the estimator serves after a (re)load.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct EstimatorInfo {
+    /// Part names.
+    pub parts: Vec<String>,
+    /// Model and banks, one line.
+    pub describe: String,
+}
+
+enum Cmd {
+    Run(WorkerJob),
+    Reload(oneshot::Sender<Result<EstimatorInfo, String>>),
+}
+
+/// What the worker reports to the controller.
+#[derive(Debug)]
+pub enum WorkerEvent {
+    /// A frame was grabbed for `seq`.
+    Captured(u64),
+    /// Job `seq` is done.
+    Finished {
+        /// Sequence number.
+        seq: u64,
+        /// Pose or failure.
+        result: Result<Estimate, Failure>,
+        /// Timings (total is filled in by the controller).
+        timings: Timings,
+    },
+}
+
+/// Sends jobs and reloads to the worker thread (cloneable; the thread ends when every
+/// handle is dropped).
+#[derive(Clone, Debug)]
+pub struct WorkerHandle {
+    tx: SyncSender<Cmd>,
+}
+
+/// The worker thread itself, for joining at shutdown.
+#[derive(Debug)]
+pub struct WorkerThread {
+    thread: Option<JoinHandle<()>>,
+}
+
+/// Starts the worker thread.
+#[derive(Debug)]
+pub struct Worker;
+
+fn info<F: 'static>(e: &dyn Estimator<F>) -> EstimatorInfo {
+    EstimatorInfo {
+        parts: e.parts().iter().map(|p| p.to_string()).collect(),
+        describe: e.describe(),
+    }
+}
+
+fn micros(d: Duration) -> u32 {
+    d.as_micros().min(u32::MAX as u128) as u32
+}
+
+impl Worker {
+    /// Builds the estimator with `factory` (on the calling thread: start-up errors come back
+    /// here), allocates `pool` frame buffers, and starts the thread. Events go to `events`.
+    pub fn start<S: FrameSource>(
+        mut camera: S,
+        mut factory: EstimatorFactory<S::Frame>,
+        pool: usize,
+        events: tmpsc::Sender<WorkerEvent>,
+        watchdog: Watchdog,
+    ) -> anyhow::Result<(WorkerHandle, WorkerThread, EstimatorInfo)> {
+        let mut estimator = factory()?;
+        let first = info(estimator.as_ref());
+        let mut frames: Vec<S::Frame> = (0..pool.max(1)).map(|_| camera.alloc_frame()).collect();
+        // Capacity 2: one job (the state machine runs one at a time) plus a reload.
+        let (tx, rx) = mpsc::sync_channel::<Cmd>(2);
+        let mut watchdog = watchdog;
+        let thread = std::thread::Builder::new()
+            .name("dcspose-estimator".into())
+            .spawn(move || {
+                let tick = watchdog.tick().unwrap_or(Duration::from_secs(1));
+                loop {
+                    watchdog.ping();
+                    let cmd = match rx.recv_timeout(tick) {
+                        Ok(c) => c,
+                        Err(RecvTimeoutError::Timeout) => continue,
+                        Err(RecvTimeoutError::Disconnected) => break,
+                    };
+                    match cmd {
+                        Cmd::Run(job) => {
+                            // Round-robin over the pool: the frame is reused, never reallocated.
+                            frames.rotate_left(1);
+                            let frame = &mut frames[0];
+                            let t0 = Instant::now();
+                            let mut timings = Timings {
+                                queued_us: micros(t0 - job.accepted),
+                                ..Timings::default()
+                            };
+                            let grabbed = camera.grab_into(frame);
+                            let t1 = Instant::now();
+                            timings.capture_us = micros(t1 - t0);
+                            let result = match grabbed {
+                                Err(f) => Err(f),
+                                Ok(()) => {
+                                    if events
+                                        .blocking_send(WorkerEvent::Captured(job.seq))
+                                        .is_err()
+                                    {
+                                        break;
+                                    }
+                                    let r = estimator.estimate(frame, &job.request);
+                                    timings.estimate_us = micros(t1.elapsed());
+                                    r
+                                }
+                            };
+                            let ev = WorkerEvent::Finished {
+                                seq: job.seq,
+                                result,
+                                timings,
+                            };
+                            if events.blocking_send(ev).is_err() {
+                                break;
+                            }
+                        }
+                        Cmd::Reload(reply) => {
+                            let r = match factory() {
+                                Ok(e) => {
+                                    estimator = e;
+                                    Ok(info(estimator.as_ref()))
+                                }
+                                Err(err) => Err(format!("{err:#}")),
+                            };
+                            let _ = reply.send(r);
+                        }
+                    }
+                }
+            })?;
+        Ok((
+            WorkerHandle { tx },
+            WorkerThread {
+                thread: Some(thread),
+            },
+            first,
+        ))
+    }
+}
+
+impl WorkerHandle {
+    /// Hands job to the thread; `Err` if the thread is gone (the caller fails the job).
+    pub fn submit(&self, job: WorkerJob) -> Result<(), Failure> {
+        self.tx
+            .try_send(Cmd::Run(job))
+            .map_err(|_| Failure::PipelineDown)
+    }
+
+    /// Asks the thread to rebuild the estimator; the old one stays if that fails. Resolves
+    /// once the current job (if any) is done and the new estimator is built.
+    pub async fn reload(&self) -> Result<EstimatorInfo, String> {
+        let (tx, rx) = oneshot::channel();
+        self.tx
+            .try_send(Cmd::Reload(tx))
+            .map_err(|e| format!("estimator thread: {e}"))?;
+        rx.await
+            .map_err(|_| "estimator thread is gone".to_string())?
+    }
+}
+
+impl WorkerThread {
+    /// Waits up to `grace` for the thread to end (every [`WorkerHandle`] must be dropped
+    /// first, or it ends only if it failed).
+    pub fn join(&mut self, grace: Duration) {
+        if let Some(t) = self.thread.take() {
+            let deadline = Instant::now() + grace;
+            while !t.is_finished() && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            if t.is_finished() {
+                let _ = t.join();
+            } else {
+                tracing::warn!("estimator thread still busy after {grace:?}; leaving it");
+            }
+        }
+    }
+}

@@ -1,0 +1,323 @@
+//! Owns the PLC socket protocol, version 1 (docs/protocol.md): parsing one request line
+//! into a [`Request`], and building reply, error and event lines.
+//!
+//! Every line is one JSON object. Requests carry `"v": 1`, an optional `"id"` (any JSON
+//! value, echoed in the reply) and `"cmd"`. Replies carry `"v"`, `"id"`, `"ok"`, and on
+//! error `"error": {"code", "message"}`. Pushed events carry `"event"` and no `"id"`.
+
+use serde_json::{json, Map, Value};
+
+use crate::result::{part_name, RoiBox, TriggerRequest, PART_NAME_MAX};
+
+/// The protocol version this daemon speaks.
+pub const VERSION: u64 = 1;
+
+/// A parsed request.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Command {
+    /// Daemon and pipeline status.
+    Status,
+    /// Trigger a measurement; with `wait`, reply with the result instead of only its number.
+    Trigger {
+        /// Part and box.
+        request: TriggerRequest,
+        /// Reply once the result is there.
+        wait: bool,
+    },
+    /// The newest result.
+    Last,
+    /// The result with this sequence number.
+    Get(u64),
+    /// Push every new result on this connection.
+    Subscribe,
+    /// Stop pushing results.
+    Unsubscribe,
+    /// The parts whose banks are loaded.
+    Parts,
+}
+
+/// A request: its id (echoed) and command.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Request {
+    /// The client's id, `null` if none.
+    pub id: Value,
+    /// The command.
+    pub cmd: Command,
+}
+
+/// Error codes (the `error.code` strings).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ErrorCode {
+    /// Not JSON, or not an object.
+    BadJson,
+    /// Missing or wrong fields.
+    BadRequest,
+    /// `v` is not 1.
+    BadVersion,
+    /// `cmd` unknown.
+    UnknownCmd,
+    /// Line longer than the limit.
+    LineTooLong,
+    /// No result with that number (never, or no longer kept).
+    NotFound,
+    /// The controller could not take the trigger (inbox full).
+    Overloaded,
+    /// Client limit reached; the connection is closed.
+    TooManyClients,
+    /// No request for too long; the connection is closed.
+    IdleTimeout,
+    /// The daemon is stopping.
+    ShuttingDown,
+}
+
+impl ErrorCode {
+    /// The wire string.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ErrorCode::BadJson => "bad_json",
+            ErrorCode::BadRequest => "bad_request",
+            ErrorCode::BadVersion => "bad_version",
+            ErrorCode::UnknownCmd => "unknown_cmd",
+            ErrorCode::LineTooLong => "line_too_long",
+            ErrorCode::NotFound => "not_found",
+            ErrorCode::Overloaded => "overloaded",
+            ErrorCode::TooManyClients => "too_many_clients",
+            ErrorCode::IdleTimeout => "idle_timeout",
+            ErrorCode::ShuttingDown => "shutting_down",
+        }
+    }
+}
+
+/// A request that could not be parsed: the id (if one could be read) and why.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParseError {
+    /// The id, `null` if unreadable.
+    pub id: Value,
+    /// Error code.
+    pub code: ErrorCode,
+    /// Human-readable detail.
+    pub message: String,
+}
+
+fn bad(id: &Value, code: ErrorCode, message: impl Into<String>) -> ParseError {
+    ParseError {
+        id: id.clone(),
+        code,
+        message: message.into(),
+    }
+}
+
+/// Parses one request line (without its newline).
+pub fn parse(line: &[u8]) -> Result<Request, ParseError> {
+    let v: Value = serde_json::from_slice(line)
+        .map_err(|e| bad(&Value::Null, ErrorCode::BadJson, format!("not JSON: {e}")))?;
+    let Value::Object(obj) = v else {
+        return Err(bad(
+            &Value::Null,
+            ErrorCode::BadJson,
+            "a request is a JSON object",
+        ));
+    };
+    let id = obj.get("id").cloned().unwrap_or(Value::Null);
+    match obj.get("v") {
+        Some(Value::Number(n)) if n.as_u64() == Some(VERSION) => {}
+        Some(other) => {
+            return Err(bad(
+                &id,
+                ErrorCode::BadVersion,
+                format!("unsupported version {other}; this daemon speaks v 1"),
+            ))
+        }
+        None => {
+            return Err(bad(
+                &id,
+                ErrorCode::BadRequest,
+                "missing \"v\" (protocol version, 1)",
+            ))
+        }
+    }
+    let cmd = match obj.get("cmd") {
+        Some(Value::String(s)) => s.as_str(),
+        Some(_) => return Err(bad(&id, ErrorCode::BadRequest, "\"cmd\" must be a string")),
+        None => return Err(bad(&id, ErrorCode::BadRequest, "missing \"cmd\"")),
+    };
+    let cmd = match cmd {
+        "status" => Command::Status,
+        "last" => Command::Last,
+        "subscribe" => Command::Subscribe,
+        "unsubscribe" => Command::Unsubscribe,
+        "parts" => Command::Parts,
+        "get" => match obj.get("seq").and_then(Value::as_u64) {
+            Some(seq) => Command::Get(seq),
+            None => {
+                return Err(bad(
+                    &id,
+                    ErrorCode::BadRequest,
+                    "get needs \"seq\": a non-negative integer",
+                ))
+            }
+        },
+        "trigger" => parse_trigger(&obj, &id)?,
+        other => {
+            let shown: String = other.chars().take(40).collect();
+            return Err(bad(&id, ErrorCode::UnknownCmd, format!(
+                "unknown cmd \"{shown}\"; known: status, trigger, last, get, subscribe, unsubscribe, parts"
+            )));
+        }
+    };
+    Ok(Request { id, cmd })
+}
+
+fn parse_trigger(obj: &Map<String, Value>, id: &Value) -> Result<Command, ParseError> {
+    let part = match obj.get("part") {
+        None | Some(Value::Null) => None,
+        Some(Value::String(s)) => Some(part_name(s).ok_or_else(|| {
+            bad(
+                id,
+                ErrorCode::BadRequest,
+                format!("\"part\" must be 1 to {PART_NAME_MAX} bytes"),
+            )
+        })?),
+        Some(_) => return Err(bad(id, ErrorCode::BadRequest, "\"part\" must be a string")),
+    };
+    let roi = match obj.get("box") {
+        None | Some(Value::Null) => None,
+        Some(v) => Some(parse_box(v).ok_or_else(|| {
+            bad(
+                id,
+                ErrorCode::BadRequest,
+                "\"box\" must be [x, y, w, h]: integers, w and h > 0",
+            )
+        })?),
+    };
+    let wait = match obj.get("wait") {
+        None | Some(Value::Null) => false,
+        Some(Value::Bool(b)) => *b,
+        Some(_) => {
+            return Err(bad(
+                id,
+                ErrorCode::BadRequest,
+                "\"wait\" must be true or false",
+            ))
+        }
+    };
+    Ok(Command::Trigger {
+        request: TriggerRequest { part, roi },
+        wait,
+    })
+}
+
+fn parse_box(v: &Value) -> Option<RoiBox> {
+    let a = v.as_array()?;
+    if a.len() != 4 {
+        return None;
+    }
+    let mut b = [0i32; 4];
+    for (o, x) in b.iter_mut().zip(a) {
+        *o = i32::try_from(x.as_i64()?).ok()?;
+    }
+    (b[2] > 0 && b[3] > 0).then_some(b)
+}
+
+/// A success reply with `fields` merged in.
+pub fn reply_ok(id: &Value, fields: Value) -> Value {
+    let mut m = Map::new();
+    m.insert("v".into(), json!(VERSION));
+    m.insert("id".into(), id.clone());
+    m.insert("ok".into(), json!(true));
+    if let Value::Object(f) = fields {
+        m.extend(f);
+    }
+    Value::Object(m)
+}
+
+/// An error reply.
+pub fn reply_err(id: &Value, code: ErrorCode, message: &str) -> Value {
+    json!({"v": VERSION, "id": id, "ok": false, "error": {"code": code.as_str(), "message": message}})
+}
+
+/// A pushed event.
+pub fn event(name: &str, fields: Value) -> Value {
+    let mut m = Map::new();
+    m.insert("v".into(), json!(VERSION));
+    m.insert("event".into(), json!(name));
+    if let Value::Object(f) = fields {
+        m.extend(f);
+    }
+    Value::Object(m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(line: &str) -> ParseError {
+        parse(line.as_bytes()).unwrap_err()
+    }
+
+    #[test]
+    fn parses_every_command() {
+        let r = parse(br#"{"v":1,"id":7,"cmd":"get","seq":12}"#).unwrap();
+        assert_eq!(
+            r,
+            Request {
+                id: json!(7),
+                cmd: Command::Get(12)
+            }
+        );
+        let r = parse(
+            br#"{"v":1,"id":"a","cmd":"trigger","part":"obj_05","box":[1,2,30,40],"wait":true}"#,
+        )
+        .unwrap();
+        let Command::Trigger { request, wait } = r.cmd else {
+            panic!("{r:?}")
+        };
+        assert!(wait);
+        assert_eq!(request.part.unwrap().as_str(), "obj_05");
+        assert_eq!(request.roi, Some([1, 2, 30, 40]));
+        for (c, want) in [
+            ("status", Command::Status),
+            ("last", Command::Last),
+            ("parts", Command::Parts),
+        ] {
+            assert_eq!(
+                parse(format!(r#"{{"v":1,"cmd":"{c}"}}"#).as_bytes())
+                    .unwrap()
+                    .cmd,
+                want
+            );
+        }
+    }
+
+    #[test]
+    fn errors_name_the_problem_and_keep_the_id() {
+        let e = err("{not json");
+        assert_eq!((e.code, e.id.clone()), (ErrorCode::BadJson, Value::Null));
+        assert_eq!(err("[1,2]").code, ErrorCode::BadJson);
+        let e = err(r#"{"v":2,"id":5,"cmd":"status"}"#);
+        assert_eq!((e.code, e.id.clone()), (ErrorCode::BadVersion, json!(5)));
+        assert!(e.message.contains("v 1"), "{}", e.message);
+        assert_eq!(err(r#"{"cmd":"status"}"#).code, ErrorCode::BadRequest);
+        let e = err(r#"{"v":1,"id":"x","cmd":"explode"}"#);
+        assert_eq!((e.code, e.id.clone()), (ErrorCode::UnknownCmd, json!("x")));
+        assert!(e.message.contains("explode"));
+        assert!(err(r#"{"v":1,"cmd":"get"}"#).message.contains("seq"));
+        assert!(err(r#"{"v":1,"cmd":"trigger","box":[1,2,0,4]}"#)
+            .message
+            .contains("box"));
+        assert!(err(r#"{"v":1,"cmd":"trigger","box":[1,2,3]}"#)
+            .message
+            .contains("box"));
+        let long = format!(r#"{{"v":1,"cmd":"trigger","part":"{}"}}"#, "p".repeat(40));
+        assert!(err(&long).message.contains("part"));
+    }
+
+    #[test]
+    fn replies_have_version_id_and_ok() {
+        let r = reply_ok(&json!(3), json!({"seq": 9}));
+        assert_eq!(r, json!({"v":1,"id":3,"ok":true,"seq":9}));
+        let e = reply_err(&Value::Null, ErrorCode::LineTooLong, "too long");
+        assert_eq!(e["error"]["code"], "line_too_long");
+        assert_eq!(e["ok"], false);
+    }
+}

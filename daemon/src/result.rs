@@ -1,0 +1,275 @@
+//! Owns the result types every trigger ends in: [`PoseResult`] (sequence number, time,
+//! part, box, outcome, per-stage timings), the failure reasons, and their JSON form.
+//!
+//! Every type here is fixed-size (`heapless` strings, arrays): results are built, journalled
+//! and broadcast on the trigger-to-result path without allocating.
+
+use serde::ser::SerializeMap;
+use serde::{Serialize, Serializer};
+
+/// Longest part name, in bytes.
+pub const PART_NAME_MAX: usize = 32;
+
+/// A part (object) name, fixed capacity.
+pub type PartName = heapless::String<PART_NAME_MAX>;
+
+/// Makes a [`PartName`]; `None` if `s` is empty or longer than [`PART_NAME_MAX`] bytes.
+pub fn part_name(s: &str) -> Option<PartName> {
+    if s.is_empty() {
+        return None;
+    }
+    PartName::try_from(s).ok()
+}
+
+/// A region of interest in pixels: `[x, y, w, h]`, top-left corner and size.
+pub type RoiBox = [i32; 4];
+
+/// Where a trigger came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    /// The GPIO trigger input.
+    Gpio,
+    /// A `trigger` request on the PLC socket.
+    Socket,
+}
+
+impl Source {
+    /// Journal code.
+    pub fn code(self) -> u8 {
+        match self {
+            Source::Gpio => 0,
+            Source::Socket => 1,
+        }
+    }
+
+    /// From a journal code.
+    pub fn from_code(c: u8) -> Option<Self> {
+        match c {
+            0 => Some(Source::Gpio),
+            1 => Some(Source::Socket),
+            _ => None,
+        }
+    }
+}
+
+/// What one trigger asks for.
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct TriggerRequest {
+    /// The part to look for; `None`: the estimator's default (or all parts it knows).
+    pub part: Option<PartName>,
+    /// Where to look, in pixels; `None`: the estimator locates the part itself.
+    pub roi: Option<RoiBox>,
+}
+
+/// Why a trigger produced no pose.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Failure {
+    /// Rejected: the pipeline was busy and the one queue slot was taken.
+    Busy,
+    /// The camera gave no frame (timeout, device error).
+    Camera,
+    /// The requested part is not in the loaded banks.
+    UnknownPart,
+    /// The box lies outside the frame or is empty.
+    BadBox,
+    /// No part was found in the frame.
+    NotFound,
+    /// The estimator failed (model or bank error).
+    Estimator,
+    /// The daemon stopped before this trigger was processed.
+    ShuttingDown,
+    /// The estimator thread is gone (it panicked or was never started).
+    PipelineDown,
+}
+
+impl Failure {
+    /// All reasons, in journal-code order.
+    pub const ALL: [Failure; 8] = [
+        Failure::Busy,
+        Failure::Camera,
+        Failure::UnknownPart,
+        Failure::BadBox,
+        Failure::NotFound,
+        Failure::Estimator,
+        Failure::ShuttingDown,
+        Failure::PipelineDown,
+    ];
+
+    /// Journal code (index in [`Failure::ALL`]).
+    pub fn code(self) -> u8 {
+        Self::ALL.iter().position(|f| *f == self).unwrap_or(0) as u8
+    }
+
+    /// From a journal code.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Self::ALL.get(c as usize).copied()
+    }
+}
+
+/// A pose estimate: `X_c = R X_m + t`, R row-major, t in millimetres.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Pose {
+    /// Rotation, row-major.
+    #[serde(rename = "R")]
+    pub r: [f32; 9],
+    /// Translation in millimetres.
+    pub t: [f32; 3],
+}
+
+/// What the estimator returns for a frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Estimate {
+    /// The part it found.
+    pub part: PartName,
+    /// Its pose.
+    pub pose: Pose,
+    /// Match score (higher is better; the daemon compares it with `min_score`).
+    pub score: f32,
+}
+
+/// How a trigger ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Outcome {
+    /// A pose; `accepted` is `score >= min_score` (GPIO result-ok, else result-ng).
+    Pose {
+        /// The pose.
+        pose: Pose,
+        /// Match score.
+        score: f32,
+        /// Whether the score reached the acceptance threshold.
+        accepted: bool,
+    },
+    /// No pose, and why.
+    Failed(Failure),
+}
+
+impl Outcome {
+    /// `"ok"`, `"ng"` or `"failed"`.
+    pub fn status(&self) -> &'static str {
+        match self {
+            Outcome::Pose { accepted: true, .. } => "ok",
+            Outcome::Pose {
+                accepted: false, ..
+            } => "ng",
+            Outcome::Failed(_) => "failed",
+        }
+    }
+}
+
+/// Per-stage wall-clock timings in microseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Timings {
+    /// Trigger accepted to capture start (time spent queued).
+    pub queued_us: u32,
+    /// Frame grab.
+    pub capture_us: u32,
+    /// Estimation (locate, crop, extract, match, pose).
+    pub estimate_us: u32,
+    /// Trigger accepted to result published.
+    pub total_us: u32,
+}
+
+/// The one result every trigger gets.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PoseResult {
+    /// Sequence number: strictly increasing, continues across restarts.
+    pub seq: u64,
+    /// When the trigger was accepted, Unix time in milliseconds.
+    pub time_ms: u64,
+    /// Where the trigger came from.
+    pub source: Source,
+    /// The part: found (on a pose), else requested.
+    pub part: Option<PartName>,
+    /// The requested box.
+    pub roi: Option<RoiBox>,
+    /// Pose or failure.
+    pub outcome: Outcome,
+    /// Timings.
+    pub timings: Timings,
+}
+
+impl PoseResult {
+    /// A failed result.
+    pub fn failed(
+        seq: u64,
+        time_ms: u64,
+        source: Source,
+        req: &TriggerRequest,
+        f: Failure,
+    ) -> Self {
+        Self {
+            seq,
+            time_ms,
+            source,
+            part: req.part.clone(),
+            roi: req.roi,
+            outcome: Outcome::Failed(f),
+            timings: Timings::default(),
+        }
+    }
+}
+
+/// JSON form (docs/protocol.md "Result object"): `seq, time_ms, source, part, box,
+/// status, reason, pose {R, t}, score, timings_us`.
+impl Serialize for PoseResult {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut m = s.serialize_map(None)?;
+        m.serialize_entry("seq", &self.seq)?;
+        m.serialize_entry("time_ms", &self.time_ms)?;
+        m.serialize_entry("source", &self.source)?;
+        m.serialize_entry("part", &self.part.as_deref())?;
+        m.serialize_entry("box", &self.roi)?;
+        m.serialize_entry("status", self.outcome.status())?;
+        match self.outcome {
+            Outcome::Pose { pose, score, .. } => {
+                m.serialize_entry("reason", &None::<Failure>)?;
+                m.serialize_entry("pose", &pose)?;
+                m.serialize_entry("score", &score)?;
+            }
+            Outcome::Failed(f) => {
+                m.serialize_entry("reason", &f)?;
+                m.serialize_entry("pose", &None::<Pose>)?;
+                m.serialize_entry("score", &None::<f32>)?;
+            }
+        }
+        m.serialize_entry("timings_us", &self.timings)?;
+        m.end()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn failure_codes_round_trip() {
+        for f in Failure::ALL {
+            assert_eq!(Failure::from_code(f.code()), Some(f));
+        }
+        assert_eq!(Failure::from_code(200), None);
+    }
+
+    #[test]
+    fn part_name_rejects_empty_and_long() {
+        assert!(part_name("").is_none());
+        assert!(part_name(&"x".repeat(33)).is_none());
+        assert_eq!(part_name("obj_05").unwrap().as_str(), "obj_05");
+    }
+
+    #[test]
+    fn json_of_failed_result() {
+        let req = TriggerRequest {
+            part: part_name("a"),
+            roi: Some([1, 2, 3, 4]),
+        };
+        let r = PoseResult::failed(7, 99, Source::Socket, &req, Failure::Busy);
+        let v = serde_json::to_value(&r).unwrap();
+        assert_eq!(v["seq"], 7);
+        assert_eq!(v["status"], "failed");
+        assert_eq!(v["reason"], "busy");
+        assert_eq!(v["box"], serde_json::json!([1, 2, 3, 4]));
+        assert!(v["pose"].is_null());
+    }
+}
