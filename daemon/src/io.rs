@@ -74,7 +74,8 @@ impl OutputLines for SimLines {
     }
 }
 
-/// Simulated trigger input: one edge per `()` received on a channel.
+/// Simulated trigger input: one edge per `()` received on a channel (make it with
+/// `sync_channel`, whose sends do not allocate).
 #[derive(Debug)]
 pub struct SimTrigger(pub Receiver<()>);
 

@@ -1,0 +1,134 @@
+//! Test harness: starts the daemon core in a temp dir with the fake camera and estimator,
+//! simulated GPIO lines and trigger, and gives a small line-oriented socket client.
+#![allow(dead_code, missing_docs)]
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::SyncSender;
+use std::time::Duration;
+
+use dcspose_daemon::daemon::{self, Hardware, Running};
+use dcspose_daemon::fake::FakeFrame;
+use dcspose_daemon::fake::{FakeCamera, FakeEstimator};
+use dcspose_daemon::io::{SimLines, SimTrigger};
+use dcspose_daemon::notify::Watchdog;
+use dcspose_daemon::pipeline::EstimatorFactory;
+use dcspose_daemon::settings::Settings;
+use serde_json::Value;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::unix::{OwnedReadHalf, OwnedWriteHalf};
+use tokio::net::UnixStream;
+
+pub struct Harness {
+    pub running: Running,
+    pub socket: PathBuf,
+    pub gpio: SyncSender<()>,
+    pub lines: SimLines,
+}
+
+pub fn settings(dir: &Path) -> Settings {
+    let mut s = Settings::default();
+    s.socket.path = dir.join("dcspose.sock");
+    s.journal.dir = dir.join("state");
+    s.journal.capacity = 1000;
+    s.pipeline.pulse = Duration::from_millis(1);
+    s
+}
+
+pub fn fake_factory(delay: Duration) -> EstimatorFactory<FakeFrame> {
+    Box::new(move || Ok(Box::new(FakeEstimator::new(&["obj_05", "obj_06"], delay, 0.9)) as _))
+}
+
+pub async fn start_with(s: &Settings, factory: EstimatorFactory<FakeFrame>) -> Harness {
+    let (gpio, rx) = std::sync::mpsc::sync_channel(16);
+    let lines = SimLines::new();
+    let hw = Hardware {
+        camera: FakeCamera::default(),
+        factory,
+        lines: lines.clone(),
+        trigger: SimTrigger(rx),
+    };
+    let running = daemon::start(s, hw, Watchdog::disabled())
+        .await
+        .expect("daemon starts");
+    Harness {
+        running,
+        socket: s.socket.path.clone(),
+        gpio,
+        lines,
+    }
+}
+
+pub async fn start(s: &Settings, delay: Duration) -> Harness {
+    start_with(s, fake_factory(delay)).await
+}
+
+pub struct Client {
+    pub reader: BufReader<OwnedReadHalf>,
+    pub writer: OwnedWriteHalf,
+}
+
+/// Guards against hangs only (no timing is asserted).
+pub const HANG: Duration = Duration::from_secs(20);
+
+impl Client {
+    pub async fn connect(path: &Path) -> Client {
+        let (r, w) = UnixStream::connect(path)
+            .await
+            .expect("connect")
+            .into_split();
+        Client {
+            reader: BufReader::new(r),
+            writer: w,
+        }
+    }
+
+    pub async fn send_raw(&mut self, bytes: &[u8]) {
+        self.writer.write_all(bytes).await.expect("write");
+    }
+
+    pub async fn send(&mut self, line: &str) {
+        self.send_raw(line.as_bytes()).await;
+        self.send_raw(b"\n").await;
+    }
+
+    /// The next line as JSON; `None` at end of stream.
+    pub async fn recv_opt(&mut self) -> Option<Value> {
+        let mut line = String::new();
+        let n = tokio::time::timeout(HANG, self.reader.read_line(&mut line))
+            .await
+            .expect("reply in time")
+            .ok()?;
+        if n == 0 {
+            return None;
+        }
+        Some(
+            serde_json::from_str(&line)
+                .unwrap_or_else(|e| panic!("reply {line:?} is not JSON: {e}")),
+        )
+    }
+
+    pub async fn recv(&mut self) -> Value {
+        self.recv_opt().await.expect("a reply, not end of stream")
+    }
+
+    pub async fn call(&mut self, line: &str) -> Value {
+        self.send(line).await;
+        self.recv().await
+    }
+
+    /// Sends `line`, then skips pushed events until the reply.
+    pub async fn reply_to(&mut self, line: &str) -> Value {
+        self.send(line).await;
+        self.reply().await
+    }
+
+    /// Skips pushed events until a reply (a line without "event").
+    pub async fn reply(&mut self) -> Value {
+        loop {
+            let v = self.recv().await;
+            if v.get("event").is_none() {
+                return v;
+            }
+        }
+    }
+}

@@ -1,0 +1,410 @@
+//! PLC socket integration tests: the daemon core over a real Unix socket in a temp dir, with
+//! the fake camera and estimator and simulated GPIO.
+
+mod common;
+
+use std::time::Duration;
+
+use common::{settings, start, start_with, Client};
+use dcspose_daemon::io::Line;
+use serde_json::{json, Value};
+
+#[tokio::test]
+async fn bad_requests_get_errors_while_a_subscriber_keeps_receiving() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings(dir.path());
+    s.socket.max_line = 256;
+    let h = start(&s, Duration::ZERO).await;
+    let mut sub = Client::connect(&h.socket).await;
+    let r = sub.call(r#"{"v":1,"id":1,"cmd":"subscribe"}"#).await;
+    assert_eq!(
+        (r["ok"].clone(), r["id"].clone(), r["next_seq"].clone()),
+        (json!(true), json!(1), json!(0))
+    );
+
+    let mut bad = Client::connect(&h.socket).await;
+    let cases: [(&[u8], &str); 5] = [
+        (b"{this is not json\n", "bad_json"),
+        (
+            b"{\"v\":1,\"id\":9,\"cmd\":\"self_destruct\"}\n",
+            "unknown_cmd",
+        ),
+        (b"{\"v\":7,\"cmd\":\"status\"}\n", "bad_version"),
+        (b"{\"v\":1,\"cmd\":\"get\",\"seq\":-3}\n", "bad_request"),
+        (b"{\"v\":1,\"cmd\":\"get\",\"seq\":12345}\n", "not_found"),
+    ];
+    for (line, code) in cases {
+        bad.send_raw(line).await;
+        let r = bad.recv().await;
+        assert_eq!(r["ok"], false, "{r}");
+        assert_eq!(r["error"]["code"], code, "{r}");
+    }
+    // An oversized line, sent in pieces: one error, the connection stays usable.
+    let long = format!(r#"{{"v":1,"cmd":"status","pad":"{}"}}"#, "x".repeat(3000));
+    bad.send_raw(&long.as_bytes()[..1000]).await;
+    bad.send_raw(&long.as_bytes()[1000..]).await;
+    bad.send_raw(b"\n").await;
+    let r = bad.recv().await;
+    assert_eq!(r["error"]["code"], "line_too_long", "{r}");
+    assert!(
+        r["error"]["message"].as_str().unwrap().contains("256"),
+        "{r}"
+    );
+    let r = bad.call(r#"{"v":1,"id":"s","cmd":"status"}"#).await;
+    assert_eq!(
+        (r["ok"].clone(), r["id"].clone()),
+        (json!(true), json!("s")),
+        "{r}"
+    );
+    assert_eq!(r["status"]["phase"], "idle");
+
+    // The subscriber got nothing from all that, and gets the result of a trigger.
+    let t = bad
+        .call(r#"{"v":1,"id":2,"cmd":"trigger","part":"obj_06","box":[100,200,40,60]}"#)
+        .await;
+    assert_eq!(t["seq"], 0, "{t}");
+    let ev = sub.recv().await;
+    assert_eq!(ev["event"], "result", "{ev}");
+    let res = &ev["result"];
+    assert_eq!(
+        (
+            res["seq"].clone(),
+            res["status"].clone(),
+            res["part"].clone()
+        ),
+        (json!(0), json!("ok"), json!("obj_06"))
+    );
+    assert_eq!(res["pose"]["t"], json!([120.0, 230.0, 501.0]));
+    assert_eq!(res["pose"]["R"].as_array().unwrap().len(), 9);
+    assert_eq!(res["box"], json!([100, 200, 40, 60]));
+    h.running.stop().await;
+}
+
+#[tokio::test]
+async fn trigger_wait_last_get_parts_and_failures() {
+    let dir = tempfile::tempdir().unwrap();
+    let h = start(&settings(dir.path()), Duration::ZERO).await;
+    let mut c = Client::connect(&h.socket).await;
+    let r = c.call(r#"{"v":1,"cmd":"parts"}"#).await;
+    assert_eq!(r["parts"], json!(["obj_05", "obj_06"]));
+    let r = c
+        .call(r#"{"v":1,"id":1,"cmd":"trigger","wait":true}"#)
+        .await;
+    assert_eq!(
+        (r["seq"].clone(), r["result"]["status"].clone()),
+        (json!(0), json!("ok")),
+        "{r}"
+    );
+    assert_eq!(r["result"]["part"], "obj_05");
+    let r = c
+        .call(r#"{"v":1,"cmd":"trigger","part":"nope","wait":true}"#)
+        .await;
+    assert_eq!(r["result"]["status"], "failed");
+    assert_eq!(r["result"]["reason"], "unknown_part");
+    let last = c.call(r#"{"v":1,"cmd":"last"}"#).await;
+    assert_eq!(last["result"]["seq"], 1);
+    let got = c.call(r#"{"v":1,"cmd":"get","seq":0}"#).await;
+    assert_eq!(
+        (
+            got["result"]["seq"].clone(),
+            got["result"]["status"].clone()
+        ),
+        (json!(0), json!("ok"))
+    );
+    // GPIO: one ok pulse, one ng pulse; busy is down again. (The second trigger may have
+    // arrived during the first one's pulse, queued, so busy rose once or twice.)
+    wait_idle(&mut c).await;
+    assert_eq!(h.lines.activations(Line::Ok), 1);
+    assert_eq!(h.lines.activations(Line::Ng), 1);
+    assert!((1..=2).contains(&h.lines.activations(Line::Busy)));
+    assert!(!h.lines.is_active(Line::Busy) && !h.lines.is_active(Line::Fault));
+    h.running.stop().await;
+}
+
+async fn wait_idle(c: &mut Client) -> Value {
+    for _ in 0..2000 {
+        let r = c.call(r#"{"v":1,"cmd":"status"}"#).await;
+        if r["status"]["phase"] == "idle" {
+            return r;
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    panic!("daemon never went idle");
+}
+
+#[tokio::test]
+async fn busy_policy_queues_one_and_rejects_more() {
+    let dir = tempfile::tempdir().unwrap();
+    let h = start(&settings(dir.path()), Duration::from_millis(300)).await;
+    let mut sub = Client::connect(&h.socket).await;
+    sub.call(r#"{"v":1,"cmd":"subscribe"}"#).await;
+    let mut c = Client::connect(&h.socket).await;
+    let mut seqs = Vec::new();
+    for _ in 0..4 {
+        seqs.push(
+            c.call(r#"{"v":1,"cmd":"trigger"}"#).await["seq"]
+                .as_u64()
+                .unwrap(),
+        );
+    }
+    assert_eq!(seqs, [0, 1, 2, 3]);
+    let mut results = Vec::new();
+    while results.len() < 4 {
+        let ev = sub.recv().await;
+        results.push((
+            ev["result"]["seq"].as_u64().unwrap(),
+            ev["result"]["status"].clone(),
+            ev["result"]["reason"].clone(),
+        ));
+    }
+    results.sort_by_key(|r| r.0);
+    assert_eq!(results[0].1, "ok");
+    assert_eq!(
+        results[1].1, "ok",
+        "the queued trigger runs after the first"
+    );
+    assert_eq!(
+        (results[2].1.clone(), results[2].2.clone()),
+        (json!("failed"), json!("busy"))
+    );
+    assert_eq!(
+        (results[3].1.clone(), results[3].2.clone()),
+        (json!("failed"), json!("busy"))
+    );
+    let st = wait_idle(&mut c).await;
+    assert_eq!(st["status"]["counters"]["busy"], 2);
+    assert_eq!(st["status"]["counters"]["ok"], 2);
+    assert_eq!(st["status"]["counters"]["triggers"], 4);
+    h.running.stop().await;
+}
+
+#[tokio::test]
+async fn gpio_triggers_get_results_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let h = start(&settings(dir.path()), Duration::ZERO).await;
+    let mut sub = Client::connect(&h.socket).await;
+    sub.call(r#"{"v":1,"cmd":"subscribe"}"#).await;
+    h.gpio.send(()).unwrap();
+    let ev = sub.recv().await;
+    assert_eq!(ev["result"]["source"], "gpio");
+    assert_eq!(ev["result"]["seq"], 0);
+    h.running.stop().await;
+}
+
+#[tokio::test]
+async fn a_slow_subscriber_does_not_stall_others() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings(dir.path());
+    s.socket.subscriber_queue = 8;
+    s.socket.write_timeout = Duration::from_millis(200);
+    s.pipeline.pulse = Duration::ZERO;
+    let h = start(&s, Duration::ZERO).await;
+    // Subscribes, then never reads.
+    let mut slow = Client::connect(&h.socket).await;
+    slow.call(r#"{"v":1,"cmd":"subscribe"}"#).await;
+    let mut fast = Client::connect(&h.socket).await;
+    fast.call(r#"{"v":1,"cmd":"subscribe"}"#).await;
+    let mut trig = Client::connect(&h.socket).await;
+    // Enough results to fill any socket buffer (about 300 bytes each).
+    let n = 3000u64;
+    let mut next = 0u64;
+    for i in 0..n {
+        let r = trig.call(r#"{"v":1,"cmd":"trigger"}"#).await;
+        assert_eq!(r["seq"], i);
+        // Keep up with the fast subscriber as a PLC would.
+        while next <= i {
+            let ev = fast.recv().await;
+            if ev["event"] == "result" {
+                assert_eq!(
+                    ev["result"]["seq"], next,
+                    "fast subscriber sees every result in order"
+                );
+                next += 1;
+            } else {
+                panic!("fast subscriber lagged: {ev}");
+            }
+        }
+    }
+    // The slow one was skipped or dropped: it never sees all n results in order.
+    let mut seen = 0u64;
+    let mut skipped_or_dropped = false;
+    while let Some(ev) = slow.recv_opt().await {
+        if ev["event"] == "lagged" {
+            skipped_or_dropped = true;
+            break;
+        }
+        if ev["event"] == "result" {
+            assert_eq!(ev["result"]["seq"], seen);
+            seen += 1;
+            if seen == n {
+                break;
+            }
+        }
+    }
+    if seen < n {
+        skipped_or_dropped = true;
+    }
+    assert!(
+        skipped_or_dropped,
+        "slow subscriber got all {n} results in order"
+    );
+    h.running.stop().await;
+}
+
+#[tokio::test]
+async fn client_limit_rejects_extra_clients_with_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings(dir.path());
+    s.socket.max_clients = 2;
+    let h = start(&s, Duration::ZERO).await;
+    let mut a = Client::connect(&h.socket).await;
+    let mut b = Client::connect(&h.socket).await;
+    assert_eq!(a.call(r#"{"v":1,"cmd":"status"}"#).await["ok"], true);
+    assert_eq!(
+        b.call(r#"{"v":1,"cmd":"status"}"#).await["status"]["clients"],
+        2
+    );
+    let mut c = Client::connect(&h.socket).await;
+    let r = c.recv().await;
+    assert_eq!(r["error"]["code"], "too_many_clients", "{r}");
+    assert!(c.recv_opt().await.is_none(), "rejected client is closed");
+    drop(a);
+    // The permit comes back once the server sees the close.
+    let mut ok = false;
+    for _ in 0..200 {
+        let mut d = Client::connect(&h.socket).await;
+        d.send(r#"{"v":1,"cmd":"status"}"#).await;
+        if d.recv_opt().await.is_some_and(|r| r["ok"] == true) {
+            ok = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert!(ok, "a slot frees when a client leaves");
+    h.running.stop().await;
+}
+
+#[tokio::test(start_paused = true)]
+async fn idle_connections_are_closed() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings(dir.path());
+    s.socket.idle_timeout = Duration::from_secs(5); // below the harness's hang guard
+    let h = start(&s, Duration::ZERO).await;
+    let mut c = Client::connect(&h.socket).await;
+    assert_eq!(c.call(r#"{"v":1,"cmd":"status"}"#).await["ok"], true);
+    // Paused clock: the runtime jumps to the idle deadline once everything waits.
+    let r = c.recv().await;
+    assert_eq!(r["error"]["code"], "idle_timeout", "{r}");
+    assert!(c.recv_opt().await.is_none());
+    // A subscriber is exempt.
+    let mut sub = Client::connect(&h.socket).await;
+    sub.call(r#"{"v":1,"cmd":"subscribe"}"#).await;
+    tokio::time::sleep(Duration::from_secs(1000)).await;
+    assert_eq!(sub.reply_to(r#"{"v":1,"cmd":"status"}"#).await["ok"], true);
+    // (Only the socket is used here: the estimator thread runs on real time.)
+    h.running.stop().await;
+}
+
+#[tokio::test]
+async fn results_survive_a_restart_and_numbering_continues() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = settings(dir.path());
+    let h = start(&s, Duration::ZERO).await;
+    let mut c = Client::connect(&h.socket).await;
+    for i in 0..3 {
+        assert_eq!(
+            c.call(r#"{"v":1,"cmd":"trigger","wait":true}"#).await["seq"],
+            i
+        );
+    }
+    let before = c.call(r#"{"v":1,"cmd":"get","seq":1}"#).await["result"].clone();
+    drop(c);
+    h.running.stop().await;
+    assert!(!s.socket.path.exists(), "socket file removed on stop");
+
+    let h = start(&s, Duration::ZERO).await;
+    let mut c = Client::connect(&h.socket).await;
+    let st = c.call(r#"{"v":1,"cmd":"status"}"#).await;
+    assert_eq!(
+        (
+            st["status"]["next_seq"].clone(),
+            st["status"]["last_seq"].clone()
+        ),
+        (json!(3), json!(2))
+    );
+    assert_eq!(
+        c.call(r#"{"v":1,"cmd":"get","seq":1}"#).await["result"],
+        before
+    );
+    assert_eq!(
+        c.call(r#"{"v":1,"cmd":"trigger","wait":true}"#).await["seq"],
+        3
+    );
+    h.running.stop().await;
+}
+
+#[tokio::test]
+async fn stopping_fails_unfinished_triggers_as_shutting_down() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings(dir.path());
+    s.pipeline.shutdown_grace = Duration::from_millis(100);
+    let h = start(&s, Duration::from_millis(1500)).await;
+    let mut c = Client::connect(&h.socket).await;
+    c.call(r#"{"v":1,"cmd":"trigger"}"#).await; // runs (1.5 s)
+    c.call(r#"{"v":1,"cmd":"trigger"}"#).await; // queued
+    h.running.stop().await;
+    let h = start(&s, Duration::ZERO).await;
+    let mut c = Client::connect(&h.socket).await;
+    for seq in [0, 1] {
+        let r = c
+            .call(&format!(r#"{{"v":1,"cmd":"get","seq":{seq}}}"#))
+            .await;
+        assert_eq!(r["result"]["reason"], "shutting_down", "{r}");
+    }
+    h.running.stop().await;
+}
+
+#[tokio::test]
+async fn reload_replaces_banks_or_keeps_the_old_ones() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::Arc;
+    let dir = tempfile::tempdir().unwrap();
+    let calls = Arc::new(AtomicUsize::new(0));
+    let c2 = calls.clone();
+    let factory: dcspose_daemon::pipeline::EstimatorFactory<_> = Box::new(move || {
+        let parts: &[&str] = match c2.fetch_add(1, Ordering::SeqCst) {
+            0 => &["a"],
+            1 => anyhow::bail!("bank file /banks/b.bank: bad magic"),
+            _ => &["a", "b"],
+        };
+        Ok(Box::new(dcspose_daemon::fake::FakeEstimator::new(
+            parts,
+            Duration::ZERO,
+            0.9,
+        )) as _)
+    });
+    let h = start_with(&settings(dir.path()), factory).await;
+    let mut c = Client::connect(&h.socket).await;
+    let e = h.running.reload().await.unwrap_err();
+    assert!(e.contains("bad magic"), "{e}");
+    assert_eq!(
+        c.call(r#"{"v":1,"cmd":"parts"}"#).await["parts"],
+        json!(["a"])
+    );
+    assert_eq!(
+        c.call(r#"{"v":1,"cmd":"trigger","part":"a","wait":true}"#)
+            .await["result"]["status"],
+        "ok"
+    );
+    h.running.reload().await.unwrap();
+    assert_eq!(
+        c.call(r#"{"v":1,"cmd":"parts"}"#).await["parts"],
+        json!(["a", "b"])
+    );
+    assert_eq!(
+        c.call(r#"{"v":1,"cmd":"trigger","part":"b","wait":true}"#)
+            .await["result"]["status"],
+        "ok"
+    );
+    h.running.stop().await;
+}
