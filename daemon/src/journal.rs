@@ -12,7 +12,7 @@
 //! does not match at the end of `results.cur` is cut off too; a bad record elsewhere is
 //! skipped and counted. The next sequence number is one past the largest one read.
 //!
-//! Writes are plain `write(2)` calls of one record: the page cache keeps them across a
+//! Appending (and turning a generation over) allocates nothing. Writes are plain `write(2)` calls of one record: the page cache keeps them across a
 //! process kill. `fsync = true` adds an `fdatasync` per record, for power loss.
 
 use std::collections::VecDeque;
@@ -60,7 +60,8 @@ pub struct Recovery {
 /// The journal: files plus in-memory history.
 #[derive(Debug)]
 pub struct Journal {
-    dir: PathBuf,
+    cur_path: PathBuf,
+    old_path: PathBuf,
     file: File,
     cur_records: usize,
     per_file: usize,
@@ -117,7 +118,8 @@ impl Journal {
             .open(&cur_path)
             .map_err(io_err(&cur_path))?;
         let j = Self {
-            dir: dir.to_path_buf(),
+            cur_path,
+            old_path,
             file,
             cur_records,
             per_file,
@@ -151,8 +153,7 @@ impl Journal {
         self.history.iter()
     }
 
-    /// Appends `r` to disk and history. Allocates nothing (except when a file generation
-    /// turns over). The history keeps the result even if the disk write fails.
+    /// Appends `r` to disk and history. Allocates nothing. The history keeps the result even if the disk write fails.
     pub fn append(&mut self, r: &PoseResult) -> Result<(), JournalError> {
         if self.history.len() == self.capacity {
             self.history.pop_front();
@@ -163,30 +164,23 @@ impl Journal {
             self.rotate()?;
         }
         let buf = encode(r);
-        let path_err = |source| JournalError::Io {
-            path: self.dir.join(CUR),
-            source,
-        };
-        self.file.write_all(&buf).map_err(path_err)?;
+        self.file.write_all(&buf).map_err(io_err(&self.cur_path))?;
         if self.fsync {
-            self.file.sync_data().map_err(|source| JournalError::Io {
-                path: self.dir.join(CUR),
-                source,
-            })?;
+            self.file.sync_data().map_err(io_err(&self.cur_path))?;
         }
         self.cur_records += 1;
         Ok(())
     }
 
+    /// Paths are kept from `open`: turning a generation over allocates nothing either
+    /// (short paths go to the kernel through a stack buffer).
     fn rotate(&mut self) -> Result<(), JournalError> {
-        let cur = self.dir.join(CUR);
-        let old = self.dir.join(OLD);
-        fs::rename(&cur, &old).map_err(io_err(&cur))?;
+        fs::rename(&self.cur_path, &self.old_path).map_err(io_err(&self.cur_path))?;
         self.file = OpenOptions::new()
             .create(true)
             .append(true)
-            .open(&cur)
-            .map_err(io_err(&cur))?;
+            .open(&self.cur_path)
+            .map_err(io_err(&self.cur_path))?;
         self.cur_records = 0;
         Ok(())
     }
