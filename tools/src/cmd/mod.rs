@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod client;
 pub mod eval;
 pub mod parts;
 pub mod synth;
@@ -24,6 +25,8 @@ pub enum Command {
     Eval(eval::Args),
     /// Generate the project's procedural demo parts as PLY meshes.
     Parts(parts::Args),
+    /// Talk to a running dcsposed over its PLC socket.
+    Client(client::Args),
 }
 
 /// Runs one parsed command line.
@@ -32,5 +35,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Parts(a) => parts::run(a),
+        Command::Client(a) => client::run(a),
     }
 }

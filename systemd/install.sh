@@ -1,0 +1,37 @@
+#!/bin/sh
+# Installs dcsposed and its systemd files. Run as root from the repository root after
+#   cargo build --release -p dcspose-daemon -p dcspose-tools
+# Usage: systemd/install.sh [PREFIX]   (PREFIX defaults to /usr; DESTDIR is honoured)
+set -eu
+
+PREFIX=${1:-/usr}
+DESTDIR=${DESTDIR:-}
+here=$(cd "$(dirname "$0")" && pwd)
+top=$(cd "$here/.." && pwd)
+bin="$top/target/release"
+
+for f in "$bin/dcsposed" "$bin/dcspose"; do
+    [ -x "$f" ] || { echo "install.sh: $f missing: build with cargo build --release first" >&2; exit 1; }
+done
+
+install -Dm0755 "$bin/dcsposed" "$DESTDIR$PREFIX/bin/dcsposed"
+install -Dm0755 "$bin/dcspose" "$DESTDIR$PREFIX/bin/dcspose"
+install -Dm0644 "$here/dcsposed.service" "$DESTDIR/usr/lib/systemd/system/dcsposed.service"
+install -Dm0644 "$here/dcspose.sysusers.conf" "$DESTDIR/usr/lib/sysusers.d/dcspose.conf"
+install -Dm0644 "$here/dcspose.tmpfiles.conf" "$DESTDIR/usr/lib/tmpfiles.d/dcspose.conf"
+install -Dm0644 "$top/docs/daemon.md" "$DESTDIR/usr/share/doc/dcspose/daemon.md"
+install -Dm0644 "$top/docs/protocol.md" "$DESTDIR/usr/share/doc/dcspose/protocol.md"
+if [ "$PREFIX" != /usr ]; then
+    sed -i "s#/usr/bin/dcsposed#$PREFIX/bin/dcsposed#" "$DESTDIR/usr/lib/systemd/system/dcsposed.service"
+fi
+
+# Activate only on the live system (not when staging into DESTDIR).
+if [ -z "$DESTDIR" ] && [ -d /run/systemd/system ]; then
+    systemd-sysusers dcspose.conf
+    systemd-tmpfiles --create dcspose.conf
+    systemctl daemon-reload
+    echo "installed; put the configuration in /etc/dcspose/dcsposed.toml, then:"
+    echo "  systemctl enable --now dcsposed"
+else
+    echo "installed into ${DESTDIR:-/} (systemd not running here: not activated)"
+fi
