@@ -112,10 +112,21 @@ impl Failure {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Pose {
     /// Rotation, row-major.
-    #[serde(rename = "R")]
+    #[serde(rename = "R", serialize_with = "short_floats")]
     pub r: [f32; 9],
     /// Translation in millimetres.
+    #[serde(serialize_with = "short_floats")]
     pub t: [f32; 3],
+}
+
+/// An `f32` as the `f64` with the same shortest decimal form (`0.9`, not
+/// `0.8999999761581421`). Formats a string: socket side only, never on the pipeline.
+pub fn short_float(x: f32) -> f64 {
+    x.to_string().parse().unwrap_or(x as f64)
+}
+
+fn short_floats<S: Serializer>(xs: &[f32], s: S) -> Result<S::Ok, S::Error> {
+    s.collect_seq(xs.iter().map(|x| short_float(*x)))
 }
 
 /// What the estimator returns for a frame.
@@ -158,16 +169,21 @@ impl Outcome {
     }
 }
 
-/// Per-stage wall-clock timings in microseconds.
+/// Per-stage wall-clock timings in microseconds (JSON: `timings_us: {queued, capture,
+/// estimate, total}`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct Timings {
     /// Trigger accepted to capture start (time spent queued).
+    #[serde(rename = "queued")]
     pub queued_us: u32,
     /// Frame grab.
+    #[serde(rename = "capture")]
     pub capture_us: u32,
     /// Estimation (locate, crop, extract, match, pose).
+    #[serde(rename = "estimate")]
     pub estimate_us: u32,
     /// Trigger accepted to result published.
+    #[serde(rename = "total")]
     pub total_us: u32,
 }
 
@@ -226,7 +242,7 @@ impl Serialize for PoseResult {
             Outcome::Pose { pose, score, .. } => {
                 m.serialize_entry("reason", &None::<Failure>)?;
                 m.serialize_entry("pose", &pose)?;
-                m.serialize_entry("score", &score)?;
+                m.serialize_entry("score", &short_float(score))?;
             }
             Outcome::Failed(f) => {
                 m.serialize_entry("reason", &f)?;
@@ -271,5 +287,20 @@ mod tests {
         assert_eq!(v["reason"], "busy");
         assert_eq!(v["box"], serde_json::json!([1, 2, 3, 4]));
         assert!(v["pose"].is_null());
+        assert_eq!(
+            v["timings_us"],
+            serde_json::json!({"queued":0,"capture":0,"estimate":0,"total":0})
+        );
+    }
+
+    #[test]
+    fn floats_keep_their_short_form() {
+        let pose = Pose {
+            r: [0.9, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            t: [0.1, -2.5, 700.3],
+        };
+        let v = serde_json::to_value(pose).unwrap();
+        assert_eq!(v["R"][0].as_f64(), Some(0.9));
+        assert_eq!(v["t"], serde_json::json!([0.1, -2.5, 700.3]));
     }
 }
