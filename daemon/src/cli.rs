@@ -2,8 +2,9 @@
 //! the runtime, `READY=1`, and the signal loop (`SIGTERM`/`SIGINT` stop, `SIGHUP` reloads).
 //! Exit codes follow sysexits: 78 for configuration errors, 70 for internal ones.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use clap::Parser;
@@ -51,26 +52,36 @@ enum Fail {
     Other(anyhow::Error),
 }
 
-fn load_settings(args: &Args) -> Result<Settings, Fail> {
-    let mut s = Settings::default();
-    if let Some(path) = &args.config {
-        return Err(Fail::Config(config_unavailable(path)));
+/// Loads the configuration and validates it; with `strict = false` (the fake estimator,
+/// which needs no camera, model or banks) problems are logged as warnings instead.
+fn load_config(path: Option<&Path>, strict: bool) -> Result<dcspose_config::Config, Fail> {
+    let loaded = dcspose_config::load(path).map_err(|e| Fail::Config(e.into()))?;
+    for w in &loaded.warnings {
+        tracing::warn!("{w}");
     }
+    if let Err(e) = loaded.validate(dcspose_config::CheckOptions {
+        check_files: strict,
+    }) {
+        if strict {
+            return Err(Fail::Config(e.into()));
+        }
+        tracing::warn!(
+            "{:#} (ignored with --fake-estimator)",
+            anyhow::Error::from(e)
+        );
+    }
+    Ok(loaded.config)
+}
+
+fn load_settings(args: &Args, config: &dcspose_config::Config) -> Result<Settings, Fail> {
+    let mut s = Settings::from_config(config);
     if let Some(p) = &args.socket {
         s.socket.path = p.clone();
     }
     if let Some(d) = &args.state_dir {
-        s.journal.dir = d.clone();
+        s.journal.path = d.join("journal.bin");
     }
     Ok(s)
-}
-
-fn config_unavailable(path: &std::path::Path) -> anyhow::Error {
-    anyhow::anyhow!(
-        "{}: configuration files are not supported yet (the typed config crate has not landed); \
-         run with the built-in defaults and --socket/--state-dir",
-        path.display()
-    )
 }
 
 /// The daemon's entry point.
@@ -78,8 +89,19 @@ pub fn main() -> ExitCode {
     let args = Args::parse();
     init_logging();
     if let Some(path) = &args.check_config {
-        eprintln!("dcsposed: error: {:#}", config_unavailable(path));
-        return ExitCode::from(EXIT_CONFIG);
+        return match dcspose_config::validate_file(path, dcspose_config::CheckOptions::default()) {
+            Ok(loaded) => {
+                for w in &loaded.warnings {
+                    eprintln!("dcsposed: warning: {w}");
+                }
+                println!("{}: ok", path.display());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("dcsposed: error: {:#}", anyhow::Error::from(e));
+                ExitCode::from(EXIT_CONFIG)
+            }
+        };
     }
     match run(args) {
         Ok(()) => ExitCode::SUCCESS,
@@ -113,7 +135,8 @@ fn init_logging() {
 }
 
 fn run(args: Args) -> Result<(), Fail> {
-    let settings = load_settings(&args)?;
+    let config = load_config(args.config.as_deref(), !args.fake_estimator)?;
+    let settings = load_settings(&args, &config)?;
     if !args.fake_estimator {
         return Err(Fail::Config(anyhow::anyhow!(
             "no estimator backend is available yet (the crop-match-pose engine has not landed); \
@@ -124,28 +147,54 @@ fn run(args: Args) -> Result<(), Fail> {
         .enable_all()
         .build()
         .map_err(|e| Fail::Other(e.into()))?;
-    rt.block_on(serve(settings, args.fake_delay_ms))
-        .map_err(Fail::Other)
+    rt.block_on(serve(
+        settings,
+        config,
+        args.config.clone(),
+        args.fake_delay_ms,
+    ))
+    .map_err(Fail::Other)
 }
 
-async fn serve(settings: Settings, delay_ms: u64) -> anyhow::Result<()> {
+fn part_names(c: &dcspose_config::Config) -> Vec<String> {
+    if c.parts.is_empty() {
+        vec!["fake_part".to_string()]
+    } else {
+        c.parts.iter().map(|p| p.name.clone()).collect()
+    }
+}
+
+async fn serve(
+    settings: Settings,
+    config: dcspose_config::Config,
+    config_path: Option<PathBuf>,
+    delay_ms: u64,
+) -> anyhow::Result<()> {
     let mut term = signal(SignalKind::terminate())?;
     let mut int = signal(SignalKind::interrupt())?;
     let mut hup = signal(SignalKind::hangup())?;
     let delay = Duration::from_millis(delay_ms);
+    // The estimator factory reads the parts of the current configuration; SIGHUP swaps it.
+    let parts = Arc::new(Mutex::new(part_names(&config)));
+    let factory_parts = parts.clone();
     let hw = Hardware {
         camera: FakeCamera::default(),
-        factory: Box::new(
-            move || Ok(Box::new(FakeEstimator::new(&["fake_part"], delay, 0.9)) as _),
-        ),
+        factory: Box::new(move || {
+            let names = factory_parts
+                .lock()
+                .map_err(|_| anyhow::anyhow!("parts lock poisoned"))?
+                .clone();
+            let names: Vec<&str> = names.iter().map(String::as_str).collect();
+            Ok(Box::new(FakeEstimator::new(&names, delay, 0.9)) as _)
+        }),
         lines: SimLines::new(),
         trigger: NoTrigger,
     };
     notify::status("loading model and banks");
     let running = daemon::start(&settings, hw, Watchdog::from_env()).await?;
-    let parts = running.shared.info.borrow().parts.len();
+    let n = running.shared.info.borrow().parts.len();
     notify::ready(&format!(
-        "ready: {parts} parts, socket {}",
+        "ready: {n} parts, socket {}",
         settings.socket.path.display()
     ));
     tracing::info!("ready");
@@ -154,9 +203,27 @@ async fn serve(settings: Settings, delay_ms: u64) -> anyhow::Result<()> {
             _ = term.recv() => { tracing::info!("SIGTERM: stopping"); break; }
             _ = int.recv() => { tracing::info!("SIGINT: stopping"); break; }
             _ = hup.recv() => {
-                tracing::info!("SIGHUP: reloading model and banks");
+                tracing::info!("SIGHUP: reloading configuration, model and banks");
                 notify::reloading();
-                match running.reload().await {
+                // Socket, journal and GPIO settings apply at the next restart.
+                let old = parts.lock().map(|p| p.clone()).unwrap_or_default();
+                match load_config(config_path.as_deref(), false) {
+                    Ok(c) => {
+                        if let Ok(mut p) = parts.lock() {
+                            *p = part_names(&c);
+                        }
+                    }
+                    Err(Fail::Config(e) | Fail::Other(e)) => {
+                        tracing::error!("reload: {e:#}; keeping the old configuration");
+                    }
+                }
+                let result = running.reload().await;
+                if result.is_err() {
+                    if let Ok(mut p) = parts.lock() {
+                        *p = old;
+                    }
+                }
+                match result {
                     Ok(info) => {
                         tracing::info!("reloaded: {} ({} parts)", info.describe, info.parts.len());
                         notify::ready(&format!("ready: {} parts (reloaded)", info.parts.len()));

@@ -158,7 +158,7 @@ impl<L: OutputLines> Controller<L> {
     ) -> Self {
         let next = shared.journal.lock().map(|j| j.next_seq()).unwrap_or(0);
         Self {
-            machine: Machine::new(next),
+            machine: Machine::new(next, settings.queue_depth),
             shared,
             worker,
             lines,

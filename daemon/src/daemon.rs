@@ -54,7 +54,7 @@ pub async fn start<S: FrameSource, L: OutputLines, T: TriggerInput>(
     watchdog: Watchdog,
 ) -> anyhow::Result<Running> {
     let (journal, rec) = Journal::open(
-        &settings.journal.dir,
+        &settings.journal.path,
         settings.journal.capacity,
         settings.journal.fsync,
     )?;

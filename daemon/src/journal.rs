@@ -2,14 +2,14 @@
 //! survives a restart and a `kill -9`, plus the in-memory history the socket reads.
 //!
 //! # Format (docs/daemon.md "Journal")
-//! Two files in the state directory, `results.cur` (appended to) and `results.old` (the
-//! previous generation). Each holds fixed-size records of [`RECORD_SIZE`] bytes, little
-//! endian, the last four bytes a CRC-32 of the rest. When `results.cur` holds
+//! Two files: the journal path, e.g. `/var/lib/dcspose/journal.bin` (appended to), and the
+//! same path with `.old` appended (the previous generation). Each holds fixed-size records of [`RECORD_SIZE`] bytes, little
+//! endian, the last four bytes a CRC-32 of the rest. When the current file holds
 //! `capacity / 2` records it is renamed over `results.old` and a new one begins, so the
 //! journal keeps between `capacity / 2` and `capacity` results.
 //!
 //! On open, a trailing partial record (a torn write) is cut off; a whole record whose CRC
-//! does not match at the end of `results.cur` is cut off too; a bad record elsewhere is
+//! does not match at the end of the current file is cut off too; a bad record elsewhere is
 //! skipped and counted. The next sequence number is one past the largest one read.
 //!
 //! Appending (and turning a generation over) allocates nothing. Writes are plain `write(2)` calls of one record: the page cache keeps them across a
@@ -26,8 +26,13 @@ use crate::result::{Failure, Outcome, PartName, Pose, PoseResult, Source, Timing
 pub const RECORD_SIZE: usize = 160;
 const MAGIC: &[u8; 4] = b"DCSJ";
 const VERSION: u8 = 1;
-const CUR: &str = "results.cur";
-const OLD: &str = "results.old";
+
+/// The previous generation's path: `path` with `.old` appended.
+pub fn old_path(path: &Path) -> PathBuf {
+    let mut s = path.as_os_str().to_os_string();
+    s.push(".old");
+    PathBuf::from(s)
+}
 
 /// A journal failure, naming the file.
 #[derive(Debug, thiserror::Error)]
@@ -79,26 +84,29 @@ fn io_err(path: &Path) -> impl FnOnce(io::Error) -> JournalError + '_ {
 }
 
 impl Journal {
-    /// Opens (or creates) the journal in `dir`, keeping at most `capacity` results.
+    /// Opens (or creates) the journal file `path` (and its parent folder), keeping at most
+    /// `capacity` results.
     pub fn open(
-        dir: &Path,
+        path: &Path,
         capacity: usize,
         fsync: bool,
     ) -> Result<(Self, Recovery), JournalError> {
         if capacity < 2 {
             return Err(JournalError::Capacity(capacity));
         }
-        fs::create_dir_all(dir).map_err(io_err(dir))?;
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            fs::create_dir_all(dir).map_err(io_err(dir))?;
+        }
         let per_file = capacity / 2;
         let mut rec = Recovery::default();
         let mut history = VecDeque::with_capacity(capacity);
-        let old_path = dir.join(OLD);
+        let old_path = old_path(path);
         if old_path.exists() {
             for r in read_records(&old_path, false, &mut rec)? {
                 history.push_back(r);
             }
         }
-        let cur_path = dir.join(CUR);
+        let cur_path = path.to_path_buf();
         let cur = if cur_path.exists() {
             read_records(&cur_path, true, &mut rec)?
         } else {
@@ -434,13 +442,13 @@ mod tests {
     fn restart_continues_sequence_and_keeps_results() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let (mut j, rec) = Journal::open(dir.path(), 10, false).unwrap();
+            let (mut j, rec) = Journal::open(&dir.path().join("j.bin"), 10, false).unwrap();
             assert_eq!(rec, Recovery::default());
             for s in 0..4 {
                 j.append(&sample(s)).unwrap();
             }
         }
-        let (j, rec) = Journal::open(dir.path(), 10, false).unwrap();
+        let (j, rec) = Journal::open(&dir.path().join("j.bin"), 10, false).unwrap();
         assert_eq!(rec.records, 4);
         assert_eq!(j.next_seq(), 4);
         assert_eq!(j.get(2), Some(&sample(2)));
@@ -452,17 +460,17 @@ mod tests {
     fn torn_last_record_is_dropped_and_earlier_kept() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let (mut j, _) = Journal::open(dir.path(), 100, false).unwrap();
+            let (mut j, _) = Journal::open(&dir.path().join("j.bin"), 100, false).unwrap();
             for s in 0..5 {
                 j.append(&sample(s)).unwrap();
             }
         }
-        let cur = dir.path().join(CUR);
+        let cur = dir.path().join("j.bin");
         // A kill -9 in the middle of the write of record 5: only part of it landed.
         let mut f = OpenOptions::new().append(true).open(&cur).unwrap();
         f.write_all(&encode(&sample(5))[..77]).unwrap();
         drop(f);
-        let (mut j, rec) = Journal::open(dir.path(), 100, false).unwrap();
+        let (mut j, rec) = Journal::open(&dir.path().join("j.bin"), 100, false).unwrap();
         assert_eq!(rec.records, 5);
         assert_eq!(rec.torn_bytes, 77);
         assert_eq!(j.next_seq(), 5);
@@ -470,7 +478,7 @@ mod tests {
         // Appending after repair lands on a record boundary and reads back.
         j.append(&sample(5)).unwrap();
         drop(j);
-        let (j, rec) = Journal::open(dir.path(), 100, false).unwrap();
+        let (j, rec) = Journal::open(&dir.path().join("j.bin"), 100, false).unwrap();
         assert_eq!((rec.records, rec.torn_bytes, rec.bad_records), (6, 0, 0));
         assert_eq!(j.last(), Some(&sample(5)));
     }
@@ -479,17 +487,17 @@ mod tests {
     fn zero_filled_tail_is_torn_and_middle_damage_is_skipped() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let (mut j, _) = Journal::open(dir.path(), 100, false).unwrap();
+            let (mut j, _) = Journal::open(&dir.path().join("j.bin"), 100, false).unwrap();
             for s in 0..6 {
                 j.append(&sample(s)).unwrap();
             }
         }
-        let cur = dir.path().join(CUR);
+        let cur = dir.path().join("j.bin");
         let mut bytes = fs::read(&cur).unwrap();
         bytes[2 * RECORD_SIZE + 40] ^= 1; // damage record 2
         bytes.extend_from_slice(&[0u8; RECORD_SIZE]); // size grew, data never landed
         fs::write(&cur, &bytes).unwrap();
-        let (j, rec) = Journal::open(dir.path(), 100, false).unwrap();
+        let (j, rec) = Journal::open(&dir.path().join("j.bin"), 100, false).unwrap();
         assert_eq!(rec.bad_records, 1);
         assert_eq!(rec.torn_bytes, RECORD_SIZE as u64);
         assert_eq!(rec.records, 5);
@@ -502,7 +510,7 @@ mod tests {
     fn rotation_bounds_the_journal() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let (mut j, _) = Journal::open(dir.path(), 6, false).unwrap();
+            let (mut j, _) = Journal::open(&dir.path().join("j.bin"), 6, false).unwrap();
             for s in 0..20 {
                 j.append(&sample(s)).unwrap();
             }
@@ -510,9 +518,9 @@ mod tests {
             assert_eq!(j.iter().next().unwrap().seq, 14);
         }
         let size = |n: &str| fs::metadata(dir.path().join(n)).unwrap().len();
-        assert!(size(CUR) <= 3 * RECORD_SIZE as u64);
-        assert_eq!(size(OLD), 3 * RECORD_SIZE as u64);
-        let (j, rec) = Journal::open(dir.path(), 6, false).unwrap();
+        assert!(size("j.bin") <= 3 * RECORD_SIZE as u64);
+        assert_eq!(size("j.bin.old"), 3 * RECORD_SIZE as u64);
+        let (j, rec) = Journal::open(&dir.path().join("j.bin"), 6, false).unwrap();
         assert!(rec.records >= 3 && rec.records <= 6, "{rec:?}");
         assert_eq!(j.next_seq(), 20);
         assert_eq!(j.last().unwrap().seq, 19);
@@ -523,9 +531,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let file = dir.path().join("plain");
         fs::write(&file, b"x").unwrap();
-        let e = Journal::open(&file.join("sub"), 10, false).unwrap_err();
+        let e = Journal::open(&file.join("sub").join("j.bin"), 10, false).unwrap_err();
         assert!(e.to_string().contains("plain"), "{e}");
-        assert!(Journal::open(dir.path(), 1, false)
+        assert!(Journal::open(&dir.path().join("j.bin"), 1, false)
             .unwrap_err()
             .to_string()
             .contains("capacity"));

@@ -3,12 +3,14 @@
 //! and carries out what it returns (the ntpd-rs "core returns actions" habit).
 //!
 //! # Busy policy
-//! One trigger runs at a time. A trigger that arrives while one is running is *queued* in a
-//! single slot and starts as soon as the running one has signalled its result. A trigger
-//! that arrives while one is running *and* the slot is taken is *rejected*: it gets its own
-//! sequence number and an immediate `busy` result. So every trigger gets exactly one result,
-//! and sequence numbers are given in arrival order.
+//! One trigger runs at a time. A trigger that arrives while one is running is *queued* if
+//! fewer than `queue_depth` are waiting (config `pipeline.trigger-while-busy = "queue"`,
+//! `queue-depth`), and starts once those before it have signalled their results. Otherwise
+//! it is *rejected*: it gets its own sequence number and an immediate `busy` result
+//! (`"reject"` is `queue_depth = 0`). So every trigger gets exactly one result, and
+//! sequence numbers are given in arrival order.
 
+use std::collections::VecDeque;
 use std::time::Instant;
 
 use crate::result::{Source, TriggerRequest};
@@ -72,17 +74,20 @@ pub struct Unexpected {
 pub struct Machine {
     phase: Phase,
     running: Option<Job>,
-    pending: Option<Job>,
+    pending: VecDeque<Job>,
+    queue_depth: usize,
     next_seq: u64,
 }
 
 impl Machine {
-    /// Idle, numbering from `next_seq` (from the journal: one past the last result).
-    pub fn new(next_seq: u64) -> Self {
+    /// Idle, numbering from `next_seq` (from the journal: one past the last result), with
+    /// room for `queue_depth` waiting triggers (allocated here, once).
+    pub fn new(next_seq: u64, queue_depth: usize) -> Self {
         Self {
             phase: Phase::Idle,
             running: None,
-            pending: None,
+            pending: VecDeque::with_capacity(queue_depth),
+            queue_depth,
             next_seq,
         }
     }
@@ -97,9 +102,14 @@ impl Machine {
         self.running.as_ref()
     }
 
-    /// The queued job's number.
+    /// The next queued job's number.
     pub fn pending_seq(&self) -> Option<u64> {
-        self.pending.as_ref().map(|j| j.seq)
+        self.pending.front().map(|j| j.seq)
+    }
+
+    /// How many jobs wait.
+    pub fn pending_len(&self) -> usize {
+        self.pending.len()
     }
 
     /// The number the next trigger gets.
@@ -127,9 +137,9 @@ impl Machine {
             self.phase = Phase::Capture;
             self.running = Some(job.clone());
             TriggerAction::Start(job)
-        } else if self.pending.is_none() {
+        } else if self.pending.len() < self.queue_depth {
             let seq = job.seq;
-            self.pending = Some(job);
+            self.pending.push_back(job);
             TriggerAction::Queued(seq)
         } else {
             TriggerAction::Rejected(job)
@@ -177,7 +187,7 @@ impl Machine {
     pub fn on_signalled(&mut self, seq: u64) -> Result<Option<Job>, Unexpected> {
         self.check("signalled", seq, Phase::Signal)?;
         self.running = None;
-        match self.pending.take() {
+        match self.pending.pop_front() {
             Some(job) => {
                 self.phase = Phase::Capture;
                 self.running = Some(job.clone());
@@ -190,12 +200,12 @@ impl Machine {
         }
     }
 
-    /// Stopping: returns the running job (if it has no result yet) and the queued one, which
-    /// must get `shutting_down` results; the machine is idle afterwards.
-    pub fn on_shutdown(&mut self) -> (Option<Job>, Option<Job>) {
+    /// Stopping: returns the running job (if it has no result yet) and the queued ones,
+    /// which must get `shutting_down` results; the machine is idle afterwards.
+    pub fn on_shutdown(&mut self) -> (Option<Job>, Vec<Job>) {
         let running = self.running.take().filter(|_| self.phase != Phase::Signal);
         self.phase = Phase::Idle;
-        (running, self.pending.take())
+        (running, self.pending.drain(..).collect())
     }
 }
 
@@ -209,7 +219,7 @@ mod tests {
 
     #[test]
     fn full_cycle_returns_to_idle() {
-        let mut m = Machine::new(10);
+        let mut m = Machine::new(10, 1);
         let TriggerAction::Start(j) = trig(&mut m) else {
             panic!("not started")
         };
@@ -226,7 +236,7 @@ mod tests {
 
     #[test]
     fn busy_policy_queues_one_and_rejects_the_rest() {
-        let mut m = Machine::new(0);
+        let mut m = Machine::new(0, 1);
         assert!(matches!(trig(&mut m), TriggerAction::Start(j) if j.seq == 0));
         assert_eq!(trig(&mut m), TriggerAction::Queued(1));
         assert!(matches!(trig(&mut m), TriggerAction::Rejected(j) if j.seq == 2));
@@ -242,7 +252,7 @@ mod tests {
 
     #[test]
     fn out_of_order_events_are_errors_and_change_nothing() {
-        let mut m = Machine::new(0);
+        let mut m = Machine::new(0, 1);
         assert!(m.on_captured(0).is_err());
         trig(&mut m);
         let e = m.on_captured(5).unwrap_err();
@@ -254,17 +264,33 @@ mod tests {
 
     #[test]
     fn shutdown_hands_back_unfinished_jobs() {
-        let mut m = Machine::new(0);
+        let mut m = Machine::new(0, 1);
         trig(&mut m);
         trig(&mut m);
         let (r, p) = m.on_shutdown();
         assert_eq!(r.map(|j| j.seq), Some(0));
-        assert_eq!(p.map(|j| j.seq), Some(1));
+        assert_eq!(p.iter().map(|j| j.seq).collect::<Vec<_>>(), [1]);
         assert_eq!(m.phase(), Phase::Idle);
         // A job already signalling has its result: not handed back.
-        let mut m = Machine::new(0);
+        let mut m = Machine::new(0, 1);
         trig(&mut m);
         m.on_finished(0).unwrap();
-        assert_eq!(m.on_shutdown(), (None, None));
+        assert_eq!(m.on_shutdown(), (None, vec![]));
+    }
+
+    #[test]
+    fn reject_policy_and_deeper_queues() {
+        let mut m = Machine::new(0, 0);
+        trig(&mut m);
+        assert!(matches!(trig(&mut m), TriggerAction::Rejected(j) if j.seq == 1));
+        let mut m = Machine::new(0, 3);
+        trig(&mut m);
+        for seq in 1..4 {
+            assert_eq!(trig(&mut m), TriggerAction::Queued(seq));
+        }
+        assert!(matches!(trig(&mut m), TriggerAction::Rejected(j) if j.seq == 4));
+        m.on_finished(0).unwrap();
+        assert_eq!(m.on_signalled(0).unwrap().map(|j| j.seq), Some(1));
+        assert_eq!((m.pending_len(), m.pending_seq()), (2, Some(2)));
     }
 }

@@ -6,9 +6,14 @@
 //! - [`mesh`]: triangle meshes, PLY/STL parsing from bytes, `models_info`.
 //! - [`parts`]: procedural textureless industrial parts (the project's own demo objects).
 //! - [`render`]: a CPU rasteriser: depth, mask, normals and shaded grey RGB.
+//! - [`pose`]: rotation and translation from a matched template and the measured depth.
+//! - [`refine`]: point-to-plane ICP refinement against the measured depth.
+//! - [`segment`]: locating the part from depth (ROI, reference or fitted plane, largest component).
+//! - [`template`]: rendering and preprocessing one template (bank builder, training data).
 //! - [`viewpoints`]: the template pose grid (icosphere views x in-plane rotations).
 //! - [`synth`]: composing synthetic scenes (objects on a table, clutter, light).
 //! - [`noise`]: the structured-light depth sensor model used by scene synthesis.
+//! - [`matching`]: masked local cosine similarity of INT8 feature maps against a template set, top-k.
 //! - [`metrics`]: VSD and the other BOP pose-error functions.
 //!
 //! Nothing in this crate touches files, sockets, threads other than rayon's pool, or hardware.
@@ -16,13 +21,18 @@
 
 pub mod geometry;
 pub mod image;
+pub mod matching;
 pub mod mesh;
 pub mod metrics;
 pub mod noise;
 pub mod parts;
+pub mod pose;
 pub mod preprocess;
+pub mod refine;
 pub mod render;
+pub mod segment;
 pub mod synth;
+pub mod template;
 pub mod viewpoints;
 
 pub use geometry::{Intrinsics, Pose};

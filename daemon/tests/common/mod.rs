@@ -28,7 +28,7 @@ pub struct Harness {
 pub fn settings(dir: &Path) -> Settings {
     let mut s = Settings::default();
     s.socket.path = dir.join("dcspose.sock");
-    s.journal.dir = dir.join("state");
+    s.journal.path = dir.join("state").join("journal.bin");
     s.journal.capacity = 1000;
     s.pipeline.pulse = Duration::from_millis(1);
     s
