@@ -6,7 +6,7 @@ Connects to the daemon's Unix socket, subscribes to results and hands each one t
 EtherNet/IP, ...). Reconnects when the daemon restarts; after a reconnect it fetches the
 results it missed by sequence number, so no result is lost while the journal keeps it.
 
-    python3 tools/plc_bridge_example.py --socket /run/dcspose/dcspose.sock
+    python3 tools/plc_bridge_example.py --socket /run/dcspose/dcsposed.sock
     python3 tools/plc_bridge_example.py --trigger --part obj_05    # one trigger, then exit
 
 Protocol: docs/protocol.md (newline-delimited JSON, version 1).
@@ -95,7 +95,7 @@ def bridge(path):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--socket", default="/run/dcspose/dcspose.sock")
+    ap.add_argument("--socket", default="/run/dcspose/dcsposed.sock")
     ap.add_argument("--trigger", action="store_true", help="trigger once, print the result, exit")
     ap.add_argument("--part")
     args = ap.parse_args()

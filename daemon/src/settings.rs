@@ -118,7 +118,7 @@ impl Default for Settings {
     fn default() -> Self {
         Self {
             socket: SocketSettings {
-                path: PathBuf::from("/run/dcspose/dcspose.sock"),
+                path: PathBuf::from("/run/dcspose/dcsposed.sock"),
                 mode: 0o660,
                 owner: None,
                 group: None,
