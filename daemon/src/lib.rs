@@ -6,7 +6,7 @@
 //! - [`journal`]: the bounded on-disk results journal and in-memory history.
 //! - [`pipeline`]: the estimator thread and the [`pipeline::Estimator`] /
 //!   [`pipeline::FrameSource`] seams; [`fake`]: stand-ins for both.
-//! - [`io`]: the GPIO line traits and simulated lines.
+//! - [`io`]: the GPIO line traits and simulated lines; [`hw`]: adapters from `dcspose-hal`.
 //! - [`controller`]: the task that runs the machine and publishes results.
 //! - [`protocol`] and [`server`]: the PLC socket.
 //! - [`notify`]: systemd notification and watchdog.
@@ -16,6 +16,7 @@ pub mod cli;
 pub mod controller;
 pub mod daemon;
 pub mod fake;
+pub mod hw;
 pub mod io;
 pub mod journal;
 pub mod machine;
