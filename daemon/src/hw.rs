@@ -71,7 +71,7 @@ mod tests {
 
     #[test]
     fn hal_sim_gpio_drives_the_daemon_traits() {
-        let (trig, outs, handle) = SimGpio::open(MonotonicClock::default(), SimSettings::default());
+        let (trig, outs, handle) = SimGpio::open(MonotonicClock, SimSettings::default());
         let mut t = HalTrigger(trig);
         let mut o = HalOutputs(outs);
         assert!(!t.wait(Duration::from_millis(1)).unwrap());
