@@ -11,9 +11,14 @@ use clap::Parser;
 use tokio::signal::unix::{signal, SignalKind};
 
 use crate::daemon::{self, Hardware};
-use crate::fake::{FakeCamera, FakeEstimator};
+use anyhow::Context;
+use dcspose_hal::camera::replay::{ReplayCamera, ReplaySettings};
+
+use crate::fake::{FakeCamera, FakeEstimator, FrameCounter};
+use crate::hw::HalCamera;
 use crate::io::{NoTrigger, SimLines};
 use crate::notify::{self, Watchdog};
+use crate::pipeline::FrameSource;
 use crate::settings::Settings;
 
 /// sysexits `EX_CONFIG`.
@@ -164,12 +169,51 @@ fn part_names(c: &dcspose_config::Config) -> Vec<String> {
     }
 }
 
+/// Picks the camera: the hal replay backend when `[camera]` names a replay folder, else
+/// the fake camera.
 async fn serve(
     settings: Settings,
     config: dcspose_config::Config,
     config_path: Option<PathBuf>,
     delay_ms: u64,
 ) -> anyhow::Result<()> {
+    let cam = &config.camera;
+    match (cam.backend, &cam.path) {
+        (dcspose_config::CameraBackend::Replay, Some(path)) => {
+            let rs = ReplaySettings {
+                rate_hz: (cam.rate_hz > 0.0).then_some(cam.rate_hz),
+                looping: cam.looping,
+                fault: None,
+            };
+            let camera = ReplayCamera::open(path, rs)
+                .with_context(|| format!("camera: replay of {}", path.display()))?;
+            tracing::info!("camera: replaying {}", path.display());
+            serve_with(settings, HalCamera(camera), config, config_path, delay_ms).await
+        }
+        _ => {
+            tracing::info!("camera: fake (no replay folder configured)");
+            serve_with(
+                settings,
+                FakeCamera::default(),
+                config,
+                config_path,
+                delay_ms,
+            )
+            .await
+        }
+    }
+}
+
+async fn serve_with<S: FrameSource>(
+    settings: Settings,
+    camera: S,
+    config: dcspose_config::Config,
+    config_path: Option<PathBuf>,
+    delay_ms: u64,
+) -> anyhow::Result<()>
+where
+    S::Frame: FrameCounter,
+{
     let mut term = signal(SignalKind::terminate())?;
     let mut int = signal(SignalKind::interrupt())?;
     let mut hup = signal(SignalKind::hangup())?;
@@ -178,7 +222,7 @@ async fn serve(
     let parts = Arc::new(Mutex::new(part_names(&config)));
     let factory_parts = parts.clone();
     let hw = Hardware {
-        camera: FakeCamera::default(),
+        camera,
         factory: Box::new(move || {
             let names = factory_parts
                 .lock()

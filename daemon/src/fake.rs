@@ -1,6 +1,7 @@
 //! Owns the fake camera and estimator: deterministic stand-ins for the `hal` camera and the
 //! crop-match-pose engine, used by tests and by `dcsposed --fake-estimator` (for trying the
-//! socket and systemd integration without a model). They allocate nothing per frame.
+//! socket and systemd integration without a model; with a `replay` camera configured, the
+//! frames come from the hal replay backend). They allocate nothing per frame.
 
 use std::time::Duration;
 
@@ -67,7 +68,25 @@ impl FakeEstimator {
     }
 }
 
-impl Estimator<FakeFrame> for FakeEstimator {
+/// A frame the fake estimator can read a frame counter from.
+pub trait FrameCounter: Send + 'static {
+    /// Frames delivered so far, this one included.
+    fn frame_counter(&self) -> u64;
+}
+
+impl FrameCounter for FakeFrame {
+    fn frame_counter(&self) -> u64 {
+        self.counter
+    }
+}
+
+impl FrameCounter for dcspose_hal::RgbdFrame {
+    fn frame_counter(&self) -> u64 {
+        self.seq + 1
+    }
+}
+
+impl<F: FrameCounter> Estimator<F> for FakeEstimator {
     fn parts(&self) -> &[PartName] {
         &self.parts
     }
@@ -80,7 +99,7 @@ impl Estimator<FakeFrame> for FakeEstimator {
         )
     }
 
-    fn estimate(&mut self, frame: &FakeFrame, req: &TriggerRequest) -> Result<Estimate, Failure> {
+    fn estimate(&mut self, frame: &F, req: &TriggerRequest) -> Result<Estimate, Failure> {
         let part = match &req.part {
             Some(p) if !self.parts.contains(p) => return Err(Failure::UnknownPart),
             Some(p) => p.clone(),
@@ -97,7 +116,7 @@ impl Estimator<FakeFrame> for FakeEstimator {
             std::thread::sleep(self.delay);
         }
         let r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
-        let t = [cx, cy, 500.0 + frame.counter as f32];
+        let t = [cx, cy, 500.0 + frame.frame_counter() as f32];
         Ok(Estimate {
             part,
             pose: Pose { r, t },
