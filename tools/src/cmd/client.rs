@@ -13,7 +13,11 @@ use serde_json::{json, Value};
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The daemon's socket.
-    #[arg(long, default_value = "/run/dcspose/dcsposed.sock", value_name = "PATH")]
+    #[arg(
+        long,
+        default_value = "/run/dcspose/dcsposed.sock",
+        value_name = "PATH"
+    )]
     pub socket: PathBuf,
     /// Seconds to wait for a reply (0: forever).
     #[arg(long, default_value_t = 30)]
