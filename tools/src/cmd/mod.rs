@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod client;
 pub mod eval;
 pub mod gt_results;
 pub mod parts;
@@ -30,6 +31,8 @@ pub enum Command {
     Parts(parts::Args),
     /// Statistics of RGB-D frames (missing depth, holes, flat-surface noise, grey levels).
     FrameStats(stats::Args),
+    /// Talk to a running dcsposed over its PLC socket.
+    Client(client::Args),
 }
 
 /// Runs one parsed command line.
@@ -40,5 +43,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::GtResults(a) => gt_results::run(a),
         Command::Parts(a) => parts::run(a),
         Command::FrameStats(a) => stats::run(a),
+        Command::Client(a) => client::run(a),
     }
 }
