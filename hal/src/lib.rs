@@ -6,6 +6,7 @@
 //!   a reconnecting wrapper, OpenNI2 (feature `openni2`), V4L2 (feature `v4l`).
 //! - [`gpio`]: the [`TriggerInput`] and [`SignalOutputs`] traits, the simulated backend,
 //!   software debounce, timed pulses, and the GPIO character device (feature `gpio-cdev`).
+//! - [`oni`]: a writer of OpenNI2 `.oni` recordings (to test the OpenNI2 backend).
 //! - [`clock`]: the monotonic [`Clock`] the backends stamp and pace with, and a
 //!   [`ManualClock`] for tests.
 //!
@@ -18,6 +19,7 @@
 pub mod camera;
 pub mod clock;
 pub mod gpio;
+pub mod oni;
 
 pub use camera::{Camera, FrameFormat, FramePool, PooledFrame, RgbdFrame};
 pub use clock::{Clock, ManualClock, MonotonicClock};

@@ -1,0 +1,1001 @@
+//! The ONI container writer: turns recorded RGB-D frames into an `.oni` file that
+//! OpenNI2's own file player (`libOniFile`) plays, so the OpenNI2 backend can be tested
+//! without a camera. Pure Rust, always built.
+//!
+//! # Format (as OpenNI2 2.2 writes and reads it; see docs/oni.md)
+//! Little-endian, packed. A 24-byte file header (`"NI10"`, version 1.0.1.0, the largest
+//! frame timestamp, the largest node id), then records. Every record starts with a
+//! 28-byte header: magic `"NIR\0"`, record type, node id, `fields_size` (the header
+//! itself plus the record's fields), `payload_size`, and the position of the record it
+//! "undoes" (the previous record of the same property or stream; 0 for none).
+//!
+//! Written here, in this order: for node 1 (depth, `"Depth"`) and node 2 (colour,
+//! `"Image"`): NODE_ADDED (codec `"NONE"`, frame count, min/max timestamp, seek-table
+//! position; patched at [`OniWriter::finish`]), the stream properties the player reads
+//! (`xnMapOutputMode`, `oniPixelFormat`, `xnFOV`, `xnCropping`, `oniRequiredFrameSize`,
+//! ...) and NODE_STATE_READY; then NODE_DATA_BEGIN for both; then one NEW_DATA record per
+//! stream and frame (timestamp in microseconds, frame id from 1, raw pixels as payload);
+//! at the end NODE_REMOVED and SEEK_TABLE per node and one END record.
+
+use dcspose_bop::scene::SceneDir;
+use dcspose_bop::{images, BopError};
+use dcspose_vision::Intrinsics;
+use std::io::{Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+/// File magic.
+pub const FILE_MAGIC: [u8; 4] = *b"NI10";
+/// Format version written (major, minor, maintenance, build): the newest the player reads.
+pub const FILE_VERSION: (u8, u8, u16, u32) = (1, 0, 1, 0);
+/// Size of the file header in bytes.
+pub const FILE_HEADER_SIZE: usize = 24;
+/// Record magic (`"NIR\0"` little-endian).
+pub const RECORD_MAGIC: u32 = 0x0052_494E;
+/// Size of a record header in bytes.
+pub const RECORD_HEADER_SIZE: usize = 28;
+/// Size of one seek-table entry (timestamp u64, configuration id u32, position u64).
+pub const SEEK_ENTRY_SIZE: usize = 20;
+/// The uncompressed codec id, `"NONE"` as a little-endian u32.
+pub const CODEC_NONE: u32 = u32::from_le_bytes(*b"NONE");
+/// The largest frame the player's buffer holds (1600 x 1200 x 3 bytes).
+pub const MAX_FRAME_BYTES: usize = 1600 * 1200 * 3;
+
+/// Node id of the depth stream.
+pub const DEPTH_NODE: u32 = 1;
+/// Node id of the colour stream.
+pub const COLOR_NODE: u32 = 2;
+
+/// Record types of the ONI format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u32)]
+pub enum RecordType {
+    /// An integer property (u64 value).
+    IntProperty = 0x03,
+    /// A floating-point property (f64 value).
+    RealProperty = 0x04,
+    /// A property of any bytes.
+    GeneralProperty = 0x06,
+    /// A node (stream) is gone.
+    NodeRemoved = 0x07,
+    /// A node's data starts.
+    NodeDataBegin = 0x08,
+    /// A node's properties are complete.
+    NodeStateReady = 0x09,
+    /// One frame.
+    NewData = 0x0A,
+    /// End of the recording.
+    End = 0x0B,
+    /// A node (stream) is added (the 1.0.1.0 layout, with seek-table position).
+    NodeAdded = 0x0D,
+    /// A node's seek table.
+    SeekTable = 0x0E,
+}
+
+/// OpenNI 1 node types.
+const NODE_TYPE_DEPTH: u32 = 2;
+const NODE_TYPE_IMAGE: u32 = 3;
+/// OpenNI2 pixel formats.
+const ONI_PIXEL_FORMAT_DEPTH_1_MM: u64 = 100;
+const ONI_PIXEL_FORMAT_RGB888: u64 = 200;
+/// OpenNI 1 pixel formats (`xnPixelFormat`) and their `xnSupportedPixelFormats` bits.
+const XN_PIXEL_FORMAT_RGB24: u64 = 1;
+const XN_PIXEL_FORMAT_GRAYSCALE_16_BIT: u64 = 4;
+
+/// What went wrong writing an ONI file.
+#[derive(Debug, thiserror::Error)]
+pub enum OniError {
+    /// Writing or seeking the output failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The output file (`<stream>` when writing to a caller's stream).
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A frame's buffers do not match the stream size.
+    #[error("{path}: frame {frame}: {what} has {got} pixels, expected {want} ({width}x{height})")]
+    FrameSize {
+        /// The output file.
+        path: PathBuf,
+        /// The frame index (from 0).
+        frame: usize,
+        /// `depth` or `colour`.
+        what: &'static str,
+        /// Pixels given.
+        got: usize,
+        /// Pixels expected.
+        want: usize,
+        /// Stream width.
+        width: u32,
+        /// Stream height.
+        height: u32,
+    },
+    /// The stream description cannot be recorded.
+    #[error("{path}: {message}")]
+    Spec {
+        /// The output file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// Reading the scene folder failed.
+    #[error(transparent)]
+    Scene(#[from] BopError),
+    /// The scene has no frames, or frames of different sizes.
+    #[error("{path}: {message}")]
+    BadScene {
+        /// The scene folder or offending file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// What both streams of a recording look like.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OniStreamSpec {
+    /// Width in pixels (depth and colour).
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Frames per second (the player paces playback by the frame timestamps).
+    pub fps: u32,
+    /// Horizontal field of view in radians.
+    pub hfov: f64,
+    /// Vertical field of view in radians.
+    pub vfov: f64,
+}
+
+impl OniStreamSpec {
+    /// The spec of a camera with intrinsics `k`: `hfov = 2 atan(w / 2 / fx)`, `vfov`
+    /// alike. ONI files store no principal point: the OpenNI2 backend assumes the image
+    /// centre.
+    pub fn from_intrinsics(k: &Intrinsics, fps: u32) -> Self {
+        let (w, h) = (f64::from(k.width), f64::from(k.height));
+        Self {
+            width: k.width,
+            height: k.height,
+            fps,
+            hfov: 2.0 * (w / 2.0 / k.fx).atan(),
+            vfov: 2.0 * (h / 2.0 / k.fy).atan(),
+        }
+    }
+
+    /// Pixels per frame.
+    pub fn pixels(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+
+    /// The timestamp (microseconds) of frame `index` (from 0): `index * 1e6 / fps`.
+    pub fn timestamp_us(&self, index: u64) -> u64 {
+        index * 1_000_000 / u64::from(self.fps.max(1))
+    }
+}
+
+/// Per-node bookkeeping.
+#[derive(Debug, Default)]
+struct NodeState {
+    added_pos: u64,
+    last_data_pos: u64,
+    seek: Vec<(u64, u64)>,
+}
+
+/// Writes an ONI recording of one depth stream (16-bit mm) and one colour stream
+/// (RGB888) to a seekable output.
+#[derive(Debug)]
+pub struct OniWriter<W: Write + Seek> {
+    out: W,
+    path: PathBuf,
+    spec: OniStreamSpec,
+    pos: u64,
+    frames: u64,
+    max_ts: u64,
+    nodes: [NodeState; 2],
+}
+
+fn put_string(buf: &mut Vec<u8>, s: &str) {
+    buf.extend_from_slice(&(s.len() as u32 + 1).to_le_bytes());
+    buf.extend_from_slice(s.as_bytes());
+    buf.push(0);
+}
+
+/// One record: header plus fields (`fields_size` counts both) followed by the payload.
+fn record_bytes(
+    kind: RecordType,
+    node: u32,
+    undo: u64,
+    fields: &[u8],
+    payload_len: usize,
+) -> Vec<u8> {
+    let mut buf = Vec::with_capacity(RECORD_HEADER_SIZE + fields.len());
+    buf.extend_from_slice(&RECORD_MAGIC.to_le_bytes());
+    buf.extend_from_slice(&(kind as u32).to_le_bytes());
+    buf.extend_from_slice(&node.to_le_bytes());
+    buf.extend_from_slice(&((RECORD_HEADER_SIZE + fields.len()) as u32).to_le_bytes());
+    buf.extend_from_slice(&(payload_len as u32).to_le_bytes());
+    buf.extend_from_slice(&undo.to_le_bytes());
+    buf.extend_from_slice(fields);
+    buf
+}
+
+fn node_added_fields(node: u32, frames: u32, max_ts: u64, seek_pos: u64) -> Vec<u8> {
+    let (name, kind) = if node == DEPTH_NODE {
+        ("Depth", NODE_TYPE_DEPTH)
+    } else {
+        ("Image", NODE_TYPE_IMAGE)
+    };
+    let mut f = Vec::new();
+    put_string(&mut f, name);
+    f.extend_from_slice(&kind.to_le_bytes());
+    f.extend_from_slice(&CODEC_NONE.to_le_bytes());
+    f.extend_from_slice(&frames.to_le_bytes());
+    f.extend_from_slice(&0u64.to_le_bytes()); // min timestamp
+    f.extend_from_slice(&max_ts.to_le_bytes());
+    f.extend_from_slice(&seek_pos.to_le_bytes());
+    f
+}
+
+fn file_header(max_ts: u64, max_node: u32) -> [u8; FILE_HEADER_SIZE] {
+    let mut h = [0u8; FILE_HEADER_SIZE];
+    h[0..4].copy_from_slice(&FILE_MAGIC);
+    h[4] = FILE_VERSION.0;
+    h[5] = FILE_VERSION.1;
+    h[6..8].copy_from_slice(&FILE_VERSION.2.to_le_bytes());
+    h[8..12].copy_from_slice(&FILE_VERSION.3.to_le_bytes());
+    h[12..20].copy_from_slice(&max_ts.to_le_bytes());
+    h[20..24].copy_from_slice(&max_node.to_le_bytes());
+    h
+}
+
+impl<W: Write + Seek> OniWriter<W> {
+    /// Starts a recording on `out` (named `path` in errors): writes the file header, both
+    /// nodes with their properties, and the data-begin records.
+    pub fn new(out: W, path: impl Into<PathBuf>, spec: OniStreamSpec) -> Result<Self, OniError> {
+        let path = path.into();
+        let bad = |message: String| OniError::Spec {
+            path: path.clone(),
+            message,
+        };
+        if spec.width == 0 || spec.height == 0 || spec.width > 0xFFFF || spec.height > 0xFFFF {
+            return Err(bad(format!(
+                "unsupported size {}x{}",
+                spec.width, spec.height
+            )));
+        }
+        if spec.pixels() * 3 > MAX_FRAME_BYTES {
+            return Err(bad(format!(
+                "{}x{} colour frames exceed the player's {MAX_FRAME_BYTES}-byte buffer",
+                spec.width, spec.height
+            )));
+        }
+        if spec.fps == 0 {
+            return Err(bad("fps must be at least 1".into()));
+        }
+        let fov_ok = |a: f64| a.is_finite() && a > 0.0 && a < std::f64::consts::PI;
+        if !fov_ok(spec.hfov) || !fov_ok(spec.vfov) {
+            return Err(bad(format!(
+                "field of view {} x {} rad is not in (0, pi)",
+                spec.hfov, spec.vfov
+            )));
+        }
+        let mut w = Self {
+            out,
+            path,
+            spec,
+            pos: 0,
+            frames: 0,
+            max_ts: 0,
+            nodes: Default::default(),
+        };
+        w.emit(&file_header(u64::MAX, COLOR_NODE), &[])?;
+        for node in [DEPTH_NODE, COLOR_NODE] {
+            w.nodes[node as usize - 1].added_pos = w.pos;
+            let f = node_added_fields(node, u32::MAX, u64::MAX, 0);
+            w.emit(&record_bytes(RecordType::NodeAdded, node, 0, &f, 0), &[])?;
+            w.properties(node)?;
+            w.emit(
+                &record_bytes(RecordType::NodeStateReady, node, 0, &[], 0),
+                &[],
+            )?;
+        }
+        for node in [DEPTH_NODE, COLOR_NODE] {
+            let mut f = u32::MAX.to_le_bytes().to_vec();
+            f.extend_from_slice(&u64::MAX.to_le_bytes());
+            w.emit(
+                &record_bytes(RecordType::NodeDataBegin, node, 0, &f, 0),
+                &[],
+            )?;
+        }
+        Ok(w)
+    }
+
+    /// The stream description.
+    pub fn spec(&self) -> &OniStreamSpec {
+        &self.spec
+    }
+
+    /// Frames written so far.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    fn emit(&mut self, bytes: &[u8], payload: &[u8]) -> Result<(), OniError> {
+        let io = |source| OniError::Io {
+            path: self.path.clone(),
+            source,
+        };
+        self.out.write_all(bytes).map_err(io)?;
+        self.out.write_all(payload).map_err(io)?;
+        self.pos += (bytes.len() + payload.len()) as u64;
+        Ok(())
+    }
+
+    fn general(
+        &mut self,
+        node: u32,
+        name: &str,
+        data: &[u8],
+        kind: RecordType,
+    ) -> Result<(), OniError> {
+        let mut f = Vec::new();
+        put_string(&mut f, name);
+        f.extend_from_slice(&(data.len() as u32).to_le_bytes());
+        f.extend_from_slice(data);
+        self.emit(&record_bytes(kind, node, 0, &f, 0), &[])
+    }
+
+    fn int(&mut self, node: u32, name: &str, value: u64) -> Result<(), OniError> {
+        self.general(node, name, &value.to_le_bytes(), RecordType::IntProperty)
+    }
+
+    /// The properties OpenNI2's recorder writes for a stream, in its order.
+    fn properties(&mut self, node: u32) -> Result<(), OniError> {
+        let s = self.spec;
+        let depth = node == DEPTH_NODE;
+        let bpp = if depth { 2 } else { 3 };
+        let mut device = [0u8; 256];
+        device[..7].copy_from_slice(b"dcspose");
+        self.general(
+            node,
+            "oniOriginalDevice",
+            &device,
+            RecordType::GeneralProperty,
+        )?;
+        self.int(node, "oniRequiredFrameSize", (s.pixels() * bpp) as u64)?;
+        self.int(node, "xnIsGenerating", 1)?;
+        if depth {
+            self.int(node, "xnDeviceMaxDepth", u64::from(u16::MAX))?;
+        }
+        let mut mode = Vec::with_capacity(12);
+        for v in [s.width, s.height, s.fps] {
+            mode.extend_from_slice(&v.to_le_bytes());
+        }
+        self.int(node, "xnSupportedMapOutputModesCount", 1)?;
+        self.general(
+            node,
+            "xnSupportedMapOutputModes",
+            &mode,
+            RecordType::GeneralProperty,
+        )?;
+        self.general(node, "xnMapOutputMode", &mode, RecordType::GeneralProperty)?;
+        let (xn_format, oni_format) = if depth {
+            (
+                XN_PIXEL_FORMAT_GRAYSCALE_16_BIT,
+                ONI_PIXEL_FORMAT_DEPTH_1_MM,
+            )
+        } else {
+            (XN_PIXEL_FORMAT_RGB24, ONI_PIXEL_FORMAT_RGB888)
+        };
+        // XnSupportedPixelFormats: one bit per format, RGB24 = bit 0 ... Grayscale16 = bit 3.
+        let bits: u32 = 1 << (xn_format - 1);
+        self.general(
+            node,
+            "xnSupportedPixelFormats",
+            &bits.to_le_bytes(),
+            RecordType::GeneralProperty,
+        )?;
+        self.int(node, "xnPixelFormat", xn_format)?;
+        self.int(node, "oniPixelFormat", oni_format)?;
+        let mut fov = s.hfov.to_le_bytes().to_vec();
+        fov.extend_from_slice(&s.vfov.to_le_bytes());
+        self.general(node, "xnFOV", &fov, RecordType::GeneralProperty)?;
+        // Cropping: the player drops every frame of a stream without this property.
+        self.int(node, "Cropping", 1)?;
+        let mut crop = 0u32.to_le_bytes().to_vec(); // XnBool bEnabled = FALSE
+        for v in [0u16, 0, s.width as u16, s.height as u16] {
+            crop.extend_from_slice(&v.to_le_bytes());
+        }
+        self.general(node, "xnCropping", &crop, RecordType::GeneralProperty)?;
+        self.int(node, "Mirror", 1)?;
+        self.int(node, "xnMirror", 0)
+    }
+
+    fn new_data(&mut self, node: u32, ts: u64, payload: &[u8]) -> Result<(), OniError> {
+        let frame_id = self.frames as u32 + 1;
+        let mut f = ts.to_le_bytes().to_vec();
+        f.extend_from_slice(&frame_id.to_le_bytes());
+        let state = &self.nodes[node as usize - 1];
+        let rec = record_bytes(
+            RecordType::NewData,
+            node,
+            state.last_data_pos,
+            &f,
+            payload.len(),
+        );
+        let at = self.pos;
+        self.emit(&rec, payload)?;
+        let state = &mut self.nodes[node as usize - 1];
+        state.last_data_pos = at;
+        state.seek.push((ts, at));
+        Ok(())
+    }
+
+    /// Appends one frame: depth in millimetres (`0` = no measurement) and colour, both
+    /// row-major at the stream size. Frame `i` (from 0) gets timestamp
+    /// [`OniStreamSpec::timestamp_us`]`(i)` and frame id `i + 1`.
+    pub fn write_frame(&mut self, depth_mm: &[u16], rgb: &[[u8; 3]]) -> Result<(), OniError> {
+        let want = self.spec.pixels();
+        for (what, got) in [("depth", depth_mm.len()), ("colour", rgb.len())] {
+            if got != want {
+                return Err(OniError::FrameSize {
+                    path: self.path.clone(),
+                    frame: self.frames as usize,
+                    what,
+                    got,
+                    want,
+                    width: self.spec.width,
+                    height: self.spec.height,
+                });
+            }
+        }
+        let ts = self.spec.timestamp_us(self.frames);
+        let depth: Vec<u8> = depth_mm.iter().flat_map(|d| d.to_le_bytes()).collect();
+        self.new_data(DEPTH_NODE, ts, &depth)?;
+        let colour: Vec<u8> = rgb.iter().flatten().copied().collect();
+        self.new_data(COLOR_NODE, ts, &colour)?;
+        self.frames += 1;
+        self.max_ts = ts;
+        Ok(())
+    }
+
+    /// Ends the recording: node-removed and seek-table records, the end record, and the
+    /// frame counts, timestamps and seek-table positions patched into the node-added
+    /// records and the file header. Returns the output.
+    pub fn finish(mut self) -> Result<W, OniError> {
+        if self.frames == 0 {
+            return Err(OniError::Spec {
+                path: self.path.clone(),
+                message: "a recording needs at least one frame (the player rejects empty files)"
+                    .into(),
+            });
+        }
+        let mut seek_pos = [0u64; 2];
+        for node in [DEPTH_NODE, COLOR_NODE] {
+            let i = node as usize - 1;
+            let added = self.nodes[i].added_pos;
+            self.emit(
+                &record_bytes(RecordType::NodeRemoved, node, added, &[], 0),
+                &[],
+            )?;
+            seek_pos[i] = self.pos;
+            let mut table = vec![0u8; SEEK_ENTRY_SIZE]; // entry 0: frames count from 1
+            for &(ts, at) in &self.nodes[i].seek {
+                table.extend_from_slice(&ts.to_le_bytes());
+                table.extend_from_slice(&0u32.to_le_bytes()); // configuration id
+                table.extend_from_slice(&at.to_le_bytes());
+            }
+            let rec = record_bytes(RecordType::SeekTable, node, 0, &[], table.len());
+            self.emit(&rec, &table)?;
+        }
+        self.emit(&record_bytes(RecordType::End, 0, 0, &[], 0), &[])?;
+        let (frames, max_ts) = (self.frames as u32, self.max_ts);
+        let path = self.path.clone();
+        let io = |source| OniError::Io {
+            path: path.clone(),
+            source,
+        };
+        for node in [DEPTH_NODE, COLOR_NODE] {
+            let i = node as usize - 1;
+            let f = node_added_fields(node, frames, max_ts, seek_pos[i]);
+            let rec = record_bytes(RecordType::NodeAdded, node, 0, &f, 0);
+            self.out
+                .seek(SeekFrom::Start(self.nodes[i].added_pos))
+                .map_err(io)?;
+            self.out.write_all(&rec).map_err(io)?;
+        }
+        self.out.seek(SeekFrom::Start(0)).map_err(io)?;
+        self.out
+            .write_all(&file_header(max_ts, COLOR_NODE))
+            .map_err(io)?;
+        self.out.seek(SeekFrom::Start(self.pos)).map_err(io)?;
+        self.out.flush().map_err(io)?;
+        Ok(self.out)
+    }
+}
+
+/// What [`record_scene`] wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordSummary {
+    /// Frames written (image-id order).
+    pub frames: usize,
+    /// The stream description.
+    pub spec: OniStreamSpec,
+    /// File size in bytes.
+    pub bytes: u64,
+    /// Depth pixels clamped to 65535 mm.
+    pub clamped: u64,
+}
+
+/// Converts depth in millimetres to the ONI's 16-bit millimetres: rounded, `0` stays
+/// "no measurement", values past 65535 mm are clamped (counted in the return value).
+pub fn depth_to_mm16(depth: &[f32], out: &mut Vec<u16>) -> u64 {
+    out.clear();
+    let mut clamped = 0;
+    out.extend(depth.iter().map(|&d| {
+        let v = f64::from(d).round();
+        if !(v > 0.0) {
+            0
+        } else if v > 65535.0 {
+            clamped += 1;
+            u16::MAX
+        } else {
+            v as u16
+        }
+    }));
+    clamped
+}
+
+/// Records the BOP scene folder `scene` (`scene_camera.json`, `rgb/`, `depth/`) as the
+/// ONI file `out` at `fps`, frames in image-id order; the field of view comes from the
+/// first image's `cam_K`.
+pub fn record_scene(scene: &Path, out: &Path, fps: u32) -> Result<RecordSummary, OniError> {
+    let dir = SceneDir::new(scene);
+    let cameras = dir.read_camera()?;
+    let Some((_, first)) = cameras.iter().next() else {
+        return Err(OniError::BadScene {
+            path: scene.into(),
+            message: "scene_camera.json lists no images".into(),
+        });
+    };
+    let first = first.clone();
+    let file = std::fs::File::create(out).map_err(|source| OniError::Io {
+        path: out.into(),
+        source,
+    })?;
+    let mut writer: Option<OniWriter<std::io::BufWriter<std::fs::File>>> = None;
+    let mut file = Some(std::io::BufWriter::new(file));
+    let (mut depth16, mut clamped) = (Vec::new(), 0);
+    for (&im_id, cam) in &cameras {
+        let rgb_path = dir.rgb_existing(im_id);
+        let rgb = images::read_rgb(&rgb_path)?;
+        let depth_path = dir.depth(im_id);
+        let depth = images::read_depth(&depth_path, cam.depth_scale)?;
+        let w = match writer.as_mut() {
+            Some(w) => w,
+            None => {
+                let k = first.intrinsics(rgb.width, rgb.height);
+                let spec = OniStreamSpec::from_intrinsics(&k, fps);
+                let f = file.take().ok_or_else(|| OniError::BadScene {
+                    path: out.into(),
+                    message: "output already taken".into(),
+                })?;
+                writer.insert(OniWriter::new(f, out, spec)?)
+            }
+        };
+        let spec = *w.spec();
+        for (path, iw, ih) in [
+            (&rgb_path, rgb.width, rgb.height),
+            (&depth_path, depth.width, depth.height),
+        ] {
+            if (iw, ih) != (spec.width, spec.height) {
+                return Err(OniError::BadScene {
+                    path: path.clone(),
+                    message: format!(
+                        "image is {iw}x{ih}, expected {}x{} like the first frame",
+                        spec.width, spec.height
+                    ),
+                });
+            }
+        }
+        clamped += depth_to_mm16(&depth.data, &mut depth16);
+        w.write_frame(&depth16, &rgb.data)?;
+    }
+    let Some(w) = writer else {
+        return Err(OniError::BadScene {
+            path: scene.into(),
+            message: "scene has no frames".into(),
+        });
+    };
+    let (frames, spec) = (w.frames() as usize, *w.spec());
+    let mut buf = w.finish()?;
+    let bytes = buf.stream_position().map_err(|source| OniError::Io {
+        path: out.into(),
+        source,
+    })?;
+    Ok(RecordSummary {
+        frames,
+        spec,
+        bytes,
+        clamped,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Cursor;
+
+    /// One parsed record: (position, type, node, fields after the header, payload, undo).
+    struct Rec {
+        pos: u64,
+        kind: u32,
+        node: u32,
+        fields: Vec<u8>,
+        payload: Vec<u8>,
+        undo: u64,
+    }
+
+    fn u32_at(b: &[u8], i: usize) -> u32 {
+        u32::from_le_bytes(b[i..i + 4].try_into().unwrap())
+    }
+    fn u64_at(b: &[u8], i: usize) -> u64 {
+        u64::from_le_bytes(b[i..i + 8].try_into().unwrap())
+    }
+
+    /// Walks the records as the player does: header, `fields_size - 28` field bytes,
+    /// `payload_size` payload bytes; panics on a bad magic or a short file.
+    fn parse(bytes: &[u8]) -> Vec<Rec> {
+        let mut out = Vec::new();
+        let mut at = FILE_HEADER_SIZE;
+        while at < bytes.len() {
+            assert_eq!(u32_at(bytes, at), RECORD_MAGIC, "record magic at {at}");
+            let fields_size = u32_at(bytes, at + 12) as usize;
+            let payload_size = u32_at(bytes, at + 16) as usize;
+            assert!(fields_size >= RECORD_HEADER_SIZE, "fields size at {at}");
+            let f_end = at + fields_size;
+            let p_end = f_end + payload_size;
+            assert!(p_end <= bytes.len(), "record at {at} runs past the end");
+            out.push(Rec {
+                pos: at as u64,
+                kind: u32_at(bytes, at + 4),
+                node: u32_at(bytes, at + 8),
+                fields: bytes[at + RECORD_HEADER_SIZE..f_end].to_vec(),
+                payload: bytes[f_end..p_end].to_vec(),
+                undo: u64_at(bytes, at + 20),
+            });
+            at = p_end;
+        }
+        assert_eq!(at, bytes.len(), "records fill the file exactly");
+        out
+    }
+
+    /// (name, data) of a property record.
+    fn prop(r: &Rec) -> (String, Vec<u8>) {
+        let n = u32_at(&r.fields, 0) as usize;
+        let name = std::str::from_utf8(&r.fields[4..4 + n - 1])
+            .unwrap()
+            .to_owned();
+        assert_eq!(r.fields[4 + n - 1], 0, "name is NUL-terminated");
+        let size = u32_at(&r.fields, 4 + n) as usize;
+        let data = r.fields[8 + n..].to_vec();
+        assert_eq!(
+            data.len(),
+            size,
+            "property {name}: size field matches the data"
+        );
+        (name, data)
+    }
+
+    fn spec() -> OniStreamSpec {
+        OniStreamSpec {
+            width: 4,
+            height: 3,
+            fps: 30,
+            hfov: 1.0,
+            vfov: 0.8,
+        }
+    }
+
+    fn frame(i: u16) -> (Vec<u16>, Vec<[u8; 3]>) {
+        let d = (0..12)
+            .map(|p| if p == 5 { 0 } else { 1000 + 10 * i + p })
+            .collect();
+        let c = (0..12u8).map(|p| [p, i as u8, 255 - p]).collect();
+        (d, c)
+    }
+
+    fn recording(frames: u16) -> Vec<u8> {
+        let mut w = OniWriter::new(Cursor::new(Vec::new()), "mem.oni", spec()).unwrap();
+        for i in 0..frames {
+            let (d, c) = frame(i);
+            w.write_frame(&d, &c).unwrap();
+        }
+        w.finish().unwrap().into_inner()
+    }
+
+    #[test]
+    fn file_header_layout() {
+        let b = recording(3);
+        assert_eq!(&b[0..4], b"NI10");
+        assert_eq!((b[4], b[5]), (1, 0));
+        assert_eq!(u16::from_le_bytes([b[6], b[7]]), 1);
+        assert_eq!(u32_at(&b, 8), 0);
+        assert_eq!(
+            u64_at(&b, 12),
+            spec().timestamp_us(2),
+            "max timestamp = last frame"
+        );
+        assert_eq!(u64_at(&b, 12), 66_666);
+        assert_eq!(u32_at(&b, 20), 2, "max node id");
+    }
+
+    #[test]
+    fn record_sequence_and_node_added_patch() {
+        let b = recording(3);
+        let recs = parse(&b);
+        let kinds: Vec<u32> = recs.iter().map(|r| r.kind).collect();
+        let t = |k: RecordType| k as u32;
+        // Node 1 added ... state ready, node 2 likewise, both data-begin, 6 frames.
+        assert_eq!(kinds[0], t(RecordType::NodeAdded));
+        let ready: Vec<usize> = (0..recs.len())
+            .filter(|&i| kinds[i] == t(RecordType::NodeStateReady))
+            .collect();
+        assert_eq!(ready.len(), 2);
+        assert_eq!(kinds[ready[0] + 1], t(RecordType::NodeAdded));
+        assert_eq!(recs[ready[0] + 1].node, 2);
+        assert_eq!(kinds[ready[1] + 1], t(RecordType::NodeDataBegin));
+        assert_eq!(kinds[ready[1] + 2], t(RecordType::NodeDataBegin));
+        let data: Vec<&Rec> = recs
+            .iter()
+            .filter(|r| r.kind == t(RecordType::NewData))
+            .collect();
+        assert_eq!(data.len(), 6);
+        assert_eq!(kinds.last(), Some(&t(RecordType::End)));
+        for r in recs.iter().filter(|r| r.kind == t(RecordType::NodeAdded)) {
+            let n = u32_at(&r.fields, 0) as usize;
+            let name = &r.fields[4..4 + n - 1];
+            let o = 4 + n;
+            let want: &[u8] = if r.node == 1 { b"Depth" } else { b"Image" };
+            assert_eq!(name, want);
+            assert_eq!(
+                u32_at(&r.fields, o),
+                if r.node == 1 { 2 } else { 3 },
+                "node type"
+            );
+            assert_eq!(&r.fields[o + 4..o + 8], b"NONE");
+            assert_eq!(u32_at(&r.fields, o + 8), 3, "frame count patched");
+            assert_eq!(u64_at(&r.fields, o + 12), 0, "min timestamp");
+            assert_eq!(u64_at(&r.fields, o + 20), 66_666, "max timestamp patched");
+            let seek = u64_at(&r.fields, o + 28);
+            let table = recs
+                .iter()
+                .find(|s| s.pos == seek)
+                .expect("seek position is a record");
+            assert_eq!((table.kind, table.node), (t(RecordType::SeekTable), r.node));
+            assert_eq!(r.fields.len(), o + 36, "no trailing fields");
+        }
+    }
+
+    #[test]
+    fn new_data_records_hold_the_frames() {
+        let b = recording(3);
+        let recs = parse(&b);
+        let mut last = [0u64; 3];
+        let mut seen = [0u32; 3];
+        for r in recs.iter().filter(|r| r.kind == RecordType::NewData as u32) {
+            let (ts, id) = (u64_at(&r.fields, 0), u32_at(&r.fields, 8));
+            assert_eq!(r.fields.len(), 12);
+            let i = seen[r.node as usize];
+            seen[r.node as usize] += 1;
+            assert_eq!(id, i + 1, "frame ids count from 1");
+            assert_eq!(ts, spec().timestamp_us(u64::from(i)));
+            assert_eq!(
+                r.undo, last[r.node as usize],
+                "undo = previous frame of the stream"
+            );
+            last[r.node as usize] = r.pos;
+            let (d, c) = frame(i as u16);
+            if r.node == DEPTH_NODE {
+                let px: Vec<u16> = r
+                    .payload
+                    .chunks(2)
+                    .map(|p| u16::from_le_bytes([p[0], p[1]]))
+                    .collect();
+                assert_eq!(px, d);
+            } else {
+                assert_eq!(r.payload, c.iter().flatten().copied().collect::<Vec<u8>>());
+            }
+        }
+        assert_eq!(seen, [0, 3, 3]);
+    }
+
+    #[test]
+    fn seek_tables_point_at_each_frame() {
+        let b = recording(3);
+        let recs = parse(&b);
+        for r in recs
+            .iter()
+            .filter(|r| r.kind == RecordType::SeekTable as u32)
+        {
+            assert!(r.fields.is_empty());
+            assert_eq!(
+                r.payload.len(),
+                4 * SEEK_ENTRY_SIZE,
+                "entry 0 plus one per frame"
+            );
+            assert!(r.payload[..SEEK_ENTRY_SIZE].iter().all(|&x| x == 0));
+            for f in 1..4 {
+                let e = &r.payload[f * SEEK_ENTRY_SIZE..];
+                let (ts, pos) = (u64_at(e, 0), u64_at(e, 12));
+                let d = recs
+                    .iter()
+                    .find(|x| x.pos == pos)
+                    .expect("entry points at a record");
+                assert_eq!((d.kind, d.node), (RecordType::NewData as u32, r.node));
+                assert_eq!(u64_at(&d.fields, 0), ts);
+                assert_eq!(u32_at(&d.fields, 8), f as u32);
+            }
+        }
+    }
+
+    #[test]
+    fn stream_properties_the_player_reads() {
+        let b = recording(1);
+        let recs = parse(&b);
+        for node in [DEPTH_NODE, COLOR_NODE] {
+            let props: Vec<(u32, String, Vec<u8>)> = recs
+                .iter()
+                .filter(|r| r.node == node && (r.kind == 3 || r.kind == 6))
+                .map(|r| {
+                    let (n, d) = prop(r);
+                    (r.kind, n, d)
+                })
+                .collect();
+            let get = |name: &str| {
+                props
+                    .iter()
+                    .find(|p| p.1 == name)
+                    .unwrap_or_else(|| panic!("node {node} lacks {name}"))
+            };
+            let mode = &get("xnMapOutputMode").2;
+            assert_eq!(mode.len(), 12);
+            assert_eq!(
+                (u32_at(mode, 0), u32_at(mode, 4), u32_at(mode, 8)),
+                (4, 3, 30)
+            );
+            let fmt = get("oniPixelFormat");
+            assert_eq!(fmt.0, RecordType::IntProperty as u32);
+            let want = if node == DEPTH_NODE { 100 } else { 200 };
+            assert_eq!(u64_at(&fmt.2, 0), want);
+            let fov = &get("xnFOV").2;
+            assert_eq!(f64::from_le_bytes(fov[0..8].try_into().unwrap()), 1.0);
+            assert_eq!(f64::from_le_bytes(fov[8..16].try_into().unwrap()), 0.8);
+            let crop = &get("xnCropping").2;
+            assert_eq!(crop.len(), 12, "sizeof(XnCropping)");
+            assert_eq!(u32_at(crop, 0), 0, "cropping off");
+            let size = u64_at(&get("oniRequiredFrameSize").2, 0);
+            assert_eq!(size, if node == DEPTH_NODE { 24 } else { 36 });
+            for (kind, name, data) in &props {
+                if *kind == RecordType::IntProperty as u32 {
+                    assert_eq!(data.len(), 8, "int property {name} is a u64");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bad_frames_and_specs_are_errors() {
+        let mut w = OniWriter::new(Cursor::new(Vec::new()), "x.oni", spec()).unwrap();
+        let (d, c) = frame(0);
+        let e = w.write_frame(&d[..11], &c).unwrap_err().to_string();
+        assert!(
+            e.contains("x.oni") && e.contains("depth has 11 pixels, expected 12 (4x3)"),
+            "{e}"
+        );
+        let e = w.write_frame(&d, &c[..2]).unwrap_err().to_string();
+        assert!(e.contains("frame 0: colour has 2 pixels"), "{e}");
+        let e = w.finish().unwrap_err().to_string();
+        assert!(e.contains("at least one frame"), "{e}");
+        let big = OniStreamSpec {
+            width: 1920,
+            height: 1080,
+            ..spec()
+        };
+        let e = OniWriter::new(Cursor::new(Vec::new()), "b.oni", big)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("1920x1080") && e.contains("buffer"), "{e}");
+        let flat = OniStreamSpec {
+            hfov: 0.0,
+            ..spec()
+        };
+        let e = OniWriter::new(Cursor::new(Vec::new()), "f.oni", flat)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("field of view"), "{e}");
+    }
+
+    #[test]
+    fn fov_from_intrinsics_inverts_the_backend_formula() {
+        let k = Intrinsics::new(525.0, 520.0, 319.5, 239.5, 640, 480);
+        let s = OniStreamSpec::from_intrinsics(&k, 30);
+        // The OpenNI2 backend: fx = (w / 2) / tan(hfov / 2).
+        assert!((320.0 / (s.hfov / 2.0).tan() - 525.0).abs() < 1e-9);
+        assert!((240.0 / (s.vfov / 2.0).tan() - 520.0).abs() < 1e-9);
+        assert_eq!((s.width, s.height, s.fps), (640, 480, 30));
+    }
+
+    #[test]
+    fn depth_conversion_rounds_and_clamps() {
+        let mut out = Vec::new();
+        let n = depth_to_mm16(&[0.0, 0.4, 0.6, 812.5, 70000.0, -3.0, f32::NAN], &mut out);
+        assert_eq!(out, vec![0, 0, 1, 813, 65535, 0, 0]);
+        assert_eq!(n, 1);
+    }
+
+    #[test]
+    fn record_scene_writes_every_frame_and_names_bad_files() {
+        use dcspose_bop::scene::{write_json, CameraEntry, SceneCamera};
+        use dcspose_vision::{DepthImage, RgbImage};
+        let dir = std::env::temp_dir().join(format!("dcspose-oni-unit-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let scene = SceneDir::new(dir.join("000001"));
+        let mut cams = SceneCamera::new();
+        for im in 0..2u32 {
+            let depth = DepthImage {
+                width: 4,
+                height: 3,
+                data: (0..12).map(|p| (500 + p + 100 * im) as f32).collect(),
+            };
+            let rgb = RgbImage {
+                width: 4,
+                height: 3,
+                data: (0..12).map(|p| [p as u8, im as u8, 7]).collect(),
+            };
+            images::write_depth(&scene.depth(im), &depth, 1.0).unwrap();
+            images::write_rgb(&scene.rgb(im), &rgb).unwrap();
+            let k = [3.0, 0.0, 1.5, 0.0, 3.0, 1.0, 0.0, 0.0, 1.0];
+            cams.insert(
+                im,
+                CameraEntry {
+                    cam_k: k,
+                    depth_scale: 1.0,
+                    cam_r_w2c: None,
+                    cam_t_w2c: None,
+                },
+            );
+        }
+        write_json(&scene.root.join("scene_camera.json"), &cams).unwrap();
+        let out = dir.join("s.oni");
+        let sum = record_scene(&scene.root, &out, 15).unwrap();
+        assert_eq!(
+            (sum.frames, sum.clamped, sum.spec.width, sum.spec.fps),
+            (2, 0, 4, 15)
+        );
+        let b = std::fs::read(&out).unwrap();
+        assert_eq!(sum.bytes, b.len() as u64);
+        let recs = parse(&b);
+        let d2: Vec<&Rec> = recs
+            .iter()
+            .filter(|r| r.kind == RecordType::NewData as u32 && r.node == DEPTH_NODE)
+            .collect();
+        assert_eq!(d2.len(), 2);
+        assert_eq!(
+            u16::from_le_bytes([d2[1].payload[2], d2[1].payload[3]]),
+            601
+        );
+        // A second image of another size is named.
+        let small = RgbImage {
+            width: 2,
+            height: 2,
+            data: vec![[0; 3]; 4],
+        };
+        images::write_rgb(&scene.rgb(1), &small).unwrap();
+        let e = record_scene(&scene.root, &out, 15).unwrap_err().to_string();
+        assert!(
+            e.contains("000001.png") && e.contains("image is 2x2, expected 4x3"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
