@@ -1,0 +1,129 @@
+//! The OpenNI2 backend against OpenNI2's own file player: a small BOP scene written by
+//! the test (4 frames of 64x48, each with its own depth and colour pattern and some
+//! missing depth), recorded as `.oni` with `dcspose_hal::oni`, opened through
+//! `AnyCamera` (what the daemon holds) and grabbed twice round the loop. Every grabbed
+//! frame must equal a recorded frame exactly (depth and colour), depth and colour of a
+//! grab must be the same frame, and frames must come in recorded order.
+//!
+//! Needs Debian `libopenni2-0` (its `OniFile` driver under
+//! `/usr/lib/x86_64-linux-gnu/OpenNI2/Drivers`); see docs/oni.md.
+#![cfg(feature = "openni2")]
+
+use dcspose_bop::images::{write_depth, write_rgb};
+use dcspose_bop::scene::{write_json, CameraEntry, SceneCamera, SceneDir};
+use dcspose_hal::camera::{AnyCamera, CameraSpec};
+use dcspose_hal::oni::record_scene;
+use dcspose_hal::{Camera, RgbdFrame};
+use dcspose_vision::{DepthImage, RgbImage};
+use std::path::PathBuf;
+use std::time::Duration;
+
+const W: u32 = 64;
+const H: u32 = 48;
+const FRAMES: usize = 4;
+const FPS: u32 = 30;
+const FX: f64 = 60.0;
+const FY: f64 = 58.0;
+
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        std::fs::remove_dir_all(&self.0).ok();
+    }
+}
+
+/// Frame `i`: depth `700 + 37 i + x + 3 y` mm with a hole (0) in a frame-dependent
+/// column; colour `(4x + i, 5y, 50 i)`.
+fn frame(i: usize) -> (DepthImage, RgbImage) {
+    let mut depth = DepthImage::new(W, H);
+    let mut rgb = RgbImage::new(W, H);
+    for y in 0..H as usize {
+        for x in 0..W as usize {
+            let p = y * W as usize + x;
+            depth.data[p] = if x == 5 + 7 * i {
+                0.0
+            } else {
+                (700 + 37 * i + x + 3 * y) as f32
+            };
+            rgb.data[p] = [(4 * x + i) as u8, (5 * y) as u8, (50 * i) as u8];
+        }
+    }
+    (depth, rgb)
+}
+
+fn write_scene(root: &std::path::Path) {
+    let scene = SceneDir::new(root);
+    let mut cams = SceneCamera::new();
+    for i in 0..FRAMES {
+        let (depth, rgb) = frame(i);
+        write_depth(&scene.depth(i as u32), &depth, 1.0).unwrap();
+        write_rgb(&scene.rgb(i as u32), &rgb).unwrap();
+        cams.insert(
+            i as u32,
+            CameraEntry {
+                cam_k: [FX, 0.0, 31.5, 0.0, FY, 23.5, 0.0, 0.0, 1.0],
+                depth_scale: 1.0,
+                cam_r_w2c: None,
+                cam_t_w2c: None,
+            },
+        );
+    }
+    write_json(&scene.root.join("scene_camera.json"), &cams).unwrap();
+}
+
+#[test]
+fn oni_recording_plays_back_frame_exact_through_the_openni2_backend() {
+    let dir =
+        TempDir(std::env::temp_dir().join(format!("dcspose-oni-play-{}", std::process::id())));
+    std::fs::remove_dir_all(&dir.0).ok();
+    let scene = dir.0.join("000001");
+    write_scene(&scene);
+    let oni = dir.0.join("scene.oni");
+    let summary = record_scene(&scene, &oni, FPS).unwrap();
+    assert_eq!(summary.frames, FRAMES);
+
+    let spec = CameraSpec::OpenNi2 {
+        uri: Some(oni.to_str().unwrap().to_owned()),
+    };
+    let mut cam = AnyCamera::open(&spec).unwrap_or_else(|e| panic!("{e}"));
+    let format = cam.format();
+    assert_eq!((format.width(), format.height()), (W, H));
+    assert_eq!(format.depth_scale, 1.0);
+    // FOV goes through the player as f32: a few 1e-5 relative.
+    let k = format.intrinsics;
+    assert!((k.fx - FX).abs() < 1e-3, "fx {}", k.fx);
+    assert!((k.fy - FY).abs() < 1e-3, "fy {}", k.fy);
+    assert_eq!((k.cx, k.cy), (31.5, 23.5));
+
+    let expected: Vec<(DepthImage, RgbImage)> = (0..FRAMES).map(frame).collect();
+    let mut f = RgbdFrame::for_format(&format);
+    let mut indices = Vec::new();
+    for grab in 0..2 * FRAMES {
+        cam.grab_into(&mut f)
+            .unwrap_or_else(|e| panic!("grab {grab}: {e}"));
+        assert_eq!(f.seq, grab as u64);
+        let ts = f.source_timestamp.expect("recording timestamp");
+        let i = (0..FRAMES)
+            .find(|&i| ts == Duration::from_micros(i as u64 * 1_000_000 / u64::from(FPS)))
+            .unwrap_or_else(|| panic!("grab {grab}: timestamp {ts:?} is no recorded frame's"));
+        let (depth, rgb) = &expected[i];
+        assert_eq!((f.depth.width, f.depth.height), (W, H));
+        assert!(
+            f.depth.data == depth.data,
+            "grab {grab}: depth differs from frame {i}"
+        );
+        assert!(
+            f.rgb.data == rgb.data,
+            "grab {grab}: colour differs from frame {i}"
+        );
+        indices.push(i);
+    }
+    for pair in indices.windows(2) {
+        assert_eq!(
+            pair[1],
+            (pair[0] + 1) % FRAMES,
+            "frames in recorded order: {indices:?}"
+        );
+    }
+}
