@@ -88,6 +88,8 @@ pub struct OpenNi2Camera<C: Clock = MonotonicClock> {
     clock: C,
     seq: u64,
     timeouts: u32,
+    /// An `.oni` recording (the device has a playback speed).
+    recording: bool,
 }
 
 // SAFETY: the device and stream handles are owned by this value alone (the leaked
@@ -158,6 +160,7 @@ impl<C: Clock> OpenNi2Camera<C> {
         })();
         match opened {
             Ok((device, depth, color, format)) => Ok(Self {
+                recording: device.get_playback_speed().is_ok(),
                 uri: name,
                 streams: Some((depth, color)),
                 device,
@@ -200,6 +203,18 @@ impl<C: Clock> OpenNi2Camera<C> {
                 status,
             }),
         }
+    }
+
+    /// Whether `stream` has a frame not yet read (polls without waiting).
+    fn ready_now(stream: &Stream<'static>) -> bool {
+        let mut handles = [stream.handle()];
+        let mut ready: std::os::raw::c_int = -1;
+        // SAFETY: as in `wait`: one live stream handle, count 1, valid out-pointer.
+        #[allow(unsafe_code)]
+        let status: Status =
+            unsafe { openni2_sys::oniWaitForAnyStream(handles.as_mut_ptr(), 1, &mut ready, 0) }
+                .into();
+        matches!(status, Status::Ok)
     }
 }
 
@@ -295,13 +310,24 @@ impl<C: Clock> OpenNi2Camera<C> {
             move |status| OpenNi2Error::Status { uri, what, status }
         };
         self.wait(depth, "depth")?;
-        let d = depth
+        let mut d = depth
             .read_frame::<OniDepthPixel>()
             .map_err(st(&self.uri, "read depth frame"))?;
         self.wait(color, "colour")?;
         let c = color
             .read_frame::<OniRGB888Pixel>()
             .map_err(st(&self.uri, "read colour frame"))?;
+        // A recording stores each frame's depth before its colour, and after its last
+        // frame the player rewinds and delivers the first at once: the colour read after
+        // the depth may already belong to the next frame, whose depth is then waiting.
+        // Catch up with depth frames already delivered (never waits).
+        let mut catch_up = 0;
+        while self.recording && d.index() != c.index() && catch_up < 4 && Self::ready_now(depth) {
+            d = depth
+                .read_frame::<OniDepthPixel>()
+                .map_err(st(&self.uri, "read depth frame"))?;
+            catch_up += 1;
+        }
         self.timeouts = 0;
         let (w, h) = (self.format.width(), self.format.height());
         let n = w as usize * h as usize;
