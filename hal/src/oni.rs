@@ -9,13 +9,14 @@
 //! itself plus the record's fields), `payload_size`, and the position of the record it
 //! "undoes" (the previous record of the same property or stream; 0 for none).
 //!
-//! Written here, in this order: for node 1 (depth, `"Depth"`) and node 2 (colour,
-//! `"Image"`): NODE_ADDED (codec `"NONE"`, frame count, min/max timestamp, seek-table
+//! Written here, in this order: for node 1 (depth, `"Depth"`), node 2 (colour,
+//! `"Image"`) and node 3 (a 1x1 `"IR"` pacing node, see [`PACE_NODE`]): NODE_ADDED (codec `"NONE"`, frame count, min/max timestamp, seek-table
 //! position; patched at [`OniWriter::finish`]), the stream properties the player reads
 //! (`xnMapOutputMode`, `oniPixelFormat`, `xnFOV`, `xnCropping`, `oniRequiredFrameSize`,
-//! ...) and NODE_STATE_READY; then NODE_DATA_BEGIN for both; then one NEW_DATA record per
+//! ...) and NODE_STATE_READY; then NODE_DATA_BEGIN for each; then one NEW_DATA record per
 //! stream and frame (timestamp in microseconds, frame id from 1, raw pixels as payload);
-//! at the end NODE_REMOVED and SEEK_TABLE per node and one END record.
+//! at the end the pacing node's one frame, NODE_REMOVED and SEEK_TABLE per node and one
+//! END record.
 
 use dcspose_bop::scene::SceneDir;
 use dcspose_bop::{images, BopError};
@@ -44,6 +45,12 @@ pub const MAX_FRAME_BYTES: usize = 1600 * 1200 * 3;
 pub const DEPTH_NODE: u32 = 1;
 /// Node id of the colour stream.
 pub const COLOR_NODE: u32 = 2;
+/// Node id of the pacing stream: a 1x1 IR node with one frame one period after the
+/// last, so that the player waits a frame period before it rewinds (otherwise the
+/// first frame follows the last at once and overwrites it before a reader gets it).
+pub const PACE_NODE: u32 = 3;
+/// All nodes written, in order.
+pub const NODES: [u32; 3] = [DEPTH_NODE, COLOR_NODE, PACE_NODE];
 
 /// Record types of the ONI format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -71,15 +78,49 @@ pub enum RecordType {
     SeekTable = 0x0E,
 }
 
-/// OpenNI 1 node types.
-const NODE_TYPE_DEPTH: u32 = 2;
-const NODE_TYPE_IMAGE: u32 = 3;
 /// OpenNI2 pixel formats.
 const ONI_PIXEL_FORMAT_DEPTH_1_MM: u64 = 100;
 const ONI_PIXEL_FORMAT_RGB888: u64 = 200;
+const ONI_PIXEL_FORMAT_GRAY16: u64 = 203;
 /// OpenNI 1 pixel formats (`xnPixelFormat`) and their `xnSupportedPixelFormats` bits.
 const XN_PIXEL_FORMAT_RGB24: u64 = 1;
 const XN_PIXEL_FORMAT_GRAYSCALE_16_BIT: u64 = 4;
+
+/// How one node is described: name, OpenNI 1 node type, bytes per pixel, OpenNI 1 and
+/// OpenNI2 pixel formats.
+struct NodeKind {
+    name: &'static str,
+    node_type: u32,
+    bpp: usize,
+    xn_format: u64,
+    oni_format: u64,
+}
+
+fn node_kind(node: u32) -> NodeKind {
+    match node {
+        DEPTH_NODE => NodeKind {
+            name: "Depth",
+            node_type: 2,
+            bpp: 2,
+            xn_format: XN_PIXEL_FORMAT_GRAYSCALE_16_BIT,
+            oni_format: ONI_PIXEL_FORMAT_DEPTH_1_MM,
+        },
+        COLOR_NODE => NodeKind {
+            name: "Image",
+            node_type: 3,
+            bpp: 3,
+            xn_format: XN_PIXEL_FORMAT_RGB24,
+            oni_format: ONI_PIXEL_FORMAT_RGB888,
+        },
+        _ => NodeKind {
+            name: "IR",
+            node_type: 5,
+            bpp: 2,
+            xn_format: XN_PIXEL_FORMAT_GRAYSCALE_16_BIT,
+            oni_format: ONI_PIXEL_FORMAT_GRAY16,
+        },
+    }
+}
 
 /// What went wrong writing an ONI file.
 #[derive(Debug, thiserror::Error)]
@@ -190,7 +231,7 @@ pub struct OniWriter<W: Write + Seek> {
     pos: u64,
     frames: u64,
     max_ts: u64,
-    nodes: [NodeState; 2],
+    nodes: [NodeState; 3],
 }
 
 fn put_string(buf: &mut Vec<u8>, s: &str) {
@@ -219,14 +260,10 @@ fn record_bytes(
 }
 
 fn node_added_fields(node: u32, frames: u32, max_ts: u64, seek_pos: u64) -> Vec<u8> {
-    let (name, kind) = if node == DEPTH_NODE {
-        ("Depth", NODE_TYPE_DEPTH)
-    } else {
-        ("Image", NODE_TYPE_IMAGE)
-    };
+    let kind = node_kind(node);
     let mut f = Vec::new();
-    put_string(&mut f, name);
-    f.extend_from_slice(&kind.to_le_bytes());
+    put_string(&mut f, kind.name);
+    f.extend_from_slice(&kind.node_type.to_le_bytes());
     f.extend_from_slice(&CODEC_NONE.to_le_bytes());
     f.extend_from_slice(&frames.to_le_bytes());
     f.extend_from_slice(&0u64.to_le_bytes()); // min timestamp
@@ -287,8 +324,8 @@ impl<W: Write + Seek> OniWriter<W> {
             max_ts: 0,
             nodes: Default::default(),
         };
-        w.emit(&file_header(u64::MAX, COLOR_NODE), &[])?;
-        for node in [DEPTH_NODE, COLOR_NODE] {
+        w.emit(&file_header(u64::MAX, PACE_NODE), &[])?;
+        for node in NODES {
             w.nodes[node as usize - 1].added_pos = w.pos;
             let f = node_added_fields(node, u32::MAX, u64::MAX, 0);
             w.emit(&record_bytes(RecordType::NodeAdded, node, 0, &f, 0), &[])?;
@@ -298,7 +335,7 @@ impl<W: Write + Seek> OniWriter<W> {
                 &[],
             )?;
         }
-        for node in [DEPTH_NODE, COLOR_NODE] {
+        for node in NODES {
             let mut f = u32::MAX.to_le_bytes().to_vec();
             f.extend_from_slice(&u64::MAX.to_le_bytes());
             w.emit(
@@ -350,9 +387,15 @@ impl<W: Write + Seek> OniWriter<W> {
 
     /// The properties OpenNI2's recorder writes for a stream, in its order.
     fn properties(&mut self, node: u32) -> Result<(), OniError> {
-        let s = self.spec;
+        let kind = node_kind(node);
         let depth = node == DEPTH_NODE;
-        let bpp = if depth { 2 } else { 3 };
+        let (width, height) = if node == PACE_NODE {
+            (1, 1)
+        } else {
+            (self.spec.width, self.spec.height)
+        };
+        let (fps, hfov, vfov) = (self.spec.fps, self.spec.hfov, self.spec.vfov);
+        let pixels = width as usize * height as usize;
         let mut device = [0u8; 256];
         device[..7].copy_from_slice(b"dcspose");
         self.general(
@@ -361,13 +404,13 @@ impl<W: Write + Seek> OniWriter<W> {
             &device,
             RecordType::GeneralProperty,
         )?;
-        self.int(node, "oniRequiredFrameSize", (s.pixels() * bpp) as u64)?;
+        self.int(node, "oniRequiredFrameSize", (pixels * kind.bpp) as u64)?;
         self.int(node, "xnIsGenerating", 1)?;
         if depth {
             self.int(node, "xnDeviceMaxDepth", u64::from(u16::MAX))?;
         }
         let mut mode = Vec::with_capacity(12);
-        for v in [s.width, s.height, s.fps] {
+        for v in [width, height, fps] {
             mode.extend_from_slice(&v.to_le_bytes());
         }
         self.int(node, "xnSupportedMapOutputModesCount", 1)?;
@@ -378,14 +421,7 @@ impl<W: Write + Seek> OniWriter<W> {
             RecordType::GeneralProperty,
         )?;
         self.general(node, "xnMapOutputMode", &mode, RecordType::GeneralProperty)?;
-        let (xn_format, oni_format) = if depth {
-            (
-                XN_PIXEL_FORMAT_GRAYSCALE_16_BIT,
-                ONI_PIXEL_FORMAT_DEPTH_1_MM,
-            )
-        } else {
-            (XN_PIXEL_FORMAT_RGB24, ONI_PIXEL_FORMAT_RGB888)
-        };
+        let (xn_format, oni_format) = (kind.xn_format, kind.oni_format);
         // XnSupportedPixelFormats: one bit per format, RGB24 = bit 0 ... Grayscale16 = bit 3.
         let bits: u32 = 1 << (xn_format - 1);
         self.general(
@@ -396,13 +432,13 @@ impl<W: Write + Seek> OniWriter<W> {
         )?;
         self.int(node, "xnPixelFormat", xn_format)?;
         self.int(node, "oniPixelFormat", oni_format)?;
-        let mut fov = s.hfov.to_le_bytes().to_vec();
-        fov.extend_from_slice(&s.vfov.to_le_bytes());
+        let mut fov = hfov.to_le_bytes().to_vec();
+        fov.extend_from_slice(&vfov.to_le_bytes());
         self.general(node, "xnFOV", &fov, RecordType::GeneralProperty)?;
         // Cropping: the player drops every frame of a stream without this property.
         self.int(node, "Cropping", 1)?;
         let mut crop = 0u32.to_le_bytes().to_vec(); // XnBool bEnabled = FALSE
-        for v in [0u16, 0, s.width as u16, s.height as u16] {
+        for v in [0u16, 0, width as u16, height as u16] {
             crop.extend_from_slice(&v.to_le_bytes());
         }
         self.general(node, "xnCropping", &crop, RecordType::GeneralProperty)?;
@@ -411,7 +447,7 @@ impl<W: Write + Seek> OniWriter<W> {
     }
 
     fn new_data(&mut self, node: u32, ts: u64, payload: &[u8]) -> Result<(), OniError> {
-        let frame_id = self.frames as u32 + 1;
+        let frame_id = self.nodes[node as usize - 1].seek.len() as u32 + 1;
         let mut f = ts.to_le_bytes().to_vec();
         f.extend_from_slice(&frame_id.to_le_bytes());
         let state = &self.nodes[node as usize - 1];
@@ -469,8 +505,10 @@ impl<W: Write + Seek> OniWriter<W> {
                     .into(),
             });
         }
-        let mut seek_pos = [0u64; 2];
-        for node in [DEPTH_NODE, COLOR_NODE] {
+        let pace_ts = self.spec.timestamp_us(self.frames);
+        self.new_data(PACE_NODE, pace_ts, &[0, 0])?;
+        let mut seek_pos = [0u64; 3];
+        for node in NODES {
             let i = node as usize - 1;
             let added = self.nodes[i].added_pos;
             self.emit(
@@ -489,14 +527,16 @@ impl<W: Write + Seek> OniWriter<W> {
         }
         self.emit(&record_bytes(RecordType::End, 0, 0, &[], 0), &[])?;
         let (frames, max_ts) = (self.frames as u32, self.max_ts);
+        let max_ts_of = |node| if node == PACE_NODE { pace_ts } else { max_ts };
         let path = self.path.clone();
         let io = |source| OniError::Io {
             path: path.clone(),
             source,
         };
-        for node in [DEPTH_NODE, COLOR_NODE] {
+        for node in NODES {
             let i = node as usize - 1;
-            let f = node_added_fields(node, frames, max_ts, seek_pos[i]);
+            let n = if node == PACE_NODE { 1 } else { frames };
+            let f = node_added_fields(node, n, max_ts_of(node), seek_pos[i]);
             let rec = record_bytes(RecordType::NodeAdded, node, 0, &f, 0);
             self.out
                 .seek(SeekFrom::Start(self.nodes[i].added_pos))
@@ -505,7 +545,7 @@ impl<W: Write + Seek> OniWriter<W> {
         }
         self.out.seek(SeekFrom::Start(0)).map_err(io)?;
         self.out
-            .write_all(&file_header(max_ts, COLOR_NODE))
+            .write_all(&file_header(pace_ts, PACE_NODE))
             .map_err(io)?;
         self.out.seek(SeekFrom::Start(self.pos)).map_err(io)?;
         self.out.flush().map_err(io)?;
@@ -722,11 +762,11 @@ mod tests {
         assert_eq!(u32_at(&b, 8), 0);
         assert_eq!(
             u64_at(&b, 12),
-            spec().timestamp_us(2),
-            "max timestamp = last frame"
+            spec().timestamp_us(3),
+            "max timestamp = the pacing frame, one period after the last"
         );
-        assert_eq!(u64_at(&b, 12), 66_666);
-        assert_eq!(u32_at(&b, 20), 2, "max node id");
+        assert_eq!(u64_at(&b, 12), 100_000);
+        assert_eq!(u32_at(&b, 20), 3, "max node id");
     }
 
     #[test]
@@ -735,37 +775,43 @@ mod tests {
         let recs = parse(&b);
         let kinds: Vec<u32> = recs.iter().map(|r| r.kind).collect();
         let t = |k: RecordType| k as u32;
-        // Node 1 added ... state ready, node 2 likewise, both data-begin, 6 frames.
+        // Node 1 added ... state ready, nodes 2 and 3 likewise, three data-begin, 3 x 2
+        // frames and the pacing frame.
         assert_eq!(kinds[0], t(RecordType::NodeAdded));
         let ready: Vec<usize> = (0..recs.len())
             .filter(|&i| kinds[i] == t(RecordType::NodeStateReady))
             .collect();
-        assert_eq!(ready.len(), 2);
-        assert_eq!(kinds[ready[0] + 1], t(RecordType::NodeAdded));
-        assert_eq!(recs[ready[0] + 1].node, 2);
-        assert_eq!(kinds[ready[1] + 1], t(RecordType::NodeDataBegin));
-        assert_eq!(kinds[ready[1] + 2], t(RecordType::NodeDataBegin));
+        assert_eq!(ready.len(), 3);
+        for (k, node) in [(0, 2), (1, 3)] {
+            assert_eq!(kinds[ready[k] + 1], t(RecordType::NodeAdded));
+            assert_eq!(recs[ready[k] + 1].node, node);
+        }
+        for (k, node) in [(1, 1), (2, 2), (3, 3)] {
+            assert_eq!(kinds[ready[2] + k], t(RecordType::NodeDataBegin));
+            assert_eq!(recs[ready[2] + k].node, node);
+        }
         let data: Vec<&Rec> = recs
             .iter()
             .filter(|r| r.kind == t(RecordType::NewData))
             .collect();
-        assert_eq!(data.len(), 6);
+        assert_eq!(data.len(), 7);
+        assert_eq!(data[6].node, PACE_NODE, "pacing frame after the last frame");
         assert_eq!(kinds.last(), Some(&t(RecordType::End)));
         for r in recs.iter().filter(|r| r.kind == t(RecordType::NodeAdded)) {
             let n = u32_at(&r.fields, 0) as usize;
             let name = &r.fields[4..4 + n - 1];
             let o = 4 + n;
-            let want: &[u8] = if r.node == 1 { b"Depth" } else { b"Image" };
+            let (want, node_type, frames, max_ts): (&[u8], u32, u32, u64) = match r.node {
+                1 => (b"Depth", 2, 3, 66_666),
+                2 => (b"Image", 3, 3, 66_666),
+                _ => (b"IR", 5, 1, 100_000),
+            };
             assert_eq!(name, want);
-            assert_eq!(
-                u32_at(&r.fields, o),
-                if r.node == 1 { 2 } else { 3 },
-                "node type"
-            );
+            assert_eq!(u32_at(&r.fields, o), node_type, "node type");
             assert_eq!(&r.fields[o + 4..o + 8], b"NONE");
-            assert_eq!(u32_at(&r.fields, o + 8), 3, "frame count patched");
+            assert_eq!(u32_at(&r.fields, o + 8), frames, "frame count patched");
             assert_eq!(u64_at(&r.fields, o + 12), 0, "min timestamp");
-            assert_eq!(u64_at(&r.fields, o + 20), 66_666, "max timestamp patched");
+            assert_eq!(u64_at(&r.fields, o + 20), max_ts, "max timestamp patched");
             let seek = u64_at(&r.fields, o + 28);
             let table = recs
                 .iter()
@@ -780,14 +826,18 @@ mod tests {
     fn new_data_records_hold_the_frames() {
         let b = recording(3);
         let recs = parse(&b);
-        let mut last = [0u64; 3];
-        let mut seen = [0u32; 3];
+        let mut last = [0u64; 4];
+        let mut seen = [0u32; 4];
         for r in recs.iter().filter(|r| r.kind == RecordType::NewData as u32) {
             let (ts, id) = (u64_at(&r.fields, 0), u32_at(&r.fields, 8));
             assert_eq!(r.fields.len(), 12);
             let i = seen[r.node as usize];
             seen[r.node as usize] += 1;
             assert_eq!(id, i + 1, "frame ids count from 1");
+            if r.node == PACE_NODE {
+                assert_eq!((ts, r.payload.as_slice()), (100_000, &[0u8, 0][..]));
+                continue;
+            }
             assert_eq!(ts, spec().timestamp_us(u64::from(i)));
             assert_eq!(
                 r.undo, last[r.node as usize],
@@ -806,7 +856,7 @@ mod tests {
                 assert_eq!(r.payload, c.iter().flatten().copied().collect::<Vec<u8>>());
             }
         }
-        assert_eq!(seen, [0, 3, 3]);
+        assert_eq!(seen, [0, 3, 3, 1]);
     }
 
     #[test]
@@ -818,13 +868,14 @@ mod tests {
             .filter(|r| r.kind == RecordType::SeekTable as u32)
         {
             assert!(r.fields.is_empty());
+            let frames = if r.node == PACE_NODE { 1 } else { 3 };
             assert_eq!(
                 r.payload.len(),
-                4 * SEEK_ENTRY_SIZE,
+                (frames + 1) * SEEK_ENTRY_SIZE,
                 "entry 0 plus one per frame"
             );
             assert!(r.payload[..SEEK_ENTRY_SIZE].iter().all(|&x| x == 0));
-            for f in 1..4 {
+            for f in 1..=frames {
                 let e = &r.payload[f * SEEK_ENTRY_SIZE..];
                 let (ts, pos) = (u64_at(e, 0), u64_at(e, 12));
                 let d = recs
@@ -842,7 +893,7 @@ mod tests {
     fn stream_properties_the_player_reads() {
         let b = recording(1);
         let recs = parse(&b);
-        for node in [DEPTH_NODE, COLOR_NODE] {
+        for node in NODES {
             let props: Vec<(u32, String, Vec<u8>)> = recs
                 .iter()
                 .filter(|r| r.node == node && (r.kind == 3 || r.kind == 6))
@@ -857,24 +908,30 @@ mod tests {
                     .find(|p| p.1 == name)
                     .unwrap_or_else(|| panic!("node {node} lacks {name}"))
             };
+            // (width, height, oniPixelFormat, required frame bytes)
+            let (w, h, format, bytes) = match node {
+                DEPTH_NODE => (4, 3, 100, 24),
+                COLOR_NODE => (4, 3, 200, 36),
+                _ => (1, 1, 203, 2),
+            };
             let mode = &get("xnMapOutputMode").2;
             assert_eq!(mode.len(), 12);
             assert_eq!(
                 (u32_at(mode, 0), u32_at(mode, 4), u32_at(mode, 8)),
-                (4, 3, 30)
+                (w, h, 30)
             );
             let fmt = get("oniPixelFormat");
             assert_eq!(fmt.0, RecordType::IntProperty as u32);
-            let want = if node == DEPTH_NODE { 100 } else { 200 };
-            assert_eq!(u64_at(&fmt.2, 0), want);
+            assert_eq!(u64_at(&fmt.2, 0), format);
             let fov = &get("xnFOV").2;
             assert_eq!(f64::from_le_bytes(fov[0..8].try_into().unwrap()), 1.0);
             assert_eq!(f64::from_le_bytes(fov[8..16].try_into().unwrap()), 0.8);
             let crop = &get("xnCropping").2;
             assert_eq!(crop.len(), 12, "sizeof(XnCropping)");
             assert_eq!(u32_at(crop, 0), 0, "cropping off");
+            assert_eq!(u16::from_le_bytes([crop[8], crop[9]]), w as u16);
             let size = u64_at(&get("oniRequiredFrameSize").2, 0);
-            assert_eq!(size, if node == DEPTH_NODE { 24 } else { 36 });
+            assert_eq!(size, bytes);
             for (kind, name, data) in &props {
                 if *kind == RecordType::IntProperty as u32 {
                     assert_eq!(data.len(), 8, "int property {name} is a u64");

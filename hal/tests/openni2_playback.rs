@@ -113,18 +113,6 @@ fn oni_recording_plays_back_frame_exact_through_the_openni2_backend() {
             f.depth.data == depth.data,
             "grab {grab}: depth differs from frame {i}"
         );
-        let which: Vec<usize> = (0..FRAMES)
-            .filter(|&j| f.rgb.data == expected[j].1.data)
-            .collect();
-        let diff = f
-            .rgb
-            .data
-            .iter()
-            .zip(&rgb.data)
-            .filter(|(a, b)| a != b)
-            .count();
-        let first = f.rgb.data.iter().zip(&rgb.data).position(|(a, b)| a != b);
-        eprintln!("grab {grab}: depth frame {i}, colour matches {which:?}, {diff} px differ, first {first:?}");
         assert!(
             f.rgb.data == rgb.data,
             "grab {grab}: colour differs from frame {i}"
