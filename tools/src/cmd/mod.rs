@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod eval;
+pub mod oni;
 pub mod parts;
 pub mod stats;
 pub mod synth;
@@ -27,6 +28,8 @@ pub enum Command {
     Parts(parts::Args),
     /// Statistics of RGB-D frames (missing depth, holes, flat-surface noise, grey levels).
     FrameStats(stats::Args),
+    /// Record a BOP scene folder as an OpenNI2 `.oni` file.
+    Oni(oni::Args),
 }
 
 /// Runs one parsed command line.
@@ -36,5 +39,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(a) => eval::run(a),
         Command::Parts(a) => parts::run(a),
         Command::FrameStats(a) => stats::run(a),
+        Command::Oni(a) => oni::run(a),
     }
 }
