@@ -573,7 +573,7 @@ pub fn depth_to_mm16(depth: &[f32], out: &mut Vec<u16>) -> u64 {
     let mut clamped = 0;
     out.extend(depth.iter().map(|&d| {
         let v = f64::from(d).round();
-        if !(v > 0.0) {
+        if v.is_nan() || v <= 0.0 {
             0
         } else if v > 65535.0 {
             clamped += 1;

@@ -127,3 +127,77 @@ fn oni_recording_plays_back_frame_exact_through_the_openni2_backend() {
         );
     }
 }
+
+/// Real sensor frames (the shared data's 5 Redwood frames, 640x480, real noise and holes),
+/// converted to a temporary BOP scene, must play back through OpenNI2 exactly as the
+/// replay backend plays the scene. Skipped (passes) where the shared data is absent.
+#[test]
+fn real_frames_play_back_as_the_replay_backend_plays_them() {
+    use dcspose_bop::images::{read_depth, read_rgb};
+    use dcspose_hal::camera::replay::{ReplayCamera, ReplaySettings};
+    let Some(data) = dcspose_bop::data::shared_data_dir() else {
+        eprintln!("shared data not found: skipped");
+        return;
+    };
+    let real = data.join("rgbd_real");
+    let dir =
+        TempDir(std::env::temp_dir().join(format!("dcspose-oni-real-{}", std::process::id())));
+    std::fs::remove_dir_all(&dir.0).ok();
+    let scene = SceneDir::new(dir.0.join("000001"));
+    let mut cams = SceneCamera::new();
+    for i in 0..5u32 {
+        let rgb = read_rgb(&real.join(format!("color/{i:05}.jpg"))).unwrap();
+        let depth = read_depth(&real.join(format!("depth/{i:05}.png")), 1.0).unwrap();
+        write_rgb(&scene.rgb(i), &rgb).unwrap();
+        write_depth(&scene.depth(i), &depth, 1.0).unwrap();
+        cams.insert(
+            i,
+            CameraEntry {
+                cam_k: [525.0, 0.0, 319.5, 0.0, 525.0, 239.5, 0.0, 0.0, 1.0],
+                depth_scale: 1.0,
+                cam_r_w2c: None,
+                cam_t_w2c: None,
+            },
+        );
+    }
+    write_json(&scene.root.join("scene_camera.json"), &cams).unwrap();
+    let oni = dir.0.join("real.oni");
+    assert_eq!(record_scene(&scene.root, &oni, FPS).unwrap().frames, 5);
+
+    let mut replay = ReplayCamera::open(
+        &scene.root,
+        ReplaySettings {
+            rate_hz: None,
+            looping: true,
+            fault: None,
+        },
+    )
+    .unwrap();
+    let spec = CameraSpec::OpenNi2 {
+        uri: Some(oni.to_str().unwrap().to_owned()),
+    };
+    let mut cam = AnyCamera::open(&spec).unwrap_or_else(|e| panic!("{e}"));
+    let format = cam.format();
+    assert_eq!((format.width(), format.height()), (640, 480));
+    assert!((format.intrinsics.fx - 525.0).abs() < 1e-2);
+    let (mut got, mut want) = (
+        RgbdFrame::for_format(&format),
+        RgbdFrame::for_format(&format),
+    );
+    for grab in 0..5 {
+        cam.grab_into(&mut got)
+            .unwrap_or_else(|e| panic!("grab {grab}: {e}"));
+        replay.grab_into(&mut want).unwrap();
+        assert_eq!(
+            got.source_timestamp,
+            Some(Duration::from_micros(grab * 1_000_000 / u64::from(FPS))),
+            "grab {grab} is frame {grab}"
+        );
+        assert!(
+            got.depth.data == want.depth.data,
+            "grab {grab}: depth differs"
+        );
+        assert!(got.rgb.data == want.rgb.data, "grab {grab}: colour differs");
+        assert!(got.depth.data.contains(&0.0), "real frames have holes");
+    }
+}
