@@ -135,7 +135,11 @@ fn oni_recording_plays_back_frame_exact_through_the_openni2_backend() {
 fn real_frames_play_back_as_the_replay_backend_plays_them() {
     use dcspose_bop::images::{read_depth, read_rgb};
     use dcspose_hal::camera::replay::{ReplayCamera, ReplaySettings};
-    let Some(data) = dcspose_bop::data::shared_data_dir() else {
+    // From the manifest folder, not the current directory: the other test's OpenNI2
+    // initialisation appears to change the process's current directory for a moment
+    // (a `current_dir()` lookup here failed now and then while it ran).
+    let start = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let Some(data) = dcspose_bop::data::shared_data_dir_from(start) else {
         eprintln!("shared data not found: skipped");
         return;
     };
