@@ -7,7 +7,11 @@
 //! `fx = (w / 2) / tan(hfov / 2)`, `fy` alike from the vertical FOV, principal point at
 //! the image centre `((w - 1) / 2, (h - 1) / 2)`. Each grab waits up to 2 s per stream;
 //! three timeouts in a row are reported as [`ErrorKind::Disconnected`] so that the
-//! reconnecting wrapper reopens the device.
+//! reconnecting wrapper reopens the device. In a recording (a device with a playback
+//! speed), a colour frame newer than the depth frame just read (at the loop point the
+//! player delivers the first frame right after the last) makes the grab catch up with
+//! depth frames already delivered, so depth and colour are of the same frame
+//! (docs/oni.md).
 //!
 //! Lifetime: `openni2::Stream` borrows its `Device`, so the device is leaked to
 //! `'static` (a few bytes per open) and closed explicitly, after its streams, on drop.
