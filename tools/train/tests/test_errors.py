@@ -7,9 +7,13 @@ from dcspose_train.cli import main
 
 def _err(capsys, argv):
     rc = main(argv)
-    err = capsys.readouterr().err.strip()
-    assert rc == 2, err
-    assert err.startswith("dcspose_train: error: ") and "\n" not in err, err
+    full = capsys.readouterr().err
+    assert rc == 2, full
+    assert "Traceback" not in full, full
+    # tqdm progress (carriage returns) may precede the message; the message is one line.
+    err = full.replace("\r", "\n").strip().splitlines()[-1]
+    assert err.startswith("dcspose_train: error: "), full
+    assert full.rstrip().endswith(err) and full.count("dcspose_train: error") == 1, full
     return err
 
 
@@ -61,3 +65,26 @@ def test_bad_config(capsys, tmp_path, tiny_data, text, msg):
 
 def test_missing_config(capsys, tmp_path, tiny_data):
     assert "config file missing" in _err(capsys, ["train", "--config", str(tmp_path / "none.toml"), "--data", str(tiny_data), "--out", str(tmp_path / "o")])
+
+
+def test_shipped_configs_validate():
+    from pathlib import Path
+
+    from dcspose_train import config
+
+    files = sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.toml"))
+    assert len(files) >= 3
+    for f in files:
+        config.load(f)
+
+
+def test_missing_template_mask(capsys, tmp_path, tiny_data):
+    import shutil
+
+    d = tmp_path / "d"
+    shutil.copytree(tiny_data, d)
+    (d / "templates" / "mask" / "000000.png").unlink()
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("batch_size = 8\nepochs = 1\nmax_steps_per_epoch = 1\nmodel = \"rgb\"\n")
+    err = _err(capsys, ["train", "--config", str(cfg), "--data", str(d), "--out", str(tmp_path / "o")])
+    assert "000000.png: missing (templates need a mask)" in err
