@@ -126,12 +126,12 @@ fn node_kind(node: u32) -> NodeKind {
 #[derive(Debug, thiserror::Error)]
 pub enum OniError {
     /// Writing or seeking the output failed.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The output file (`<stream>` when writing to a caller's stream).
         path: PathBuf,
-        /// The I/O error.
-        source: std::io::Error,
+        /// The I/O error (in the message, not a `source()`, so that `{:#}` prints it once).
+        error: std::io::Error,
     },
     /// A frame's buffers do not match the stream size.
     #[error("{path}: frame {frame}: {what} has {got} pixels, expected {want} ({width}x{height})")]
@@ -357,9 +357,9 @@ impl<W: Write + Seek> OniWriter<W> {
     }
 
     fn emit(&mut self, bytes: &[u8], payload: &[u8]) -> Result<(), OniError> {
-        let io = |source| OniError::Io {
+        let io = |error| OniError::Io {
             path: self.path.clone(),
-            source,
+            error,
         };
         self.out.write_all(bytes).map_err(io)?;
         self.out.write_all(payload).map_err(io)?;
@@ -529,9 +529,9 @@ impl<W: Write + Seek> OniWriter<W> {
         let (frames, max_ts) = (self.frames as u32, self.max_ts);
         let max_ts_of = |node| if node == PACE_NODE { pace_ts } else { max_ts };
         let path = self.path.clone();
-        let io = |source| OniError::Io {
+        let io = |error| OniError::Io {
             path: path.clone(),
-            source,
+            error,
         };
         for node in NODES {
             let i = node as usize - 1;
@@ -598,9 +598,9 @@ pub fn record_scene(scene: &Path, out: &Path, fps: u32) -> Result<RecordSummary,
         });
     };
     let first = first.clone();
-    let file = std::fs::File::create(out).map_err(|source| OniError::Io {
+    let file = std::fs::File::create(out).map_err(|error| OniError::Io {
         path: out.into(),
-        source,
+        error,
     })?;
     let mut writer: Option<OniWriter<std::io::BufWriter<std::fs::File>>> = None;
     let mut file = Some(std::io::BufWriter::new(file));
@@ -648,9 +648,9 @@ pub fn record_scene(scene: &Path, out: &Path, fps: u32) -> Result<RecordSummary,
     };
     let (frames, spec) = (w.frames() as usize, *w.spec());
     let mut buf = w.finish()?;
-    let bytes = buf.stream_position().map_err(|source| OniError::Io {
+    let bytes = buf.stream_position().map_err(|error| OniError::Io {
         path: out.into(),
-        source,
+        error,
     })?;
     Ok(RecordSummary {
         frames,
