@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 pub mod client;
 pub mod eval;
 pub mod gt_results;
+pub mod oni;
 pub mod parts;
 pub mod stats;
 pub mod synth;
@@ -33,6 +34,8 @@ pub enum Command {
     FrameStats(stats::Args),
     /// Talk to a running dcsposed over its PLC socket.
     Client(client::Args),
+    /// Record a BOP scene folder as an OpenNI2 `.oni` file.
+    Oni(oni::Args),
 }
 
 /// Runs one parsed command line.
@@ -44,5 +47,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Parts(a) => parts::run(a),
         Command::FrameStats(a) => stats::run(a),
         Command::Client(a) => client::run(a),
+        Command::Oni(a) => oni::run(a),
     }
 }
