@@ -173,6 +173,9 @@ pub struct TemplatePose {
     pub distance: f32,
     /// Rotation model -> camera, row-major.
     pub rotation: [f32; 9],
+    /// Median rendered depth over the template's mask (mm): the visible surface depth the
+    /// pose estimate needs (`TemplateGeometry::surface_depth`); 0 when unknown.
+    pub surface_depth: f32,
 }
 
 /// A template's crop box in the template render: x, y, w, h (pixels; the box convention
@@ -296,6 +299,7 @@ impl BankBuilder {
             for (k, r) in p.rotation.iter().enumerate() {
                 put_f32(&mut b, o + 16 + 4 * k, *r);
             }
+            put_f32(&mut b, o + 52, p.surface_depth);
         }
         for (i, bx) in self.boxes.iter().enumerate() {
             for (k, v) in bx.iter().enumerate() {
@@ -643,6 +647,7 @@ impl Bank {
             inplane_id: get_u32(b, o + 8),
             distance: get_f32(b, o + 12),
             rotation,
+            surface_depth: get_f32(b, o + 52),
         }
     }
 

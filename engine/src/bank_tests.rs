@@ -48,6 +48,7 @@ fn builder(n: usize) -> BankBuilder {
             inplane_id: (t % 36) as u32,
             distance: 400.0,
             rotation: [1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, t as f32],
+            surface_depth: 380.0 + t as f32,
         };
         b.push(pose, [10.0 + t as f32, 20.0, 30.0, 40.5], &m, &f)
             .unwrap();
@@ -74,6 +75,7 @@ fn round_trip_preserves_everything_and_matches() {
     assert_eq!((p.index, p.view_id, p.inplane_id), (37, 1, 1));
     assert_eq!(p.rotation[8], 37.0);
     assert_eq!(p.distance, 400.0);
+    assert_eq!(p.surface_depth, 417.0);
     assert_eq!(bank.crop_box(5), [15.0, 20.0, 30.0, 40.5]);
     let set = bank.templates().unwrap();
     for t in [0, 13, 39] {
@@ -163,6 +165,7 @@ fn builder_refuses_bad_templates() {
         inplane_id: 0,
         distance: 400.0,
         rotation: [0.0; 9],
+        surface_depth: 0.0,
     };
     let e = b.push(pose, [0.0; 4], &m, &f).unwrap_err().to_string();
     assert!(e.contains("template index 1 pushed at position 0"), "{e}");

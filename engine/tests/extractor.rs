@@ -242,6 +242,7 @@ fn extracted_templates_go_through_a_bank_and_match_their_query() {
             inplane_id: t as u32,
             distance: 400.0,
             rotation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            surface_depth: 375.0,
         };
         b.push(
             pose,

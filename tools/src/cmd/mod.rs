@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod bank;
+pub mod estimate;
 pub mod eval;
 pub mod parts;
 pub mod stats;
@@ -23,6 +25,10 @@ pub enum Command {
     Synth(synth::Args),
     /// Score BOP CSV results against a dataset's ground truth (VSD and more).
     Eval(eval::Args),
+    /// Template banks: `dcspose bank build`.
+    Bank(bank::Args),
+    /// Crop-match-pose on every target of a BOP dataset, written as BOP CSV.
+    Estimate(estimate::Args),
     /// Generate the project's procedural demo parts as PLY meshes.
     Parts(parts::Args),
     /// Statistics of RGB-D frames (missing depth, holes, flat-surface noise, grey levels).
@@ -34,6 +40,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Bank(a) => bank::run(a),
+        Command::Estimate(a) => estimate::run(a),
         Command::Parts(a) => parts::run(a),
         Command::FrameStats(a) => stats::run(a),
     }

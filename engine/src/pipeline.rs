@@ -1,0 +1,618 @@
+//! Crop-match-pose end to end: the [`Estimator`] owns the extractor session, the loaded
+//! (memory-mapped) banks, a [`Segmenter`] and every buffer a query needs, and turns one
+//! RGB-D frame plus a part id into a 6D pose.
+//!
+//! Stages of [`Estimator::estimate`] (docs/estimate.md): locate the part (a given box and
+//! mask, or depth segmentation) -> crop and normalise (docs/preprocessing.md, variant basic
+//! or masked) -> extract features (one ONNX run) -> match against the part's bank (exact or
+//! coarse-to-fine, optional occlusion threshold) -> pose from the best template
+//! ([`estimate_pose`], translation from measured depth or projective distance) -> optional
+//! ICP refinement against the depth (needs the part's mesh). Each stage is timed.
+//!
+//! Buffers are allocated when the estimator is built (or when a frame of a new size
+//! arrives, for the segmenter); a query allocates only the error message when it fails.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use dcspose_vision::geometry::{Intrinsics, Pose};
+use dcspose_vision::image::{BBox, DepthImage, MaskImage, RgbImage};
+use dcspose_vision::matching::{
+    channel_major_to_cell_major, mask_words, match_all, quantize_cells, MatchError, MatchParams,
+    SearchPlan,
+};
+use dcspose_vision::mesh::Mesh;
+use dcspose_vision::pose::{
+    estimate_pose, median_masked_depth, QueryGeometry, TemplateGeometry, TranslationMode,
+};
+use dcspose_vision::preprocess::{preprocess_into, Crops, DepthMode, PreprocessError};
+use dcspose_vision::refine::{refine_icp, IcpParams, IcpStats};
+use dcspose_vision::segment::{Background, SegmentError, SegmentParams, Segmenter};
+use dcspose_vision::viewpoints::{Hierarchy, TemplateGrid, MAX_LEVEL};
+use glam::{DMat3, DVec3};
+
+use crate::bank::{Bank, BankError, DepthVariant};
+use crate::extractor::{Extractor, ExtractorError};
+
+/// How many matches the search keeps (the best is used; the rest are reported).
+pub const TOP_K: usize = 5;
+
+/// Why an estimate failed; each names what failed.
+#[derive(Debug, thiserror::Error)]
+pub enum EstimateError {
+    /// No bank is loaded for the part id.
+    #[error("unknown part id {obj_id}: no bank loaded (loaded: {loaded:?})")]
+    UnknownPart {
+        /// The requested id.
+        obj_id: u32,
+        /// The ids with a bank.
+        loaded: Vec<u32>,
+    },
+    /// Segmentation found no part (or the frame does not fit the segmenter).
+    #[error("no part found: {0}")]
+    NoPart(#[from] SegmentError),
+    /// Not enough valid depth under the part for ICP (the depth translation falls back to
+    /// the projective distance instead).
+    #[error("no valid depth on the part: {valid} valid pixels under its mask in the crop (minimum {min})")]
+    NoValidDepth {
+        /// Valid pixels found.
+        valid: usize,
+        /// The configured minimum.
+        min: usize,
+    },
+    /// The masked variant was asked for without a mask and without segmentation.
+    #[error("the masked depth variant needs a part mask (give one, or let the estimator segment the frame)")]
+    MaskRequired,
+    /// Frame images of different sizes or a camera that does not match them.
+    #[error("bad frame: {0}")]
+    BadFrame(String),
+    /// Cropping failed.
+    #[error("preprocessing: {0}")]
+    Preprocess(#[from] PreprocessError),
+    /// The extractor failed.
+    #[error(transparent)]
+    Extractor(#[from] ExtractorError),
+    /// Matching failed.
+    #[error("matching: {0}")]
+    Match(#[from] MatchError),
+    /// The bank could not be read.
+    #[error(transparent)]
+    Bank(#[from] BankError),
+    /// Coarse-to-fine search was asked for a bank whose grid has no coarser level.
+    #[error("part {obj_id}: coarse-to-fine search needs a bank of grid level >= 1 (this bank: level {level}, {steps} in-plane steps); use exact search")]
+    NoCoarseLevel {
+        /// The part.
+        obj_id: u32,
+        /// The bank's grid level.
+        level: u32,
+        /// In-plane steps.
+        steps: u32,
+    },
+    /// ICP refinement was asked for a part loaded without its mesh.
+    #[error("part {0}: ICP refinement needs the part's mesh, and none was loaded")]
+    NoMesh(u32),
+}
+
+/// How the bank is searched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Search {
+    /// Every template.
+    Exact,
+    /// The coarse level's templates, then the children of the best `k_coarse`.
+    CoarseToFine {
+        /// Coarse candidates expanded.
+        k_coarse: usize,
+    },
+}
+
+/// Pose refinement after the template pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Refine {
+    /// The template pose as is.
+    None,
+    /// Point-to-plane ICP against the measured depth.
+    Icp(IcpParams),
+}
+
+/// Options of one estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimateOptions {
+    /// Query depth preprocessing (templates are always rendered the same way).
+    pub variant: DepthVariant,
+    /// Bank search.
+    pub search: Search,
+    /// Occlusion-aware similarity threshold (`None`: plain masked mean cosine).
+    pub occlusion_threshold: Option<f32>,
+    /// Translation z from measured depth or from the projective distance.
+    pub translation: TranslationMode,
+    /// Refinement.
+    pub refine: Refine,
+    /// Minimum valid depth pixels under the part (crop resolution) for the depth
+    /// translation; with fewer, depth mode falls back to projective distance.
+    pub min_depth_px: usize,
+}
+
+impl Default for EstimateOptions {
+    fn default() -> Self {
+        Self {
+            variant: DepthVariant::Masked,
+            search: Search::Exact,
+            occlusion_threshold: None,
+            translation: TranslationMode::Depth,
+            refine: Refine::None,
+            min_depth_px: 50,
+        }
+    }
+}
+
+/// Wall-clock time of each stage of one estimate.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageTimings {
+    /// Segmentation (zero when a box was given).
+    pub segment: Duration,
+    /// Crop, normalisation, input planes.
+    pub preprocess: Duration,
+    /// The ONNX run and quantisation of the query.
+    pub extract: Duration,
+    /// Bank search.
+    pub matching: Duration,
+    /// Pose from the template (median depth, estimate_pose).
+    pub pose: Duration,
+    /// ICP (zero without refinement).
+    pub refine: Duration,
+    /// The whole call.
+    pub total: Duration,
+}
+
+/// The result of one estimate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimate {
+    /// The part.
+    pub obj_id: u32,
+    /// Model-to-camera pose (mm).
+    pub pose: Pose,
+    /// Similarity of the best template (mean cosine, [-1, 1]).
+    pub score: f32,
+    /// Index of the best template in the bank.
+    pub template: u32,
+    /// The best matches (template, score), best first.
+    pub top: Vec<(u32, f32)>,
+    /// The query box used (given or segmented).
+    pub bbox: BBox,
+    /// Whether the translation's z came from the measured depth.
+    pub used_depth: bool,
+    /// What ICP did, when it ran.
+    pub icp: Option<IcpStats>,
+    /// Per-stage times.
+    pub timings: StageTimings,
+}
+
+/// One part: its bank, search plan and (optionally) mesh.
+#[derive(Debug)]
+struct Part {
+    bank: Bank,
+    grid: Option<(u32, u32)>,
+    plan: Option<SearchPlan>,
+    mesh: Option<Mesh>,
+}
+
+/// The views of icosphere level `l` in [`TemplateGrid`] (equator vertices dropped).
+pub fn grid_views(level: u32) -> usize {
+    10 * 4usize.pow(level + 1) + 2 - 10 * 2usize.pow(level)
+}
+
+/// The template grid `(level, inplane_steps)` a bank was built on, inferred from its count
+/// and pose ids and checked against the grid's rotations; `None` when it is no
+/// [`TemplateGrid`] (then only exact search is possible).
+pub fn infer_grid(bank: &Bank) -> Option<(u32, u32)> {
+    let n = bank.len();
+    if n == 0 {
+        return None;
+    }
+    let steps = (0..n).map(|t| bank.pose(t).inplane_id).max()? + 1;
+    if n % steps as usize != 0 {
+        return None;
+    }
+    let views = n / steps as usize;
+    let level = (0..=MAX_LEVEL).find(|&l| grid_views(l) == views)?;
+    let grid = TemplateGrid::new(level, steps).ok()?;
+    // Spot-check that the stored rotations are the grid's (index = view * steps + roll);
+    // f32 storage and acos near 1 limit the angle test to a few hundredths of a degree.
+    let stride = (n / 16).max(1);
+    for t in (0..n).step_by(stride) {
+        let p = bank.pose(t);
+        let r = grid.rotation(t);
+        let stored = rotation_of(&p.rotation);
+        let (v, k) = grid.split(t);
+        if p.view_id as usize != v
+            || p.inplane_id != k
+            || dcspose_vision::geometry::rotation_angle_deg(&r, &stored) > 0.1
+        {
+            return None;
+        }
+    }
+    Some((level, steps))
+}
+
+fn rotation_of(r: &[f32; 9]) -> DMat3 {
+    DMat3::from_cols(
+        DVec3::new(r[0] as f64, r[3] as f64, r[6] as f64),
+        DVec3::new(r[1] as f64, r[4] as f64, r[7] as f64),
+        DVec3::new(r[2] as f64, r[5] as f64, r[8] as f64),
+    )
+}
+
+/// The coarse-to-fine plan of a bank on grid `(level, steps)`: the coarse candidates are
+/// the views of level - 1 at every second roll (every roll when `steps` < 18), children are
+/// the descendant views at the neighbouring rolls.
+pub fn plan_for(level: u32, steps: u32) -> Option<SearchPlan> {
+    if level == 0 {
+        return None;
+    }
+    let h = Hierarchy::new(&[(level - 1, steps), (level, steps)]).ok()?;
+    let (stride, spread) = if steps >= 18 { (2, 1) } else { (1, 0) };
+    SearchPlan::from_hierarchy(&h, 0, stride, spread).ok()
+}
+
+/// The template geometry of bank template `t` (what [`estimate_pose`] needs).
+pub fn template_geometry(bank: &Bank, t: usize) -> TemplateGeometry {
+    let p = bank.pose(t);
+    let b = bank.crop_box(t);
+    let [fx, fy, cx, cy] = bank.info().template_camera;
+    let (w, h) = (
+        (2.0 * cx + 1.0).round() as u32,
+        (2.0 * cy + 1.0).round() as u32,
+    );
+    TemplateGeometry {
+        r: rotation_of(&p.rotation),
+        distance: p.distance as f64,
+        bbox: BBox {
+            x: b[0].round() as i32,
+            y: b[1].round() as i32,
+            w: b[2].round() as i32,
+            h: b[3].round() as i32,
+        },
+        k: Intrinsics::new(fx as f64, fy as f64, cx as f64, cy as f64, w, h),
+        surface_depth: p.surface_depth as f64,
+    }
+}
+
+/// The estimator: extractor, banks, segmenter and preallocated buffers. One owner thread
+/// (the extractor session needs `&mut`).
+#[derive(Debug)]
+pub struct Estimator {
+    extractor: Extractor,
+    parts: BTreeMap<u32, Part>,
+    segment_params: SegmentParams,
+    background: Background,
+    segmenter: Option<Segmenter>,
+    seg_mask: MaskImage,
+    crops: Crops,
+    crop_mm: Vec<f32>,
+    rgb_in: Vec<f32>,
+    depth_in: Vec<f32>,
+    features: Vec<f32>,
+    cell_major: Vec<f32>,
+    query: Vec<i8>,
+    depth_scratch: Vec<f32>,
+    cell_pixels: Vec<u8>,
+    c2f_scratch: Vec<u32>,
+}
+
+impl Estimator {
+    /// An estimator around a loaded extractor; `segment` and `background` configure the
+    /// segmentation used when no box is given.
+    pub fn new(extractor: Extractor, segment: SegmentParams, background: Background) -> Self {
+        let s = extractor.shape().input_size;
+        let (g, c) = (extractor.shape().grid, extractor.shape().channels);
+        let px = s * s;
+        Self {
+            crops: Crops::new(s as u32),
+            crop_mm: vec![0.0; px],
+            rgb_in: vec![0.0; extractor.rgb_len()],
+            depth_in: vec![0.0; extractor.depth_len()],
+            features: vec![0.0; extractor.output_len()],
+            cell_major: vec![0.0; g * g * c],
+            query: vec![0; g * g * c],
+            depth_scratch: Vec::with_capacity(px),
+            cell_pixels: vec![0; px],
+            c2f_scratch: Vec::new(),
+            extractor,
+            parts: BTreeMap::new(),
+            segment_params: segment,
+            background,
+            segmenter: None,
+            seg_mask: MaskImage::new(0, 0),
+        }
+    }
+
+    /// The extractor.
+    pub fn extractor(&self) -> &Extractor {
+        &self.extractor
+    }
+
+    /// Opens the bank at `path` (checked against the loaded model's hash, crop size, grid
+    /// and channels) for the part it names, with the part's mesh when ICP will be used.
+    /// Returns the part id. A second bank for the same id replaces the first.
+    pub fn add_bank(&mut self, path: &Path, mesh: Option<Mesh>) -> Result<u32, EstimateError> {
+        let bank = Bank::open(path, Some(self.extractor.sha256()))?;
+        let info = *bank.info();
+        let sh = self.extractor.shape();
+        if info.preprocessing.crop_size as usize != sh.input_size
+            || info.grid as usize != sh.grid
+            || info.channels as usize != sh.channels
+        {
+            return Err(BankError::Invalid {
+                path: path.to_path_buf(),
+                what: format!(
+                    "crop {} / grid {} / channels {} do not match the model's {} / {} / {}",
+                    info.preprocessing.crop_size,
+                    info.grid,
+                    info.channels,
+                    sh.input_size,
+                    sh.grid,
+                    sh.channels
+                ),
+            }
+            .into());
+        }
+        let grid = infer_grid(&bank);
+        let plan = grid.and_then(|(l, s)| plan_for(l, s));
+        if let Some(p) = &plan {
+            // Reserve once so that searching allocates nothing.
+            let need = p.max_fine(64);
+            if self.c2f_scratch.capacity() < need {
+                self.c2f_scratch.reserve(need - self.c2f_scratch.len());
+            }
+        }
+        let id = info.object_id;
+        self.parts.insert(
+            id,
+            Part {
+                bank,
+                grid,
+                plan,
+                mesh,
+            },
+        );
+        Ok(id)
+    }
+
+    /// The loaded part ids.
+    pub fn part_ids(&self) -> Vec<u32> {
+        self.parts.keys().copied().collect()
+    }
+
+    /// The bank of a loaded part.
+    pub fn bank(&self, obj_id: u32) -> Option<&Bank> {
+        self.parts.get(&obj_id).map(|p| &p.bank)
+    }
+
+    /// The template grid `(level, inplane steps)` of a loaded part's bank, when it is one.
+    pub fn grid(&self, obj_id: u32) -> Option<(u32, u32)> {
+        self.parts.get(&obj_id).and_then(|p| p.grid)
+    }
+
+    /// Estimates the pose of part `obj_id` in one frame. With `bbox` (and optionally
+    /// `mask`, the part's visible pixels) the part is not searched for; without, the frame
+    /// is segmented (the segmenter's mask is then used).
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "one frame's inputs, flat as the daemon passes them"
+    )]
+    pub fn estimate(
+        &mut self,
+        rgb: &RgbImage,
+        depth: &DepthImage,
+        k: &Intrinsics,
+        obj_id: u32,
+        bbox: Option<BBox>,
+        mask: Option<&MaskImage>,
+        opts: &EstimateOptions,
+    ) -> Result<Estimate, EstimateError> {
+        let t_start = Instant::now();
+        let mut tm = StageTimings::default();
+        if !self.parts.contains_key(&obj_id) {
+            return Err(EstimateError::UnknownPart {
+                obj_id,
+                loaded: self.part_ids(),
+            });
+        }
+        if (rgb.width, rgb.height) != (depth.width, depth.height)
+            || (k.width, k.height) != (depth.width, depth.height)
+        {
+            return Err(EstimateError::BadFrame(format!(
+                "rgb {}x{}, depth {}x{}, camera {}x{}",
+                rgb.width, rgb.height, depth.width, depth.height, k.width, k.height
+            )));
+        }
+        // 1. Locate the part.
+        let t0 = Instant::now();
+        let (bbox, mask) = match bbox {
+            Some(b) => (b, mask),
+            None => {
+                let (w, h) = (depth.width, depth.height);
+                if (self.seg_mask.width, self.seg_mask.height) != (w, h) {
+                    // A new frame size: the only allocation after construction.
+                    self.segmenter = None;
+                    self.seg_mask = MaskImage::new(w, h);
+                }
+                let (params, background) = (&self.segment_params, &self.background);
+                let seg = self
+                    .segmenter
+                    .get_or_insert_with(|| Segmenter::new(w, h, params.clone(), background.clone()))
+                    .segment(depth, k, &mut self.seg_mask)?;
+                (seg.bbox, Some(&self.seg_mask))
+            }
+        };
+        tm.segment = t0.elapsed();
+        // 2. Crop and normalise.
+        let t0 = Instant::now();
+        let mode = match opts.variant {
+            DepthVariant::Basic => DepthMode::Basic,
+            DepthVariant::Masked => {
+                if mask.is_none() {
+                    return Err(EstimateError::MaskRequired);
+                }
+                DepthMode::Masked
+            }
+        };
+        preprocess_into(
+            rgb,
+            depth,
+            mask,
+            bbox,
+            mode,
+            &mut self.crops,
+            &mut self.crop_mm,
+        )?;
+        let px = self.crops.rgb.data.len();
+        for (i, p) in self.crops.rgb.data.iter().enumerate() {
+            for (c, &v) in p.iter().enumerate() {
+                self.rgb_in[c * px + i] = v as f32;
+            }
+        }
+        for plane in self.depth_in.chunks_exact_mut(px) {
+            for (o, &d) in plane.iter_mut().zip(&self.crops.depth.data) {
+                *o = d as f32;
+            }
+        }
+        tm.preprocess = t0.elapsed();
+        // 3. Extract and quantise.
+        let t0 = Instant::now();
+        self.extractor
+            .extract(&self.rgb_in, &self.depth_in, &mut self.features)?;
+        let sh = *self.extractor.shape();
+        let cells = sh.grid * sh.grid;
+        channel_major_to_cell_major(&self.features, cells, sh.channels, &mut self.cell_major);
+        quantize_cells(&self.cell_major, None, cells, sh.channels, &mut self.query)?;
+        tm.extract = t0.elapsed();
+        // 4. Match.
+        let t0 = Instant::now();
+        let part = self.parts.get(&obj_id).ok_or(EstimateError::UnknownPart {
+            obj_id,
+            loaded: Vec::new(),
+        })?;
+        let set = part.bank.templates()?;
+        let params = MatchParams {
+            occlusion_threshold: opts.occlusion_threshold,
+        };
+        let top = match opts.search {
+            Search::Exact => match_all(&self.query, &set, &params, TOP_K)?,
+            Search::CoarseToFine { k_coarse } => {
+                let plan = part.plan.as_ref().ok_or_else(|| {
+                    let (level, steps) = part.grid.unwrap_or((0, 0));
+                    EstimateError::NoCoarseLevel {
+                        obj_id,
+                        level,
+                        steps,
+                    }
+                })?;
+                plan.search(
+                    &self.query,
+                    &set,
+                    k_coarse.clamp(1, 64),
+                    &mut self.c2f_scratch,
+                    &params,
+                    TOP_K,
+                )?
+            }
+        };
+        let best = top.best().ok_or(MatchError::Dims("empty bank".into()))?;
+        tm.matching = t0.elapsed();
+        // 5. Pose.
+        let t0 = Instant::now();
+        let tpl = template_geometry(&part.bank, best.template as usize);
+        let measured = if mask.is_some() {
+            median_masked_depth(
+                &self.crop_mm,
+                &self.crops.mask.data,
+                opts.min_depth_px,
+                &mut self.depth_scratch,
+            )
+        } else {
+            // No part mask: the matched template's cell mask, scaled to the crop.
+            let g = sh.grid;
+            let n = self.crops.rgb.width as usize;
+            let tmask = set.mask(best.template as usize);
+            debug_assert_eq!(tmask.len(), mask_words(cells));
+            for (i, o) in self.cell_pixels.iter_mut().enumerate() {
+                let (x, y) = (i % n, i / n);
+                let c = (y * g / n) * g + x * g / n;
+                *o = ((tmask[c / 64] >> (c % 64)) & 1) as u8;
+            }
+            median_masked_depth(
+                &self.crop_mm,
+                &self.cell_pixels,
+                opts.min_depth_px,
+                &mut self.depth_scratch,
+            )
+        };
+        let mode = if tpl.surface_depth > 0.0 {
+            opts.translation
+        } else {
+            TranslationMode::ProjectiveDistance
+        };
+        let used_depth = mode == TranslationMode::Depth && measured.is_some();
+        let q = QueryGeometry {
+            bbox,
+            k: *k,
+            measured_depth: measured,
+        };
+        let mut pose = estimate_pose(&tpl, &q, mode);
+        tm.pose = t0.elapsed();
+        // 6. Refine.
+        let t0 = Instant::now();
+        let mut icp = None;
+        if let Refine::Icp(p) = opts.refine {
+            let mesh = part.mesh.as_ref().ok_or(EstimateError::NoMesh(obj_id))?;
+            if measured.is_none() {
+                return Err(EstimateError::NoValidDepth {
+                    valid: self.depth_scratch.len(),
+                    min: opts.min_depth_px,
+                });
+            }
+            let (refined, stats) = refine_icp(mesh, &pose, depth, mask, k, &bbox, &p);
+            pose = refined;
+            icp = Some(stats);
+        }
+        tm.refine = t0.elapsed();
+        tm.total = t_start.elapsed();
+        Ok(Estimate {
+            obj_id,
+            pose,
+            score: best.score,
+            template: best.template,
+            top: top
+                .as_slice()
+                .iter()
+                .map(|m| (m.template, m.score))
+                .collect(),
+            bbox,
+            used_depth,
+            icp,
+            timings: tm,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_view_counts_match_the_viewpoint_grid() {
+        for l in 0..=3 {
+            assert_eq!(
+                grid_views(l),
+                TemplateGrid::new(l, 1).unwrap().num_views(),
+                "level {l}"
+            );
+        }
+        assert!(plan_for(0, 36).is_none());
+        let p = plan_for(1, 4).unwrap();
+        // Level 0 has 32 views, every roll is coarse with 4 steps.
+        assert_eq!(p.coarse().len(), 32 * 4);
+    }
+}

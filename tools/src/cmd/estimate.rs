@@ -1,0 +1,436 @@
+//! `dcspose estimate`: crop-match-pose on every target of a BOP dataset with the engine's
+//! [`Estimator`], written as BOP results CSV (with the time column) for `dcspose eval`;
+//! optionally PNG overlays of the estimated model contour. See docs/estimate.md.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use dcspose_bop::eval::read_targets;
+use dcspose_bop::images::{read_depth, read_mask, read_rgb, write_rgb};
+use dcspose_bop::mesh_file::load_mesh;
+use dcspose_bop::results::{write_results, Estimate as BopEstimate};
+use dcspose_bop::scene::{SceneDir, TestTarget};
+use dcspose_engine::bank::DepthVariant;
+use dcspose_engine::pipeline::{EstimateOptions, Estimator, Refine, Search, StageTimings};
+use dcspose_vision::image::{BBox, MaskImage, RgbImage};
+use dcspose_vision::mesh::Units;
+use dcspose_vision::pose::TranslationMode;
+use dcspose_vision::refine::IcpParams;
+use dcspose_vision::render::render_depth;
+use dcspose_vision::segment::{Background, SegmentParams};
+use dcspose_vision::{Intrinsics, Mesh, Pose};
+
+use super::bank::{load_extractor, parse_variant, DEFAULT_MODEL, DEFAULT_ORT_LIB};
+
+/// Where query boxes come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Boxes {
+    /// Ground truth: `bbox_obj` of scene_gt_info, `mask_visib` as the mask.
+    Gt,
+    /// Depth segmentation against the fitted support plane (one part per image).
+    Segment,
+}
+
+/// Bank search.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SearchArg {
+    /// Every template.
+    Exact,
+    /// Coarse level first, then the children of the best candidates.
+    C2f,
+}
+
+/// Translation z.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TranslationArg {
+    /// Median measured depth (falls back to projective where depth is missing).
+    Depth,
+    /// Projective distance from the box size.
+    Projective,
+}
+
+/// Refinement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RefineArg {
+    /// None.
+    None,
+    /// Point-to-plane ICP against the depth.
+    Icp,
+}
+
+/// Arguments of `dcspose estimate`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// BOP dataset root (test_targets_bop19.json, the split folder, models/).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Folder of banks `obj_XXXXXX.bank` (made by `dcspose bank build`).
+    #[arg(long)]
+    pub banks: PathBuf,
+    /// Results CSV to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Query boxes.
+    #[arg(long, value_enum, default_value_t = Boxes::Gt)]
+    pub boxes: Boxes,
+    /// Query depth variant.
+    #[arg(long, default_value = "masked", value_parser = parse_variant)]
+    pub variant: DepthVariant,
+    /// Bank search.
+    #[arg(long, value_enum, default_value_t = SearchArg::Exact)]
+    pub search: SearchArg,
+    /// Coarse candidates expanded by the coarse-to-fine search.
+    #[arg(long, default_value_t = 8)]
+    pub k_coarse: usize,
+    /// Occlusion-aware similarity: cells with cosine <= this count 0 (e.g. 0.2).
+    #[arg(long)]
+    pub occlusion_threshold: Option<f32>,
+    /// Translation z.
+    #[arg(long, value_enum, default_value_t = TranslationArg::Depth)]
+    pub translation: TranslationArg,
+    /// Refinement.
+    #[arg(long, value_enum, default_value_t = RefineArg::None)]
+    pub refine: RefineArg,
+    /// The extractor ONNX model (the banks' model).
+    #[arg(long, default_value = DEFAULT_MODEL)]
+    pub model: PathBuf,
+    /// The ONNX Runtime library (ORT_DYLIB_PATH overrides it).
+    #[arg(long, default_value = DEFAULT_ORT_LIB)]
+    pub ort_lib: PathBuf,
+    /// ONNX Runtime intra-op threads (0: its default).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// The split folder: a path, or a name under the dataset root.
+    #[arg(long, default_value = "test")]
+    pub split_dir: PathBuf,
+    /// Write PNGs of the estimated model contour over the RGB frame here.
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
+    /// Stop after this many targets (for quick runs).
+    #[arg(long)]
+    pub limit: Option<usize>,
+}
+
+/// Resolves `--split-dir`: a name (or relative path) under the dataset root when that
+/// exists, else the path as given.
+fn split_dir(a: &Args) -> PathBuf {
+    let under = a.dataset.join(&a.split_dir);
+    if under.is_dir() {
+        under
+    } else {
+        a.split_dir.clone()
+    }
+}
+
+/// The median and 99th percentile (nearest rank) of `v` in milliseconds.
+pub fn median_p99_ms(v: &mut [f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    v.sort_by(f64::total_cmp);
+    let rank = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    (rank(0.5), rank(0.99))
+}
+
+/// Paints the contour of `mesh` at `pose` over `rgb` (green), in place.
+pub fn draw_contour(rgb: &mut RgbImage, mesh: &Mesh, pose: &Pose, k: &Intrinsics) {
+    let d = render_depth(mesh, pose, k);
+    let (w, h) = (d.width as usize, d.height as usize);
+    let on = |x: usize, y: usize| d.data[y * w + x] > 0.0;
+    for y in 0..h {
+        for x in 0..w {
+            if !on(x, y) {
+                continue;
+            }
+            let edge = x == 0
+                || y == 0
+                || x + 1 == w
+                || y + 1 == h
+                || !on(x - 1, y)
+                || !on(x + 1, y)
+                || !on(x, y - 1)
+                || !on(x, y + 1);
+            if edge {
+                rgb.data[y * w + x] = [0, 255, 0];
+            }
+        }
+    }
+}
+
+struct Stage {
+    name: &'static str,
+    get: fn(&StageTimings) -> Duration,
+}
+
+const STAGES: [Stage; 7] = [
+    Stage {
+        name: "segment",
+        get: |t| t.segment,
+    },
+    Stage {
+        name: "preprocess",
+        get: |t| t.preprocess,
+    },
+    Stage {
+        name: "extract",
+        get: |t| t.extract,
+    },
+    Stage {
+        name: "match",
+        get: |t| t.matching,
+    },
+    Stage {
+        name: "pose",
+        get: |t| t.pose,
+    },
+    Stage {
+        name: "refine",
+        get: |t| t.refine,
+    },
+    Stage {
+        name: "total",
+        get: |t| t.total,
+    },
+];
+
+/// Runs `dcspose estimate`.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let split = split_dir(&a);
+    anyhow::ensure!(
+        split.is_dir(),
+        "split folder {} does not exist",
+        split.display()
+    );
+    let (mut targets, _) = read_targets(&a.dataset, &split, 0.1)
+        .with_context(|| format!("reading the targets of {}", a.dataset.display()))?;
+    if let Some(l) = a.limit {
+        targets.truncate(l);
+    }
+    let extractor = load_extractor(&a.model, &a.ort_lib, a.threads)?;
+    let mut est = Estimator::new(extractor, SegmentParams::default(), Background::FittedPlane);
+    let need_mesh = a.refine == RefineArg::Icp || a.overlay.is_some();
+    let mut obj_ids: Vec<u32> = targets.iter().map(|t| t.obj_id).collect();
+    obj_ids.sort_unstable();
+    obj_ids.dedup();
+    let missing: Vec<String> = obj_ids
+        .iter()
+        .map(|id| a.banks.join(format!("obj_{id:06}.bank")))
+        .filter(|p| !p.is_file())
+        .map(|p| p.display().to_string())
+        .collect();
+    if !missing.is_empty() {
+        bail!(
+            "no bank for {} target object(s): {}",
+            missing.len(),
+            missing.join(", ")
+        );
+    }
+    let mut meshes: BTreeMap<u32, Mesh> = BTreeMap::new();
+    for &id in &obj_ids {
+        let mesh = if need_mesh {
+            let p = a.dataset.join("models").join(format!("obj_{id:06}.ply"));
+            let m = load_mesh(&p, Units::Millimetre)
+                .with_context(|| format!("loading model {}", p.display()))?;
+            meshes.insert(id, m.clone());
+            Some(m)
+        } else {
+            None
+        };
+        let bank = a.banks.join(format!("obj_{id:06}.bank"));
+        let got = est
+            .add_bank(&bank, mesh)
+            .with_context(|| format!("loading bank {}", bank.display()))?;
+        anyhow::ensure!(
+            got == id,
+            "bank {} is for object {got}, not {id}",
+            bank.display()
+        );
+    }
+    let opts = EstimateOptions {
+        variant: a.variant,
+        search: match a.search {
+            SearchArg::Exact => Search::Exact,
+            SearchArg::C2f => Search::CoarseToFine {
+                k_coarse: a.k_coarse,
+            },
+        },
+        occlusion_threshold: a.occlusion_threshold,
+        translation: match a.translation {
+            TranslationArg::Depth => TranslationMode::Depth,
+            TranslationArg::Projective => TranslationMode::ProjectiveDistance,
+        },
+        refine: match a.refine {
+            RefineArg::None => Refine::None,
+            RefineArg::Icp => Refine::Icp(IcpParams::default()),
+        },
+        ..EstimateOptions::default()
+    };
+    if let Some(d) = &a.overlay {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    // Group the targets by image.
+    let mut by_image: BTreeMap<(u32, u32), Vec<&TestTarget>> = BTreeMap::new();
+    for t in &targets {
+        by_image.entry((t.scene_id, t.im_id)).or_default().push(t);
+    }
+    let mut results = Vec::new();
+    let mut timings: Vec<StageTimings> = Vec::new();
+    let mut failures: BTreeMap<String, usize> = BTreeMap::new();
+    let mut scene_cache: BTreeMap<u32, SceneFiles> = BTreeMap::new();
+    let start = Instant::now();
+    let mut queries = 0usize;
+    for (&(scene_id, im_id), tgts) in &by_image {
+        let sc = match scene_cache.entry(scene_id) {
+            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::btree_map::Entry::Vacant(e) => {
+                e.insert(SceneFiles::read(&split, scene_id)?)
+            }
+        };
+        let sc = &*sc;
+        let cam = sc.camera.get(&im_id).with_context(|| {
+            format!(
+                "{}: no camera for image {im_id}",
+                sc.dir.root.join("scene_camera.json").display()
+            )
+        })?;
+        let rgb_path = sc.dir.rgb_existing(im_id);
+        let rgb = read_rgb(&rgb_path)?;
+        let depth = read_depth(&sc.dir.depth(im_id), cam.depth_scale)?;
+        let k = cam.intrinsics(depth.width, depth.height);
+        let t_image = Instant::now();
+        let mut image_results = Vec::new();
+        for t in tgts {
+            // Queries of this target: gt instances of the object, or one segmented part.
+            let mut queries_here: Vec<(Option<BBox>, Option<MaskImage>)> = Vec::new();
+            match a.boxes {
+                Boxes::Gt => {
+                    let gts = sc.gt.get(&im_id).map(Vec::as_slice).unwrap_or(&[]);
+                    let infos = sc.info.get(&im_id).map(Vec::as_slice).unwrap_or(&[]);
+                    let mut cands: Vec<(usize, f64)> = gts
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, g)| g.obj_id == t.obj_id)
+                        .map(|(i, _)| (i, infos.get(i).map_or(0.0, |x| x.visib_fract)))
+                        .collect();
+                    cands.sort_by(|x, y| y.1.total_cmp(&x.1));
+                    for &(gi, _) in cands.iter().take(t.inst_count.max(1) as usize) {
+                        let b = infos.get(gi).map(|x| x.bbox_obj).with_context(|| {
+                            format!("scene {scene_id} image {im_id}: no gt info for instance {gi}")
+                        })?;
+                        let mask = read_mask(&sc.dir.mask_visib(im_id, gi))?;
+                        queries_here.push((
+                            Some(BBox {
+                                x: b[0],
+                                y: b[1],
+                                w: b[2],
+                                h: b[3],
+                            }),
+                            Some(mask),
+                        ));
+                    }
+                }
+                Boxes::Segment => queries_here.push((None, None)),
+            }
+            for (bbox, mask) in &queries_here {
+                queries += 1;
+                match est.estimate(&rgb, &depth, &k, t.obj_id, *bbox, mask.as_ref(), &opts) {
+                    Ok(e) => {
+                        timings.push(e.timings);
+                        image_results.push(e);
+                    }
+                    Err(err) => {
+                        let key = err.to_string();
+                        let key = key.split(':').next().unwrap_or("").to_string();
+                        *failures.entry(key).or_default() += 1;
+                        eprintln!("scene {scene_id} image {im_id} obj {}: {err}", t.obj_id);
+                    }
+                }
+            }
+        }
+        let image_time = t_image.elapsed().as_secs_f64();
+        if let Some(d) = &a.overlay {
+            let mut canvas = rgb.clone();
+            for e in &image_results {
+                if let Some(m) = meshes.get(&e.obj_id) {
+                    draw_contour(&mut canvas, m, &e.pose, &k);
+                }
+            }
+            let p = d.join(format!("{scene_id:06}_{im_id:06}.png"));
+            write_rgb(&p, &canvas)?;
+        }
+        for e in image_results {
+            results.push(BopEstimate {
+                scene_id,
+                im_id,
+                obj_id: e.obj_id,
+                score: e.score as f64,
+                pose: e.pose,
+                time: image_time,
+            });
+        }
+    }
+    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    write_results(&a.out, &results)?;
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "{} estimates of {queries} queries ({} images) written to {} in {secs:.1} s",
+        results.len(),
+        by_image.len(),
+        a.out.display()
+    );
+    for (why, n) in &failures {
+        println!("  failed {n}: {why}");
+    }
+    if !timings.is_empty() {
+        println!(
+            "stage        median ms    p99 ms   ({} queries)",
+            timings.len()
+        );
+        for s in &STAGES {
+            let mut v: Vec<f64> = timings
+                .iter()
+                .map(|t| (s.get)(t).as_secs_f64() * 1e3)
+                .collect();
+            let (m, p) = median_p99_ms(&mut v);
+            println!("  {:<10} {m:>9.2} {p:>9.2}", s.name);
+        }
+    }
+    Ok(())
+}
+
+/// One scene's JSON files.
+struct SceneFiles {
+    dir: SceneDir,
+    camera: dcspose_bop::scene::SceneCamera,
+    gt: dcspose_bop::scene::SceneGt,
+    info: dcspose_bop::scene::SceneGtInfo,
+}
+
+impl SceneFiles {
+    fn read(split: &Path, scene_id: u32) -> anyhow::Result<Self> {
+        let dir = SceneDir::new(split.join(format!("{scene_id:06}")));
+        Ok(Self {
+            camera: dir.read_camera()?,
+            gt: dir.read_gt()?,
+            info: dir.read_gt_info()?,
+            dir,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_use_the_nearest_rank() {
+        let mut v: Vec<f64> = (1..=100).map(|x| x as f64).collect();
+        assert_eq!(median_p99_ms(&mut v), (50.0, 99.0));
+        let mut v = vec![3.0, 1.0, 2.0];
+        assert_eq!(median_p99_ms(&mut v), (2.0, 3.0));
+    }
+}

@@ -1,0 +1,407 @@
+//! Crop-match-pose end to end on a project-made part (the L bracket of `vision::parts`):
+//! `dcspose bank build` (coarse grid, the tiny fixture extractor), then the engine's
+//! `Estimator` on clean synthetic frames whose poses lie on the grid, then `dcspose
+//! estimate` + `dcspose eval` on the same frames written as a BOP dataset.
+//!
+//! What this proves: rendering, preprocessing, extraction, bank writing and reading,
+//! matching and the pose estimate agree with each other. The tiny fixture model (8x8
+//! average pooling and a fixed 1x1 convolution, docs/engine.md) is not a trained network;
+//! on these clutter-free frames, rendered with the template light and albedo, its features
+//! are informative enough that the best match is the grid's own template (the "oracle":
+//! the ground-truth template, checked explicitly). It says nothing about accuracy on real
+//! or cluttered data (docs/estimate.md has those numbers).
+//!
+//! Needs the ONNX Runtime library (`ORT_DYLIB_PATH`, or the onnxruntime wheel in `.venv`
+//! or /work/main/.venv); without it the tests print "skipped" and pass.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use dcspose_bop::images::{write_depth, write_mask, write_rgb};
+use dcspose_bop::mesh_file::{write_models_info, write_ply};
+use dcspose_bop::scene::{
+    write_json, CameraEntry, GtEntry, GtInfoEntry, SceneCamera, SceneGt, SceneGtInfo, TestTarget,
+};
+use dcspose_engine::extractor::{Extractor, ExtractorConfig, ModelContract};
+use dcspose_engine::pipeline::{EstimateError, EstimateOptions, Estimator, Search};
+use dcspose_vision::geometry::rotation_angle_deg;
+use dcspose_vision::image::{BBox, MaskImage};
+use dcspose_vision::pose::{ray_rotation, TranslationMode};
+use dcspose_vision::render::{render, RenderObject};
+use dcspose_vision::segment::{Background, SegmentParams};
+use dcspose_vision::template::TemplateParams;
+use dcspose_vision::viewpoints::TemplateGrid;
+use dcspose_vision::{DepthImage, Intrinsics, Mesh, Pose, RgbImage};
+use glam::DVec3;
+
+const OBJ: u32 = 5;
+const LEVEL: u32 = 0;
+const INPLANE: u32 = 6;
+
+fn ort_library() -> Option<PathBuf> {
+    let rel = "lib/python3.11/site-packages/onnxruntime/capi/libonnxruntime.so.1.31.1";
+    let mut c: Vec<PathBuf> = Vec::new();
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH") {
+        c.push(p.into());
+    }
+    c.push(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../.venv")
+            .join(rel),
+    );
+    c.push(PathBuf::from("/work/main/.venv").join(rel));
+    c.into_iter().find(|p| p.is_file())
+}
+
+fn model() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/data/models/tiny_extractor.onnx")
+}
+
+fn part() -> Mesh {
+    dcspose_vision::parts::catalogue()
+        .into_iter()
+        .find(|p| p.obj_id == OBJ)
+        .map(|p| p.mesh)
+        .unwrap()
+}
+
+struct Frame {
+    rgb: RgbImage,
+    depth: DepthImage,
+    mask: MaskImage,
+    bbox: BBox,
+    truth: Pose,
+    template: usize,
+}
+
+/// The part alone (no table, no clutter) at grid template `template` seen along the ray
+/// through `t`, rendered with the template light and albedo.
+fn frame(mesh: &Mesh, grid: &TemplateGrid, template: usize, t: DVec3, k: &Intrinsics) -> Frame {
+    let tp = TemplateParams::default();
+    let truth = Pose::new(ray_rotation(t) * grid.rotation(template), t);
+    let out = render(
+        &[RenderObject {
+            mesh,
+            pose: truth,
+            albedo: tp.albedo,
+        }],
+        k,
+        &tp.light,
+    );
+    let mask = out.mask_of(0);
+    let bbox = BBox::of_mask(&mask).unwrap();
+    let rgb = RgbImage {
+        width: k.width,
+        height: k.height,
+        data: out.grey.data.iter().map(|&g| [g, g, g]).collect(),
+    };
+    Frame {
+        rgb,
+        depth: out.depth,
+        mask,
+        bbox,
+        truth,
+        template,
+    }
+}
+
+fn frames(mesh: &Mesh, grid: &TemplateGrid, k: &Intrinsics) -> Vec<Frame> {
+    [
+        (37, DVec3::new(40.0, -30.0, 650.0)),
+        (100, DVec3::new(-120.0, 60.0, 720.0)),
+        (151, DVec3::new(90.0, 80.0, 600.0)),
+    ]
+    .into_iter()
+    .map(|(i, t)| frame(mesh, grid, i, t, k))
+    .collect()
+}
+
+fn dcspose(args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_dcspose"))
+        .args(args)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "dcspose {args:?} failed:\n{text}");
+    text
+}
+
+fn build_bank(dir: &Path, lib: &Path) -> PathBuf {
+    let mesh_path = dir.join("models").join(format!("obj_{OBJ:06}.ply"));
+    std::fs::create_dir_all(mesh_path.parent().unwrap()).unwrap();
+    let mesh = part();
+    write_ply(&mesh_path, &mesh).unwrap();
+    write_models_info(&dir.join("models/models_info.json"), [(OBJ, &mesh)]).unwrap();
+    let bank = dir.join("banks").join(format!("obj_{OBJ:06}.bank"));
+    let text = dcspose(&[
+        "bank",
+        "build",
+        "--mesh",
+        mesh_path.to_str().unwrap(),
+        "--obj-id",
+        &OBJ.to_string(),
+        "--out",
+        bank.to_str().unwrap(),
+        "--model",
+        model().to_str().unwrap(),
+        "--level",
+        &LEVEL.to_string(),
+        "--inplane",
+        &INPLANE.to_string(),
+        "--ort-lib",
+        lib.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(text.contains("192 templates"), "{text}");
+    bank
+}
+
+fn estimator(lib: &Path, bank: &Path, mesh: Option<Mesh>) -> Estimator {
+    let ex = Extractor::load(&ExtractorConfig {
+        library: lib.to_path_buf(),
+        model: model(),
+        intra_threads: 1,
+        contract: ModelContract::default(),
+    })
+    .unwrap();
+    let mut est = Estimator::new(ex, SegmentParams::default(), Background::FittedPlane);
+    assert_eq!(est.add_bank(bank, mesh).unwrap(), OBJ);
+    assert_eq!(est.grid(OBJ), Some((LEVEL, INPLANE)));
+    est
+}
+
+#[test]
+fn recovers_grid_poses_through_the_whole_pipeline() {
+    let Some(lib) = ort_library() else {
+        eprintln!("skipped: no ONNX Runtime library");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let bank = build_bank(dir.path(), &lib);
+    let mut est = estimator(&lib, &bank, None);
+    let grid = TemplateGrid::new(LEVEL, INPLANE).unwrap();
+    let k = Intrinsics::primesense_vga();
+    let mesh = part();
+    for f in frames(&mesh, &grid, &k) {
+        for masked in [true, false] {
+            let opts = EstimateOptions {
+                variant: if masked {
+                    dcspose_engine::bank::DepthVariant::Masked
+                } else {
+                    dcspose_engine::bank::DepthVariant::Basic
+                },
+                ..EstimateOptions::default()
+            };
+            let mask = masked.then_some(&f.mask);
+            let e = est
+                .estimate(&f.rgb, &f.depth, &k, OBJ, Some(f.bbox), mask, &opts)
+                .unwrap();
+            // The oracle: the best match is the ground truth's own grid template.
+            assert_eq!(
+                e.template as usize, f.template,
+                "masked {masked}: top {:?}",
+                e.top
+            );
+            let rot = rotation_angle_deg(&e.pose.r, &f.truth.r);
+            assert!(rot < 1.0, "rotation off by {rot} deg");
+            let dt = (e.pose.t - f.truth.t).length();
+            assert!(dt < 5.0, "masked {masked}: translation off by {dt} mm");
+            assert!(e.used_depth);
+        }
+        // Projective distance: the box-size estimate, looser (about 2% of the distance).
+        let opts = EstimateOptions {
+            translation: TranslationMode::ProjectiveDistance,
+            ..EstimateOptions::default()
+        };
+        let e = est
+            .estimate(
+                &f.rgb,
+                &f.depth,
+                &k,
+                OBJ,
+                Some(f.bbox),
+                Some(&f.mask),
+                &opts,
+            )
+            .unwrap();
+        let dt = (e.pose.t - f.truth.t).length();
+        assert!(
+            !e.used_depth && dt < 0.03 * f.truth.t.z,
+            "projective t off by {dt} mm"
+        );
+    }
+    // Errors name what failed.
+    let f = &frames(&mesh, &grid, &k)[0];
+    let err = est
+        .estimate(
+            &f.rgb,
+            &f.depth,
+            &k,
+            99,
+            Some(f.bbox),
+            None,
+            &EstimateOptions::default(),
+        )
+        .unwrap_err();
+    assert!(
+        matches!(err, EstimateError::UnknownPart { obj_id: 99, .. })
+            && err.to_string().contains("unknown part id 99"),
+        "{err}"
+    );
+    let c2f = EstimateOptions {
+        search: Search::CoarseToFine { k_coarse: 4 },
+        ..EstimateOptions::default()
+    };
+    let err = est
+        .estimate(&f.rgb, &f.depth, &k, OBJ, Some(f.bbox), Some(&f.mask), &c2f)
+        .unwrap_err();
+    assert!(err.to_string().contains("grid level >= 1"), "{err}");
+    // Segmentation of a frame without depth: no support plane, so no part.
+    let empty = DepthImage::new(k.width, k.height);
+    let err = est
+        .estimate(
+            &f.rgb,
+            &empty,
+            &k,
+            OBJ,
+            None,
+            None,
+            &EstimateOptions::default(),
+        )
+        .unwrap_err();
+    assert!(err.to_string().starts_with("no part found"), "{err}");
+    let opts = EstimateOptions {
+        refine: dcspose_engine::pipeline::Refine::Icp(Default::default()),
+        ..EstimateOptions::default()
+    };
+    let err = est
+        .estimate(&f.rgb, &empty, &k, OBJ, Some(f.bbox), Some(&f.mask), &opts)
+        .unwrap_err();
+    assert!(err.to_string().contains("needs the part's mesh"), "{err}");
+}
+
+/// Writes the frames as a one-scene BOP dataset under `root` (models/ already there).
+fn write_dataset(root: &Path, frames: &[Frame], k: &Intrinsics) {
+    let scene = root.join("test/000001");
+    for sub in ["rgb", "depth", "mask", "mask_visib"] {
+        std::fs::create_dir_all(scene.join(sub)).unwrap();
+    }
+    let (mut cams, mut gt, mut info, mut targets) = (
+        SceneCamera::new(),
+        SceneGt::new(),
+        SceneGtInfo::new(),
+        Vec::new(),
+    );
+    for (i, f) in frames.iter().enumerate() {
+        let im = i as u32;
+        write_rgb(&scene.join(format!("rgb/{im:06}.png")), &f.rgb).unwrap();
+        write_depth(&scene.join(format!("depth/{im:06}.png")), &f.depth, 0.1).unwrap();
+        write_mask(&scene.join(format!("mask/{im:06}_000000.png")), &f.mask).unwrap();
+        write_mask(
+            &scene.join(format!("mask_visib/{im:06}_000000.png")),
+            &f.mask,
+        )
+        .unwrap();
+        cams.insert(
+            im,
+            CameraEntry {
+                cam_k: k.to_cam_k(),
+                depth_scale: 0.1,
+                cam_r_w2c: None,
+                cam_t_w2c: None,
+            },
+        );
+        gt.insert(im, vec![GtEntry::new(OBJ, &f.truth)]);
+        let n = f.mask.data.iter().filter(|&&m| m != 0).count() as u64;
+        info.insert(
+            im,
+            vec![GtInfoEntry {
+                bbox_obj: f.bbox.to_array(),
+                bbox_visib: f.bbox.to_array(),
+                px_count_all: n,
+                px_count_valid: n,
+                px_count_visib: n,
+                visib_fract: 1.0,
+            }],
+        );
+        targets.push(TestTarget {
+            scene_id: 1,
+            im_id: im,
+            obj_id: OBJ,
+            inst_count: 1,
+        });
+    }
+    write_json(&scene.join("scene_camera.json"), &cams).unwrap();
+    write_json(&scene.join("scene_gt.json"), &gt).unwrap();
+    write_json(&scene.join("scene_gt_info.json"), &info).unwrap();
+    write_json(&root.join("test_targets_bop19.json"), &targets).unwrap();
+}
+
+#[test]
+fn bank_build_then_estimate_gives_a_csv_that_eval_scores() {
+    let Some(lib) = ort_library() else {
+        eprintln!("skipped: no ONNX Runtime library");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    build_bank(root, &lib);
+    let grid = TemplateGrid::new(LEVEL, INPLANE).unwrap();
+    let k = Intrinsics::primesense_vga();
+    let fr = frames(&part(), &grid, &k);
+    write_dataset(root, &fr, &k);
+    let csv = root.join("results.csv");
+    let overlay = root.join("overlay");
+    let text = dcspose(&[
+        "estimate",
+        "--dataset",
+        root.to_str().unwrap(),
+        "--banks",
+        root.join("banks").to_str().unwrap(),
+        "--out",
+        csv.to_str().unwrap(),
+        "--model",
+        model().to_str().unwrap(),
+        "--ort-lib",
+        lib.to_str().unwrap(),
+        "--refine",
+        "icp",
+        "--overlay",
+        overlay.to_str().unwrap(),
+    ]);
+    assert!(text.contains("3 estimates of 3 queries"), "{text}");
+    let rows = dcspose_bop::results::read_results(&csv).unwrap();
+    assert_eq!(rows.len(), 3);
+    for (r, f) in rows.iter().zip(&fr) {
+        assert!(rotation_angle_deg(&r.pose.r, &f.truth.r) < 2.0);
+        assert!((r.pose.t - f.truth.t).length() < 5.0, "{:?}", r.pose.t);
+        assert!(r.time > 0.0);
+    }
+    let png = overlay.join("000001_000000.png");
+    let img = dcspose_bop::images::read_rgb(&png).unwrap();
+    assert!(
+        img.data.contains(&[0, 255, 0]),
+        "no contour in {}",
+        png.display()
+    );
+    let json = root.join("eval.json");
+    let text = dcspose(&[
+        "eval",
+        "--dataset",
+        root.to_str().unwrap(),
+        "--results",
+        csv.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+        "--unseen",
+        "5",
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(report.is_object(), "{text}");
+    assert!(text.contains('5'), "{text}");
+}
