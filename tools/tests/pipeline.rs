@@ -130,7 +130,7 @@ fn dcspose(args: &[&str]) -> String {
     text
 }
 
-fn build_bank(dir: &Path, lib: &Path) -> PathBuf {
+fn build_bank(dir: &Path, lib: &Path, level: u32, inplane: u32) -> PathBuf {
     let mesh_path = dir.join("models").join(format!("obj_{OBJ:06}.ply"));
     std::fs::create_dir_all(mesh_path.parent().unwrap()).unwrap();
     let mesh = part();
@@ -149,18 +149,19 @@ fn build_bank(dir: &Path, lib: &Path) -> PathBuf {
         "--model",
         model().to_str().unwrap(),
         "--level",
-        &LEVEL.to_string(),
+        &level.to_string(),
         "--inplane",
-        &INPLANE.to_string(),
+        &inplane.to_string(),
         "--ort-lib",
         lib.to_str().unwrap(),
         "--quiet",
     ]);
-    assert!(text.contains("192 templates"), "{text}");
+    let n = TemplateGrid::new(level, inplane).unwrap().num_poses();
+    assert!(text.contains(&format!("{n} templates")), "{text}");
     bank
 }
 
-fn estimator(lib: &Path, bank: &Path, mesh: Option<Mesh>) -> Estimator {
+fn estimator(lib: &Path, bank: &Path, mesh: Option<Mesh>, grid: (u32, u32)) -> Estimator {
     let ex = Extractor::load(&ExtractorConfig {
         library: lib.to_path_buf(),
         model: model(),
@@ -170,7 +171,7 @@ fn estimator(lib: &Path, bank: &Path, mesh: Option<Mesh>) -> Estimator {
     .unwrap();
     let mut est = Estimator::new(ex, SegmentParams::default(), Background::FittedPlane);
     assert_eq!(est.add_bank(bank, mesh).unwrap(), OBJ);
-    assert_eq!(est.grid(OBJ), Some((LEVEL, INPLANE)));
+    assert_eq!(est.grid(OBJ), Some(grid));
     est
 }
 
@@ -181,8 +182,8 @@ fn recovers_grid_poses_through_the_whole_pipeline() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let bank = build_bank(dir.path(), &lib);
-    let mut est = estimator(&lib, &bank, None);
+    let bank = build_bank(dir.path(), &lib, LEVEL, INPLANE);
+    let mut est = estimator(&lib, &bank, None, (LEVEL, INPLANE));
     let grid = TemplateGrid::new(LEVEL, INPLANE).unwrap();
     let k = Intrinsics::primesense_vga();
     let mesh = part();
@@ -284,6 +285,51 @@ fn recovers_grid_poses_through_the_whole_pipeline() {
     assert!(err.to_string().contains("needs the part's mesh"), "{err}");
 }
 
+#[test]
+fn coarse_to_fine_finds_the_exact_best_on_a_level_1_bank() {
+    let Some(lib) = ort_library() else {
+        eprintln!("skipped: no ONNX Runtime library");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    // 142 views x 2 rolls: the coarse level is level 0's 32 views at both rolls, 64
+    // candidates. Expanding all 64 must reach every template, so the plan and the exact
+    // search agree whatever the features; with fewer (8) it is approximate: with the tiny
+    // untrained extractor it found template 41 but not 200 (whose coarse parent scored low).
+    let bank = build_bank(dir.path(), &lib, 1, 2);
+    let mut est = estimator(&lib, &bank, None, (1, 2));
+    let grid = TemplateGrid::new(1, 2).unwrap();
+    let k = Intrinsics::primesense_vga();
+    let mesh = part();
+    for (i, t) in [
+        (41, DVec3::new(30.0, 20.0, 640.0)),
+        (200, DVec3::new(-60.0, -40.0, 700.0)),
+    ] {
+        let f = frame(&mesh, &grid, i, t, &k);
+        let mut best = Vec::new();
+        for search in [Search::Exact, Search::CoarseToFine { k_coarse: 64 }] {
+            let opts = EstimateOptions {
+                search,
+                ..EstimateOptions::default()
+            };
+            let e = est
+                .estimate(
+                    &f.rgb,
+                    &f.depth,
+                    &k,
+                    OBJ,
+                    Some(f.bbox),
+                    Some(&f.mask),
+                    &opts,
+                )
+                .unwrap();
+            best.push((e.template, e.score));
+        }
+        assert_eq!(best[0], best[1], "exact vs coarse-to-fine for template {i}");
+        assert_eq!(best[0].0 as usize, i, "{best:?}");
+    }
+}
+
 /// Writes the frames as a one-scene BOP dataset under `root` (models/ already there).
 fn write_dataset(root: &Path, frames: &[Frame], k: &Intrinsics) {
     let scene = root.join("test/000001");
@@ -349,7 +395,7 @@ fn bank_build_then_estimate_gives_a_csv_that_eval_scores() {
     };
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
-    build_bank(root, &lib);
+    build_bank(root, &lib, LEVEL, INPLANE);
     let grid = TemplateGrid::new(LEVEL, INPLANE).unwrap();
     let k = Intrinsics::primesense_vga();
     let fr = frames(&part(), &grid, &k);
