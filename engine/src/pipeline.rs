@@ -131,6 +131,9 @@ pub struct EstimateOptions {
     /// Minimum valid depth pixels under the part (crop resolution) for the depth
     /// translation; with fewer, depth mode falls back to projective distance.
     pub min_depth_px: usize,
+    /// Skip the search and use this template (an "oracle" from the ground truth, to
+    /// measure what the grid and the pose stages allow with perfect retrieval).
+    pub forced_template: Option<u32>,
 }
 
 impl Default for EstimateOptions {
@@ -142,6 +145,7 @@ impl Default for EstimateOptions {
             translation: TranslationMode::Depth,
             refine: Refine::None,
             min_depth_px: 50,
+            forced_template: None,
         }
     }
 }
@@ -519,7 +523,25 @@ impl Estimator {
                 )?
             }
         };
-        let best = top.best().ok_or(MatchError::Dims("empty bank".into()))?;
+        let mut best = top.best().ok_or(MatchError::Dims("empty bank".into()))?;
+        if let Some(t) = opts.forced_template {
+            if t as usize >= set.len() {
+                return Err(MatchError::Candidate {
+                    index: t,
+                    count: set.len(),
+                }
+                .into());
+            }
+            best = dcspose_vision::matching::Match {
+                template: t,
+                score: dcspose_vision::matching::score_template(
+                    &self.query,
+                    &set,
+                    t as usize,
+                    &params,
+                ),
+            };
+        }
         tm.matching = t0.elapsed();
         // 5. Pose.
         let t0 = Instant::now();

@@ -427,6 +427,27 @@ fn bank_build_then_estimate_gives_a_csv_that_eval_scores() {
         assert!((r.pose.t - f.truth.t).length() < 5.0, "{:?}", r.pose.t);
         assert!(r.time > 0.0);
     }
+    // The oracle (ground-truth template) run gives the same poses on these grid poses.
+    let oracle = root.join("oracle.csv");
+    let text = dcspose(&[
+        "estimate",
+        "--dataset",
+        root.to_str().unwrap(),
+        "--banks",
+        root.join("banks").to_str().unwrap(),
+        "--out",
+        oracle.to_str().unwrap(),
+        "--model",
+        model().to_str().unwrap(),
+        "--ort-lib",
+        lib.to_str().unwrap(),
+        "--oracle",
+    ]);
+    let orows = dcspose_bop::results::read_results(&oracle).unwrap();
+    assert_eq!(orows.len(), 3, "{text}");
+    for (r, f) in orows.iter().zip(&fr) {
+        assert!(rotation_angle_deg(&r.pose.r, &f.truth.r) < 1.0);
+    }
     let png = overlay.join("000001_000000.png");
     let img = dcspose_bop::images::read_rgb(&png).unwrap();
     assert!(

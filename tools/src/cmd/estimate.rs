@@ -16,10 +16,11 @@ use dcspose_engine::bank::DepthVariant;
 use dcspose_engine::pipeline::{EstimateOptions, Estimator, Refine, Search, StageTimings};
 use dcspose_vision::image::{BBox, MaskImage, RgbImage};
 use dcspose_vision::mesh::Units;
-use dcspose_vision::pose::TranslationMode;
+use dcspose_vision::pose::{ray_rotation, TranslationMode};
 use dcspose_vision::refine::IcpParams;
 use dcspose_vision::render::render_depth;
 use dcspose_vision::segment::{Background, SegmentParams};
+use dcspose_vision::viewpoints::TemplateGrid;
 use dcspose_vision::{Intrinsics, Mesh, Pose};
 
 use super::bank::{load_extractor, parse_variant, DEFAULT_MODEL, DEFAULT_ORT_LIB};
@@ -108,6 +109,11 @@ pub struct Args {
     /// Write PNGs of the estimated model contour over the RGB frame here.
     #[arg(long)]
     pub overlay: Option<PathBuf>,
+    /// Oracle retrieval: skip matching and use the bank template nearest to the ground
+    /// truth's rotation (seen along its ray); needs `--boxes gt`. Measures what the grid
+    /// and the pose stages allow with perfect retrieval.
+    #[arg(long)]
+    pub oracle: bool,
     /// Stop after this many targets (for quick runs).
     #[arg(long)]
     pub limit: Option<usize>,
@@ -267,6 +273,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         },
         ..EstimateOptions::default()
     };
+    anyhow::ensure!(
+        !a.oracle || a.boxes == Boxes::Gt,
+        "--oracle needs --boxes gt (it reads the ground-truth poses)"
+    );
+    let mut oracle_grids = BTreeMap::new();
+    if a.oracle {
+        for &id in &obj_ids {
+            let (level, steps) = est.grid(id).with_context(|| {
+                format!("--oracle: the bank of object {id} is not on a template grid")
+            })?;
+            oracle_grids.insert(id, TemplateGrid::new(level, steps)?);
+        }
+    }
     if let Some(d) = &a.overlay {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
@@ -303,7 +322,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let mut image_results = Vec::new();
         for t in tgts {
             // Queries of this target: gt instances of the object, or one segmented part.
-            let mut queries_here: Vec<(Option<BBox>, Option<MaskImage>)> = Vec::new();
+            let mut queries_here: Vec<(Option<BBox>, Option<MaskImage>, Option<u32>)> = Vec::new();
             match a.boxes {
                 Boxes::Gt => {
                     let gts = sc.gt.get(&im_id).map(Vec::as_slice).unwrap_or(&[]);
@@ -320,21 +339,29 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                             format!("scene {scene_id} image {im_id}: no gt info for instance {gi}")
                         })?;
                         let mask = read_mask(&sc.dir.mask_visib(im_id, gi))?;
-                        queries_here.push((
-                            Some(BBox {
-                                x: b[0],
-                                y: b[1],
-                                w: b[2],
-                                h: b[3],
-                            }),
-                            Some(mask),
-                        ));
+                        let bbox = BBox {
+                            x: b[0],
+                            y: b[1],
+                            w: b[2],
+                            h: b[3],
+                        };
+                        let forced = a.oracle.then(|| {
+                            let g = gts[gi].pose();
+                            let r = ray_rotation(g.t).transpose() * g.r;
+                            let grid = oracle_grids.get(&t.obj_id);
+                            grid.map(|gr| gr.nearest_pose(&r).0 as u32)
+                        });
+                        queries_here.push((Some(bbox), Some(mask), forced.flatten()));
                     }
                 }
-                Boxes::Segment => queries_here.push((None, None)),
+                Boxes::Segment => queries_here.push((None, None, None)),
             }
-            for (bbox, mask) in &queries_here {
+            for (bbox, mask, forced) in &queries_here {
                 queries += 1;
+                let opts = EstimateOptions {
+                    forced_template: *forced,
+                    ..opts
+                };
                 match est.estimate(&rgb, &depth, &k, t.obj_id, *bbox, mask.as_ref(), &opts) {
                     Ok(e) => {
                         timings.push(e.timings);
