@@ -114,6 +114,9 @@ pub struct Args {
     /// and the pose stages allow with perfect retrieval.
     #[arg(long)]
     pub oracle: bool,
+    /// Only the targets of these objects, e.g. `19-26,30`.
+    #[arg(long)]
+    pub obj_ids: Option<String>,
     /// Stop after this many targets (for quick runs).
     #[arg(long)]
     pub limit: Option<usize>,
@@ -211,6 +214,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     );
     let (mut targets, _) = read_targets(&a.dataset, &split, 0.1)
         .with_context(|| format!("reading the targets of {}", a.dataset.display()))?;
+    if let Some(spec) = &a.obj_ids {
+        let ids = super::synth::parse_ids(spec)?;
+        targets.retain(|t| ids.contains(&t.obj_id));
+    }
     if let Some(l) = a.limit {
         targets.truncate(l);
     }
