@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 pub mod bank;
 pub mod estimate;
 pub mod eval;
+pub mod gt_results;
 pub mod parts;
 pub mod stats;
 pub mod synth;
@@ -29,6 +30,8 @@ pub enum Command {
     Bank(bank::Args),
     /// Crop-match-pose on every target of a BOP dataset, written as BOP CSV.
     Estimate(estimate::Args),
+    /// Write a dataset's ground truth as BOP CSV results (checks the evaluator).
+    GtResults(gt_results::Args),
     /// Generate the project's procedural demo parts as PLY meshes.
     Parts(parts::Args),
     /// Statistics of RGB-D frames (missing depth, holes, flat-surface noise, grey levels).
@@ -42,6 +45,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(a) => eval::run(a),
         Command::Bank(a) => bank::run(a),
         Command::Estimate(a) => estimate::run(a),
+        Command::GtResults(a) => gt_results::run(a),
         Command::Parts(a) => parts::run(a),
         Command::FrameStats(a) => stats::run(a),
     }

@@ -44,11 +44,35 @@ def test_cli_train_export_quantize_compare(tiny_data, tmp_path, capsys):
     assert main(["train", "--config", str(cfg), "--data", str(tiny_data), "--out", str(tmp_path / "run")]) == 0
     assert main(["export", "--checkpoint", str(tmp_path / "run" / "last.pt"), "--out", str(tmp_path / "m.onnx")]) == 0
     assert main(["quantize", "--model", str(tmp_path / "m.onnx"), "--calib", str(tiny_data), "--out", str(tmp_path / "q.onnx"), "--samples", "8"]) == 0
-    out, _ = _run(tmp_path / "q.onnx", 1, 64)
-    assert out.shape == (1, 16, 8, 8)
+    out, _ = _run(tmp_path / "q.onnx", 1, 32)
+    assert out.shape == (1, 16, 4, 4)
     r = compare(tmp_path / "m.onnx", tmp_path / "q.onnx", tiny_data)
     assert r["crops"] == 72 + 48 and r["queries"] == 48
     assert 0.5 < r["cosine_mean"] <= 1.0001 and 0.0 <= r["same_best_template"] <= 1.0
     capsys.readouterr()
     assert main(["compare", "--fp32", str(tmp_path / "m.onnx"), "--int8", str(tmp_path / "q.onnx"), "--data", str(tiny_data)]) == 0
     assert "same_best_template" in capsys.readouterr().out
+
+
+def test_bench_prints_tables(capsys):
+    assert main(["bench", "--model", "rgb", "--crop", "32", "--runs", "2", "--train-steps", "1", "--batch", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "fp32" in out and "int8" in out and "pairs/s" in out
+
+
+def test_export_with_replicated_depth(tiny_data, tmp_path):
+    torch.manual_seed(0)
+    model = build_model("1ch").eval()
+    m1 = export_model(model, tmp_path / "d1.onnx", 32)
+    m3 = export_model(model, tmp_path / "d3.onnx", 32, depth_channels=3)
+    s3 = ort.InferenceSession(str(m3), providers=["CPUExecutionProvider"])
+    assert s3.get_inputs()[1].shape == ["N", 3, 32, 32]
+    rng = np.random.default_rng(2)
+    rgb = rng.uniform(0, 255, (2, 3, 32, 32)).astype(np.float32)
+    depth = rng.uniform(0, 255, (2, 1, 32, 32)).astype(np.float32)
+    s1 = ort.InferenceSession(str(m1), providers=["CPUExecutionProvider"])
+    a = s1.run(["features"], {"rgb": rgb, "depth": depth})[0]
+    b = s3.run(["features"], {"rgb": rgb, "depth": np.repeat(depth, 3, axis=1)})[0]
+    np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+    q = quantize(m3, tiny_data, tmp_path / "q3.onnx", limit=4)
+    assert ort.InferenceSession(str(q), providers=["CPUExecutionProvider"]).get_inputs()[1].shape[1] == 3
