@@ -3,6 +3,8 @@
 use clap::{Parser, Subcommand};
 
 pub mod client;
+pub mod bank;
+pub mod estimate;
 pub mod eval;
 pub mod gt_results;
 pub mod oni;
@@ -26,6 +28,10 @@ pub enum Command {
     Synth(synth::Args),
     /// Score BOP CSV results against a dataset's ground truth (VSD and more).
     Eval(eval::Args),
+    /// Template banks: `dcspose bank build`.
+    Bank(bank::Args),
+    /// Crop-match-pose on every target of a BOP dataset, written as BOP CSV.
+    Estimate(estimate::Args),
     /// Write a dataset's ground truth as BOP CSV results (checks the evaluator).
     GtResults(gt_results::Args),
     /// Generate the project's procedural demo parts as PLY meshes.
@@ -43,6 +49,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Bank(a) => bank::run(a),
+        Command::Estimate(a) => estimate::run(a),
         Command::GtResults(a) => gt_results::run(a),
         Command::Parts(a) => parts::run(a),
         Command::FrameStats(a) => stats::run(a),
