@@ -13,12 +13,14 @@ use tokio::signal::unix::{signal, SignalKind};
 use crate::daemon::{self, Hardware};
 use anyhow::Context;
 use dcspose_hal::camera::replay::{ReplayCamera, ReplaySettings};
+use dcspose_hal::RgbdFrame;
 
+use crate::engine::EngineEstimator;
 use crate::fake::{FakeCamera, FakeEstimator, FrameCounter};
 use crate::hw::HalCamera;
 use crate::io::{NoTrigger, SimLines};
 use crate::notify::{self, Watchdog};
-use crate::pipeline::FrameSource;
+use crate::pipeline::{EstimatorFactory, FrameSource};
 use crate::settings::Settings;
 
 /// sysexits `EX_CONFIG`.
@@ -142,23 +144,66 @@ fn init_logging() {
 fn run(args: Args) -> Result<(), Fail> {
     let config = load_config(args.config.as_deref(), !args.fake_estimator)?;
     let settings = load_settings(&args, &config)?;
-    if !args.fake_estimator {
-        return Err(Fail::Config(anyhow::anyhow!(
-            "no estimator backend is available yet (the crop-match-pose engine has not landed); \
-             --fake-estimator runs the daemon with a fake camera and estimator"
-        )));
-    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .map_err(|e| Fail::Other(e.into()))?;
-    rt.block_on(serve(
+    if args.fake_estimator {
+        return rt
+            .block_on(serve(
+                settings,
+                config,
+                args.config.clone(),
+                args.fake_delay_ms,
+            ))
+            .map_err(Fail::Other);
+    }
+    let camera = open_replay(&config).map_err(Fail::Config)?;
+    // The engine's factory re-reads the configuration file, so SIGHUP picks up new banks
+    // and a new model; on failure the worker keeps the old estimator.
+    let path = args.config.clone();
+    let first = Mutex::new(Some(config));
+    let factory: EstimatorFactory<RgbdFrame> = Box::new(move || {
+        let config = match first.lock().ok().and_then(|mut f| f.take()) {
+            Some(c) => c,
+            None => match load_config(path.as_deref(), true) {
+                Ok(c) => c,
+                Err(Fail::Config(e) | Fail::Other(e)) => return Err(e),
+            },
+        };
+        Ok(Box::new(EngineEstimator::load(&config)?) as _)
+    });
+    let parts = Arc::new(Mutex::new(Vec::new()));
+    rt.block_on(serve_with(
         settings,
-        config,
+        HalCamera(camera),
+        factory,
+        parts,
         args.config.clone(),
-        args.fake_delay_ms,
     ))
     .map_err(Fail::Other)
+}
+
+/// The replay camera of `[camera]`; the engine runs on recorded frames here (the OpenNI2
+/// and V4L2 backends are built in `dcspose-hal` but not yet opened by the daemon).
+fn open_replay(config: &dcspose_config::Config) -> anyhow::Result<ReplayCamera> {
+    let cam = &config.camera;
+    match (cam.backend, &cam.path) {
+        (dcspose_config::CameraBackend::Replay, Some(path)) => {
+            let rs = ReplaySettings {
+                rate_hz: (cam.rate_hz > 0.0).then_some(cam.rate_hz),
+                looping: cam.looping,
+                fault: None,
+            };
+            tracing::info!("camera: replaying {}", path.display());
+            ReplayCamera::open(path, rs)
+                .with_context(|| format!("camera: replay of {}", path.display()))
+        }
+        (b, _) => anyhow::bail!(
+            "[camera] backend {b:?}: dcsposed opens only the replay backend so far \
+             (set backend = \"replay\" and path = a recorded BOP scene folder)"
+        ),
+    }
 }
 
 fn part_names(c: &dcspose_config::Config) -> Vec<String> {
@@ -169,8 +214,8 @@ fn part_names(c: &dcspose_config::Config) -> Vec<String> {
     }
 }
 
-/// Picks the camera: the hal replay backend when `[camera]` names a replay folder, else
-/// the fake camera.
+/// Picks the camera for the fake estimator: the hal replay backend when `[camera]` names a
+/// replay folder, else the fake camera.
 async fn serve(
     settings: Settings,
     config: dcspose_config::Config,
@@ -178,59 +223,50 @@ async fn serve(
     delay_ms: u64,
 ) -> anyhow::Result<()> {
     let cam = &config.camera;
+    let parts = Arc::new(Mutex::new(part_names(&config)));
     match (cam.backend, &cam.path) {
-        (dcspose_config::CameraBackend::Replay, Some(path)) => {
-            let rs = ReplaySettings {
-                rate_hz: (cam.rate_hz > 0.0).then_some(cam.rate_hz),
-                looping: cam.looping,
-                fault: None,
-            };
-            let camera = ReplayCamera::open(path, rs)
-                .with_context(|| format!("camera: replay of {}", path.display()))?;
-            tracing::info!("camera: replaying {}", path.display());
-            serve_with(settings, HalCamera(camera), config, config_path, delay_ms).await
+        (dcspose_config::CameraBackend::Replay, Some(_)) => {
+            let camera = open_replay(&config)?;
+            let factory = fake_factory(parts.clone(), delay_ms);
+            serve_with(settings, HalCamera(camera), factory, parts, config_path).await
         }
         _ => {
             tracing::info!("camera: fake (no replay folder configured)");
-            serve_with(
-                settings,
-                FakeCamera::default(),
-                config,
-                config_path,
-                delay_ms,
-            )
-            .await
+            let factory = fake_factory(parts.clone(), delay_ms);
+            serve_with(settings, FakeCamera::default(), factory, parts, config_path).await
         }
     }
+}
+
+/// The fake estimator's factory: it reads the part names of the current configuration.
+fn fake_factory<F: FrameCounter>(
+    parts: Arc<Mutex<Vec<String>>>,
+    delay_ms: u64,
+) -> EstimatorFactory<F> {
+    let delay = Duration::from_millis(delay_ms);
+    Box::new(move || {
+        let names = parts
+            .lock()
+            .map_err(|_| anyhow::anyhow!("parts lock poisoned"))?
+            .clone();
+        let names: Vec<&str> = names.iter().map(String::as_str).collect();
+        Ok(Box::new(FakeEstimator::new(&names, delay, 0.9)) as _)
+    })
 }
 
 async fn serve_with<S: FrameSource>(
     settings: Settings,
     camera: S,
-    config: dcspose_config::Config,
+    factory: EstimatorFactory<S::Frame>,
+    parts: Arc<Mutex<Vec<String>>>,
     config_path: Option<PathBuf>,
-    delay_ms: u64,
-) -> anyhow::Result<()>
-where
-    S::Frame: FrameCounter,
-{
+) -> anyhow::Result<()> {
     let mut term = signal(SignalKind::terminate())?;
     let mut int = signal(SignalKind::interrupt())?;
     let mut hup = signal(SignalKind::hangup())?;
-    let delay = Duration::from_millis(delay_ms);
-    // The estimator factory reads the parts of the current configuration; SIGHUP swaps it.
-    let parts = Arc::new(Mutex::new(part_names(&config)));
-    let factory_parts = parts.clone();
     let hw = Hardware {
         camera,
-        factory: Box::new(move || {
-            let names = factory_parts
-                .lock()
-                .map_err(|_| anyhow::anyhow!("parts lock poisoned"))?
-                .clone();
-            let names: Vec<&str> = names.iter().map(String::as_str).collect();
-            Ok(Box::new(FakeEstimator::new(&names, delay, 0.9)) as _)
-        }),
+        factory,
         lines: SimLines::new(),
         trigger: NoTrigger,
     };

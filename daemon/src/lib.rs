@@ -5,7 +5,8 @@
 //! - [`machine`]: the pure trigger state machine and busy policy.
 //! - [`journal`]: the bounded on-disk results journal and in-memory history.
 //! - [`pipeline`]: the estimator thread and the [`pipeline::Estimator`] /
-//!   [`pipeline::FrameSource`] seams; [`fake`]: stand-ins for both.
+//!   [`pipeline::FrameSource`] seams; [`engine`]: the crop-match-pose engine behind
+//!   them; [`fake`]: stand-ins for both.
 //! - [`io`]: the GPIO line traits and simulated lines; [`hw`]: adapters from `dcspose-hal`.
 //! - [`controller`]: the task that runs the machine and publishes results.
 //! - [`protocol`] and [`server`]: the PLC socket.
@@ -15,6 +16,7 @@
 pub mod cli;
 pub mod controller;
 pub mod daemon;
+pub mod engine;
 pub mod fake;
 pub mod hw;
 pub mod io;

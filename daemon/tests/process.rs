@@ -128,7 +128,7 @@ fn check_config_and_missing_estimator_fail_with_ex_config() {
     let out = check(&good);
     assert!(out.status.success(), "{out:?}");
 
-    // No estimator backend yet (and the default config is incomplete): EX_CONFIG.
+    // Valid syntax but an empty recording: refused with EX_CONFIG, naming what is wrong.
     let out = Command::new(BIN)
         .arg("--config")
         .arg(&good)
@@ -138,7 +138,7 @@ fn check_config_and_missing_estimator_fail_with_ex_config() {
         .unwrap();
     assert_eq!(out.status.code(), Some(78), "{out:?}");
     assert!(
-        String::from_utf8_lossy(&out.stderr).contains("estimator"),
+        String::from_utf8_lossy(&out.stderr).contains("scene_camera.json lists no images"),
         "{out:?}"
     );
 }

@@ -2,8 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
-pub mod client;
 pub mod bank;
+pub mod client;
 pub mod estimate;
 pub mod eval;
 pub mod gt_results;

@@ -1,0 +1,211 @@
+//! Owns the adapter from the crop-match-pose engine (`dcspose_engine::pipeline`) to the
+//! daemon's [`Estimator`] seam: builds the extractor and loads one bank per configured
+//! part (start-up and `SIGHUP`), maps a trigger's part name and box to the engine's call,
+//! and the engine's errors to a result's failure reason (logged with their detail).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use dcspose_bop::mesh_file::load_mesh;
+use dcspose_config::Config;
+use dcspose_engine::extractor::{Extractor, ExtractorConfig, ModelContract};
+use dcspose_engine::pipeline::{
+    EstimateError, EstimateOptions, Estimator as Engine, Refine, Search,
+};
+use dcspose_hal::RgbdFrame;
+use dcspose_vision::image::BBox;
+use dcspose_vision::mesh::Units;
+use dcspose_vision::segment::{Background, SegmentParams};
+
+use crate::pipeline::Estimator;
+use crate::result::{part_name, Estimate, Failure, PartName, Pose, TriggerRequest};
+
+/// One configured part: its name and object id. (A part's `roi` is not applied yet: the
+/// segmentation searches the whole frame; see docs/daemon.md.)
+#[derive(Debug, Clone)]
+struct PartEntry {
+    name: PartName,
+    obj_id: u32,
+}
+
+/// The engine behind the daemon's estimator seam.
+pub struct EngineEstimator {
+    engine: Engine,
+    parts: Vec<PartEntry>,
+    names: Vec<PartName>,
+    opts: EstimateOptions,
+    describe: String,
+}
+
+impl std::fmt::Debug for EngineEstimator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EngineEstimator")
+            .field("describe", &self.describe)
+            .finish_non_exhaustive()
+    }
+}
+
+/// The ONNX Runtime library: `[model] onnxruntime` (with `ORT_DYLIB_PATH` as override,
+/// applied by the extractor).
+fn library(config: &Config) -> anyhow::Result<PathBuf> {
+    config.model.onnxruntime_path().context(
+        "[model] onnxruntime is not set and ORT_DYLIB_PATH is empty: \
+         name the libonnxruntime.so of the onnxruntime wheel",
+    )
+}
+
+impl EngineEstimator {
+    /// Loads the model and every part's bank (and mesh, when refinement is on).
+    pub fn load(config: &Config) -> anyhow::Result<Self> {
+        anyhow::ensure!(
+            !config.parts.is_empty(),
+            "no [[parts]] configured: the daemon needs at least one part with a bank"
+        );
+        let extractor = Extractor::load(&ExtractorConfig {
+            library: library(config)?,
+            model: config.model.path.clone(),
+            intra_threads: config.model.threads as usize,
+            contract: ModelContract::default(),
+        })
+        .with_context(|| format!("loading the model {}", config.model.path.display()))?;
+        let seg = &config.pipeline.segmentation;
+        let params = SegmentParams {
+            roi: None,
+            min_height_mm: seg.table_margin_mm as f32,
+            max_depth_mm: seg.max_depth_mm as f32,
+            min_area_px: seg.min_area_px as usize,
+            ..SegmentParams::default()
+        };
+        let mut engine = Engine::new(extractor, params, Background::FittedPlane);
+        let mut parts = Vec::new();
+        for p in &config.parts {
+            let mesh = match (&p.mesh, config.pipeline.refine) {
+                (Some(m), true) => Some(
+                    load_mesh(m, Units::Millimetre)
+                        .with_context(|| format!("part {}: loading its mesh", p.name))?,
+                ),
+                (None, true) => {
+                    anyhow::bail!("part {}: [pipeline] refine needs the part's mesh", p.name)
+                }
+                _ => None,
+            };
+            let id = engine
+                .add_bank(&p.bank, mesh)
+                .with_context(|| format!("part {}: loading its bank", p.name))?;
+            anyhow::ensure!(
+                id == p.obj_id,
+                "part {}: the bank {} is for object {id}, the config says obj-id {}",
+                p.name,
+                p.bank.display(),
+                p.obj_id
+            );
+            let name = part_name(&p.name)
+                .with_context(|| format!("part name {:?} is longer than 32 bytes", p.name))?;
+            if p.roi.is_some() {
+                tracing::warn!(
+                    "part {}: roi is not applied yet; segmenting the whole frame",
+                    p.name
+                );
+            }
+            parts.push(PartEntry { name, obj_id: id });
+        }
+        let opts = EstimateOptions {
+            search: Search::Exact,
+            refine: if config.pipeline.refine {
+                Refine::Icp(Default::default())
+            } else {
+                Refine::None
+            },
+            ..EstimateOptions::default()
+        };
+        let describe = format!(
+            "model {} ({} parts: {})",
+            config.model.path.display(),
+            parts.len(),
+            parts
+                .iter()
+                .map(|p| format!("{}=obj {}", p.name, p.obj_id))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        let names = parts.iter().map(|p| p.name.clone()).collect();
+        Ok(Self {
+            engine,
+            parts,
+            names,
+            opts,
+            describe,
+        })
+    }
+
+    fn failure(e: &EstimateError) -> Failure {
+        match e {
+            EstimateError::UnknownPart { .. } => Failure::UnknownPart,
+            EstimateError::NoPart(_) | EstimateError::NoValidDepth { .. } => Failure::NotFound,
+            EstimateError::BadFrame(_) => Failure::Camera,
+            EstimateError::Preprocess(_) => Failure::BadBox,
+            _ => Failure::Estimator,
+        }
+    }
+}
+
+impl Estimator<RgbdFrame> for EngineEstimator {
+    fn parts(&self) -> &[PartName] {
+        &self.names
+    }
+
+    fn describe(&self) -> String {
+        self.describe.clone()
+    }
+
+    fn estimate(&mut self, frame: &RgbdFrame, req: &TriggerRequest) -> Result<Estimate, Failure> {
+        let part = match &req.part {
+            Some(name) => self.parts.iter().find(|p| &p.name == name),
+            None => self.parts.first(),
+        }
+        .ok_or(Failure::UnknownPart)?;
+        let (w, h) = (frame.depth.width as i32, frame.depth.height as i32);
+        let bbox = match req.roi {
+            Some([x, y, bw, bh]) => {
+                let b = BBox { x, y, w: bw, h: bh };
+                if b.w <= 0 || b.h <= 0 || b.x < 0 || b.y < 0 || b.x + b.w > w || b.y + b.h > h {
+                    return Err(Failure::BadBox);
+                }
+                Some(b)
+            }
+            None => None,
+        };
+        // A box from the request is the part's box (no mask: the basic depth variant);
+        // without one the engine segments the frame and uses the segment's mask.
+        let opts = EstimateOptions {
+            variant: if bbox.is_some() {
+                dcspose_engine::bank::DepthVariant::Basic
+            } else {
+                self.opts.variant
+            },
+            ..self.opts
+        };
+        let est = self
+            .engine
+            .estimate(
+                &frame.rgb,
+                &frame.depth,
+                &frame.intrinsics,
+                part.obj_id,
+                bbox,
+                None,
+                &opts,
+            )
+            .map_err(|e| {
+                tracing::warn!("estimate for part {}: {e:#}", part.name);
+                Self::failure(&e)
+            })?;
+        let r = est.pose.r_row_major().map(|v| v as f32);
+        let t = est.pose.t_array().map(|v| v as f32);
+        Ok(Estimate {
+            part: part.name.clone(),
+            pose: Pose { r, t },
+            score: est.score,
+        })
+    }
+}
