@@ -16,13 +16,18 @@ cargo clippy --workspace --all-targets --locked -- -D warnings
 
 if dpkg -s libopenni2-dev >/dev/null 2>&1 && dpkg -s libclang-dev >/dev/null 2>&1; then
   step "cargo clippy (hardware backends: openni2, v4l, gpio-cdev)"
-  cargo clippy -p dcspose-hal --all-targets --locked --features openni2,v4l,gpio-cdev -- -D warnings
+  cargo clippy -p dcspose-hal -p dcspose-daemon --all-targets --locked --features openni2,v4l,gpio-cdev -- -D warnings
+  step "OpenNI2 playback of a project-made .oni recording"
+  cargo test -p dcspose-hal --locked --features openni2 --test openni2_playback
 else
   echo "skipping hardware-feature build: libopenni2-dev/libclang-dev not installed (scripts/setup.sh installs them as root)"
 fi
 
 step "cargo test"
 cargo test --workspace --locked
+
+step "shipped configs (dcsposed --check-config)"
+target/debug/dcsposed --check-config config/dcsposed.example.toml --no-file-checks
 
 step "BOP layout of a synthesised dataset (tools/bop/check_layout.py)"
 tmp=$(mktemp -d)

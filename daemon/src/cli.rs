@@ -12,16 +12,24 @@ use tokio::signal::unix::{signal, SignalKind};
 
 use crate::daemon::{self, Hardware};
 use anyhow::Context;
+use dcspose_hal::camera::any::{AnyCamera, AnyOpener, CameraSpec, V4lSpec};
+use dcspose_hal::camera::reconnect::{Backoff, Reconnecting};
 use dcspose_hal::camera::replay::{ReplayCamera, ReplaySettings};
+use dcspose_hal::gpio::sim::{SimGpio, SimHandle, SimOutputs, SimSettings, SimTrigger};
+use dcspose_hal::gpio::{EdgeDetect, TriggerSettings};
+use dcspose_hal::MonotonicClock;
 use dcspose_hal::RgbdFrame;
 
 use crate::engine::EngineEstimator;
 use crate::fake::{FakeCamera, FakeEstimator, FrameCounter};
-use crate::hw::HalCamera;
-use crate::io::{NoTrigger, SimLines};
+use crate::hw::{HalCamera, HalOutputs, HalTrigger};
+use crate::io::{NoTrigger, OutputLines, SimLines};
 use crate::notify::{self, Watchdog};
 use crate::pipeline::{EstimatorFactory, FrameSource};
 use crate::settings::Settings;
+
+/// The camera the engine runs on.
+type ReconnectingCamera = Reconnecting<AnyCamera, AnyOpener, MonotonicClock>;
 
 /// sysexits `EX_CONFIG`.
 pub const EXIT_CONFIG: u8 = 78;
@@ -38,6 +46,10 @@ pub struct Args {
     /// Check a configuration file and exit (0 if valid).
     #[arg(long, value_name = "FILE")]
     pub check_config: Option<PathBuf>,
+    /// With --check-config: skip the checks that files and folders exist (for configs
+    /// written for another machine, such as the shipped example).
+    #[arg(long)]
+    pub no_file_checks: bool,
     /// Socket path (overrides the configuration).
     #[arg(long, value_name = "PATH")]
     pub socket: Option<PathBuf>,
@@ -96,7 +108,12 @@ pub fn main() -> ExitCode {
     let args = Args::parse();
     init_logging();
     if let Some(path) = &args.check_config {
-        return match dcspose_config::validate_file(path, dcspose_config::CheckOptions::default()) {
+        return match dcspose_config::validate_file(
+            path,
+            dcspose_config::CheckOptions {
+                check_files: !args.no_file_checks,
+            },
+        ) {
             Ok(loaded) => {
                 for w in &loaded.warnings {
                     eprintln!("dcsposed: warning: {w}");
@@ -158,10 +175,11 @@ fn run(args: Args) -> Result<(), Fail> {
             ))
             .map_err(Fail::Other);
     }
-    let camera = open_replay(&config).map_err(Fail::Config)?;
+    let camera = open_camera(&config).map_err(Fail::Config)?;
     // The engine's factory re-reads the configuration file, so SIGHUP picks up new banks
     // and a new model; on failure the worker keeps the old estimator.
     let path = args.config.clone();
+    let gpio_cfg = config.gpio.clone();
     let first = Mutex::new(Some(config));
     let factory: EstimatorFactory<RgbdFrame> = Box::new(move || {
         let config = match first.lock().ok().and_then(|mut f| f.take()) {
@@ -174,36 +192,157 @@ fn run(args: Args) -> Result<(), Fail> {
         Ok(Box::new(EngineEstimator::load(&config)?) as _)
     });
     let parts = Arc::new(Mutex::new(Vec::new()));
-    rt.block_on(serve_with(
-        settings,
-        HalCamera(camera),
-        factory,
-        parts,
-        args.config.clone(),
-    ))
+    let camera = HalCamera(camera);
+    let path = args.config.clone();
+    match gpio_cfg.backend {
+        dcspose_config::GpioBackend::Sim => {
+            let gpio = sim_gpio(&gpio_cfg);
+            rt.block_on(serve_with(settings, camera, factory, parts, path, gpio))
+        }
+        dcspose_config::GpioBackend::Cdev => {
+            let gpio = cdev_gpio(&gpio_cfg).map_err(Fail::Config)?;
+            rt.block_on(serve_with(settings, camera, factory, parts, path, gpio))
+        }
+    }
     .map_err(Fail::Other)
 }
 
-/// The replay camera of `[camera]`; the engine runs on recorded frames here (the OpenNI2
-/// and V4L2 backends are built in `dcspose-hal` but not yet opened by the daemon).
-fn open_replay(config: &dcspose_config::Config) -> anyhow::Result<ReplayCamera> {
+/// The hal description of `[camera]`.
+fn camera_spec(config: &dcspose_config::Config) -> anyhow::Result<CameraSpec> {
     let cam = &config.camera;
-    match (cam.backend, &cam.path) {
-        (dcspose_config::CameraBackend::Replay, Some(path)) => {
-            let rs = ReplaySettings {
+    Ok(match cam.backend {
+        dcspose_config::CameraBackend::Replay => CameraSpec::Replay {
+            path: cam
+                .path
+                .clone()
+                .context("[camera] backend \"replay\" needs path = a recorded BOP scene folder")?,
+            settings: ReplaySettings {
                 rate_hz: (cam.rate_hz > 0.0).then_some(cam.rate_hz),
                 looping: cam.looping,
                 fault: None,
-            };
-            tracing::info!("camera: replaying {}", path.display());
-            ReplayCamera::open(path, rs)
-                .with_context(|| format!("camera: replay of {}", path.display()))
-        }
-        (b, _) => anyhow::bail!(
-            "[camera] backend {b:?}: dcsposed opens only the replay backend so far \
-             (set backend = \"replay\" and path = a recorded BOP scene folder)"
-        ),
+            },
+        },
+        dcspose_config::CameraBackend::Openni2 => CameraSpec::OpenNi2 {
+            uri: cam.uri.clone(),
+        },
+        dcspose_config::CameraBackend::V4l => CameraSpec::V4l(V4lSpec {
+            device: cam
+                .device
+                .clone()
+                .context("[camera] backend \"v4l\" needs device")?,
+            depth_device: cam.depth_device.clone(),
+            size: cam.size.map(|[w, h]| (w, h)),
+            intrinsics: cam.intrinsics,
+            depth_scale: cam.depth_scale,
+        }),
+    })
+}
+
+/// The camera of `[camera]`, reopened with back-off when it drops out (grabs fail with a
+/// camera fault meanwhile; the daemon keeps serving).
+fn open_camera(config: &dcspose_config::Config) -> anyhow::Result<ReconnectingCamera> {
+    let spec = camera_spec(config)?;
+    tracing::info!("camera: {spec:?}");
+    let backoff = Backoff {
+        initial: Duration::from_millis(config.camera.reconnect_initial_ms),
+        max: Duration::from_millis(config.camera.reconnect_max_ms),
+    };
+    AnyCamera::open_reconnecting(spec, backoff).context("opening the camera")
+}
+
+/// The replay camera of `[camera]` (the fake estimator's frames).
+fn open_replay(config: &dcspose_config::Config) -> anyhow::Result<ReplayCamera> {
+    match camera_spec(config)? {
+        CameraSpec::Replay { path, settings } => ReplayCamera::open(&path, settings)
+            .with_context(|| format!("camera: replay of {}", path.display())),
+        other => anyhow::bail!("--fake-estimator replays recordings only, not {other:?}"),
     }
+}
+
+/// The GPIO lines the daemon drives and reads, and for the simulated backend the handle
+/// that `SIGUSR1` drives (one simulated trigger edge per signal).
+struct Gpio<L, T> {
+    lines: L,
+    trigger: T,
+    sim: Option<SimHandle<MonotonicClock>>,
+}
+
+fn trigger_settings(t: &dcspose_config::TriggerConfig) -> TriggerSettings {
+    TriggerSettings {
+        edge: match t.edge {
+            dcspose_config::EdgeConfig::Rising => EdgeDetect::Rising,
+            dcspose_config::EdgeConfig::Falling => EdgeDetect::Falling,
+            dcspose_config::EdgeConfig::Both => EdgeDetect::Both,
+        },
+        debounce: Duration::from_millis(t.debounce_ms),
+        active_low: t.active_low,
+    }
+}
+
+/// The outputs' polarity in [`Signal::ALL`] order (busy, ok, ng, fault).
+fn outputs_active_low(o: &dcspose_config::OutputsConfig) -> [bool; 4] {
+    [&o.busy, &o.ok, &o.ng, &o.fault].map(|l| l.as_ref().is_some_and(|l| l.active_low))
+}
+
+/// Simulated lines (`[gpio] backend = "sim"`): triggers come from `SIGUSR1` and the socket.
+fn sim_gpio(
+    g: &dcspose_config::GpioConfig,
+) -> Gpio<HalOutputs<SimOutputs<MonotonicClock>>, HalTrigger<SimTrigger<MonotonicClock>>> {
+    let settings = SimSettings {
+        trigger: trigger_settings(&g.trigger),
+        outputs_active_low: outputs_active_low(&g.outputs),
+    };
+    let (trigger, outputs, handle) = SimGpio::open(MonotonicClock, settings);
+    tracing::info!("gpio: simulated lines (SIGUSR1 = one trigger edge)");
+    Gpio {
+        lines: HalOutputs(outputs),
+        trigger: HalTrigger(trigger),
+        sim: Some(handle),
+    }
+}
+
+/// The GPIO character device (`[gpio] backend = "cdev"`).
+#[cfg(feature = "gpio-cdev")]
+fn cdev_gpio(
+    g: &dcspose_config::GpioConfig,
+) -> anyhow::Result<
+    Gpio<
+        HalOutputs<dcspose_hal::gpio::cdev::CdevOutputs>,
+        HalTrigger<dcspose_hal::gpio::cdev::CdevTrigger>,
+    >,
+> {
+    use dcspose_hal::gpio::cdev::{CdevOutputs, CdevTrigger, OutputLines};
+    let o = &g.outputs;
+    let lines = OutputLines {
+        offsets: [&o.busy, &o.ok, &o.ng, &o.fault].map(|l| l.as_ref().map(|l| l.offset)),
+        active_low: outputs_active_low(o),
+    };
+    let trigger = CdevTrigger::request(&g.chip, g.trigger.offset, trigger_settings(&g.trigger))
+        .with_context(|| {
+            format!(
+                "gpio: trigger line {} on {}",
+                g.trigger.offset,
+                g.chip.display()
+            )
+        })?;
+    let outputs = CdevOutputs::request(&g.chip, lines)
+        .with_context(|| format!("gpio: output lines on {}", g.chip.display()))?;
+    tracing::info!(
+        "gpio: {} (trigger line {})",
+        g.chip.display(),
+        g.trigger.offset
+    );
+    Ok(Gpio {
+        lines: HalOutputs(outputs),
+        trigger: HalTrigger(trigger),
+        sim: None,
+    })
+}
+
+/// Without the `gpio-cdev` feature the character device cannot be opened.
+#[cfg(not(feature = "gpio-cdev"))]
+fn cdev_gpio(_: &dcspose_config::GpioConfig) -> anyhow::Result<Gpio<SimLines, NoTrigger>> {
+    anyhow::bail!("[gpio] backend \"cdev\": this dcsposed was built without the gpio-cdev feature")
 }
 
 fn part_names(c: &dcspose_config::Config) -> Vec<String> {
@@ -228,13 +367,38 @@ async fn serve(
         (dcspose_config::CameraBackend::Replay, Some(_)) => {
             let camera = open_replay(&config)?;
             let factory = fake_factory(parts.clone(), delay_ms);
-            serve_with(settings, HalCamera(camera), factory, parts, config_path).await
+            serve_with(
+                settings,
+                HalCamera(camera),
+                factory,
+                parts,
+                config_path,
+                no_gpio(),
+            )
+            .await
         }
         _ => {
             tracing::info!("camera: fake (no replay folder configured)");
             let factory = fake_factory(parts.clone(), delay_ms);
-            serve_with(settings, FakeCamera::default(), factory, parts, config_path).await
+            serve_with(
+                settings,
+                FakeCamera::default(),
+                factory,
+                parts,
+                config_path,
+                no_gpio(),
+            )
+            .await
         }
+    }
+}
+
+/// The fake estimator runs without GPIO (socket triggers only).
+fn no_gpio() -> Gpio<SimLines, NoTrigger> {
+    Gpio {
+        lines: SimLines::new(),
+        trigger: NoTrigger,
+        sim: None,
     }
 }
 
@@ -254,21 +418,24 @@ fn fake_factory<F: FrameCounter>(
     })
 }
 
-async fn serve_with<S: FrameSource>(
+async fn serve_with<S: FrameSource, L: OutputLines, T: crate::io::TriggerInput>(
     settings: Settings,
     camera: S,
     factory: EstimatorFactory<S::Frame>,
     parts: Arc<Mutex<Vec<String>>>,
     config_path: Option<PathBuf>,
+    gpio: Gpio<L, T>,
 ) -> anyhow::Result<()> {
     let mut term = signal(SignalKind::terminate())?;
     let mut int = signal(SignalKind::interrupt())?;
     let mut hup = signal(SignalKind::hangup())?;
+    let mut usr1 = signal(SignalKind::user_defined1())?;
+    let sim = gpio.sim;
     let hw = Hardware {
         camera,
         factory,
-        lines: SimLines::new(),
-        trigger: NoTrigger,
+        lines: gpio.lines,
+        trigger: gpio.trigger,
     };
     notify::status("loading model and banks");
     let running = daemon::start(&settings, hw, Watchdog::from_env()).await?;
@@ -282,6 +449,10 @@ async fn serve_with<S: FrameSource>(
         tokio::select! {
             _ = term.recv() => { tracing::info!("SIGTERM: stopping"); break; }
             _ = int.recv() => { tracing::info!("SIGINT: stopping"); break; }
+            _ = usr1.recv() => match &sim {
+                Some(h) => { tracing::info!("SIGUSR1: simulated trigger edge"); h.trigger(); }
+                None => tracing::warn!("SIGUSR1 ignored: the GPIO lines are not simulated"),
+            },
             _ = hup.recv() => {
                 tracing::info!("SIGHUP: reloading configuration, model and banks");
                 notify::reloading();
