@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The demo on built-in data only: the project's procedural parts, a synthetic
-# PrimeSense-like recorded sequence of them (BOP format), and the evaluation chain.
+# PrimeSense-like recorded sequence of them (BOP format), the evaluation chain, then the
+# daemon on the shipped model (scripts/demo_daemon.sh).
 # Output goes to out/demo/. Run scripts/setup.sh first.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -8,8 +9,8 @@ source scripts/env.sh
 out=out/demo
 rm -rf "$out" && mkdir -p "$out"
 
-echo "== building the tools"
-cargo build -q --release -p dcspose-tools
+echo "== building the tools and the daemon"
+cargo build -q --release -p dcspose-tools -p dcspose-daemon
 bin=target/release/dcspose
 
 echo "== the project's demo parts (models/ + models_info.json)"
@@ -26,4 +27,5 @@ $bin gt-results --dataset "$out/dataset" --out "$out/gt.csv"
 $bin eval --dataset "$out/dataset" --results "$out/gt.csv" --unseen 1-6 --json "$out/gt_eval.json" | tail -n 3
 $bin gt-results --dataset "$out/dataset" --out "$out/gt_z25.csv" --shift-z 25
 $bin eval --dataset "$out/dataset" --results "$out/gt_z25.csv" --unseen 1-6 | tail -n 3
-echo "demo: done; outputs in $out/"
+scripts/demo_daemon.sh "$out"
+echo "demo: done; outputs in $out/ (daemon log: $out/dcsposed.log)"

@@ -1,0 +1,68 @@
+#!/usr/bin/env bash
+# Second half of the demo (called by scripts/demo.sh): dcsposed on the shipped model, a
+# template bank for the project's L bracket (obj 5) and a recorded sequence of it,
+# triggered through the PLC socket and through the simulated GPIO (SIGUSR1).
+# Usage: scripts/demo_daemon.sh OUT_DIR (with OUT_DIR/parts from `dcspose parts`).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/env.sh
+out=$1
+bin=target/release/dcspose
+here=$(pwd)
+
+model=models/edge.int8.onnx
+if [ ! -f "$model" ]; then
+  model=tests/data/models/tiny_extractor.onnx
+  echo "(models/edge.int8.onnx not found: using the untrained fixture model; poses will be poor)"
+fi
+echo "== template bank for the L bracket (obj 5): level 1 grid, 142 views x 18 in-plane = 2,556 templates"
+$bin bank build --mesh "$out/parts/models/obj_000005.ply" --obj-id 5 --out "$out/bracket.bank" \
+  --model "$model" --level 1 --inplane 18 --quiet
+echo "== a recorded sequence: one PrimeSense-like frame of brackets on a table (seed 5)"
+$bin synth --models "$out/parts/models" --obj-ids 5 --out "$out/recording" --scenes 1 \
+  --images-per-scene 1 --seed 5 >/dev/null
+
+cat >"$out/dcsposed.toml" <<EOF
+[camera]
+backend = "replay"
+path = "$here/$out/recording/test/000001"
+
+[model]
+path = "$here/$model"
+onnxruntime = "$ORT_DYLIB_PATH"
+threads = 2
+
+[pipeline]
+min-score = 0.3
+
+[socket]
+path = "$here/$out/dcsposed.sock"
+
+[journal]
+path = "$here/$out/journal.bin"
+
+[[parts]]
+name = "bracket"
+obj-id = 5
+bank = "$here/$out/bracket.bank"
+EOF
+target/release/dcsposed --check-config "$out/dcsposed.toml"
+
+echo "== starting dcsposed"
+target/release/dcsposed -c "$out/dcsposed.toml" 2>"$out/dcsposed.log" &
+pid=$!
+trap 'kill $pid 2>/dev/null || true' EXIT
+for _ in $(seq 150); do [ -S "$out/dcsposed.sock" ] && break; sleep 0.2; done
+sock=(--socket "$out/dcsposed.sock")
+
+box=$(.venv/bin/python tools/bop/gt_box.py "$out/recording/test/000001" 5)
+echo "-- socket trigger with the ground-truth box of the most visible bracket ($box):"
+$bin client "${sock[@]}" trigger --part bracket --box "$box"
+echo "-- simulated GPIO trigger (SIGUSR1: the part is found by depth segmentation):"
+kill -USR1 "$pid"
+sleep 3
+$bin client "${sock[@]}" last
+$bin client "${sock[@]}" status
+kill "$pid"
+wait "$pid" || true
+trap - EXIT
