@@ -59,6 +59,7 @@ box=$(.venv/bin/python tools/bop/gt_box.py "$out/recording/test/000001" 5)
 echo "-- socket trigger with the ground-truth box of the most visible bracket ($box):"
 $bin client "${sock[@]}" trigger --part bracket --box "$box"
 echo "-- simulated GPIO trigger (SIGUSR1: the part is found by depth segmentation):"
+sleep 1  # the ok pulse (200 ms) ends the previous cycle; a trigger during it is rejected as busy
 kill -USR1 "$pid"
 sleep 3
 $bin client "${sock[@]}" last
