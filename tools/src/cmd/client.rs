@@ -55,6 +55,19 @@ pub enum Request {
     Subscribe,
     /// The parts whose banks are loaded.
     Parts,
+    /// Trigger-to-result latency: COUNT triggers one after another on one connection,
+    /// then a table of the client's round trip and the daemon's own timings.
+    Bench {
+        /// Triggers to send.
+        #[arg(long, default_value_t = 50)]
+        count: usize,
+        /// Part to look for.
+        #[arg(long)]
+        part: Option<String>,
+        /// Region of interest in pixels: x,y,w,h.
+        #[arg(long = "box", value_name = "X,Y,W,H")]
+        roi: Option<String>,
+    },
 }
 
 fn parse_box(s: &str) -> anyhow::Result<[i32; 4]> {
@@ -76,6 +89,10 @@ fn request_json(r: &Request) -> anyhow::Result<Value> {
         Request::Parts => json!({"v": 1, "id": 1, "cmd": "parts"}),
         Request::Subscribe => json!({"v": 1, "id": 1, "cmd": "subscribe"}),
         Request::Get { seq } => json!({"v": 1, "id": 1, "cmd": "get", "seq": seq}),
+        Request::Bench { part, roi, .. } => {
+            let roi = roi.as_deref().map(parse_box).transpose()?;
+            json!({"v": 1, "id": 1, "cmd": "trigger", "part": part, "box": roi, "wait": true})
+        }
         Request::Trigger { part, roi, no_wait } => {
             let roi = roi.as_deref().map(parse_box).transpose()?;
             json!({"v": 1, "id": 1, "cmd": "trigger", "part": part, "box": roi, "wait": !no_wait})
@@ -83,9 +100,66 @@ fn request_json(r: &Request) -> anyhow::Result<Value> {
     })
 }
 
+/// Median and 99th percentile (nearest rank) of `v`, in the unit given.
+fn median_p99(v: &mut [f64]) -> (f64, f64) {
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    (at(0.5), at(0.99))
+}
+
+/// `dcspose client bench`: sequential triggers with `wait`, timed here and by the daemon.
+fn bench(args: &Args, req: &Value, count: usize) -> anyhow::Result<()> {
+    let stream = UnixStream::connect(&args.socket).with_context(|| {
+        format!(
+            "connecting to {} (is dcsposed running?)",
+            args.socket.display()
+        )
+    })?;
+    stream.set_read_timeout(Some(Duration::from_secs(args.timeout.max(1))))?;
+    let mut w = stream.try_clone()?;
+    let mut lines = BufReader::new(stream).lines();
+    let (mut rtt, mut total, mut estimate, mut ok) = (Vec::new(), Vec::new(), Vec::new(), 0);
+    for _ in 0..count {
+        let t0 = std::time::Instant::now();
+        writeln!(w, "{req}")?;
+        let v: Value = loop {
+            let line = lines.next().context("the daemon closed the connection")??;
+            let v: Value = serde_json::from_str(&line)?;
+            if v.get("event").is_none() {
+                break v;
+            }
+        };
+        rtt.push(t0.elapsed().as_secs_f64() * 1e3);
+        if v["ok"] != true {
+            bail!("{}: {}", v["error"]["code"], v["error"]["message"]);
+        }
+        let r = &v["result"];
+        ok += usize::from(r["status"] == "ok");
+        total.push(r["timings_us"]["total"].as_f64().unwrap_or(0.0) / 1e3);
+        estimate.push(r["timings_us"]["estimate"].as_f64().unwrap_or(0.0) / 1e3);
+        // Let the ok/ng pulse end, so the next trigger is not rejected as busy.
+        std::thread::sleep(Duration::from_millis(250));
+    }
+    println!("{count} triggers, {ok} ok");
+    println!("{:<44} {:>10} {:>10}", "latency (ms)", "median", "p99");
+    for (name, v) in [
+        ("client round trip (request to result line)", &mut rtt),
+        ("daemon: trigger accepted to result", &mut total),
+        ("daemon: estimate (crop-match-pose)", &mut estimate),
+    ] {
+        let (m, p) = median_p99(v);
+        println!("{name:<44} {m:>10.1} {p:>10.1}");
+    }
+    Ok(())
+}
+
 /// Runs `dcspose client`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let req = request_json(&args.request)?;
+    if let Request::Bench { count, .. } = args.request {
+        anyhow::ensure!(count > 0, "--count must be at least 1");
+        return bench(&args, &req, count);
+    }
     let stream = UnixStream::connect(&args.socket).with_context(|| {
         format!(
             "connecting to {} (is dcsposed running?)",
