@@ -6,6 +6,7 @@ pub mod eval;
 pub mod parts;
 pub mod stats;
 pub mod synth;
+pub mod train_data;
 
 /// dcspose: offline tools for the DCSPose pose estimator.
 #[derive(Debug, Parser)]
@@ -27,6 +28,8 @@ pub enum Command {
     Parts(parts::Args),
     /// Statistics of RGB-D frames (missing depth, holes, flat-surface noise, grey levels).
     FrameStats(stats::Args),
+    /// Write a training-pair folder (queries from synthetic scenes, positive templates).
+    TrainData(train_data::Args),
 }
 
 /// Runs one parsed command line.
@@ -36,5 +39,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(a) => eval::run(a),
         Command::Parts(a) => parts::run(a),
         Command::FrameStats(a) => stats::run(a),
+        Command::TrainData(a) => train_data::run(a),
     }
 }
