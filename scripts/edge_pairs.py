@@ -1,8 +1,9 @@
 """Helpers of scripts/train_edge.sh (the shipped `edge` model).
 
-  split SRC TRAIN VAL [--extra N]   split a `dcspose train-data` folder into a training
+  split SRC TRAIN VAL [--extra N] [--val-max M]
+                                    split a `dcspose train-data` folder into a training
                                     folder (train queries + their templates) and a small
-                                    validation folder (val queries + their templates + N
+                                    validation folder (M random val queries + their templates + N
                                     distractor templates drawn from the training ones);
                                     both reference SRC's PNGs through symbolic links.
   val --checkpoint CK --data VAL --csv OUT [--threads 2]
@@ -39,6 +40,8 @@ def split(a):
     if not train_q or not val_q:
         sys.exit(f"{src}: needs both train and val queries (got {len(train_q)}, {len(val_q)})")
     rng = random.Random(a.seed)
+    if a.val_max and len(val_q) > a.val_max:
+        val_q = sorted(rng.sample(val_q, a.val_max), key=lambda q: q["id"])
     extra = rng.sample(train_q, min(a.extra, len(train_q)))
     for out, q, t in (
         (tr, train_q, [by_file[x["file"]] for x in train_q]),
@@ -145,7 +148,8 @@ def main():
     s.add_argument("src")
     s.add_argument("train")
     s.add_argument("val")
-    s.add_argument("--extra", type=int, default=300)
+    s.add_argument("--extra", type=int, default=200)
+    s.add_argument("--val-max", type=int, default=200, help="at most this many val queries (random)")
     s.add_argument("--seed", type=int, default=0)
     v = sub.add_parser("val")
     v.add_argument("--checkpoint", required=True)

@@ -8,22 +8,22 @@
 # Environment (defaults are the shipped run):
 #   PY             python with torch, onnxruntime, matplotlib (/work/main/.venv/bin/python)
 #   TLESS          T-LESS STL models folder (/work/shared/data/tless/models_stl)
-#   SCENES, IMAGES scenes and images per scene of the pair set (60, 12)
+#   SCENES, IMAGES scenes and images per scene of the pair set (100, 12)
 #   SEED           pair-set seed, >= 100000 (test sets use seeds < 1000) (100000)
 #   EPOCHS         epochs to train (8); TRAIN_UNTIL: stop starting epochs after this
 #                  epoch time (seconds since 1970; unset: no limit)
-#   STEPS          steps per epoch (max_steps_per_epoch) (40); BATCH (16)
+#   STEPS          steps per epoch (max_steps_per_epoch) (20); BATCH (16)
 #   SKIP_DATA=1    reuse WORK/pairs; SKIP_TRAIN=1 only export/quantise/compare
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 WORK=${1:-/tmp/dcspose_edge}
 PY=${PY:-/work/main/.venv/bin/python}
 TLESS=${TLESS:-/work/shared/data/tless/models_stl}
-SCENES=${SCENES:-60}
+SCENES=${SCENES:-100}
 IMAGES=${IMAGES:-12}
 SEED=${SEED:-100000}
 EPOCHS=${EPOCHS:-8}
-STEPS=${STEPS:-40}
+STEPS=${STEPS:-20}
 BATCH=${BATCH:-16}
 export PYTHONPATH=${TRAIN_PKG:-$ROOT/tools/train}
 RUN=$WORK/run
@@ -35,7 +35,7 @@ if [ "${SKIP_DATA:-0}" != 1 ]; then
   "$ROOT/target/release/dcspose" train-data --tless "$TLESS" --obj-ids 2,4-16 \
     --out "$WORK/pairs" --scenes "$SCENES" --images-per-scene "$IMAGES" --seed "$SEED" \
     --crop 224 --query-depth masked --min-visib 0.3 --val-fraction 0.1 --jitter-deg 4
-  "$PY" "$ROOT/scripts/edge_pairs.py" split "$WORK/pairs" "$WORK/train" "$WORK/val" --extra 300
+  "$PY" "$ROOT/scripts/edge_pairs.py" split "$WORK/pairs" "$WORK/train" "$WORK/val" --extra 150 --val-max 150
 fi
 
 # 2. Training, one epoch per call (the trainer resumes from last.pt), validation after
@@ -43,7 +43,8 @@ fi
 if [ "${SKIP_TRAIN:-0}" != 1 ]; then
   best=-1
   [ -f "$RUN/best_val.txt" ] && best=$(cat "$RUN/best_val.txt")
-  e=$(( $(tail -n +2 "$RUN/val.csv" 2>/dev/null | wc -l) ))
+  e=0
+  if [ -f "$RUN/val.csv" ]; then e=$(( $(wc -l < "$RUN/val.csv") - 1 )); fi
   while [ "$e" -lt "$EPOCHS" ]; do
     if [ -n "${TRAIN_UNTIL:-}" ] && [ "$(date +%s)" -ge "$TRAIN_UNTIL" ]; then
       echo "train_edge: time limit reached after $e epochs"; break
