@@ -83,3 +83,16 @@ mkdir -p "$ROOT/models" "$ROOT/docs/img"
 "$PY" "$ROOT/scripts/edge_pairs.py" plot --log "$RUN/log.csv" --val "$RUN/val.csv" \
   --out "$ROOT/docs/img/training_curves.png"
 sha256sum "$ROOT/models/edge.onnx" "$ROOT/models/edge.int8.onnx" | tee "$RUN/sha256.txt"
+
+# 4. A harder check (the same 150 val queries against 2150 templates) and the latency of
+#    the shipped files.
+"$PY" "$ROOT/scripts/edge_pairs.py" split "$WORK/pairs" "$WORK/train_unused" "$WORK/val_hard" \
+  --extra 2000 --val-max 150
+rm -rf "$WORK/train_unused"
+"$PY" "$ROOT/scripts/edge_pairs.py" val --checkpoint "$RUN/best_val.pt" --data "$WORK/val_hard" \
+  --csv "$RUN/val_hard.csv"
+"$PY" -c "
+from dcspose_train.onnx_tools import bench_session
+for n in ('$ROOT/models/edge.onnx', '$ROOT/models/edge.int8.onnx'):
+    print(n, bench_session(n, 224, 2, 30))
+"
