@@ -19,6 +19,10 @@ install -Dm0755 "$bin/dcspose" "$DESTDIR$PREFIX/bin/dcspose"
 install -Dm0644 "$here/dcsposed.service" "$DESTDIR/usr/lib/systemd/system/dcsposed.service"
 install -Dm0644 "$here/dcspose.sysusers.conf" "$DESTDIR/usr/lib/sysusers.d/dcspose.conf"
 install -Dm0644 "$here/dcspose.tmpfiles.conf" "$DESTDIR/usr/lib/tmpfiles.d/dcspose.conf"
+# The shipped extractor, where the example configuration expects it.
+install -Dm0644 "$top/models/edge.int8.onnx" "$DESTDIR/usr/share/dcspose/extractor-int8.onnx"
+install -Dm0644 "$top/models/MODEL_CARD.md" "$DESTDIR/usr/share/doc/dcspose/MODEL_CARD.md"
+install -Dm0644 "$top/config/dcsposed.example.toml" "$DESTDIR/usr/share/doc/dcspose/dcsposed.example.toml"
 install -Dm0644 "$top/docs/daemon.md" "$DESTDIR/usr/share/doc/dcspose/daemon.md"
 install -Dm0644 "$top/docs/protocol.md" "$DESTDIR/usr/share/doc/dcspose/protocol.md"
 if [ "$PREFIX" != /usr ]; then
