@@ -6,8 +6,8 @@
 #
 # Usage: scripts/train_edge.sh [WORK]      (WORK defaults to /tmp/dcspose_edge)
 # Environment (defaults are the shipped run):
-#   PY             python with torch, onnxruntime, matplotlib (/work/main/.venv/bin/python)
-#   TLESS          T-LESS STL models folder (/work/shared/data/tless/models_stl)
+#   PY             python with torch, onnxruntime, matplotlib (the repository .venv)
+#   TLESS          T-LESS STL models folder ($DCSPOSE_DATA or ../shared/data, tless/models_stl)
 #   SCENES, IMAGES scenes and images per scene of the pair set (100, 12)
 #   SEED           pair-set seed, >= 100000 (test sets use seeds < 1000) (100000)
 #   EPOCHS         epochs to train (8); TRAIN_UNTIL: stop starting epochs after this
@@ -17,8 +17,8 @@
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 WORK=${1:-/tmp/dcspose_edge}
-PY=${PY:-/work/main/.venv/bin/python}
-TLESS=${TLESS:-/work/shared/data/tless/models_stl}
+PY=${PY:-$ROOT/.venv/bin/python}
+TLESS=${TLESS:-${DCSPOSE_DATA:-$ROOT/../shared/data}/tless/models_stl}
 SCENES=${SCENES:-100}
 IMAGES=${IMAGES:-12}
 SEED=${SEED:-100000}
