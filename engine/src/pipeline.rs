@@ -187,9 +187,23 @@ pub struct Estimate {
     /// Whether the translation's z came from the measured depth.
     pub used_depth: bool,
     /// What ICP did, when it ran.
-    pub icp: Option<IcpStats>,
+    pub icp: Option<IcpOutcome>,
     /// Per-stage times.
     pub timings: StageTimings,
+}
+
+/// The largest rotation (degrees) an ICP refinement may apply before its result is
+/// rejected (the template grid's error is well below this).
+pub const ICP_MAX_TURN_DEG: f64 = 20.0;
+
+/// What the refinement did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IcpOutcome {
+    /// ICP's own statistics.
+    pub stats: IcpStats,
+    /// Whether its pose was kept: enough pairs, moved at most `max_distance_mm` and turned
+    /// at most [`ICP_MAX_TURN_DEG`] from the template pose.
+    pub accepted: bool,
 }
 
 /// One part: its bank, search plan and (optionally) mesh.
@@ -596,8 +610,18 @@ impl Estimator {
                 });
             }
             let (refined, stats) = refine_icp(mesh, &pose, depth, mask, k, &bbox, &p);
-            pose = refined;
-            icp = Some(stats);
+            // ICP either converges close to the template pose or slides away (onto a
+            // neighbour, or along a symmetric surface): keep its result only when it
+            // moved less than its own initial rejection distance and ICP_MAX_TURN_DEG.
+            let moved = (refined.t - pose.t).length();
+            let turned = dcspose_vision::geometry::rotation_angle_deg(&refined.r, &pose.r);
+            let accepted = stats.pairs >= p.min_pairs
+                && moved <= p.max_distance_mm
+                && turned <= ICP_MAX_TURN_DEG;
+            if accepted {
+                pose = refined;
+            }
+            icp = Some(IcpOutcome { stats, accepted });
         }
         tm.refine = t0.elapsed();
         tm.total = t_start.elapsed();

@@ -307,6 +307,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut scene_cache: BTreeMap<u32, SceneFiles> = BTreeMap::new();
     let start = Instant::now();
     let mut queries = 0usize;
+    let (mut icp_runs, mut icp_kept) = (0usize, 0usize);
     for (&(scene_id, im_id), tgts) in &by_image {
         let sc = match scene_cache.entry(scene_id) {
             std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
@@ -372,6 +373,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 match est.estimate(&rgb, &depth, &k, t.obj_id, *bbox, mask.as_ref(), &opts) {
                     Ok(e) => {
                         timings.push(e.timings);
+                        if let Some(o) = e.icp {
+                            icp_runs += 1;
+                            icp_kept += usize::from(o.accepted);
+                        }
                         image_results.push(e);
                     }
                     Err(err) => {
@@ -416,6 +421,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         by_image.len(),
         a.out.display()
     );
+    if icp_runs > 0 {
+        println!("  ICP result kept for {icp_kept} of {icp_runs} (the others moved too far)");
+    }
     for (why, n) in &failures {
         println!("  failed {n}: {why}");
     }
