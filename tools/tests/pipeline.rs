@@ -23,10 +23,13 @@ use dcspose_bop::scene::{
     write_json, CameraEntry, GtEntry, GtInfoEntry, SceneCamera, SceneGt, SceneGtInfo, TestTarget,
 };
 use dcspose_engine::extractor::{Extractor, ExtractorConfig, ModelContract};
-use dcspose_engine::pipeline::{EstimateError, EstimateOptions, Estimator, Search};
+use dcspose_engine::pipeline::{
+    EstimateError, EstimateOptions, Estimator, Refine, Search, ICP_MAX_TURN_DEG,
+};
 use dcspose_vision::geometry::rotation_angle_deg;
 use dcspose_vision::image::{BBox, MaskImage};
 use dcspose_vision::pose::{ray_rotation, TranslationMode};
+use dcspose_vision::refine::IcpParams;
 use dcspose_vision::render::{render, RenderObject};
 use dcspose_vision::segment::{Background, SegmentParams};
 use dcspose_vision::template::TemplateParams;
@@ -276,7 +279,7 @@ fn recovers_grid_poses_through_the_whole_pipeline() {
         .unwrap_err();
     assert!(err.to_string().starts_with("no part found"), "{err}");
     let opts = EstimateOptions {
-        refine: dcspose_engine::pipeline::Refine::Icp(Default::default()),
+        refine: Refine::Icp(Default::default()),
         ..EstimateOptions::default()
     };
     let err = est
@@ -327,6 +330,58 @@ fn coarse_to_fine_finds_the_exact_best_on_a_level_1_bank() {
         }
         assert_eq!(best[0], best[1], "exact vs coarse-to-fine for template {i}");
         assert_eq!(best[0].0 as usize, i, "{best:?}");
+    }
+    // ICP and its guard: from the right template ICP converges and is kept; from a wrong
+    // one (forced), its result is either kept within the guard's bounds or dropped, leaving
+    // exactly the template pose.
+    let mut est = estimator(&lib, &bank, Some(mesh.clone()), (1, 2));
+    let f = frame(&mesh, &grid, 41, DVec3::new(30.0, 20.0, 640.0), &k);
+    let icp = EstimateOptions {
+        refine: Refine::Icp(IcpParams::default()),
+        ..EstimateOptions::default()
+    };
+    let e = est
+        .estimate(&f.rgb, &f.depth, &k, OBJ, Some(f.bbox), Some(&f.mask), &icp)
+        .unwrap();
+    let o = e.icp.unwrap();
+    assert!(o.accepted && o.stats.pairs >= 60, "{o:?}");
+    assert!(rotation_angle_deg(&e.pose.r, &f.truth.r) < 1.0);
+    assert!((e.pose.t - f.truth.t).length() < 2.0, "{:?}", e.pose.t);
+    for wrong in [0u32, 100, 250] {
+        let forced = |refine| EstimateOptions {
+            refine,
+            forced_template: Some(wrong),
+            ..EstimateOptions::default()
+        };
+        let base = est
+            .estimate(
+                &f.rgb,
+                &f.depth,
+                &k,
+                OBJ,
+                Some(f.bbox),
+                Some(&f.mask),
+                &forced(Refine::None),
+            )
+            .unwrap();
+        assert_eq!(base.template, wrong);
+        let e = est
+            .estimate(
+                &f.rgb,
+                &f.depth,
+                &k,
+                OBJ,
+                Some(f.bbox),
+                Some(&f.mask),
+                &forced(Refine::Icp(IcpParams::default())),
+            )
+            .unwrap();
+        if e.icp.unwrap().accepted {
+            assert!((e.pose.t - base.pose.t).length() <= 30.0);
+            assert!(rotation_angle_deg(&e.pose.r, &base.pose.r) <= ICP_MAX_TURN_DEG);
+        } else {
+            assert_eq!(e.pose, base.pose);
+        }
     }
 }
 
