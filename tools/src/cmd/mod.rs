@@ -3,9 +3,11 @@
 use clap::{Parser, Subcommand};
 
 pub mod bank;
+pub mod client;
 pub mod estimate;
 pub mod eval;
 pub mod gt_results;
+pub mod oni;
 pub mod parts;
 pub mod stats;
 pub mod synth;
@@ -36,6 +38,10 @@ pub enum Command {
     Parts(parts::Args),
     /// Statistics of RGB-D frames (missing depth, holes, flat-surface noise, grey levels).
     FrameStats(stats::Args),
+    /// Talk to a running dcsposed over its PLC socket.
+    Client(client::Args),
+    /// Record a BOP scene folder as an OpenNI2 `.oni` file.
+    Oni(oni::Args),
 }
 
 /// Runs one parsed command line.
@@ -48,5 +54,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::GtResults(a) => gt_results::run(a),
         Command::Parts(a) => parts::run(a),
         Command::FrameStats(a) => stats::run(a),
+        Command::Client(a) => client::run(a),
+        Command::Oni(a) => oni::run(a),
     }
 }
