@@ -11,6 +11,7 @@ pub mod oni;
 pub mod parts;
 pub mod stats;
 pub mod synth;
+pub mod train_data;
 
 /// dcspose: offline tools for the DCSPose pose estimator.
 #[derive(Debug, Parser)]
@@ -42,6 +43,8 @@ pub enum Command {
     Client(client::Args),
     /// Record a BOP scene folder as an OpenNI2 `.oni` file.
     Oni(oni::Args),
+    /// Write a training-pair folder (queries from synthetic scenes, positive templates).
+    TrainData(train_data::Args),
 }
 
 /// Runs one parsed command line.
@@ -56,5 +59,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::FrameStats(a) => stats::run(a),
         Command::Client(a) => client::run(a),
         Command::Oni(a) => oni::run(a),
+        Command::TrainData(a) => train_data::run(a),
     }
 }
