@@ -172,6 +172,18 @@ pub struct ExtractorConfig {
 
 static RUNTIME: Mutex<Option<(PathBuf, ort::environment::Environment)>> = Mutex::new(None);
 
+/// Where the repository's venv keeps the ONNX Runtime library (the `onnxruntime` wheel),
+/// relative to the repository root (docs/engine.md).
+pub const VENV_LIBRARY: &str =
+    ".venv/lib/python3.11/site-packages/onnxruntime/capi/libonnxruntime.so.1.31.1";
+
+/// The library for development and tests: `ORT_DYLIB_PATH` when set and non-empty, else
+/// the venv's under `repo_root`; `None` when that file does not exist.
+pub fn dev_library(repo_root: &Path) -> Option<PathBuf> {
+    let p = resolve_library(&repo_root.join(VENV_LIBRARY));
+    p.is_file().then_some(p)
+}
+
 /// The library path to use: `ORT_DYLIB_PATH` when set and non-empty, else `configured`.
 pub fn resolve_library(configured: &Path) -> PathBuf {
     match std::env::var_os(ENV_LIBRARY) {

@@ -40,15 +40,7 @@ use tokio::net::UnixStream;
 const OBJ: u32 = 5;
 
 fn ort_library() -> Option<PathBuf> {
-    let rel = "lib/python3.11/site-packages/onnxruntime/capi/libonnxruntime.so.1.31.1";
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    [
-        std::env::var_os("ORT_DYLIB_PATH").map(PathBuf::from),
-        Some(root.join(".venv").join(rel)),
-    ]
-    .into_iter()
-    .flatten()
-    .find(|p| p.is_file())
+    dcspose_engine::extractor::dev_library(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".."))
 }
 
 /// Writes a one-frame BOP scene: the L bracket at grid template 37 seen along the ray

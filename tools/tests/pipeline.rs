@@ -11,8 +11,8 @@
 //! the ground-truth template, checked explicitly). It says nothing about accuracy on real
 //! or cluttered data (docs/estimate.md has those numbers).
 //!
-//! Needs the ONNX Runtime library (`ORT_DYLIB_PATH`, or the onnxruntime wheel in `.venv`
-//! or /work/main/.venv); without it the tests print "skipped" and pass.
+//! Needs the ONNX Runtime library (`ORT_DYLIB_PATH`, or the onnxruntime wheel in the
+//! repository's `.venv`); without it the tests print "skipped" and pass.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -42,18 +42,7 @@ const LEVEL: u32 = 0;
 const INPLANE: u32 = 6;
 
 fn ort_library() -> Option<PathBuf> {
-    let rel = "lib/python3.11/site-packages/onnxruntime/capi/libonnxruntime.so.1.31.1";
-    let mut c: Vec<PathBuf> = Vec::new();
-    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH") {
-        c.push(p.into());
-    }
-    c.push(
-        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../.venv")
-            .join(rel),
-    );
-    c.push(PathBuf::from("/work/main/.venv").join(rel));
-    c.into_iter().find(|p| p.is_file())
+    dcspose_engine::extractor::dev_library(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".."))
 }
 
 fn model() -> PathBuf {

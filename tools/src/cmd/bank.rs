@@ -27,8 +27,7 @@ use rayon::prelude::*;
 pub const DEFAULT_MODEL: &str = "models/edge.int8.onnx";
 /// The ONNX Runtime library of the repository's venv (docs/engine.md), used when neither
 /// `--ort-lib` nor `ORT_DYLIB_PATH` is given.
-pub const DEFAULT_ORT_LIB: &str =
-    ".venv/lib/python3.11/site-packages/onnxruntime/capi/libonnxruntime.so.1.31.1";
+pub const DEFAULT_ORT_LIB: &str = dcspose_engine::extractor::VENV_LIBRARY;
 
 /// Arguments of `dcspose bank`.
 #[derive(Debug, clap::Args)]
