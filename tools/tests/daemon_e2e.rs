@@ -26,6 +26,7 @@ use dcspose_hal::camera::replay::{ReplayCamera, ReplaySettings};
 use dcspose_hal::gpio::sim::{SimGpio, SimSettings};
 use dcspose_hal::{MonotonicClock, Signal};
 use dcspose_vision::geometry::rotation_angle_deg;
+use dcspose_vision::image::BBox;
 use dcspose_vision::mesh::primitives::cuboid;
 use dcspose_vision::pose::ray_rotation;
 use dcspose_vision::render::{render, RenderObject};
@@ -45,7 +46,8 @@ fn ort_library() -> Option<PathBuf> {
 
 /// Writes a one-frame BOP scene: the L bracket at grid template 37 seen along the ray
 /// through its centre, in front of a black board 1 mm behind its farthest point.
-fn record_scene(dir: &Path, grid: &TemplateGrid) -> Pose {
+/// Returns the ground truth and the part's box.
+fn record_scene(dir: &Path, grid: &TemplateGrid) -> (Pose, BBox) {
     let k = Intrinsics::primesense_vga();
     let mesh = dcspose_vision::parts::catalogue()
         .into_iter()
@@ -107,7 +109,7 @@ fn record_scene(dir: &Path, grid: &TemplateGrid) -> Pose {
     gt.insert(0, vec![GtEntry::new(OBJ, &truth)]);
     write_json(&scene.join("scene_gt.json"), &gt).unwrap();
     write_ply(&dir.join("part.ply"), &mesh).unwrap();
-    truth
+    (truth, BBox::of_mask(&out.mask_of(0)).unwrap())
 }
 
 fn build_bank(dir: &Path, lib: &Path) -> PathBuf {
@@ -201,7 +203,7 @@ async fn gpio_and_socket_triggers_give_the_recorded_pose_on_both_outputs() {
     };
     let dir = tempfile::tempdir().unwrap();
     let grid = TemplateGrid::new(0, 6).unwrap();
-    let truth = record_scene(dir.path(), &grid);
+    let (truth, b) = record_scene(dir.path(), &grid);
     let bank = build_bank(dir.path(), &lib);
     let cfg = config(dir.path(), &bank, &lib);
     let mut settings = Settings::from_config(&cfg);
@@ -277,26 +279,7 @@ async fn gpio_and_socket_triggers_give_the_recorded_pose_on_both_outputs() {
         gpio.log()
     );
 
-    // A socket trigger with the part's box.
-    let b = dcspose_vision::image::BBox::of_mask(&{
-        let k = Intrinsics::primesense_vga();
-        let mesh = dcspose_vision::parts::catalogue()
-            .into_iter()
-            .find(|p| p.obj_id == OBJ)
-            .unwrap()
-            .mesh;
-        render(
-            &[RenderObject {
-                mesh: &mesh,
-                pose: truth,
-                albedo: 1.0,
-            }],
-            &k,
-            &Default::default(),
-        )
-        .mask_of(0)
-    })
-    .unwrap();
+    // A socket trigger with the part's box (its label in the recording).
     let req = format!(
         "{{\"v\":1,\"id\":2,\"cmd\":\"trigger\",\"part\":\"bracket\",\"box\":[{},{},{},{}]}}\n",
         b.x, b.y, b.w, b.h
