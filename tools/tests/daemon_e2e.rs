@@ -306,3 +306,119 @@ async fn gpio_and_socket_triggers_give_the_recorded_pose_on_both_outputs() {
     );
     running.stop().await;
 }
+
+/// Sends a socket trigger and returns its pushed result.
+async fn trigger(
+    w: &mut tokio::net::unix::OwnedWriteHalf,
+    r: &mut BufReader<tokio::net::unix::OwnedReadHalf>,
+    id: u32,
+) -> Value {
+    let req = format!("{{\"v\":1,\"id\":{id},\"cmd\":\"trigger\",\"part\":\"bracket\"}}\n");
+    w.write_all(req.as_bytes()).await.unwrap();
+    for _ in 0..4 {
+        let v = line(r).await;
+        if v.get("event").is_some() {
+            return v["result"].clone();
+        }
+    }
+    panic!("no pushed result for trigger {id}");
+}
+
+/// A camera that stops delivering: triggers get `camera` failures with the fault line up,
+/// the daemon keeps serving, and once the camera is back (reopened by the reconnecting
+/// wrapper) the next trigger gives a pose again and the fault line drops.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_camera_drop_out_gives_fault_results_and_recovers() {
+    use dcspose_hal::camera::any::{AnyCamera, CameraSpec};
+    use dcspose_hal::camera::reconnect::Backoff;
+    use dcspose_hal::camera::replay::FaultPlan;
+    let Some(lib) = ort_library() else {
+        eprintln!("skipped: no ONNX Runtime library (ORT_DYLIB_PATH or .venv)");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let grid = TemplateGrid::new(0, 6).unwrap();
+    let (truth, _) = record_scene(dir.path(), &grid);
+    let bank = build_bank(dir.path(), &lib);
+    let cfg = config(dir.path(), &bank, &lib);
+    let mut settings = Settings::from_config(&cfg);
+    settings.socket.path = dir.path().join("dcsposed.sock");
+    settings.pipeline.pulse = Duration::from_millis(1);
+    // One frame, then four failing grab/reopen attempts, then frames again.
+    let plan = FaultPlan::new(1, 4);
+    let spec = CameraSpec::Replay {
+        path: dir.path().join("scene"),
+        settings: ReplaySettings {
+            rate_hz: None,
+            looping: true,
+            fault: Some(plan.clone()),
+        },
+    };
+    let backoff = Backoff {
+        initial: Duration::ZERO,
+        max: Duration::ZERO,
+    };
+    let camera = AnyCamera::open_reconnecting(spec, backoff).unwrap();
+    let (trig, outs, gpio) = SimGpio::open(MonotonicClock, SimSettings::default());
+    let factory_cfg = cfg.clone();
+    let hw = Hardware {
+        camera: HalCamera(camera),
+        factory: Box::new(move || Ok(Box::new(EngineEstimator::load(&factory_cfg)?) as _)),
+        lines: HalOutputs(outs),
+        trigger: HalTrigger(trig),
+    };
+    let running = daemon::start(&settings, hw, Watchdog::disabled())
+        .await
+        .unwrap();
+    let (r, mut w) = UnixStream::connect(&settings.socket.path)
+        .await
+        .unwrap()
+        .into_split();
+    let mut r = BufReader::new(r);
+    w.write_all(b"{\"v\":1,\"id\":100,\"cmd\":\"subscribe\"}\n")
+        .await
+        .unwrap();
+    assert_eq!(line(&mut r).await["ok"], true);
+    let mut statuses = Vec::new();
+    let mut saw_fault_line = false;
+    for id in 0..8 {
+        let res = trigger(&mut w, &mut r, id).await;
+        if res["reason"] == "camera" {
+            saw_fault_line |= gpio.output(Signal::Fault);
+        }
+        statuses.push((
+            res["status"].as_str().unwrap_or("").to_string(),
+            res["reason"].clone(),
+        ));
+        if res["status"] == "ok" && id > 0 && plan.attempts_left() == 0 {
+            let est = pose_of(&res);
+            assert!(
+                rotation_angle_deg(&est.r, &truth.r) < 3.0,
+                "after recovery: {res}"
+            );
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert_eq!(statuses[0].0, "ok", "{statuses:?}");
+    assert!(
+        statuses.iter().any(|(_, reason)| reason == "camera"),
+        "no camera failure: {statuses:?}"
+    );
+    assert_eq!(
+        statuses.last().unwrap().0,
+        "ok",
+        "did not recover: {statuses:?}"
+    );
+    assert!(
+        saw_fault_line,
+        "the fault line never went up: {:?}",
+        gpio.log()
+    );
+    assert!(
+        !gpio.output(Signal::Fault),
+        "fault still up after recovery: {:?}",
+        gpio.log()
+    );
+    running.stop().await;
+}
