@@ -23,7 +23,7 @@ use dcspose_daemon::hw::{HalCamera, HalOutputs, HalTrigger};
 use dcspose_daemon::notify::Watchdog;
 use dcspose_daemon::settings::Settings;
 use dcspose_hal::camera::replay::{ReplayCamera, ReplaySettings};
-use dcspose_hal::gpio::sim::{SimGpio, SimSettings};
+use dcspose_hal::gpio::sim::{SimGpio, SimHandle, SimSettings};
 use dcspose_hal::{MonotonicClock, Signal};
 use dcspose_vision::geometry::rotation_angle_deg;
 use dcspose_vision::image::BBox;
@@ -179,6 +179,39 @@ async fn line(r: &mut BufReader<tokio::net::unix::OwnedReadHalf>) -> Value {
     serde_json::from_str(&s).unwrap_or_else(|e| panic!("{s:?}: {e}"))
 }
 
+type Reader = BufReader<tokio::net::unix::OwnedReadHalf>;
+type Writer = tokio::net::unix::OwnedWriteHalf;
+
+/// Starts the daemon core on `camera` with the engine of `cfg` and simulated GPIO, and
+/// connects a subscribed client.
+async fn start<C: dcspose_hal::Camera + Send + 'static>(
+    settings: &Settings,
+    camera: C,
+    cfg: &dcspose_config::Config,
+) -> (daemon::Running, SimHandle<MonotonicClock>, Reader, Writer) {
+    let (trig, outs, gpio) = SimGpio::open(MonotonicClock, SimSettings::default());
+    let factory_cfg = cfg.clone();
+    let hw = Hardware {
+        camera: HalCamera(camera),
+        factory: Box::new(move || Ok(Box::new(EngineEstimator::load(&factory_cfg)?) as _)),
+        lines: HalOutputs(outs),
+        trigger: HalTrigger(trig),
+    };
+    let running = daemon::start(settings, hw, Watchdog::disabled())
+        .await
+        .unwrap();
+    let (r, mut w) = UnixStream::connect(&settings.socket.path)
+        .await
+        .unwrap()
+        .into_split();
+    let mut r = BufReader::new(r);
+    w.write_all(b"{\"v\":1,\"id\":100,\"cmd\":\"subscribe\"}\n")
+        .await
+        .unwrap();
+    assert_eq!(line(&mut r).await["ok"], true);
+    (running, gpio, r, w)
+}
+
 fn pose_of(result: &Value) -> Pose {
     let r: Vec<f64> = result["pose"]["R"]
         .as_array()
@@ -217,26 +250,7 @@ async fn gpio_and_socket_triggers_give_the_recorded_pose_on_both_outputs() {
         },
     )
     .unwrap();
-    let (trig, outs, gpio) = SimGpio::open(MonotonicClock, SimSettings::default());
-    let factory_cfg = cfg.clone();
-    let hw = Hardware {
-        camera: HalCamera(camera),
-        factory: Box::new(move || Ok(Box::new(EngineEstimator::load(&factory_cfg)?) as _)),
-        lines: HalOutputs(outs),
-        trigger: HalTrigger(trig),
-    };
-    let running = daemon::start(&settings, hw, Watchdog::disabled())
-        .await
-        .unwrap();
-    let (r, mut w) = UnixStream::connect(&settings.socket.path)
-        .await
-        .unwrap()
-        .into_split();
-    let mut r = BufReader::new(r);
-    w.write_all(b"{\"v\":1,\"id\":1,\"cmd\":\"subscribe\"}\n")
-        .await
-        .unwrap();
-    assert_eq!(line(&mut r).await["ok"], true);
+    let (running, gpio, mut r, mut w) = start(&settings, camera, &cfg).await;
 
     // A GPIO edge: the part is found by depth segmentation.
     gpio.trigger();
@@ -308,11 +322,7 @@ async fn gpio_and_socket_triggers_give_the_recorded_pose_on_both_outputs() {
 }
 
 /// Sends a socket trigger and returns its pushed result.
-async fn trigger(
-    w: &mut tokio::net::unix::OwnedWriteHalf,
-    r: &mut BufReader<tokio::net::unix::OwnedReadHalf>,
-    id: u32,
-) -> Value {
+async fn trigger(w: &mut Writer, r: &mut Reader, id: u32) -> Value {
     let req = format!("{{\"v\":1,\"id\":{id},\"cmd\":\"trigger\",\"part\":\"bracket\"}}\n");
     w.write_all(req.as_bytes()).await.unwrap();
     for _ in 0..4 {
@@ -359,26 +369,7 @@ async fn a_camera_drop_out_gives_fault_results_and_recovers() {
         max: Duration::ZERO,
     };
     let camera = AnyCamera::open_reconnecting(spec, backoff).unwrap();
-    let (trig, outs, gpio) = SimGpio::open(MonotonicClock, SimSettings::default());
-    let factory_cfg = cfg.clone();
-    let hw = Hardware {
-        camera: HalCamera(camera),
-        factory: Box::new(move || Ok(Box::new(EngineEstimator::load(&factory_cfg)?) as _)),
-        lines: HalOutputs(outs),
-        trigger: HalTrigger(trig),
-    };
-    let running = daemon::start(&settings, hw, Watchdog::disabled())
-        .await
-        .unwrap();
-    let (r, mut w) = UnixStream::connect(&settings.socket.path)
-        .await
-        .unwrap()
-        .into_split();
-    let mut r = BufReader::new(r);
-    w.write_all(b"{\"v\":1,\"id\":100,\"cmd\":\"subscribe\"}\n")
-        .await
-        .unwrap();
-    assert_eq!(line(&mut r).await["ok"], true);
+    let (running, gpio, mut r, mut w) = start(&settings, camera, &cfg).await;
     let mut statuses = Vec::new();
     let mut saw_fault_line = false;
     for id in 0..8 {
