@@ -4,8 +4,11 @@
 # training with dcspose_train, per-epoch validation, ONNX export, INT8 quantisation,
 # FP32-vs-INT8 comparison and latency bench. See models/MODEL_CARD.md and docs/model.md.
 #
-# Usage: scripts/train_edge.sh [WORK]      (WORK defaults to /tmp/dcspose_edge)
+# Usage: scripts/train_edge.sh [WORK]      (WORK defaults to /tmp/dcspose_$MODEL)
 # Environment (defaults are the shipped run):
+#   MODEL          edge (shipped, models/edge*.onnx) or an ablation, rgb or 1ch, trained with
+#                  the same recipe and written to models/ablation/$MODEL*.onnx; PAIRS=DIR
+#                  reuses the pair set, train/ and val/ of an earlier run (e.g. /tmp/dcspose_edge)
 #   PY             python with torch, onnxruntime, matplotlib (the repository .venv)
 #   TLESS          T-LESS STL models folder ($DCSPOSE_DATA or ../shared/data, tless/models_stl)
 #   SCENES, IMAGES scenes and images per scene of the pair set (100, 12)
@@ -16,7 +19,13 @@
 #   SKIP_DATA=1    reuse WORK/pairs; SKIP_TRAIN=1 only export/quantise/compare
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
-WORK=${1:-/tmp/dcspose_edge}
+MODEL=${MODEL:-edge}
+case "$MODEL" in
+  edge) OUTDIR=$ROOT/models ;;
+  rgb|1ch) OUTDIR=$ROOT/models/ablation ;;
+  *) echo "train_edge: MODEL must be edge, rgb or 1ch, not '$MODEL'" >&2; exit 2 ;;
+esac
+WORK=${1:-/tmp/dcspose_$MODEL}
 PY=${PY:-$ROOT/.venv/bin/python}
 TLESS=${TLESS:-${DCSPOSE_DATA:-$ROOT/../shared/data}/tless/models_stl}
 SCENES=${SCENES:-100}
@@ -28,6 +37,10 @@ BATCH=${BATCH:-16}
 export PYTHONPATH=${TRAIN_PKG:-$ROOT/tools/train}
 RUN=$WORK/run
 mkdir -p "$WORK" "$RUN"
+if [ -n "${PAIRS:-}" ]; then
+  for d in pairs train val; do [ -e "$WORK/$d" ] || ln -s "$PAIRS/$d" "$WORK/$d"; done
+  SKIP_DATA=1
+fi
 
 # 1. Pairs: seen objects only (the tool refuses 19-26 and 30), val = whole scenes.
 if [ "${SKIP_DATA:-0}" != 1 ]; then
@@ -50,8 +63,8 @@ if [ "${SKIP_TRAIN:-0}" != 1 ]; then
       echo "train_edge: time limit reached after $e epochs"; break
     fi
     e=$((e + 1))
-    cat > "$RUN/edge_e$e.toml" <<EOF
-model = "edge"
+    cat > "$RUN/${MODEL}_e$e.toml" <<EOF
+model = "$MODEL"
 batch_size = $BATCH
 epochs = $e
 lr = 1e-3
@@ -64,7 +77,7 @@ augment = true
 max_steps_per_epoch = $STEPS
 checkpoint_steps = 10
 EOF
-    "$PY" -m dcspose_train train --config "$RUN/edge_e$e.toml" --data "$WORK/train" --out "$RUN"
+    "$PY" -m dcspose_train train --config "$RUN/${MODEL}_e$e.toml" --data "$WORK/train" --out "$RUN"
     "$PY" "$ROOT/scripts/edge_pairs.py" val --checkpoint "$RUN/last.pt" --data "$WORK/val" --csv "$RUN/val.csv"
     top=$(tail -n 1 "$RUN/val.csv" | cut -d, -f2)
     if "$PY" -c "import sys; sys.exit(0 if float('$top') > float('$best') else 1)"; then
@@ -74,15 +87,16 @@ EOF
 fi
 
 # 3. Export, quantise (calibrated on training crops), compare, bench.
-mkdir -p "$ROOT/models" "$ROOT/docs/img"
-"$PY" -m dcspose_train export --checkpoint "$RUN/best_val.pt" --out "$ROOT/models/edge.onnx"
-"$PY" -m dcspose_train quantize --model "$ROOT/models/edge.onnx" --calib "$WORK/train" \
-  --out "$ROOT/models/edge.int8.onnx" --samples 64
-"$PY" -m dcspose_train compare --fp32 "$ROOT/models/edge.onnx" --int8 "$ROOT/models/edge.int8.onnx" \
-  --data "$WORK/val" | tee "$RUN/compare.txt"
-"$PY" "$ROOT/scripts/edge_pairs.py" plot --log "$RUN/log.csv" --val "$RUN/val.csv" \
-  --out "$ROOT/docs/img/training_curves.png"
-sha256sum "$ROOT/models/edge.onnx" "$ROOT/models/edge.int8.onnx" | tee "$RUN/sha256.txt"
+mkdir -p "$OUTDIR" "$ROOT/docs/img"
+FP32=$OUTDIR/$MODEL.onnx
+INT8=$OUTDIR/$MODEL.int8.onnx
+"$PY" -m dcspose_train export --checkpoint "$RUN/best_val.pt" --out "$FP32"
+"$PY" -m dcspose_train quantize --model "$FP32" --calib "$WORK/train" --out "$INT8" --samples 64
+"$PY" -m dcspose_train compare --fp32 "$FP32" --int8 "$INT8" --data "$WORK/val" | tee "$RUN/compare.txt"
+curves=$ROOT/docs/img/training_curves.png
+[ "$MODEL" = edge ] || curves=$ROOT/docs/img/training_curves_$MODEL.png
+"$PY" "$ROOT/scripts/edge_pairs.py" plot --log "$RUN/log.csv" --val "$RUN/val.csv" --out "$curves"
+sha256sum "$FP32" "$INT8" | tee "$RUN/sha256.txt"
 
 # 4. A harder check (the same 150 val queries against 2150 templates) and the latency of
 #    the shipped files.
@@ -93,6 +107,6 @@ rm -rf "$WORK/train_unused"
   --csv "$RUN/val_hard.csv"
 "$PY" -c "
 from dcspose_train.onnx_tools import bench_session
-for n in ('$ROOT/models/edge.onnx', '$ROOT/models/edge.int8.onnx'):
+for n in ('$FP32', '$INT8'):
     print(n, bench_session(n, 224, 2, 30))
 "

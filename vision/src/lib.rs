@@ -18,7 +18,8 @@
 //! - [`metrics`]: VSD and the other BOP pose-error functions.
 //!
 //! Nothing in this crate touches files, sockets, threads other than rayon's pool, or hardware.
-#![forbid(unsafe_code)]
+//! `unsafe` is denied everywhere except [`matching::simd`] (runtime-detected SIMD kernels).
+#![deny(unsafe_code)]
 
 pub mod geometry;
 pub mod image;

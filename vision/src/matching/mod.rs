@@ -18,13 +18,15 @@
 //! Scoring a template allocates nothing; [`match_all`] and [`match_subset`] split the work
 //! over rayon's current pool (install a pool to pick the thread count) in chunks of
 //! [`CHUNK`] templates, each keeping a fixed-capacity [`TopK`] on the stack. The inner loops
-//! are plain `i8 -> i32` multiply-adds that the compiler vectorises (SSE2 `pmaddwd` on any
-//! x86-64; AVX2/AVX-512 when built with `-C target-cpu=native`); no intrinsics, no unsafe.
+//! are `i8 -> i32` dot products picked at run time by [`simd`]: AVX-512 VNNI, AVX2, or
+//! portable code (SSE2 on baseline x86-64), all exact.
 
 use rayon::prelude::*;
 
 mod plan;
+pub mod simd;
 pub use plan::SearchPlan;
+pub use simd::{dot_i8, Kernel};
 
 /// Scale of the INT8 unit vectors: a unit vector's components times 127, rounded.
 pub const FEATURE_SCALE: f32 = 127.0;
@@ -303,30 +305,6 @@ pub fn channel_major_to_cell_major(src: &[f32], cells: usize, channels: usize, d
             dst[c * channels + k] = src[k * cells + c];
         }
     }
-}
-
-/// Plain dot product of two INT8 slices (i32 accumulate; auto-vectorised).
-///
-/// Blocks of 64 bytes into 16 i32 lanes: measured about 1.25x faster than a plain
-/// zip-sum on baseline x86-64 (SSE2) and as fast as it with AVX2. Overflow: each product
-/// is at most 16384, and a lane sums `len / 16` of them (784 for a 28x28x16 map).
-#[inline]
-fn dot_i8(a: &[i8], b: &[i8]) -> i32 {
-    let mut acc = [0i32; 16];
-    let mut ca = a.chunks_exact(64);
-    let mut cb = b.chunks_exact(64);
-    for (x, y) in (&mut ca).zip(&mut cb) {
-        for j in 0..4 {
-            for i in 0..16 {
-                acc[i] += x[16 * j + i] as i16 as i32 * y[16 * j + i] as i16 as i32;
-            }
-        }
-    }
-    let mut s: i32 = acc.iter().sum();
-    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
-        s += *x as i32 * *y as i32;
-    }
-    s
 }
 
 /// Dot product of one 16-channel cell.
