@@ -23,6 +23,9 @@ else
   echo "skipping hardware-feature build: libopenni2-dev/libclang-dev not installed (scripts/setup.sh installs them as root)"
 fi
 
+step "cargo build --bins (the end-to-end tests in tests/ run target/debug/dcsposed)"
+cargo build --workspace --bins --locked
+
 step "cargo test"
 cargo test --workspace --locked
 

@@ -5,10 +5,12 @@
 //!   dynamically from a path), with the model contract checked at load.
 //! - [`bank`]: the per-object template bank file: builder, memory-mapped validated reader,
 //!   and the borrowed [`dcspose_vision::matching::TemplateSet`] the matcher runs over.
+//! - [`build`]: building a bank (render the grid's templates, extract, write).
 //! - [`pipeline`]: crop-match-pose end to end ([`pipeline::Estimator`]).
 //!
 //! The matcher itself is pure and lives in `dcspose_vision::matching`.
 
 pub mod bank;
+pub mod build;
 pub mod extractor;
 pub mod pipeline;

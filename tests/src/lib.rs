@@ -1,1 +1,533 @@
-//! End-to-end tests live in tests/; this library is empty.
+//! The end-to-end test harness (the tests are in `tests/tests/`): a recorded sequence made
+//! by the project (a BOP scene of a catalogue part on a dark board, written with `bop`),
+//! a bank built for it with the engine's bank builder, a validated daemon config, the
+//! daemon core started on a camera with the real engine and hal's simulated GPIO, a
+//! line-oriented client for the real PLC socket, and the `dcsposed` binary as a process.
+//!
+//! The extractor is the tiny fixture model `tests/data/models/tiny_extractor.onnx`
+//! (docs/engine.md): on these clutter-free frames, lit like the templates, it retrieves
+//! the grid's own template, so the tests check the plumbing, not a trained network's
+//! accuracy (docs/results.md). Every wait here is a hang guard; nothing asserts timing.
+
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+use dcspose_bop::images::{write_depth, write_rgb};
+use dcspose_bop::mesh_file::write_ply;
+use dcspose_bop::scene::{write_json, CameraEntry, GtEntry, SceneCamera, SceneGt};
+use dcspose_daemon::daemon::{self, Hardware, Running};
+use dcspose_daemon::engine::EngineEstimator;
+use dcspose_daemon::hw::{HalOutputs, HalTrigger};
+use dcspose_daemon::notify::Watchdog;
+use dcspose_daemon::pipeline::FrameSource;
+use dcspose_daemon::result::Failure;
+use dcspose_daemon::settings::Settings;
+use dcspose_engine::bank::DepthVariant;
+use dcspose_engine::build::{build_bank, BuildSpec};
+use dcspose_engine::extractor::{Extractor, ExtractorConfig, ModelContract};
+use dcspose_hal::gpio::sim::{SimGpio, SimHandle, SimSettings};
+use dcspose_hal::{MonotonicClock, RgbdFrame};
+use dcspose_vision::geometry::rotation_angle_deg;
+use dcspose_vision::image::BBox;
+use dcspose_vision::mesh::primitives::cuboid;
+use dcspose_vision::pose::ray_rotation;
+use dcspose_vision::render::{render, RenderObject};
+use dcspose_vision::template::TemplateParams;
+use dcspose_vision::viewpoints::TemplateGrid;
+use dcspose_vision::{Intrinsics, Pose, RgbImage};
+use glam::{DMat3, DVec3, Vec3};
+use serde_json::Value;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::unix::{OwnedReadHalf, OwnedWriteHalf};
+use tokio::net::UnixStream;
+
+/// The recorded part: catalogue object 5 (the L bracket).
+pub const OBJ: u32 = 5;
+/// The part's name in the config.
+pub const PART: &str = "bracket";
+/// Hang guard for one socket line (no timing is asserted).
+pub const HANG: Duration = Duration::from_secs(60);
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The tiny fixture extractor.
+pub fn tiny_model() -> PathBuf {
+    repo_root().join("tests/data/models/tiny_extractor.onnx")
+}
+
+/// The ONNX Runtime library (`ORT_DYLIB_PATH` or the repository's venv), if present.
+pub fn ort_library() -> Option<PathBuf> {
+    dcspose_engine::extractor::dev_library(&repo_root())
+}
+
+/// Writes a one-frame BOP scene under `dir/scene` (and the part's mesh as `dir/part.ply`):
+/// the part at grid template 37 seen along the ray through its centre, in front of a
+/// black board 1 mm behind its farthest point. Returns the ground truth and the part's box.
+pub fn record_scene(dir: &Path, grid: &TemplateGrid) -> (Pose, BBox) {
+    let k = Intrinsics::primesense_vga();
+    let mesh = dcspose_vision::parts::catalogue()
+        .into_iter()
+        .find(|p| p.obj_id == OBJ)
+        .expect("catalogue part")
+        .mesh;
+    let t = DVec3::new(40.0, -30.0, 650.0);
+    let truth = Pose::new(ray_rotation(t) * grid.rotation(37), t);
+    let far = mesh
+        .vertices
+        .iter()
+        .map(|v| truth.transform(v.as_dvec3()).z)
+        .fold(0.0, f64::max);
+    let board = cuboid(Vec3::new(2000.0, 2000.0, 2.0));
+    let board_pose = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, far + 2.0));
+    let tp = TemplateParams::default();
+    let objects = [
+        RenderObject {
+            mesh: &mesh,
+            pose: truth,
+            albedo: tp.albedo,
+        },
+        RenderObject {
+            mesh: &board,
+            pose: board_pose,
+            albedo: 0.0,
+        },
+    ];
+    let out = render(&objects, &k, &tp.light);
+    let scene = dir.join("scene");
+    let rgb = RgbImage {
+        width: k.width,
+        height: k.height,
+        data: out
+            .grey
+            .data
+            .iter()
+            .zip(&out.labels.data)
+            .map(|(&g, &l)| if l == 1 { [g, g, g] } else { [0, 0, 0] })
+            .collect(),
+    };
+    write_rgb(&scene.join("rgb/000000.png"), &rgb).unwrap();
+    write_depth(&scene.join("depth/000000.png"), &out.depth, 0.1).unwrap();
+    let mut cam = SceneCamera::new();
+    let entry = CameraEntry {
+        cam_k: k.to_cam_k(),
+        depth_scale: 0.1,
+        cam_r_w2c: None,
+        cam_t_w2c: None,
+    };
+    cam.insert(0, entry);
+    write_json(&scene.join("scene_camera.json"), &cam).unwrap();
+    let mut gt = SceneGt::new();
+    gt.insert(0, vec![GtEntry::new(OBJ, &truth)]);
+    write_json(&scene.join("scene_gt.json"), &gt).unwrap();
+    write_ply(&dir.join("part.ply"), &mesh).unwrap();
+    (truth, BBox::of_mask(&out.mask_of(0)).unwrap())
+}
+
+/// Builds `dir/part.bank` for the part on `grid` with the tiny model.
+pub fn make_bank(dir: &Path, grid: &TemplateGrid, lib: &Path) -> PathBuf {
+    let mesh = dcspose_vision::parts::catalogue()
+        .into_iter()
+        .find(|p| p.obj_id == OBJ)
+        .expect("catalogue part")
+        .mesh;
+    let mut extractor = Extractor::load(&ExtractorConfig {
+        library: lib.to_path_buf(),
+        model: tiny_model(),
+        intra_threads: 1,
+        contract: ModelContract::default(),
+    })
+    .expect("the tiny model loads");
+    let spec = BuildSpec {
+        mesh: &mesh,
+        obj_id: OBJ,
+        grid,
+        variant: DepthVariant::Masked,
+        batch: 16,
+    };
+    let bank = dir.join("part.bank");
+    build_bank(&spec, &mut extractor, &bank, &mut |_| {}).expect("bank build");
+    bank
+}
+
+/// A recording, its bank and a validated config in a temp dir.
+pub struct Fixture {
+    /// The temp dir (removed on drop).
+    pub dir: tempfile::TempDir,
+    /// The recording's ground truth.
+    pub truth: Pose,
+    /// The part's box in the recording.
+    pub bbox: BBox,
+    /// The config file (`dir/dcsposed.toml`).
+    pub config_path: PathBuf,
+    /// The loaded config.
+    pub config: dcspose_config::Config,
+}
+
+impl Fixture {
+    /// Records the scene, builds the bank and writes the config; `extra` is appended to
+    /// the config text (more sections). `None` (after a note on stderr) when there is no
+    /// ONNX Runtime library.
+    pub fn new(extra: &str) -> Option<Fixture> {
+        let Some(lib) = ort_library() else {
+            eprintln!("skipped: no ONNX Runtime library (ORT_DYLIB_PATH or .venv)");
+            return None;
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let grid = TemplateGrid::new(0, 6).unwrap();
+        let (truth, bbox) = record_scene(dir.path(), &grid);
+        let bank = make_bank(dir.path(), &grid, &lib);
+        std::fs::create_dir(dir.path().join("state")).unwrap();
+        let text = format!(
+            "[camera]\nbackend = \"replay\"\npath = \"{scene}\"\n\
+             [model]\npath = \"{model}\"\nonnxruntime = \"{lib}\"\nthreads = 1\n\
+             [socket]\npath = \"{socket}\"\nmax-line-bytes = 512\n\
+             [journal]\npath = \"{journal}\"\n\
+             [[parts]]\nname = \"{PART}\"\nobj-id = {OBJ}\nbank = \"{bank}\"\n{extra}",
+            scene = dir.path().join("scene").display(),
+            model = tiny_model().display(),
+            lib = lib.display(),
+            socket = dir.path().join("dcsposed.sock").display(),
+            journal = dir.path().join("state/journal.bin").display(),
+            bank = bank.display(),
+        );
+        let config_path = dir.path().join("dcsposed.toml");
+        std::fs::write(&config_path, text).unwrap();
+        let loaded = dcspose_config::load(Some(&config_path)).unwrap();
+        loaded
+            .validate(dcspose_config::CheckOptions { check_files: true })
+            .unwrap();
+        Some(Fixture {
+            dir,
+            truth,
+            bbox,
+            config_path,
+            config: loaded.config,
+        })
+    }
+
+    /// The daemon settings of the config, with short result pulses.
+    pub fn settings(&self) -> Settings {
+        let mut s = Settings::from_config(&self.config);
+        s.pipeline.pulse = Duration::from_millis(1);
+        s
+    }
+
+    /// The recording, replayed as fast as asked, looping.
+    pub fn replay(&self) -> dcspose_hal::camera::replay::ReplayCamera {
+        use dcspose_hal::camera::replay::{ReplayCamera, ReplaySettings};
+        let settings = ReplaySettings {
+            rate_hz: None,
+            looping: true,
+            fault: None,
+        };
+        ReplayCamera::open(&self.dir.path().join("scene"), settings).unwrap()
+    }
+
+    /// Asserts that `result` is an `ok` pose within 3 degrees and 10 mm of the truth.
+    pub fn assert_truth(&self, result: &Value, what: &str) {
+        assert_eq!(result["status"], "ok", "{what}: {result}");
+        let est = pose_of(result);
+        let rot = rotation_angle_deg(&est.r, &self.truth.r);
+        let dt = (est.t - self.truth.t).length();
+        assert!(
+            rot < 3.0 && dt < 10.0,
+            "{what}: rotation off {rot} deg, translation off {dt} mm: {result}"
+        );
+    }
+}
+
+/// A result's pose (`pose.R` row-major, `pose.t` mm).
+pub fn pose_of(result: &Value) -> Pose {
+    let floats = |v: &Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap_or_else(|| panic!("no pose in {result}"))
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let r = floats(&result["pose"]["R"]);
+    let t = floats(&result["pose"]["t"]);
+    Pose::from_bop(&r.try_into().unwrap(), &t.try_into().unwrap())
+}
+
+/// A camera the test lets through: each grab waits for a permit from its [`GateHandle`]
+/// (or for the gate to be opened), so a trigger can be held in capture deterministically.
+pub struct Gated<S> {
+    inner: S,
+    gate: Arc<(Mutex<Option<usize>>, Condvar)>,
+}
+
+/// Opens a [`Gated`] camera's gate.
+#[derive(Clone)]
+pub struct GateHandle(Arc<(Mutex<Option<usize>>, Condvar)>);
+
+impl<S> Gated<S> {
+    /// `inner` behind a closed gate.
+    pub fn new(inner: S) -> (Gated<S>, GateHandle) {
+        let gate = Arc::new((Mutex::new(Some(0)), Condvar::new()));
+        let handle = GateHandle(gate.clone());
+        (Gated { inner, gate }, handle)
+    }
+}
+
+impl GateHandle {
+    /// Lets every grab through from now on.
+    pub fn open(&self) {
+        *self.0 .0.lock().unwrap() = None;
+        self.0 .1.notify_all();
+    }
+}
+
+impl<S: FrameSource> FrameSource for Gated<S> {
+    type Frame = S::Frame;
+
+    fn alloc_frame(&self) -> S::Frame {
+        self.inner.alloc_frame()
+    }
+
+    fn grab_into(&mut self, frame: &mut S::Frame) -> Result<(), Failure> {
+        let (lock, cv) = &*self.gate;
+        let permits = lock.lock().unwrap();
+        let (mut permits, timeout) = cv
+            .wait_timeout_while(permits, HANG, |p| *p == Some(0))
+            .unwrap();
+        if timeout.timed_out() {
+            return Err(Failure::Camera);
+        }
+        if let Some(n) = permits.as_mut() {
+            *n -= 1;
+        }
+        drop(permits);
+        self.inner.grab_into(frame)
+    }
+}
+
+/// The daemon core running the real engine, and the handle of its simulated GPIO.
+pub struct Harness {
+    /// The running daemon.
+    pub running: Running,
+    /// Drives the trigger input and reads the output lines.
+    pub gpio: SimHandle<MonotonicClock>,
+    /// The socket path.
+    pub socket: PathBuf,
+}
+
+/// Starts the daemon core on `camera` with the engine of `cfg` and hal's simulated GPIO.
+pub async fn start<S: FrameSource<Frame = RgbdFrame>>(
+    settings: &Settings,
+    camera: S,
+    cfg: &dcspose_config::Config,
+) -> Harness {
+    let (trig, outs, gpio) = SimGpio::open(MonotonicClock, SimSettings::default());
+    let factory_cfg = cfg.clone();
+    let hw = Hardware {
+        camera,
+        factory: Box::new(move || Ok(Box::new(EngineEstimator::load(&factory_cfg)?) as _)),
+        lines: HalOutputs(outs),
+        trigger: HalTrigger(trig),
+    };
+    let running = daemon::start(settings, hw, Watchdog::disabled())
+        .await
+        .expect("the daemon starts");
+    Harness {
+        running,
+        gpio,
+        socket: settings.socket.path.clone(),
+    }
+}
+
+/// A line-oriented client of the PLC socket.
+pub struct Client {
+    reader: BufReader<OwnedReadHalf>,
+    writer: OwnedWriteHalf,
+}
+
+impl Client {
+    /// Connects to `path`.
+    pub async fn connect(path: &Path) -> Client {
+        let (r, w) = UnixStream::connect(path)
+            .await
+            .unwrap_or_else(|e| panic!("connect {}: {e}", path.display()))
+            .into_split();
+        Client {
+            reader: BufReader::new(r),
+            writer: w,
+        }
+    }
+
+    /// Connects and subscribes.
+    pub async fn subscriber(path: &Path) -> Client {
+        let mut c = Client::connect(path).await;
+        let r = c.call(r#"{"v":1,"id":"sub","cmd":"subscribe"}"#).await;
+        assert_eq!(r["subscribed"], true, "{r}");
+        c
+    }
+
+    /// Writes raw bytes.
+    pub async fn send_raw(&mut self, bytes: &[u8]) {
+        self.writer.write_all(bytes).await.expect("write");
+    }
+
+    /// Writes one line.
+    pub async fn send(&mut self, line: &str) {
+        self.send_raw(format!("{line}\n").as_bytes()).await;
+    }
+
+    /// The next line as JSON.
+    pub async fn recv(&mut self) -> Value {
+        let mut s = String::new();
+        let n = tokio::time::timeout(HANG, self.reader.read_line(&mut s))
+            .await
+            .expect("a line in time")
+            .expect("read");
+        assert!(n > 0, "the daemon closed the connection");
+        serde_json::from_str(&s).unwrap_or_else(|e| panic!("{s:?} is not JSON: {e}"))
+    }
+
+    /// Sends `line` and returns the next line.
+    pub async fn call(&mut self, line: &str) -> Value {
+        self.send(line).await;
+        self.recv().await
+    }
+
+    /// Skips replies until a pushed result event, and returns its result.
+    pub async fn next_result(&mut self) -> Value {
+        loop {
+            let v = self.recv().await;
+            if v["event"] == "result" {
+                return v["result"].clone();
+            }
+        }
+    }
+
+    /// Sends a socket trigger for the part and returns its pushed result (this client
+    /// must be subscribed).
+    pub async fn trigger(&mut self, id: u32) -> Value {
+        self.send(&format!(
+            r#"{{"v":1,"id":{id},"cmd":"trigger","part":"{PART}"}}"#
+        ))
+        .await;
+        self.next_result().await
+    }
+}
+
+/// The `dcsposed` binary of this build: `target/<profile>/dcsposed` beside this test's
+/// `deps/` folder. `cargo test --workspace` builds it (the daemon's own tests need it);
+/// after `cargo test -p dcspose-tests` alone it may be missing or stale.
+pub fn dcsposed_binary() -> PathBuf {
+    let exe = std::env::current_exe().expect("current_exe");
+    let profile_dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("test binary in target/<profile>/deps");
+    let bin = profile_dir.join("dcsposed");
+    assert!(
+        bin.is_file(),
+        "{} is missing: run `cargo build -p dcspose-daemon --bin dcsposed` first \
+         (scripts/test.sh does)",
+        bin.display()
+    );
+    bin
+}
+
+/// A `dcsposed` process, killed on drop.
+pub struct Process {
+    child: Child,
+    notify: std::os::unix::net::UnixDatagram,
+    log: PathBuf,
+}
+
+impl Process {
+    /// Starts `dcsposed --config config` (stderr to `log`) with a notify socket in `dir`,
+    /// and waits for `READY=1`.
+    pub fn spawn(config: &Path, dir: &Path, log: &Path) -> Process {
+        let notify_path = dir.join("notify");
+        let _ = std::fs::remove_file(&notify_path);
+        let notify = std::os::unix::net::UnixDatagram::bind(&notify_path).unwrap();
+        notify
+            .set_read_timeout(Some(Duration::from_millis(200)))
+            .unwrap();
+        let child = Command::new(dcsposed_binary())
+            .arg("--config")
+            .arg(config)
+            .env("NOTIFY_SOCKET", &notify_path)
+            .env_remove("WATCHDOG_USEC")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(log).unwrap())
+            .spawn()
+            .unwrap();
+        let mut p = Process {
+            child,
+            notify,
+            log: log.to_path_buf(),
+        };
+        p.wait_notify("READY=1");
+        p
+    }
+
+    /// Waits for a notify line `want` (hang guard only); panics with the log.
+    pub fn wait_notify(&mut self, want: &str) {
+        let deadline = Instant::now() + HANG;
+        let mut buf = [0u8; 4096];
+        while Instant::now() < deadline {
+            if let Ok(Some(st)) = self.child.try_wait() {
+                panic!("dcsposed exited ({st}):\n{}", self.log_text());
+            }
+            if let Ok(n) = self.notify.recv(&mut buf) {
+                if String::from_utf8_lossy(&buf[..n])
+                    .lines()
+                    .any(|l| l == want)
+                {
+                    return;
+                }
+            }
+        }
+        panic!("no {want} from dcsposed:\n{}", self.log_text());
+    }
+
+    /// The process's stderr so far.
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// `SIGKILL`, then waits for the process.
+    pub fn kill(mut self) {
+        self.child.kill().unwrap();
+        self.child.wait().unwrap();
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// One blocking request on the socket at `path` (for process tests); returns the reply.
+pub fn call_blocking(path: &Path, line: &str) -> Value {
+    let mut s = std::os::unix::net::UnixStream::connect(path).unwrap();
+    s.set_read_timeout(Some(HANG)).unwrap();
+    s.write_all(format!("{line}\n").as_bytes()).unwrap();
+    let mut reply = String::new();
+    std::io::BufReader::new(s).read_line(&mut reply).unwrap();
+    serde_json::from_str(&reply).unwrap_or_else(|e| panic!("{reply:?}: {e}"))
+}
+
+/// Polls `status` on the socket at `path` until the daemon is idle (hang guard only).
+pub fn wait_idle_blocking(path: &Path) {
+    let deadline = Instant::now() + HANG;
+    while Instant::now() < deadline {
+        if call_blocking(path, r#"{"v":1,"cmd":"status"}"#)["status"]["phase"] == "idle" {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    panic!("dcsposed at {} never went idle", path.display());
+}

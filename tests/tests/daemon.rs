@@ -1,0 +1,301 @@
+//! End to end through the daemon (issue 5): a recorded sequence replayed by the hal replay
+//! camera, a bank built by the engine's bank builder, the crop-match-pose engine behind
+//! the daemon's estimator seam, hal's simulated GPIO and the real PLC socket; and the
+//! `dcsposed` binary as a process for the restart. The harness is `dcspose_tests`
+//! (tests/src/lib.rs); each test skips (with a note) without an ONNX Runtime library.
+
+use std::time::Duration;
+
+use dcspose_daemon::hw::HalCamera;
+use dcspose_hal::Signal;
+use dcspose_tests::{
+    call_blocking, start, wait_idle_blocking, Client, Fixture, Gated, Process, PART,
+};
+use serde_json::json;
+
+/// Waits until `cond` holds (hang guard only; nothing is timed).
+async fn eventually(what: &str, mut cond: impl FnMut() -> bool) {
+    for _ in 0..2000 {
+        if cond() {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    panic!("never: {what}");
+}
+
+/// A GPIO edge (the part found by depth segmentation) and a socket trigger with the
+/// part's box both give the recording's pose on the socket; busy goes up and down and ok
+/// is pulsed on the GPIO outputs.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn gpio_and_socket_triggers_give_the_recorded_pose_on_both_outputs() {
+    let Some(fx) = Fixture::new("") else { return };
+    let h = start(&fx.settings(), HalCamera(fx.replay()), &fx.config).await;
+    let mut c = Client::subscriber(&h.socket).await;
+
+    h.gpio.trigger();
+    let res = c.next_result().await;
+    assert_eq!(
+        (res["source"].clone(), res["seq"].clone()),
+        (json!("gpio"), json!(0))
+    );
+    fx.assert_truth(&res, "gpio trigger");
+    let log = h.gpio.log();
+    for s in [Signal::Busy, Signal::Ok] {
+        assert!(
+            log.iter().any(|t| t.signal == s && t.active),
+            "{s:?}: {log:?}"
+        );
+    }
+    assert!(
+        !log.iter().any(|t| t.signal == Signal::Ng && t.active),
+        "{log:?}"
+    );
+    // The result is published, then busy is released.
+    eventually("busy released", || !h.gpio.output(Signal::Busy)).await;
+    assert!(!h.gpio.output(Signal::Fault), "{:?}", h.gpio.log());
+
+    let b = fx.bbox;
+    c.send(&format!(
+        r#"{{"v":1,"id":2,"cmd":"trigger","part":"{PART}","box":[{},{},{},{}]}}"#,
+        b.x, b.y, b.w, b.h
+    ))
+    .await;
+    let res = c.next_result().await;
+    assert_eq!(
+        (res["source"].clone(), res["seq"].clone()),
+        (json!("socket"), json!(1))
+    );
+    assert_eq!(res["box"], json!([b.x, b.y, b.w, b.h]), "{res}");
+    fx.assert_truth(&res, "socket trigger with a box");
+    h.running.stop().await;
+}
+
+/// The documented busy policy with `trigger-while-busy = "queue"`, `queue-depth = 1`: while
+/// a trigger is held in capture, the next one is queued and runs after it, later ones
+/// (socket or GPIO) are answered at once with `failed`/`busy` under their own numbers,
+/// and a rejection pulses no line.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_trigger_while_busy_is_queued_once_then_rejected() {
+    let extra = "[pipeline]\ntrigger-while-busy = \"queue\"\nqueue-depth = 1\n";
+    let Some(fx) = Fixture::new(extra) else {
+        return;
+    };
+    let (camera, gate) = Gated::new(HalCamera(fx.replay()));
+    let h = start(&fx.settings(), camera, &fx.config).await;
+    let mut sub = Client::subscriber(&h.socket).await;
+    let mut c = Client::connect(&h.socket).await;
+    let trig = format!(r#"{{"v":1,"cmd":"trigger","part":"{PART}"}}"#);
+    for seq in 0..3 {
+        assert_eq!(c.call(&trig).await["seq"], seq);
+    }
+    // Seq 2 is rejected while seq 0 is still held in capture.
+    let rejected = sub.next_result().await;
+    assert_eq!(
+        (
+            rejected["seq"].clone(),
+            rejected["status"].clone(),
+            rejected["reason"].clone()
+        ),
+        (json!(2), json!("failed"), json!("busy")),
+        "{rejected}"
+    );
+    assert!(h.gpio.output(Signal::Busy), "{:?}", h.gpio.log());
+    h.gpio.trigger();
+    let gpio = sub.next_result().await;
+    assert_eq!(
+        (
+            gpio["seq"].clone(),
+            gpio["source"].clone(),
+            gpio["reason"].clone()
+        ),
+        (json!(3), json!("gpio"), json!("busy")),
+        "{gpio}"
+    );
+    gate.open();
+    let first = sub.next_result().await;
+    let queued = sub.next_result().await;
+    assert_eq!(
+        (first["seq"].clone(), queued["seq"].clone()),
+        (json!(0), json!(1))
+    );
+    fx.assert_truth(&first, "the running trigger");
+    fx.assert_truth(&queued, "the queued trigger");
+    eventually("busy released", || !h.gpio.output(Signal::Busy)).await;
+    let log = h.gpio.log();
+    let pulses = |s| log.iter().filter(|t| t.signal == s && t.active).count();
+    assert_eq!((pulses(Signal::Ok), pulses(Signal::Ng)), (2, 0), "{log:?}");
+    let st = c.call(r#"{"v":1,"cmd":"status"}"#).await;
+    let counters = &st["status"]["counters"];
+    assert_eq!(
+        (
+            counters["triggers"].clone(),
+            counters["busy"].clone(),
+            counters["ok"].clone()
+        ),
+        (json!(4), json!(2), json!(2)),
+        "{st}"
+    );
+    h.running.stop().await;
+}
+
+/// Malformed JSON, an oversized line (512-byte limit in the fixture's config, sent in
+/// pieces) and an unknown request each get an error reply on their connection, which
+/// stays usable, while a subscriber gets the engine's results undisturbed.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_requests_get_errors_while_another_client_keeps_getting_results() {
+    let Some(fx) = Fixture::new("") else { return };
+    let h = start(&fx.settings(), HalCamera(fx.replay()), &fx.config).await;
+    let mut sub = Client::subscriber(&h.socket).await;
+    let mut bad = Client::connect(&h.socket).await;
+    // A trigger is running while the bad client misbehaves.
+    h.gpio.trigger();
+    bad.send_raw(b"{\"v\":1,\"cmd\":\"trig").await;
+    bad.send_raw(b"ger\",\n").await;
+    let r = bad.recv().await;
+    assert_eq!(
+        (r["ok"].clone(), r["error"]["code"].clone()),
+        (json!(false), json!("bad_json")),
+        "{r}"
+    );
+    let long = format!(r#"{{"v":1,"cmd":"status","pad":"{}"}}"#, "x".repeat(2000));
+    for piece in long.as_bytes().chunks(300) {
+        bad.send_raw(piece).await;
+    }
+    bad.send_raw(b"\n").await;
+    let r = bad.recv().await;
+    assert_eq!(r["error"]["code"], "line_too_long", "{r}");
+    assert!(
+        r["error"]["message"].as_str().unwrap().contains("511"),
+        "{r}"
+    );
+    let r = bad.call(r#"{"v":1,"id":7,"cmd":"self_destruct"}"#).await;
+    assert_eq!(
+        (r["id"].clone(), r["error"]["code"].clone()),
+        (json!(7), json!("unknown_cmd")),
+        "{r}"
+    );
+
+    let res = sub.next_result().await;
+    assert_eq!(res["seq"], 0, "{res}");
+    fx.assert_truth(&res, "the trigger during the bad requests");
+    // The bad client's connection still works, and so does the subscriber.
+    let r = bad.call(r#"{"v":1,"id":8,"cmd":"last"}"#).await;
+    assert_eq!(
+        (r["ok"].clone(), r["result"]["seq"].clone()),
+        (json!(true), json!(0)),
+        "{r}"
+    );
+    eventually("busy released", || !h.gpio.output(Signal::Busy)).await;
+    let res = sub.trigger(9).await;
+    assert_eq!(res["seq"], 1, "{res}");
+    fx.assert_truth(&res, "the next trigger");
+    h.running.stop().await;
+}
+
+/// A camera that stops delivering: triggers get `camera` failures with the fault line up,
+/// the daemon keeps serving, and once the camera is back (reopened by the reconnecting
+/// wrapper) the next trigger gives the recorded pose again and the fault line drops.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_camera_drop_out_gives_fault_results_and_recovers() {
+    use dcspose_hal::camera::any::{AnyCamera, CameraSpec};
+    use dcspose_hal::camera::reconnect::Backoff;
+    use dcspose_hal::camera::replay::{FaultPlan, ReplaySettings};
+    let Some(fx) = Fixture::new("") else { return };
+    // One frame, then four failing grab/reopen attempts, then frames again.
+    let plan = FaultPlan::new(1, 4);
+    let spec = CameraSpec::Replay {
+        path: fx.dir.path().join("scene"),
+        settings: ReplaySettings {
+            rate_hz: None,
+            looping: true,
+            fault: Some(plan.clone()),
+        },
+    };
+    let backoff = Backoff {
+        initial: Duration::ZERO,
+        max: Duration::ZERO,
+    };
+    let camera = AnyCamera::open_reconnecting(spec, backoff).unwrap();
+    let h = start(&fx.settings(), HalCamera(camera), &fx.config).await;
+    let mut c = Client::subscriber(&h.socket).await;
+    let mut statuses = Vec::new();
+    let mut saw_fault_line = false;
+    for id in 0..8 {
+        eventually("busy released", || !h.gpio.output(Signal::Busy)).await;
+        let res = c.trigger(id).await;
+        if res["reason"] == "camera" {
+            saw_fault_line |= h.gpio.output(Signal::Fault);
+        }
+        let done = res["status"] == "ok" && id > 0 && plan.attempts_left() == 0;
+        if done {
+            fx.assert_truth(&res, "after recovery");
+        }
+        statuses.push((res["status"].clone(), res["reason"].clone()));
+        if done {
+            break;
+        }
+    }
+    assert_eq!(statuses[0].0, "ok", "{statuses:?}");
+    assert!(
+        statuses.iter().any(|(_, reason)| reason == "camera"),
+        "no camera failure: {statuses:?}"
+    );
+    assert_eq!(
+        statuses.last().unwrap().0,
+        "ok",
+        "did not recover: {statuses:?}"
+    );
+    assert!(
+        saw_fault_line,
+        "the fault line never went up: {:?}",
+        h.gpio.log()
+    );
+    assert!(
+        !h.gpio.output(Signal::Fault),
+        "fault still up: {:?}",
+        h.gpio.log()
+    );
+    h.running.stop().await;
+}
+
+/// The real `dcsposed` on the fixture's config: two results, `kill -9`, a restart on the
+/// same journal; both results are still there (the same JSON) and numbering continues.
+#[test]
+fn a_restart_after_a_kill_keeps_the_journal() {
+    let Some(fx) = Fixture::new("") else { return };
+    let dir = fx.dir.path();
+    let sock = dir.join("dcsposed.sock");
+    let trig = format!(r#"{{"v":1,"cmd":"trigger","part":"{PART}","wait":true}}"#);
+    let p = Process::spawn(&fx.config_path, dir, &dir.join("first.log"));
+    let mut before = Vec::new();
+    for seq in 0..2 {
+        wait_idle_blocking(&sock);
+        let r = call_blocking(&sock, &trig);
+        assert_eq!(r["result"]["seq"], seq, "{r}\n{}", p.log_text());
+        fx.assert_truth(&r["result"], "before the kill");
+        before.push(r["result"].clone());
+    }
+    p.kill();
+    assert!(sock.exists(), "a killed daemon leaves its socket behind");
+
+    let p = Process::spawn(&fx.config_path, dir, &dir.join("second.log"));
+    let st = call_blocking(&sock, r#"{"v":1,"cmd":"status"}"#);
+    assert_eq!(
+        (
+            st["status"]["next_seq"].clone(),
+            st["status"]["last_seq"].clone()
+        ),
+        (json!(2), json!(1)),
+        "{st}\n{}",
+        p.log_text()
+    );
+    for (seq, want) in before.iter().enumerate() {
+        let r = call_blocking(&sock, &format!(r#"{{"v":1,"cmd":"get","seq":{seq}}}"#));
+        assert_eq!(&r["result"], want, "seq {seq} after the restart");
+    }
+    wait_idle_blocking(&sock);
+    let r = call_blocking(&sock, &trig);
+    assert_eq!(r["result"]["seq"], 2, "{r}");
+    fx.assert_truth(&r["result"], "after the restart");
+}
