@@ -32,6 +32,9 @@ cargo test --workspace --locked
 step "shipped configs (dcsposed --check-config)"
 target/debug/dcsposed --check-config config/dcsposed.example.toml --no-file-checks
 
+step "systemd files (systemd/verify.sh: verify, security score, sysusers, tmpfiles)"
+systemd/verify.sh target/debug/dcsposed
+
 step "BOP layout of a synthesised dataset (tools/bop/check_layout.py)"
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
