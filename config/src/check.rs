@@ -80,6 +80,7 @@ impl Config {
         let p = &self.pipeline;
         c.range("pipeline.queue-depth", p.queue_depth, 1, 64);
         c.range("pipeline.min-score", p.min_score, 0.0, 1.0);
+        c.range("pipeline.k-coarse", p.k_coarse, 1, 64);
         let s = &p.segmentation;
         c.range(
             "pipeline.segmentation.min-depth-mm",

@@ -376,6 +376,21 @@ pub enum SegmentationMethod {
     Depth,
 }
 
+/// How a part's bank is searched.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SearchMethod {
+    /// Coarse-to-fine where the part's bank is a grid of level 1 or more (it has a coarser
+    /// level to start from), otherwise every template.
+    #[default]
+    Auto,
+    /// Every template.
+    Exact,
+    /// The coarse level's templates, then the children of the best `k-coarse`; every
+    /// part's bank must be a grid of level 1 or more (checked when the banks load).
+    CoarseToFine,
+}
+
 /// `[pipeline]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
@@ -388,6 +403,10 @@ pub struct PipelineConfig {
     pub min_score: f64,
     /// Refine the pose against the depth (ICP) after matching.
     pub refine: bool,
+    /// `auto`, `exact` or `coarse-to-fine`.
+    pub search: SearchMethod,
+    /// Coarse candidates expanded by the coarse-to-fine search.
+    pub k_coarse: u32,
     /// Part location.
     pub segmentation: SegmentationConfig,
 }
@@ -399,6 +418,8 @@ impl Default for PipelineConfig {
             queue_depth: 1,
             min_score: 0.5,
             refine: false,
+            search: SearchMethod::Auto,
+            k_coarse: 8,
             segmentation: SegmentationConfig::default(),
         }
     }

@@ -164,8 +164,9 @@ fn out_of_range_values_are_each_reported() {
         ("camera.reconnect-initial-ms", Some(5)),
         ("socket.mode", Some(9)),
         ("socket.max-clients", Some(10)),
-        ("pipeline.segmentation.max-depth-mm", Some(19)),
-        ("logging.level", Some(22)),
+        ("pipeline.k-coarse", Some(18)),
+        ("pipeline.segmentation.max-depth-mm", Some(22)),
+        ("logging.level", Some(25)),
     ] {
         assert!(lines.contains(&want), "{want:?} missing from {lines:?}");
     }

@@ -1,16 +1,17 @@
 //! Owns the adapter from the crop-match-pose engine (`dcspose_engine::pipeline`) to the
 //! daemon's [`Estimator`] seam: builds the extractor and loads one bank per configured
-//! part (start-up and `SIGHUP`), maps a trigger's part name and box to the engine's call,
-//! and the engine's errors to a result's failure reason (logged with their detail).
+//! part (start-up and `SIGHUP`), maps a trigger's part name and box (or the part's
+//! configured region of interest) to the engine's call, picks each part's bank search,
+//! and maps the engine's errors to a result's failure reason (logged with their detail).
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use dcspose_bop::mesh_file::load_mesh;
-use dcspose_config::Config;
+use dcspose_config::{Config, SearchMethod, SegmentationMethod};
 use dcspose_engine::extractor::{Extractor, ExtractorConfig, ModelContract};
 use dcspose_engine::pipeline::{
-    EstimateError, EstimateOptions, Estimator as Engine, Refine, Search,
+    plan_for, EstimateError, EstimateOptions, Estimator as Engine, Refine, Search,
 };
 use dcspose_hal::RgbdFrame;
 use dcspose_vision::image::BBox;
@@ -20,12 +21,15 @@ use dcspose_vision::segment::{Background, SegmentParams};
 use crate::pipeline::Estimator;
 use crate::result::{part_name, Estimate, Failure, PartName, Pose, TriggerRequest};
 
-/// One configured part: its name and object id. (A part's `roi` is not applied yet: the
-/// segmentation searches the whole frame; see docs/daemon.md.)
+/// One configured part: its name, object id, region of interest and bank search.
 #[derive(Debug, Clone)]
 struct PartEntry {
     name: PartName,
     obj_id: u32,
+    /// `[[parts]] roi`: where the segmentation looks (or, with `segmentation.method =
+    /// "roi"`, the part's box itself).
+    roi: Option<BBox>,
+    search: Search,
 }
 
 /// The engine behind the daemon's estimator seam.
@@ -34,6 +38,8 @@ pub struct EngineEstimator {
     parts: Vec<PartEntry>,
     names: Vec<PartName>,
     opts: EstimateOptions,
+    /// `segmentation.method = "roi"`: the part's roi is its box (no segmentation).
+    roi_is_box: bool,
     describe: String,
 }
 
@@ -101,16 +107,21 @@ impl EngineEstimator {
             );
             let name = part_name(&p.name)
                 .with_context(|| format!("part name {:?} is longer than 32 bytes", p.name))?;
-            if p.roi.is_some() {
-                tracing::warn!(
-                    "part {}: roi is not applied yet; segmenting the whole frame",
-                    p.name
-                );
-            }
-            parts.push(PartEntry { name, obj_id: id });
+            let search = search_for(config, &p.name, engine.grid(id))?;
+            let roi = p.roi.map(|[x, y, w, h]| BBox {
+                x: x as i32,
+                y: y as i32,
+                w: w as i32,
+                h: h as i32,
+            });
+            parts.push(PartEntry {
+                name,
+                obj_id: id,
+                roi,
+                search,
+            });
         }
         let opts = EstimateOptions {
-            search: Search::Exact,
             refine: if config.pipeline.refine {
                 Refine::Icp(Default::default())
             } else {
@@ -124,7 +135,7 @@ impl EngineEstimator {
             parts.len(),
             parts
                 .iter()
-                .map(|p| format!("{}=obj {}", p.name, p.obj_id))
+                .map(|p| format!("{}=obj {} ({})", p.name, p.obj_id, search_name(p.search)))
                 .collect::<Vec<_>>()
                 .join(", ")
         );
@@ -134,6 +145,7 @@ impl EngineEstimator {
             parts,
             names,
             opts,
+            roi_is_box: config.pipeline.segmentation.method == SegmentationMethod::Roi,
             describe,
         })
     }
@@ -146,6 +158,35 @@ impl EngineEstimator {
             EstimateError::Preprocess(_) => Failure::BadBox,
             _ => Failure::Estimator,
         }
+    }
+}
+
+/// The bank search of part `name` (`[pipeline] search`, `k-coarse`) for a bank on grid
+/// `grid` (`(level, in-plane steps)`, `None` when the bank is not a grid).
+fn search_for(config: &Config, name: &str, grid: Option<(u32, u32)>) -> anyhow::Result<Search> {
+    let c2f = Search::CoarseToFine {
+        k_coarse: config.pipeline.k_coarse as usize,
+    };
+    let has_plan = grid.and_then(|(l, s)| plan_for(l, s)).is_some();
+    Ok(match config.pipeline.search {
+        SearchMethod::Exact => Search::Exact,
+        SearchMethod::Auto if has_plan => c2f,
+        SearchMethod::Auto => Search::Exact,
+        SearchMethod::CoarseToFine if has_plan => c2f,
+        SearchMethod::CoarseToFine => {
+            let (level, steps) = grid.unwrap_or((0, 0));
+            anyhow::bail!(
+                "part {name}: [pipeline] search = \"coarse-to-fine\" needs a bank on a grid of \
+                 level >= 1 (this bank: level {level}, {steps} in-plane steps); use \"auto\" or \"exact\""
+            )
+        }
+    })
+}
+
+fn search_name(s: Search) -> String {
+    match s {
+        Search::Exact => "exact search".into(),
+        Search::CoarseToFine { k_coarse } => format!("coarse-to-fine, k {k_coarse}"),
     }
 }
 
@@ -165,9 +206,14 @@ impl Estimator<RgbdFrame> for EngineEstimator {
         }
         .ok_or(Failure::UnknownPart)?;
         let (w, h) = (frame.depth.width as i32, frame.depth.height as i32);
-        let bbox = match req.roi {
-            Some([x, y, bw, bh]) => {
-                let b = BBox { x, y, w: bw, h: bh };
+        // A box from the request, else (method "roi") the part's region.
+        let given = match (req.roi, part.roi) {
+            (Some([x, y, bw, bh]), _) => Some(BBox { x, y, w: bw, h: bh }),
+            (None, Some(roi)) if self.roi_is_box => Some(roi),
+            _ => None,
+        };
+        let bbox = match given {
+            Some(b) => {
                 if b.w <= 0 || b.h <= 0 || b.x < 0 || b.y < 0 || b.x + b.w > w || b.y + b.h > h {
                     return Err(Failure::BadBox);
                 }
@@ -175,9 +221,11 @@ impl Estimator<RgbdFrame> for EngineEstimator {
             }
             None => None,
         };
-        // A box from the request is the part's box (no mask: the basic depth variant);
-        // without one the engine segments the frame and uses the segment's mask.
+        // A given box is the part's box (no mask: the basic depth variant); without one
+        // the engine segments the part's region (or the frame) and uses the segment's mask.
         let opts = EstimateOptions {
+            search: part.search,
+            roi: part.roi,
             variant: if bbox.is_some() {
                 dcspose_engine::bank::DepthVariant::Basic
             } else {
@@ -207,5 +255,40 @@ impl Estimator<RgbdFrame> for EngineEstimator {
             pose: Pose { r, t },
             score: est.score,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(search: SearchMethod) -> Config {
+        let mut c = Config::default();
+        c.pipeline.search = search;
+        c.pipeline.k_coarse = 5;
+        c
+    }
+
+    #[test]
+    fn search_follows_the_config_and_the_banks_grid() {
+        let c2f = Search::CoarseToFine { k_coarse: 5 };
+        let auto = config(SearchMethod::Auto);
+        assert_eq!(search_for(&auto, "a", Some((1, 4))).unwrap(), c2f);
+        assert_eq!(search_for(&auto, "a", Some((0, 6))).unwrap(), Search::Exact);
+        assert_eq!(search_for(&auto, "a", None).unwrap(), Search::Exact);
+        let exact = config(SearchMethod::Exact);
+        assert_eq!(
+            search_for(&exact, "a", Some((2, 36))).unwrap(),
+            Search::Exact
+        );
+        let forced = config(SearchMethod::CoarseToFine);
+        assert_eq!(search_for(&forced, "a", Some((2, 36))).unwrap(), c2f);
+        let err = search_for(&forced, "flange", Some((0, 6)))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("part flange") && err.contains("level 0, 6 in-plane"),
+            "{err}"
+        );
     }
 }

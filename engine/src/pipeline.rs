@@ -134,6 +134,9 @@ pub struct EstimateOptions {
     /// Skip the search and use this template (an "oracle" from the ground truth, to
     /// measure what the grid and the pose stages allow with perfect retrieval).
     pub forced_template: Option<u32>,
+    /// Where the segmentation looks when no box is given (a part's region of interest);
+    /// `None`: the estimator's [`SegmentParams::roi`] (by default the whole frame).
+    pub roi: Option<BBox>,
 }
 
 impl Default for EstimateOptions {
@@ -146,6 +149,7 @@ impl Default for EstimateOptions {
             refine: Refine::None,
             min_depth_px: 50,
             forced_template: None,
+            roi: None,
         }
     }
 }
@@ -457,10 +461,14 @@ impl Estimator {
                     self.seg_mask = MaskImage::new(w, h);
                 }
                 let (params, background) = (&self.segment_params, &self.background);
-                let seg = self
-                    .segmenter
-                    .get_or_insert_with(|| Segmenter::new(w, h, params.clone(), background.clone()))
-                    .segment(depth, k, &mut self.seg_mask)?;
+                let segmenter = self.segmenter.get_or_insert_with(|| {
+                    Segmenter::new(w, h, params.clone(), background.clone())
+                });
+                let roi = opts.roi.or(params.roi);
+                if segmenter.roi_box() != roi {
+                    segmenter.set_roi(roi);
+                }
+                let seg = segmenter.segment(depth, k, &mut self.seg_mask)?;
                 (seg.bbox, Some(&self.seg_mask))
             }
         };

@@ -68,8 +68,9 @@ pub fn ort_library() -> Option<PathBuf> {
 
 /// Writes a one-frame BOP scene under `dir/scene` (and the part's mesh as `dir/part.ply`):
 /// the part at grid template 37 seen along the ray through its centre, in front of a
-/// black board 1 mm behind its farthest point. Returns the ground truth and the part's box.
-pub fn record_scene(dir: &Path, grid: &TemplateGrid) -> (Pose, BBox) {
+/// black board 1 mm behind its farthest point; with `distractor`, also a larger block to
+/// the lower left, in front of the board. Returns the ground truth and the part's box.
+pub fn record_scene(dir: &Path, grid: &TemplateGrid, distractor: bool) -> (Pose, BBox) {
     let k = Intrinsics::primesense_vga();
     let mesh = dcspose_vision::parts::catalogue()
         .into_iter()
@@ -86,7 +87,9 @@ pub fn record_scene(dir: &Path, grid: &TemplateGrid) -> (Pose, BBox) {
     let board = cuboid(Vec3::new(2000.0, 2000.0, 2.0));
     let board_pose = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, far + 2.0));
     let tp = TemplateParams::default();
-    let objects = [
+    let block = cuboid(Vec3::new(150.0, 150.0, 40.0));
+    let block_pose = Pose::new(DMat3::IDENTITY, DVec3::new(-170.0, 60.0, far - 30.0));
+    let mut objects = vec![
         RenderObject {
             mesh: &mesh,
             pose: truth,
@@ -98,6 +101,13 @@ pub fn record_scene(dir: &Path, grid: &TemplateGrid) -> (Pose, BBox) {
             albedo: 0.0,
         },
     ];
+    if distractor {
+        objects.push(RenderObject {
+            mesh: &block,
+            pose: block_pose,
+            albedo: tp.albedo,
+        });
+    }
     let out = render(&objects, &k, &tp.light);
     let scene = dir.join("scene");
     let rgb = RgbImage {
@@ -108,7 +118,13 @@ pub fn record_scene(dir: &Path, grid: &TemplateGrid) -> (Pose, BBox) {
             .data
             .iter()
             .zip(&out.labels.data)
-            .map(|(&g, &l)| if l == 1 { [g, g, g] } else { [0, 0, 0] })
+            .map(|(&g, &l)| {
+                if l == 1 || l == 3 {
+                    [g, g, g]
+                } else {
+                    [0, 0, 0]
+                }
+            })
             .collect(),
     };
     write_rgb(&scene.join("rgb/000000.png"), &rgb).unwrap();
@@ -174,13 +190,24 @@ impl Fixture {
     /// the config text (more sections). `None` (after a note on stderr) when there is no
     /// ONNX Runtime library.
     pub fn new(extra: &str) -> Option<Fixture> {
+        Fixture::build(false, extra, &|_| String::new())
+    }
+
+    /// As [`Fixture::new`], with the distractor block in the recording (see
+    /// [`record_scene`]); `part_keys` gets the part's box and returns more keys of the
+    /// `[[parts]]` entry, `extra` more sections.
+    pub fn with_distractor(part_keys: &dyn Fn(BBox) -> String, extra: &str) -> Option<Fixture> {
+        Fixture::build(true, extra, part_keys)
+    }
+
+    fn build(distractor: bool, extra: &str, part_keys: &dyn Fn(BBox) -> String) -> Option<Fixture> {
         let Some(lib) = ort_library() else {
             eprintln!("skipped: no ONNX Runtime library (ORT_DYLIB_PATH or .venv)");
             return None;
         };
         let dir = tempfile::tempdir().unwrap();
         let grid = TemplateGrid::new(0, 6).unwrap();
-        let (truth, bbox) = record_scene(dir.path(), &grid);
+        let (truth, bbox) = record_scene(dir.path(), &grid, distractor);
         let bank = make_bank(dir.path(), &grid, &lib);
         std::fs::create_dir(dir.path().join("state")).unwrap();
         let text = format!(
@@ -188,13 +215,14 @@ impl Fixture {
              [model]\npath = \"{model}\"\nonnxruntime = \"{lib}\"\nthreads = 1\n\
              [socket]\npath = \"{socket}\"\nmax-line-bytes = 512\n\
              [journal]\npath = \"{journal}\"\n\
-             [[parts]]\nname = \"{PART}\"\nobj-id = {OBJ}\nbank = \"{bank}\"\n{extra}",
+             {extra}\n[[parts]]\nname = \"{PART}\"\nobj-id = {OBJ}\nbank = \"{bank}\"\n{keys}\n",
             scene = dir.path().join("scene").display(),
             model = tiny_model().display(),
             lib = lib.display(),
             socket = dir.path().join("dcsposed.sock").display(),
             journal = dir.path().join("state/journal.bin").display(),
             bank = bank.display(),
+            keys = part_keys(bbox),
         );
         let config_path = dir.path().join("dcsposed.toml");
         std::fs::write(&config_path, text).unwrap();

@@ -9,7 +9,7 @@ use std::time::Duration;
 use dcspose_daemon::hw::HalCamera;
 use dcspose_hal::Signal;
 use dcspose_tests::{
-    call_blocking, start, wait_idle_blocking, Client, Fixture, Gated, Process, PART,
+    call_blocking, pose_of, start, wait_idle_blocking, Client, Fixture, Gated, Process, PART,
 };
 use serde_json::json;
 
@@ -257,6 +257,66 @@ async fn a_camera_drop_out_gives_fault_results_and_recovers() {
         h.gpio.log()
     );
     h.running.stop().await;
+}
+
+/// A recording with the part and a larger block: without a region of interest the
+/// segmentation takes the block (the pose lands far from the part); with `[[parts]] roi`
+/// around the part (40 px margin) it finds the part and gives the recorded pose; with
+/// `segmentation.method = "roi"` the roi (the part's box exactly) is used as the box.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_parts_roi_selects_the_smaller_of_two_blobs() {
+    // The region: the part's box with a margin (segmented inside), or exactly (as the box).
+    let roi = |b: dcspose_vision::image::BBox, pad: i32| {
+        let [x, y, w, h] = [b.x - pad, b.y - pad, b.w + 2 * pad, b.h + 2 * pad];
+        format!("roi = [{x}, {y}, {w}, {h}]")
+    };
+    let Some(plain) = Fixture::with_distractor(&|_| String::new(), "") else {
+        return;
+    };
+    let h = start(&plain.settings(), HalCamera(plain.replay()), &plain.config).await;
+    let mut c = Client::subscriber(&h.socket).await;
+    let res = c.trigger(1).await;
+    let dt = (pose_of(&res).t - plain.truth.t).length();
+    assert!(
+        dt > 50.0,
+        "without a roi the larger block should win: {dt} mm off: {res}"
+    );
+    h.running.stop().await;
+
+    for (pad, extra) in [(40, ""), (0, "[pipeline.segmentation]\nmethod = \"roi\"\n")] {
+        let fx = Fixture::with_distractor(&|b| roi(b, pad), extra).unwrap();
+        let h = start(&fx.settings(), HalCamera(fx.replay()), &fx.config).await;
+        let mut c = Client::subscriber(&h.socket).await;
+        let res = c.trigger(2).await;
+        fx.assert_truth(&res, &format!("with the part's roi ({extra:?})"));
+        h.running.stop().await;
+    }
+}
+
+/// `[pipeline] search = "coarse-to-fine"` with a bank on a level-0 grid (no coarser
+/// level) is refused at load, naming the part and the way out; `auto` falls back to exact.
+#[test]
+fn coarse_to_fine_search_needs_a_bank_with_a_coarse_level() {
+    use dcspose_daemon::engine::EngineEstimator;
+    use dcspose_daemon::pipeline::Estimator as _;
+    let Some(fx) = Fixture::new("[pipeline]\nsearch = \"coarse-to-fine\"\n") else {
+        return;
+    };
+    let err = format!("{:#}", EngineEstimator::load(&fx.config).unwrap_err());
+    assert!(
+        err.contains(&format!("part {PART}"))
+            && err.contains("level >= 1")
+            && err.contains("\"exact\""),
+        "{err}"
+    );
+    let mut cfg = fx.config.clone();
+    cfg.pipeline.search = dcspose_config::SearchMethod::Auto;
+    let est = EngineEstimator::load(&cfg).unwrap();
+    assert!(
+        est.describe().contains("exact search"),
+        "{}",
+        est.describe()
+    );
 }
 
 /// The real `dcsposed` on the fixture's config: two results, `kill -9`, a restart on the

@@ -116,6 +116,17 @@ impl Segmenter {
         }
     }
 
+    /// Sets the region of interest of the next frames (`None`: the whole image); the
+    /// fitted plane and the components are searched inside it only. Allocates nothing.
+    pub fn set_roi(&mut self, roi: Option<BBox>) {
+        self.params.roi = roi;
+    }
+
+    /// The region of interest in use.
+    pub fn roi_box(&self) -> Option<BBox> {
+        self.params.roi
+    }
+
     fn roi(&self) -> (u32, u32, u32, u32) {
         match self.params.roi {
             Some(b) => {
@@ -397,5 +408,69 @@ mod tests {
             seg.segment(&empty, &k, &mut mask),
             Err(SegmentError::SizeMismatch { .. })
         ));
+    }
+
+    /// Two parts on the table: the larger wins on the whole image, the ROI around the
+    /// smaller one selects it.
+    #[test]
+    fn the_roi_selects_the_smaller_of_two_parts() {
+        let k = Intrinsics::primesense_vga();
+        let eye = DVec3::new(0.0, -450.0, 600.0);
+        let r = look_at(eye, DVec3::ZERO, DVec3::Z);
+        let cam = Pose::new(r, -(r * eye));
+        let at = |x: f64, y: f64, z: f64| {
+            cam.compose(&Pose::new(glam::DMat3::IDENTITY, DVec3::new(x, y, z)))
+        };
+        let table = cuboid(Vec3::new(1500.0, 1500.0, 10.0));
+        let small = cuboid(Vec3::new(40.0, 30.0, 30.0));
+        let big = cuboid(Vec3::new(120.0, 80.0, 40.0));
+        let objects = [
+            RenderObject {
+                mesh: &table,
+                pose: at(0.0, 0.0, -5.0),
+                albedo: 0.5,
+            },
+            RenderObject {
+                mesh: &small,
+                pose: at(-120.0, 0.0, 15.0),
+                albedo: 0.8,
+            },
+            RenderObject {
+                mesh: &big,
+                pose: at(100.0, 20.0, 20.0),
+                albedo: 0.8,
+            },
+        ];
+        let out = render(&objects, &k, &Light::default());
+        let (small_truth, big_truth) = (out.mask_of(1), out.mask_of(2));
+        let mut mask = MaskImage::new(0, 0);
+        let mut seg = Segmenter::new(640, 480, SegmentParams::default(), Background::FittedPlane);
+        seg.segment(&out.depth, &k, &mut mask).unwrap();
+        assert!(
+            iou(&mask, &big_truth) > 0.8,
+            "whole image: IoU with the big part {}",
+            iou(&mask, &big_truth)
+        );
+        let b = BBox::of_mask(&small_truth).unwrap();
+        let roi = BBox {
+            x: b.x - 30,
+            y: b.y - 30,
+            w: b.w + 60,
+            h: b.h + 60,
+        };
+        seg.set_roi(Some(roi));
+        assert_eq!(seg.roi_box(), Some(roi));
+        let s = seg.segment(&out.depth, &k, &mut mask).unwrap();
+        assert!(
+            iou(&mask, &small_truth) > 0.8,
+            "roi: IoU with the small part {}",
+            iou(&mask, &small_truth)
+        );
+        let inside =
+            |x: i32, y: i32| x >= roi.x && y >= roi.y && x <= roi.x + roi.w && y <= roi.y + roi.h;
+        assert!(
+            inside(s.bbox.x, s.bbox.y) && inside(s.bbox.x + s.bbox.w, s.bbox.y + s.bbox.h),
+            "{s:?} outside {roi:?}"
+        );
     }
 }
