@@ -23,11 +23,17 @@ else
   echo "skipping hardware-feature build: libopenni2-dev/libclang-dev not installed (scripts/setup.sh installs them as root)"
 fi
 
+step "cargo build --bins (the end-to-end tests in tests/ run target/debug/dcsposed)"
+cargo build --workspace --bins --locked
+
 step "cargo test"
 cargo test --workspace --locked
 
 step "shipped configs (dcsposed --check-config)"
 target/debug/dcsposed --check-config config/dcsposed.example.toml --no-file-checks
+
+step "systemd files (systemd/verify.sh: verify, security score, sysusers, tmpfiles)"
+systemd/verify.sh target/debug/dcsposed
 
 step "BOP layout of a synthesised dataset (tools/bop/check_layout.py)"
 tmp=$(mktemp -d)
