@@ -389,13 +389,13 @@ mod tests {
                     t: [seq as f32, -2.5, 700.0],
                 },
                 score: 0.5 + seq as f32 * 0.01,
-                accepted: seq % 3 == 0,
+                accepted: seq.is_multiple_of(3),
             }
         };
         PoseResult {
             seq,
             time_ms: 1_700_000_000_000 + seq,
-            source: if seq % 2 == 0 {
+            source: if seq.is_multiple_of(2) {
                 Source::Gpio
             } else {
                 Source::Socket
@@ -405,7 +405,7 @@ mod tests {
             } else {
                 part_name("obj_05")
             },
-            roi: if seq % 2 == 0 {
+            roi: if seq.is_multiple_of(2) {
                 Some([10, -20, 30, 40])
             } else {
                 None

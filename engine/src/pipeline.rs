@@ -233,7 +233,7 @@ pub fn infer_grid(bank: &Bank) -> Option<(u32, u32)> {
         return None;
     }
     let steps = (0..n).map(|t| bank.pose(t).inplane_id).max()? + 1;
-    if n % steps as usize != 0 {
+    if !n.is_multiple_of(steps as usize) {
         return None;
     }
     let views = n / steps as usize;

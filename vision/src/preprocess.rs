@@ -284,7 +284,7 @@ pub fn cell_mask_into(
     cells: u32,
     out: &mut [u8],
 ) -> Result<(), PreprocessError> {
-    if cells == 0 || n % cells != 0 {
+    if cells == 0 || !n.is_multiple_of(cells) {
         return Err(PreprocessError::BadSize { size: n, cells });
     }
     check_len("mask", mask.len(), n)?;

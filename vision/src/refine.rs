@@ -101,7 +101,7 @@ pub fn refine_icp(
             continue;
         }
         seen += 1;
-        if seen % stride != 0 {
+        if !seen.is_multiple_of(stride) {
             continue;
         }
         let (u, v) = ((i as u32 % kw.width) as f64, (i as u32 / kw.width) as f64);

@@ -91,7 +91,7 @@ pub fn yuyv_to_rgb(
     height: u32,
     dst: &mut [[u8; 3]],
 ) -> Result<(), ConvertError> {
-    if width % 2 != 0 {
+    if !width.is_multiple_of(2) {
         return Err(ConvertError::OddWidth(width));
     }
     let n = width as usize * height as usize;

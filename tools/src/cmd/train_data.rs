@@ -101,7 +101,7 @@ fn validate(a: &Args) -> anyhow::Result<(DepthMode, &'static str)> {
             a.seed
         );
     }
-    if a.crop == 0 || a.crop % 8 != 0 {
+    if a.crop == 0 || !a.crop.is_multiple_of(8) {
         bail!("--crop {} must be a positive multiple of 8", a.crop);
     }
     if !(0.0..=1.0).contains(&a.min_visib) {
@@ -441,7 +441,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 .with_context(|| format!("scene {sid} image {im}"))?;
             let m = made.fetch_add(r.0.len(), Ordering::Relaxed) + r.0.len();
             let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-            if d % step == 0 || d == total {
+            if d.is_multiple_of(step) || d == total {
                 let secs = start.elapsed().as_secs_f64().max(1e-9);
                 eprintln!(
                     "train-data: {d}/{total} images, {m} pairs, {:.2} pairs/s, {secs:.0} s",
