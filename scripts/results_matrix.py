@@ -20,7 +20,6 @@ import argparse
 import json
 import os
 import shlex
-import statistics
 import subprocess
 import sys
 import time
@@ -96,13 +95,13 @@ def banks(work: Path, grid: str, model: str, ids: list[int]) -> Path:
     return d
 
 
-def median_time_ms(csv: Path) -> float:
-    ts = []
-    for line in csv.read_text().splitlines()[1:]:
-        parts = line.split(",")
-        if parts and parts[-1]:
-            ts.append(float(parts[-1]))
-    return 1000 * statistics.median(ts) if ts else float("nan")
+def query_time_ms(log: Path) -> tuple[float, float]:
+    """Median and p99 of the per-query `total` stage from `dcspose estimate`'s summary."""
+    for line in log.read_text().splitlines():
+        f = line.split()
+        if len(f) == 3 and f[0] == "total":
+            return float(f[1]), float(f[2])
+    return float("nan"), float("nan")
 
 
 def main() -> None:
@@ -138,15 +137,19 @@ def main() -> None:
             js = work / "res" / f"{name}_{s}.json"
             csv.parent.mkdir(exist_ok=True)
             est = ["estimate", "--dataset", ds, "--banks", bd, "--model", MODELS[model], "--out", csv, *extra]
-            run([DCSPOSE, *est], work / "res" / f"{name}_{s}.log")
+            log = work / "res" / f"{name}_{s}.log"
+            run([DCSPOSE, *est], log)
             run([DCSPOSE, "eval", "--dataset", ds, "--results", csv, "--json", js])
             e = json.loads(js.read_text())
+            # Re-read: another run of this script may have added rows meanwhile.
+            summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
             summary.setdefault(name, {})[s] = {
                 "vsd": e["mean_vsd_recall"],
                 "ar": e["mean_ar"],
                 "targets": e["targets"],
                 "instances": e["instances"],
-                "median_ms": median_time_ms(csv),
+                "median_ms": query_time_ms(log)[0],
+                "p99_ms": query_time_ms(log)[1],
                 "command": "dcspose " + " ".join(shlex.quote(str(c)) for c in est),
             }
             summary_path.write_text(json.dumps(summary, indent=1))
@@ -155,7 +158,7 @@ def main() -> None:
 
 def print_table(summary: dict, out: Path) -> None:
     lines = [
-        "| row | grid | seen VSD | unseen VSD | unseen / seen | seen AR | unseen AR | median ms |",
+        "| row | grid | seen VSD | unseen VSD | unseen / seen | seen AR | unseen AR | query ms, median / p99 |",
         "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     for name, grid, model, extra, label in ROWS:
@@ -168,7 +171,8 @@ def print_table(summary: dict, out: Path) -> None:
             return f"{x[k]:.3f}" if x else "-"
 
         ratio = f"{un['vsd'] / se['vsd']:.2f}" if se and un and se["vsd"] > 0 else "-"
-        ms = f"{(un or se)['median_ms']:.1f}"
+        t = un or se
+        ms = f"{t['median_ms']:.1f} / {t.get('p99_ms', float('nan')):.1f}"
         g = "level 0 x 12 (384)" if grid == "l0" else "level 1 x 36 (5,112)"
         lines.append(f"| {label} (`{name}`) | {g} | {f(se, 'vsd')} | {f(un, 'vsd')} | {ratio} | {f(se, 'ar')} | {f(un, 'ar')} | {ms} |")
     text = "\n".join(lines) + "\n"

@@ -1,6 +1,7 @@
 //! Exact matching of one query against a full-size random bank (21,672 templates of
 //! 28x28x16 INT8, as one object's bank), against the coarse subset of a coarse-to-fine
-//! plan, and the whole coarse-to-fine search, on 2 rayon threads.
+//! plan, and the whole coarse-to-fine search, on 2 rayon threads; and each SIMD kernel
+//! alone on cache-resident data. `DCSPOSE_SIMD=portable|avx2` picks the searches' kernel.
 //!
 //! Run: `cargo bench -p dcspose-vision --bench matching`.
 #![expect(
@@ -9,6 +10,7 @@
 )]
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use dcspose_vision::matching::simd::{dot_with, kernel, Kernel};
 use dcspose_vision::matching::{
     mask_words, match_all, match_subset, quantize_cells, MatchParams, SearchPlan, TemplateSet,
 };
@@ -64,6 +66,23 @@ fn bench(c: &mut Criterion) {
     let occl = MatchParams {
         occlusion_threshold: Some(0.2),
     };
+    // The kernels alone, one thread: one query against 64 templates (800 KB, cache-resident).
+    let mut d = c.benchmark_group("dot_64_templates_1t");
+    for k in [Kernel::Portable, Kernel::Avx2, Kernel::Avx512Vnni] {
+        if !k.supported() {
+            continue;
+        }
+        let n = CELLS * CH;
+        d.bench_function(k.name(), |b| {
+            b.iter(|| {
+                (0..64)
+                    .map(|t| dot_with(k, black_box(&q), &feats[t * n..(t + 1) * n]).unwrap())
+                    .sum::<i32>()
+            })
+        });
+    }
+    d.finish();
+    eprintln!("matching kernel in use: {}", kernel().name());
     let mut g = c.benchmark_group("matching");
     g.sample_size(10);
     g.bench_function("exact_21672_plain_2t", |b| {
