@@ -267,14 +267,15 @@ fn rotation_of(r: &[f32; 9]) -> DMat3 {
 
 /// The coarse-to-fine plan of a bank on grid `(level, steps)`: the coarse candidates are
 /// the views of level - 1 at every second roll (every roll when `steps` < 18), children are
-/// the descendant views at the neighbouring rolls.
+/// the views descending from the coarse view and from its icosphere neighbours (one ring),
+/// at the neighbouring rolls.
 pub fn plan_for(level: u32, steps: u32) -> Option<SearchPlan> {
     if level == 0 {
         return None;
     }
     let h = Hierarchy::new(&[(level - 1, steps), (level, steps)]).ok()?;
     let (stride, spread) = if steps >= 18 { (2, 1) } else { (1, 0) };
-    SearchPlan::from_hierarchy(&h, 0, stride, spread).ok()
+    SearchPlan::from_hierarchy(&h, 0, stride, spread, 1).ok()
 }
 
 /// The template geometry of bank template `t` (what [`estimate_pose`] needs).

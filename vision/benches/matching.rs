@@ -55,7 +55,7 @@ fn bench(c: &mut Criterion) {
     quantize_cells(&qf, None, CELLS, CH, &mut q).unwrap();
     // Coarse-to-fine plan on the standard hierarchy: level-1 views (142) at every other
     // roll (20 degrees) = 2,556 coarse templates; children: level-2 descendants at +-1 roll.
-    let plan = SearchPlan::from_hierarchy(&Hierarchy::standard(), 1, 2, 1).unwrap();
+    let plan = SearchPlan::from_hierarchy(&Hierarchy::standard(), 1, 2, 1, 0).unwrap();
     let coarse = plan.coarse().to_vec();
     let mut scratch = Vec::with_capacity(plan.max_fine(8));
     let pool = rayon::ThreadPoolBuilder::new()

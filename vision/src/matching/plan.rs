@@ -6,7 +6,9 @@
 //! of the fine grid since icosphere subdivision keeps the old vertices, at every
 //! `roll_stride`-th roll) and, for each coarse candidate, its children: the fine views that
 //! descend from the coarse view through the hierarchy, at the rolls within `roll_spread`
-//! steps of the coarse roll. Built once at start-up; searching allocates nothing beyond the
+//! steps of the coarse roll. With `rings` >= 1 the children also include the descendants
+//! of the coarse view's icosphere neighbours (`rings` edges away), so that a query whose
+//! view lies near the border of two coarse cells is reached from either. Built once at start-up; searching allocates nothing beyond the
 //! caller's scratch vector.
 
 use super::{match_coarse_to_fine, MatchError, MatchParams, TemplateSet, TopK};
@@ -24,12 +26,14 @@ pub struct SearchPlan {
 impl SearchPlan {
     /// A plan whose coarse level is `h.grids()[coarse_level]` and whose fine level (the
     /// bank's grid) is the last grid of `h`. `roll_stride` >= 1 thins the coarse rolls;
-    /// children take rolls `r - roll_spread ..= r + roll_spread` (wrapping).
+    /// children take rolls `r - roll_spread ..= r + roll_spread` (wrapping) of the views
+    /// descending from the coarse view and from its neighbours up to `rings` edges away.
     pub fn from_hierarchy(
         h: &Hierarchy,
         coarse_level: usize,
         roll_stride: u32,
         roll_spread: u32,
+        rings: u32,
     ) -> Result<Self, MatchError> {
         let grids = h.grids();
         if grids.is_empty() || coarse_level + 1 >= grids.len() || roll_stride == 0 {
@@ -44,8 +48,17 @@ impl SearchPlan {
         let mut per_template: Vec<Vec<u32>> = vec![Vec::new(); n];
         let mut coarse = Vec::new();
         for v in 0..grids[coarse_level].num_views() {
-            // Fine views descending from coarse view v.
+            // Fine views descending from coarse view v and its neighbours within `rings`.
             let mut views = vec![v as u32];
+            for _ in 0..rings {
+                let ring: Vec<u32> = views
+                    .iter()
+                    .flat_map(|&u| grids[coarse_level].neighbours(u as usize).iter().copied())
+                    .collect();
+                views.extend(ring);
+                views.sort_unstable();
+                views.dedup();
+            }
             for l in coarse_level..grids.len() - 1 {
                 views = views
                     .iter()

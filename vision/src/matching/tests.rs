@@ -338,7 +338,7 @@ mod plan_tests {
         let fine = &h.grids()[1];
         let n = fine.num_poses();
         assert_eq!(n, 142 * 18);
-        let plan = SearchPlan::from_hierarchy(&h, 0, 2, 1).unwrap();
+        let plan = SearchPlan::from_hierarchy(&h, 0, 2, 1, 0).unwrap();
         assert_eq!(plan.coarse().len(), 32 * 9);
         let mut seen = vec![false; n];
         for &c in plan.coarse() {
@@ -370,28 +370,41 @@ mod plan_tests {
         let masks = vec![0xF_u64; n];
         let areas = vec![4u32; n];
         let set = TemplateSet::new(&feats, &masks, &areas, cells, ch).unwrap();
-        let mut scratch = Vec::with_capacity(plan.max_fine(MAX_TOP_K));
+        // The same plan whose children also descend from the neighbouring coarse views.
+        let wide = SearchPlan::from_hierarchy(&h, 0, 2, 1, 1).unwrap();
+        assert_eq!(wide.coarse(), plan.coarse());
+        for &c in plan.coarse() {
+            let (a, b) = (plan.children(c), wide.children(c));
+            assert!(b.len() > a.len() && a.iter().all(|t| b.contains(t)));
+        }
+        let mut scratch = Vec::with_capacity(wide.max_fine(MAX_TOP_K));
         let cap = scratch.capacity();
-        let mut found = [0usize; 2];
+        // found[plan][k]: queries whose exact best score coarse-to-fine reached.
+        let mut found = [[0usize; 2]; 2];
         for _ in 0..40 {
             let x = rng.random_range(0..n);
             let q = &feats[x * 64..(x + 1) * 64];
             let exact = match_all(q, &set, &MatchParams::default(), 1).unwrap();
-            for (i, kc) in [4, MAX_TOP_K].into_iter().enumerate() {
-                let top = plan
-                    .search(q, &set, kc, &mut scratch, &MatchParams::default(), 3)
-                    .unwrap();
-                // Coarse-to-fine reaches the exact search's best score.
-                found[i] += (top.best().unwrap().score == exact.best().unwrap().score) as usize;
-                assert!(scratch.len() <= cap && scratch.capacity() == cap);
+            for (p, pl) in [&plan, &wide].into_iter().enumerate() {
+                for (i, kc) in [4, MAX_TOP_K].into_iter().enumerate() {
+                    let top = pl
+                        .search(q, &set, kc, &mut scratch, &MatchParams::default(), 3)
+                        .unwrap();
+                    let hit = top.best().unwrap().score == exact.best().unwrap().score;
+                    found[p][i] += hit as usize;
+                    assert!(scratch.len() <= cap && scratch.capacity() == cap);
+                }
             }
         }
-        eprintln!("coarse-to-fine found the exact best: {found:?} of 40 (k_coarse 4, 64)");
-        // Approximate by design; with this seed 31 and 36 of 40 (random linear features are
-        // a rougher function of the rotation than learned ones).
+        eprintln!("coarse-to-fine found the exact best (k_coarse 4, 64): {found:?} of 40 (own cells, with neighbours)");
+        // Approximate by design; with this seed 31 and 36 of 40 for the own cells (random
+        // linear features are a rougher function of the rotation than learned ones), and
+        // the neighbours' cells never reach fewer.
+        let [own, wide] = found;
         assert!(
-            found[0] >= 28 && found[1] >= 34 && found[1] >= found[0],
+            own[0] >= 28 && own[1] >= 34 && own[1] >= own[0],
             "{found:?}"
         );
+        assert!(wide[0] >= own[0] && wide[1] >= own[1], "{found:?}");
     }
 }
