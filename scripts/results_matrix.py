@@ -31,11 +31,14 @@ TLESS = Path(os.environ.get("DCSPOSE_DATA", ROOT.parent / "shared" / "data")) / 
 
 SEEN = [2, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16]
 UNSEEN = [19, 20, 21, 22, 23, 24, 25, 26, 30]
-# name: (object ids, seed). 10 scenes x 5 images each.
+# name: (object ids, seed). 10 scenes x 5 images each. `obj19`: the set of the full-bank
+# rows (one full 21,672-template bank; nine would take an hour of this machine's CPU).
 SETS = {
     "seen": ("2,4-16", 22),
     "unseen": ("19-26,30", 21),
+    "obj19": ("19", 31),
 }
+SET_IDS = {"seen": SEEN, "unseen": UNSEEN, "obj19": [19]}
 MODELS = {
     "int8": "models/edge.int8.onnx",
     "fp32": "models/edge.onnx",
@@ -43,7 +46,8 @@ MODELS = {
     "1ch": "models/ablation/1ch.int8.onnx",
 }
 # grid tag: (icosphere level, in-plane steps)
-GRIDS = {"l0": (0, 12), "l1": (1, 36)}
+GRIDS = {"l0": (0, 12), "l1": (1, 36), "l2": (2, 36)}
+GRID_LABEL = {"l0": "level 0 x 12 (384)", "l1": "level 1 x 36 (5,112)", "l2": "level 2 x 36 (21,672)"}
 
 # name, grid, model, extra `dcspose estimate` options, label
 ROWS = [
@@ -57,9 +61,13 @@ ROWS = [
     ("l1_c2f8", "l1", "int8", ["--search", "c2f", "--k-coarse", "8"], "2ch masked, coarse-to-fine k = 8"),
     ("l1_proj", "l1", "int8", ["--translation", "projective"], "2ch masked, projective-distance translation"),
     ("l1_icp", "l1", "int8", ["--refine", "icp"], "2ch masked + ICP"),
-    ("l1_c2f8_icp", "l1", "int8", ["--search", "c2f", "--k-coarse", "8", "--refine", "icp"], "2ch masked, coarse-to-fine k = 8 + ICP"),
     ("l1_oracle", "l1", "int8", ["--oracle"], "oracle (nearest grid rotation, true box)"),
     ("l1_oracle_icp", "l1", "int8", ["--oracle", "--refine", "icp"], "oracle + ICP"),
+    # Full bank, set obj19 only (--sets obj19).
+    ("full_exact", "l2", "int8", ["--search", "exact"], "2ch masked, exact search"),
+    ("full_c2f8", "l2", "int8", ["--search", "c2f", "--k-coarse", "8"], "2ch masked, coarse-to-fine k = 8"),
+    ("full_c2f8_icp", "l2", "int8", ["--search", "c2f", "--k-coarse", "8", "--refine", "icp"], "2ch masked, coarse-to-fine k = 8 + ICP"),
+    ("full_oracle", "l2", "int8", ["--oracle"], "oracle (nearest grid rotation, true box)"),
 ]
 
 
@@ -108,7 +116,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=Path("/tmp/dcspose_results"))
     ap.add_argument("--rows", help="comma-separated row names (default: all)")
-    ap.add_argument("--sets", default="seen,unseen")
+    ap.add_argument("--sets", default="seen,unseen,obj19")
     ap.add_argument("--list", action="store_true", help="print the row names and exit")
     a = ap.parse_args()
     if a.list:
@@ -131,7 +139,9 @@ def main() -> None:
             continue
         for s in sets:
             ds = dataset(work, s)
-            ids = SEEN if s == "seen" else UNSEEN
+            if (grid == "l2") != (s == "obj19"):
+                continue  # full-bank rows run on the obj19 set only, the others never
+            ids = SET_IDS[s]
             bd = banks(work, grid, model, ids)
             csv = work / "res" / f"{name}_{s}.csv"
             js = work / "res" / f"{name}_{s}.json"
@@ -161,9 +171,19 @@ def print_table(summary: dict, out: Path) -> None:
         "| row | grid | seen VSD | unseen VSD | unseen / seen | seen AR | unseen AR | query ms, median / p99 |",
         "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
+    full = [
+        "",
+        "| row (full bank, object 19) | grid | VSD recall | AR | query ms, median / p99 |",
+        "|---|---|---:|---:|---:|",
+    ]
     for name, grid, model, extra, label in ROWS:
         r = summary.get(name)
         if not r:
+            continue
+        if grid == "l2":
+            o = r.get("obj19")
+            if o:
+                full.append(f"| {label} (`{name}`) | {GRID_LABEL[grid]} | {o['vsd']:.3f} | {o['ar']:.3f} | {o['median_ms']:.1f} / {o.get('p99_ms', float('nan')):.1f} |")
             continue
         se, un = r.get("seen"), r.get("unseen")
 
@@ -173,8 +193,9 @@ def print_table(summary: dict, out: Path) -> None:
         ratio = f"{un['vsd'] / se['vsd']:.2f}" if se and un and se["vsd"] > 0 else "-"
         t = un or se
         ms = f"{t['median_ms']:.1f} / {t.get('p99_ms', float('nan')):.1f}"
-        g = "level 0 x 12 (384)" if grid == "l0" else "level 1 x 36 (5,112)"
-        lines.append(f"| {label} (`{name}`) | {g} | {f(se, 'vsd')} | {f(un, 'vsd')} | {ratio} | {f(se, 'ar')} | {f(un, 'ar')} | {ms} |")
+        lines.append(f"| {label} (`{name}`) | {GRID_LABEL[grid]} | {f(se, 'vsd')} | {f(un, 'vsd')} | {ratio} | {f(se, 'ar')} | {f(un, 'ar')} | {ms} |")
+    if len(full) > 3:
+        lines += full
     text = "\n".join(lines) + "\n"
     out.write_text(text)
     print(text)
