@@ -5,6 +5,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/env.sh
+# The end-to-end tests in tests/ fail (instead of skipping) without ONNX Runtime.
+export DCSPOSE_REQUIRE_ORT=1
 
 step() { printf '\n== %s\n' "$*"; }
 

@@ -62,8 +62,16 @@ pub fn tiny_model() -> PathBuf {
 }
 
 /// The ONNX Runtime library (`ORT_DYLIB_PATH` or the repository's venv), if present.
+/// With `DCSPOSE_REQUIRE_ORT=1` (set by scripts/test.sh, so CI never skips these tests)
+/// a missing library is a failure, not a skip.
 pub fn ort_library() -> Option<PathBuf> {
-    dcspose_engine::extractor::dev_library(&repo_root())
+    let lib = dcspose_engine::extractor::dev_library(&repo_root());
+    if lib.is_none() && std::env::var("DCSPOSE_REQUIRE_ORT").as_deref() == Ok("1") {
+        panic!(
+            "DCSPOSE_REQUIRE_ORT=1 but no ONNX Runtime library: set ORT_DYLIB_PATH or run scripts/setup.sh"
+        );
+    }
+    lib
 }
 
 /// Writes a one-frame BOP scene under `dir/scene` (and the part's mesh as `dir/part.ply`):
