@@ -71,6 +71,7 @@ impl EngineEstimator {
             library: library(config)?,
             model: config.model.path.clone(),
             intra_threads: config.model.threads as usize,
+            spinning: true,
             contract: ModelContract::default(),
         })
         .with_context(|| format!("loading the model {}", config.model.path.display()))?;

@@ -166,6 +166,11 @@ pub struct ExtractorConfig {
     pub model: PathBuf,
     /// Intra-op threads of the session (0: ONNX Runtime's default, one per core).
     pub intra_threads: usize,
+    /// Let ONNX Runtime's worker threads busy-wait after a run (its default). Faster for
+    /// the daemon's extraction; off, the matcher that runs right after on the same cores
+    /// gets them back (the exact full-bank search: 26.7 instead of 37.6 ms per query,
+    /// docs/benchmarks.md).
+    pub spinning: bool,
     /// The contract the model must follow.
     pub contract: ModelContract,
 }
@@ -284,6 +289,8 @@ impl Extractor {
         let mut builder = Session::builder(&env)
             .map_err(|e| rt(e.to_string()))?
             .with_optimization_level(GraphOptimizationLevel::Level3)
+            .map_err(|e| rt(e.to_string()))?
+            .with_intra_op_spinning(config.spinning)
             .map_err(|e| rt(e.to_string()))?;
         if config.intra_threads > 0 {
             builder = builder

@@ -25,6 +25,7 @@ fn config(model: &str) -> Option<ExtractorConfig> {
         library,
         model: common::models_dir().join(model),
         intra_threads: 1,
+        spinning: true,
         contract: ModelContract::default(),
     })
 }

@@ -164,6 +164,7 @@ pub fn make_bank(dir: &Path, grid: &TemplateGrid, lib: &Path) -> PathBuf {
         library: lib.to_path_buf(),
         model: tiny_model(),
         intra_threads: 1,
+        spinning: true,
         contract: ModelContract::default(),
     })
     .expect("the tiny model loads");

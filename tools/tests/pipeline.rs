@@ -158,6 +158,7 @@ fn estimator(lib: &Path, bank: &Path, mesh: Option<Mesh>, grid: (u32, u32)) -> E
         library: lib.to_path_buf(),
         model: model(),
         intra_threads: 1,
+        spinning: true,
         contract: ModelContract::default(),
     })
     .unwrap();

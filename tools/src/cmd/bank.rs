@@ -82,12 +82,18 @@ pub fn parse_variant(s: &str) -> Result<DepthVariant, String> {
     }
 }
 
-/// Loads the extractor with the contract's defaults.
-pub fn load_extractor(model: &Path, ort_lib: &Path, threads: usize) -> anyhow::Result<Extractor> {
+/// Loads the extractor with the contract's defaults (`spinning`: [`ExtractorConfig`]).
+pub fn load_extractor(
+    model: &Path,
+    ort_lib: &Path,
+    threads: usize,
+    spinning: bool,
+) -> anyhow::Result<Extractor> {
     Extractor::load(&ExtractorConfig {
         library: ort_lib.to_path_buf(),
         model: model.to_path_buf(),
         intra_threads: threads,
+        spinning,
         contract: ModelContract::default(),
     })
     .context("loading the extractor")
@@ -105,7 +111,7 @@ fn run_build(a: BuildArgs) -> anyhow::Result<()> {
         .with_context(|| format!("loading mesh {}", a.mesh.display()))?;
     let grid = TemplateGrid::new(a.level, a.inplane)
         .with_context(|| format!("grid level {} x {} in-plane", a.level, a.inplane))?;
-    let mut extractor = load_extractor(&a.model, &a.ort_lib, a.threads)?;
+    let mut extractor = load_extractor(&a.model, &a.ort_lib, a.threads, true)?;
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }

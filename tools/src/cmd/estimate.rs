@@ -103,6 +103,10 @@ pub struct Args {
     /// ONNX Runtime intra-op threads (0: its default).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// No busy-waiting of ONNX Runtime's threads after a run, so the matcher gets both
+    /// cores at once (faster exact search over a full bank; docs/benchmarks.md).
+    #[arg(long)]
+    pub no_spin: bool,
     /// The split folder: a path, or a name under the dataset root.
     #[arg(long, default_value = "test")]
     pub split_dir: PathBuf,
@@ -221,7 +225,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(l) = a.limit {
         targets.truncate(l);
     }
-    let extractor = load_extractor(&a.model, &a.ort_lib, a.threads)?;
+    let extractor = load_extractor(&a.model, &a.ort_lib, a.threads, !a.no_spin)?;
     let mut est = Estimator::new(extractor, SegmentParams::default(), Background::FittedPlane);
     let need_mesh = a.refine == RefineArg::Icp || a.overlay.is_some();
     let mut obj_ids: Vec<u32> = targets.iter().map(|t| t.obj_id).collect();
