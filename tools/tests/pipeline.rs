@@ -432,6 +432,27 @@ fn write_dataset(root: &Path, frames: &[Frame], k: &Intrinsics) {
     write_json(&root.join("test_targets_bop19.json"), &targets).unwrap();
 }
 
+/// `dcspose estimate` on the dataset at `root` with its banks, writing `out`, plus `extra`.
+fn estimate(root: &Path, lib: &Path, out: &Path, extra: &[&str]) -> String {
+    let (dataset, banks) = (root.to_str().unwrap(), root.join("banks"));
+    let (model, lib) = (model(), lib.to_str().unwrap());
+    let mut args = vec![
+        "estimate",
+        "--dataset",
+        dataset,
+        "--banks",
+        banks.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+        "--ort-lib",
+        lib,
+    ];
+    args.extend_from_slice(extra);
+    dcspose(&args)
+}
+
 #[test]
 fn bank_build_then_estimate_gives_a_csv_that_eval_scores() {
     let Some(lib) = ort_library() else {
@@ -447,23 +468,12 @@ fn bank_build_then_estimate_gives_a_csv_that_eval_scores() {
     write_dataset(root, &fr, &k);
     let csv = root.join("results.csv");
     let overlay = root.join("overlay");
-    let text = dcspose(&[
-        "estimate",
-        "--dataset",
-        root.to_str().unwrap(),
-        "--banks",
-        root.join("banks").to_str().unwrap(),
-        "--out",
-        csv.to_str().unwrap(),
-        "--model",
-        model().to_str().unwrap(),
-        "--ort-lib",
-        lib.to_str().unwrap(),
-        "--refine",
-        "icp",
-        "--overlay",
-        overlay.to_str().unwrap(),
-    ]);
+    let text = estimate(
+        root,
+        &lib,
+        &csv,
+        &["--refine", "icp", "--overlay", overlay.to_str().unwrap()],
+    );
     assert!(text.contains("3 estimates of 3 queries"), "{text}");
     let rows = dcspose_bop::results::read_results(&csv).unwrap();
     assert_eq!(rows.len(), 3);
@@ -474,20 +484,7 @@ fn bank_build_then_estimate_gives_a_csv_that_eval_scores() {
     }
     // The oracle (ground-truth template) run gives the same poses on these grid poses.
     let oracle = root.join("oracle.csv");
-    let text = dcspose(&[
-        "estimate",
-        "--dataset",
-        root.to_str().unwrap(),
-        "--banks",
-        root.join("banks").to_str().unwrap(),
-        "--out",
-        oracle.to_str().unwrap(),
-        "--model",
-        model().to_str().unwrap(),
-        "--ort-lib",
-        lib.to_str().unwrap(),
-        "--oracle",
-    ]);
+    let text = estimate(root, &lib, &oracle, &["--oracle"]);
     let orows = dcspose_bop::results::read_results(&oracle).unwrap();
     assert_eq!(orows.len(), 3, "{text}");
     for (r, f) in orows.iter().zip(&fr) {
