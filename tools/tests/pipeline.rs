@@ -24,7 +24,7 @@ use dcspose_bop::scene::{
 };
 use dcspose_engine::extractor::{Extractor, ExtractorConfig, ModelContract};
 use dcspose_engine::pipeline::{
-    EstimateError, EstimateOptions, Estimator, Refine, Search, ICP_MAX_TURN_DEG,
+    Estimate, EstimateError, EstimateOptions, Estimator, Refine, Search, ICP_MAX_TURN_DEG,
 };
 use dcspose_vision::geometry::rotation_angle_deg;
 use dcspose_vision::image::{BBox, MaskImage};
@@ -64,6 +64,22 @@ struct Frame {
     bbox: BBox,
     truth: Pose,
     template: usize,
+}
+
+impl Frame {
+    /// The pipeline on this frame with its true box and mask.
+    fn estimate(&self, est: &mut Estimator, k: &Intrinsics, opts: &EstimateOptions) -> Estimate {
+        est.estimate(
+            &self.rgb,
+            &self.depth,
+            k,
+            OBJ,
+            Some(self.bbox),
+            Some(&self.mask),
+            opts,
+        )
+        .unwrap()
+    }
 }
 
 /// The part alone (no table, no clutter) at grid template `template` seen along the ray
@@ -211,17 +227,7 @@ fn recovers_grid_poses_through_the_whole_pipeline() {
             translation: TranslationMode::ProjectiveDistance,
             ..EstimateOptions::default()
         };
-        let e = est
-            .estimate(
-                &f.rgb,
-                &f.depth,
-                &k,
-                OBJ,
-                Some(f.bbox),
-                Some(&f.mask),
-                &opts,
-            )
-            .unwrap();
+        let e = f.estimate(&mut est, &k, &opts);
         let dt = (e.pose.t - f.truth.t).length();
         assert!(
             !e.used_depth && dt < 0.03 * f.truth.t.z,
@@ -305,17 +311,7 @@ fn coarse_to_fine_finds_the_exact_best_on_a_level_1_bank() {
                 search,
                 ..EstimateOptions::default()
             };
-            let e = est
-                .estimate(
-                    &f.rgb,
-                    &f.depth,
-                    &k,
-                    OBJ,
-                    Some(f.bbox),
-                    Some(&f.mask),
-                    &opts,
-                )
-                .unwrap();
+            let e = f.estimate(&mut est, &k, &opts);
             best.push((e.template, e.score));
         }
         assert_eq!(best[0], best[1], "exact vs coarse-to-fine for template {i}");
@@ -330,9 +326,7 @@ fn coarse_to_fine_finds_the_exact_best_on_a_level_1_bank() {
         refine: Refine::Icp(IcpParams::default()),
         ..EstimateOptions::default()
     };
-    let e = est
-        .estimate(&f.rgb, &f.depth, &k, OBJ, Some(f.bbox), Some(&f.mask), &icp)
-        .unwrap();
+    let e = f.estimate(&mut est, &k, &icp);
     let o = e.icp.unwrap();
     assert!(o.accepted && o.stats.pairs >= 60, "{o:?}");
     assert!(rotation_angle_deg(&e.pose.r, &f.truth.r) < 1.0);
@@ -343,29 +337,9 @@ fn coarse_to_fine_finds_the_exact_best_on_a_level_1_bank() {
             forced_template: Some(wrong),
             ..EstimateOptions::default()
         };
-        let base = est
-            .estimate(
-                &f.rgb,
-                &f.depth,
-                &k,
-                OBJ,
-                Some(f.bbox),
-                Some(&f.mask),
-                &forced(Refine::None),
-            )
-            .unwrap();
+        let base = f.estimate(&mut est, &k, &forced(Refine::None));
         assert_eq!(base.template, wrong);
-        let e = est
-            .estimate(
-                &f.rgb,
-                &f.depth,
-                &k,
-                OBJ,
-                Some(f.bbox),
-                Some(&f.mask),
-                &forced(Refine::Icp(IcpParams::default())),
-            )
-            .unwrap();
+        let e = f.estimate(&mut est, &k, &forced(Refine::Icp(IcpParams::default())));
         if e.icp.unwrap().accepted {
             assert!((e.pose.t - base.pose.t).length() <= 30.0);
             assert!(rotation_angle_deg(&e.pose.r, &base.pose.r) <= ICP_MAX_TURN_DEG);
