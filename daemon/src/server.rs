@@ -515,6 +515,14 @@ mod tests {
         assert_eq!(r.next().await.unwrap(), Read::Eof);
     }
 
+    /// A current-thread runtime to bind the socket in (`bind` registers with tokio).
+    fn current_thread() -> tokio::runtime::Runtime {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap()
+    }
+
     #[test]
     fn refuses_to_replace_a_regular_file() {
         let dir = tempfile::tempdir().unwrap();
@@ -524,10 +532,7 @@ mod tests {
             path: path.clone(),
             ..crate::settings::Settings::default().socket
         };
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
+        let rt = current_thread();
         let _g = rt.enter();
         let e = bind(&s).unwrap_err();
         assert!(e.to_string().contains("not a socket"), "{e}");
@@ -545,10 +550,7 @@ mod tests {
             mode: 0o600,
             ..crate::settings::Settings::default().socket
         };
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
+        let rt = current_thread();
         let _g = rt.enter();
         let l = bind(&s).unwrap();
         let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
@@ -567,10 +569,7 @@ mod tests {
             group: Some("no-such-group-xyz".into()),
             ..crate::settings::Settings::default().socket
         };
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
+        let rt = current_thread();
         let _g = rt.enter();
         let e = bind(&s).unwrap_err();
         assert!(e.to_string().contains("no-such-group-xyz"), "{e}");
