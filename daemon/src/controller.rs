@@ -31,22 +31,7 @@ pub struct TriggerMsg {
     pub reply: Option<oneshot::Sender<u64>>,
 }
 
-/// Result counters since start.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
-pub struct Counters {
-    /// Triggers accepted (each has a result).
-    pub triggers: u64,
-    /// `ok` results.
-    pub ok: u64,
-    /// `ng` results.
-    pub ng: u64,
-    /// `failed` results other than `busy`.
-    pub failed: u64,
-    /// `busy` rejections.
-    pub busy: u64,
-    /// Journal writes that failed (the result was still published).
-    pub journal_errors: u64,
-}
+pub use dcspose_protocol::Counters;
 
 /// The `status` snapshot, updated by the controller.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -95,7 +80,7 @@ impl Shared {
         info: EstimatorInfo,
         subscriber_queue: usize,
     ) -> (Arc<Self>, mpsc::Receiver<TriggerMsg>) {
-        let (triggers, inbox) = mpsc::channel(16);
+        let (triggers, inbox) = mpsc::channel(dcspose_protocol::TRIGGER_INBOX);
         let status = Status {
             phase: Phase::Idle,
             running_seq: None,

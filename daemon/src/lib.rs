@@ -1,7 +1,7 @@
 //! dcspose-daemon: the pose daemon `dcsposed`.
 //!
 //! # Layout
-//! - [`result`]: the result every trigger gets, and its JSON form.
+//! - [`result`]: the result every trigger gets (the wire's types, from `dcspose-protocol`).
 //! - [`machine`]: the pure trigger state machine and busy policy.
 //! - [`journal`]: the bounded on-disk results journal and in-memory history.
 //! - [`pipeline`]: the estimator thread and the [`pipeline::Estimator`] /
@@ -9,7 +9,7 @@
 //!   them; [`fake`]: stand-ins for both.
 //! - [`io`]: the GPIO line traits and simulated lines; [`hw`]: adapters from `dcspose-hal`.
 //! - [`controller`]: the task that runs the machine and publishes results.
-//! - [`protocol`] and [`server`]: the PLC socket.
+//! - [`server`]: the PLC socket; its wire types are `dcspose-protocol`'s.
 //! - [`notify`]: systemd notification and watchdog.
 //! - [`settings`], [`daemon`]: settings and start/stop; [`cli`]: the binary's entry.
 
@@ -24,7 +24,6 @@ pub mod journal;
 pub mod machine;
 pub mod notify;
 pub mod pipeline;
-pub mod protocol;
 pub mod result;
 pub mod server;
 pub mod settings;

@@ -30,19 +30,7 @@ pub struct Job {
     pub time_ms: u64,
 }
 
-/// Where the running job is.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Phase {
-    /// Nothing running.
-    Idle,
-    /// Grabbing a frame.
-    Capture,
-    /// Estimating the pose.
-    Estimate,
-    /// Driving the result lines (pulse width).
-    Signal,
-}
+pub use dcspose_protocol::Phase;
 
 /// What to do with a new trigger.
 #[derive(Clone, Debug, PartialEq)]

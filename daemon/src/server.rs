@@ -22,9 +22,10 @@ use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 
 use crate::controller::{Shared, TriggerMsg};
-use crate::protocol::{self, Command, ErrorCode};
 use crate::result::{PoseResult, Source};
 use crate::settings::SocketSettings;
+use dcspose_protocol::reply::{self as protocol, ErrorCode};
+use dcspose_protocol::{Command, StatusReport};
 
 /// A socket set-up failure, naming the path.
 #[derive(Debug, thiserror::Error)]
@@ -193,9 +194,7 @@ pub async fn serve(
 }
 
 async fn write_line<W: AsyncWriteExt + Unpin>(w: &mut W, v: &Value) -> io::Result<()> {
-    let mut bytes = serde_json::to_vec(v).map_err(io::Error::other)?;
-    bytes.push(b'\n');
-    w.write_all(&bytes).await?;
+    w.write_all(&dcspose_protocol::frame(v)).await?;
     w.flush().await
 }
 
@@ -352,13 +351,9 @@ impl Connection {
         r: Result<PoseResult, broadcast::error::RecvError>,
     ) -> Result<(), End> {
         match r {
-            Ok(result) => {
-                self.send(&protocol::event("result", json!({ "result": result })))
-                    .await
-            }
+            Ok(result) => self.send(&protocol::result_event(&result)).await,
             Err(broadcast::error::RecvError::Lagged(n)) => {
-                self.send(&protocol::event("lagged", json!({ "skipped": n })))
-                    .await
+                self.send(&protocol::lagged_event(n)).await
             }
             Err(broadcast::error::RecvError::Closed) => Err(End::Closed),
         }
@@ -368,7 +363,7 @@ impl Connection {
         if line.iter().all(u8::is_ascii_whitespace) {
             return Ok(()); // blank lines are ignored
         }
-        let req = match protocol::parse(line) {
+        let req = match dcspose_protocol::parse(line) {
             Ok(r) => r,
             Err(e) => {
                 return self
@@ -464,25 +459,25 @@ impl Connection {
         }
     }
 
-    fn status(&self) -> Value {
+    fn status(&self) -> StatusReport {
         let s = *self.shared.status.borrow();
         let info = self.shared.info.borrow().clone();
-        json!({
-            "version": env!("CARGO_PKG_VERSION"),
-            "protocol": protocol::VERSION,
-            "uptime_s": self.shared.started.elapsed().as_secs(),
-            "phase": s.phase,
-            "running_seq": s.running_seq,
-            "pending_seq": s.pending_seq,
-            "next_seq": s.next_seq,
-            "last_seq": s.last_seq,
-            "fault": s.fault,
-            "counters": s.counters,
-            "dropped_triggers": self.shared.dropped_triggers.load(Ordering::Relaxed),
-            "clients": self.shared.clients.load(Ordering::Relaxed),
-            "estimator": info.describe,
-            "parts": info.parts,
-        })
+        StatusReport {
+            version: env!("CARGO_PKG_VERSION").into(),
+            protocol: dcspose_protocol::VERSION,
+            uptime_s: self.shared.started.elapsed().as_secs(),
+            phase: s.phase,
+            running_seq: s.running_seq,
+            pending_seq: s.pending_seq,
+            next_seq: s.next_seq,
+            last_seq: s.last_seq,
+            fault: s.fault,
+            counters: s.counters,
+            dropped_triggers: self.shared.dropped_triggers.load(Ordering::Relaxed),
+            clients: self.shared.clients.load(Ordering::Relaxed) as u64,
+            estimator: info.describe.clone(),
+            parts: info.parts.clone(),
+        }
     }
 }
 

@@ -9,7 +9,6 @@
 //! the grid's own template, so the tests check the plumbing, not a trained network's
 //! accuracy (docs/results.md). Every wait here is a hang guard; nothing asserts timing.
 
-use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Condvar, Mutex};
@@ -379,7 +378,10 @@ pub async fn start<S: FrameSource<Frame = RgbdFrame>>(
     }
 }
 
-/// A line-oriented client of the PLC socket.
+/// A line-oriented async client of the PLC socket (the daemon core runs on the test's own
+/// runtime, so a blocking client would stall it): requests are `dcspose-protocol`
+/// [`Request`](dcspose_protocol::Request) lines, and every line read is checked to be a
+/// protocol v1 [`Message`](dcspose_protocol::Message) before it is returned as JSON.
 pub struct Client {
     reader: BufReader<OwnedReadHalf>,
     writer: OwnedWriteHalf,
@@ -401,7 +403,9 @@ impl Client {
     /// Connects and subscribes.
     pub async fn subscriber(path: &Path) -> Client {
         let mut c = Client::connect(path).await;
-        let r = c.call(r#"{"v":1,"id":"sub","cmd":"subscribe"}"#).await;
+        c.send_cmd("sub".into(), dcspose_protocol::Command::Subscribe)
+            .await;
+        let r = c.recv().await;
         assert_eq!(r["subscribed"], true, "{r}");
         c
     }
@@ -416,6 +420,12 @@ impl Client {
         self.send_raw(format!("{line}\n").as_bytes()).await;
     }
 
+    /// Writes one typed request.
+    pub async fn send_cmd(&mut self, id: Value, cmd: dcspose_protocol::Command) {
+        let line = dcspose_protocol::Request { id, cmd }.to_line();
+        self.send_raw(&line).await;
+    }
+
     /// The next line as JSON.
     pub async fn recv(&mut self) -> Value {
         let mut s = String::new();
@@ -424,6 +434,9 @@ impl Client {
             .expect("a line in time")
             .expect("read");
         assert!(n > 0, "the daemon closed the connection");
+        if let Err(e) = dcspose_protocol::Message::decode(s.as_bytes()) {
+            panic!("the daemon sent a line that is not protocol v1: {e}");
+        }
         serde_json::from_str(&s).unwrap_or_else(|e| panic!("{s:?} is not JSON: {e}"))
     }
 
@@ -446,10 +459,15 @@ impl Client {
     /// Sends a socket trigger for the part and returns its pushed result (this client
     /// must be subscribed).
     pub async fn trigger(&mut self, id: u32) -> Value {
-        self.send(&format!(
-            r#"{{"v":1,"id":{id},"cmd":"trigger","part":"{PART}"}}"#
-        ))
-        .await;
+        let request = dcspose_protocol::TriggerRequest {
+            part: dcspose_protocol::result::part_name(PART),
+            roi: None,
+        };
+        let cmd = dcspose_protocol::Command::Trigger {
+            request,
+            wait: false,
+        };
+        self.send_cmd(id.into(), cmd).await;
         self.next_result().await
     }
 }
@@ -547,21 +565,19 @@ impl Drop for Process {
     }
 }
 
-/// One blocking request on the socket at `path` (for process tests); returns the reply.
-pub fn call_blocking(path: &Path, line: &str) -> Value {
-    let mut s = std::os::unix::net::UnixStream::connect(path).unwrap();
-    s.set_read_timeout(Some(HANG)).unwrap();
-    s.write_all(format!("{line}\n").as_bytes()).unwrap();
-    let mut reply = String::new();
-    std::io::BufReader::new(s).read_line(&mut reply).unwrap();
-    serde_json::from_str(&reply).unwrap_or_else(|e| panic!("{reply:?}: {e}"))
+/// A blocking protocol client of the socket at `path` (process tests); the hang guard is
+/// its read timeout.
+pub fn connect_blocking(path: &Path) -> dcspose_protocol::Client {
+    dcspose_protocol::Client::connect(path, Some(HANG)).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// Polls `status` on the socket at `path` until the daemon is idle (hang guard only).
 pub fn wait_idle_blocking(path: &Path) {
     let deadline = Instant::now() + HANG;
+    let mut c = connect_blocking(path);
     while Instant::now() < deadline {
-        if call_blocking(path, r#"{"v":1,"cmd":"status"}"#)["status"]["phase"] == "idle" {
+        let st = c.status().unwrap_or_else(|e| panic!("{e}"));
+        if st.phase == dcspose_protocol::Phase::Idle {
             return;
         }
         std::thread::sleep(Duration::from_millis(10));

@@ -9,7 +9,7 @@ use std::time::Duration;
 use dcspose_daemon::hw::HalCamera;
 use dcspose_hal::Signal;
 use dcspose_tests::{
-    call_blocking, pose_of, start, wait_idle_blocking, Client, Fixture, Gated, Process, PART,
+    connect_blocking, pose_of, start, wait_idle_blocking, Client, Fixture, Gated, Process, PART,
 };
 use serde_json::json;
 
@@ -326,36 +326,37 @@ fn a_restart_after_a_kill_keeps_the_journal() {
     let Some(fx) = Fixture::new("") else { return };
     let dir = fx.dir.path();
     let sock = dir.join("dcsposed.sock");
-    let trig = format!(r#"{{"v":1,"cmd":"trigger","part":"{PART}","wait":true}}"#);
+    let trig = || dcspose_protocol::TriggerRequest {
+        part: dcspose_protocol::result::part_name(PART),
+        roi: None,
+    };
     let p = Process::spawn(&fx.config_path, dir, &dir.join("first.log"));
     let mut before = Vec::new();
     for seq in 0..2 {
         wait_idle_blocking(&sock);
-        let r = call_blocking(&sock, &trig);
-        assert_eq!(r["result"]["seq"], seq, "{r}\n{}", p.log_text());
-        fx.assert_truth(&r["result"], "before the kill");
-        before.push(r["result"].clone());
+        let (got, r) = connect_blocking(&sock).trigger(trig(), true).unwrap();
+        let r = r.expect("a result with wait");
+        assert_eq!((got, r.seq), (seq, seq), "{}", p.log_text());
+        fx.assert_truth(&json!(r), "before the kill");
+        before.push(r);
     }
     p.kill();
     assert!(sock.exists(), "a killed daemon leaves its socket behind");
 
     let p = Process::spawn(&fx.config_path, dir, &dir.join("second.log"));
-    let st = call_blocking(&sock, r#"{"v":1,"cmd":"status"}"#);
-    assert_eq!(
-        (
-            st["status"]["next_seq"].clone(),
-            st["status"]["last_seq"].clone()
-        ),
-        (json!(2), json!(1)),
-        "{st}\n{}",
-        p.log_text()
-    );
-    for (seq, want) in before.iter().enumerate() {
-        let r = call_blocking(&sock, &format!(r#"{{"v":1,"cmd":"get","seq":{seq}}}"#));
-        assert_eq!(&r["result"], want, "seq {seq} after the restart");
+    let mut c = connect_blocking(&sock);
+    let st = c.status().unwrap();
+    assert_eq!((st.next_seq, st.last_seq), (2, Some(1)), "{}", p.log_text());
+    for want in &before {
+        assert_eq!(
+            c.get(want.seq).unwrap().as_ref(),
+            Some(want),
+            "after the restart"
+        );
     }
     wait_idle_blocking(&sock);
-    let r = call_blocking(&sock, &trig);
-    assert_eq!(r["result"]["seq"], 2, "{r}");
-    fx.assert_truth(&r["result"], "after the restart");
+    let (_, r) = c.trigger(trig(), true).unwrap();
+    let r = r.unwrap();
+    assert_eq!(r.seq, 2);
+    fx.assert_truth(&json!(r), "after the restart");
 }

@@ -1,5 +1,7 @@
 //! Test harness: starts the daemon core in a temp dir with the fake camera and estimator,
-//! simulated GPIO lines and trigger, and gives a small line-oriented socket client.
+//! simulated GPIO lines and trigger, and gives a small line-oriented async socket client
+//! (the daemon runs on the test's runtime): it writes raw lines or `dcspose-protocol`
+//! requests, and checks every line it reads is a protocol v1 message.
 #![allow(dead_code, missing_docs)]
 
 use std::path::{Path, PathBuf};
@@ -91,6 +93,18 @@ impl Client {
         self.send_raw(b"\n").await;
     }
 
+    /// Writes one typed request.
+    pub async fn send_cmd(&mut self, id: Value, cmd: dcspose_protocol::Command) {
+        let line = dcspose_protocol::Request { id, cmd }.to_line();
+        self.send_raw(&line).await;
+    }
+
+    /// Sends a typed request and returns the next line.
+    pub async fn call_cmd(&mut self, cmd: dcspose_protocol::Command) -> Value {
+        self.send_cmd(Value::Null, cmd).await;
+        self.recv().await
+    }
+
     /// The next line as JSON; `None` at end of stream.
     pub async fn recv_opt(&mut self) -> Option<Value> {
         let mut line = String::new();
@@ -100,6 +114,9 @@ impl Client {
             .ok()?;
         if n == 0 {
             return None;
+        }
+        if let Err(e) = dcspose_protocol::Message::decode(line.as_bytes()) {
+            panic!("the daemon sent a line that is not protocol v1: {e}");
         }
         Some(
             serde_json::from_str(&line)

@@ -1,13 +1,13 @@
 //! `dcspose client`: talks to a running `dcsposed` over its PLC socket (docs/protocol.md),
 //! one request per invocation, printing each reply or pushed event as one JSON line.
 
-use std::io::{BufRead, BufReader, Write};
-use std::os::unix::net::UnixStream;
+use std::io::Write;
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use serde_json::{json, Value};
+use dcspose_protocol::result::{part_name, PART_NAME_MAX};
+use dcspose_protocol::{Client, Command, Failure, Message, Outcome, TriggerRequest};
 
 /// Arguments of `dcspose client`.
 #[derive(Debug, clap::Args)]
@@ -15,7 +15,7 @@ pub struct Args {
     /// The daemon's socket.
     #[arg(
         long,
-        default_value = "/run/dcspose/dcsposed.sock",
+        default_value = dcspose_protocol::DEFAULT_SOCKET,
         value_name = "PATH"
     )]
     pub socket: PathBuf,
@@ -55,8 +55,10 @@ pub enum Request {
     Subscribe,
     /// The parts whose banks are loaded.
     Parts,
-    /// Trigger-to-result latency: COUNT triggers one after another on one connection,
-    /// then a table of the client's round trip and the daemon's own timings.
+    /// Trigger-to-result latency and throughput: COUNT triggers back to back on one
+    /// connection (each sent when the previous result arrives), then a table of the
+    /// client's round trip and the daemon's own timings, the busy count and results/s
+    /// against 1 / median estimate.
     Bench {
         /// Triggers to send.
         #[arg(long, default_value_t = 50)]
@@ -82,21 +84,32 @@ fn parse_box(s: &str) -> anyhow::Result<[i32; 4]> {
     }
 }
 
-fn request_json(r: &Request) -> anyhow::Result<Value> {
+fn trigger_request(part: &Option<String>, roi: &Option<String>) -> anyhow::Result<TriggerRequest> {
+    let part = match part {
+        None => None,
+        Some(p) => Some(
+            part_name(p).with_context(|| format!("--part {p:?}: 1 to {PART_NAME_MAX} bytes"))?,
+        ),
+    };
+    let roi = roi.as_deref().map(parse_box).transpose()?;
+    Ok(TriggerRequest { part, roi })
+}
+
+fn command(r: &Request) -> anyhow::Result<Command> {
     Ok(match r {
-        Request::Status => json!({"v": 1, "id": 1, "cmd": "status"}),
-        Request::Last => json!({"v": 1, "id": 1, "cmd": "last"}),
-        Request::Parts => json!({"v": 1, "id": 1, "cmd": "parts"}),
-        Request::Subscribe => json!({"v": 1, "id": 1, "cmd": "subscribe"}),
-        Request::Get { seq } => json!({"v": 1, "id": 1, "cmd": "get", "seq": seq}),
-        Request::Bench { part, roi, .. } => {
-            let roi = roi.as_deref().map(parse_box).transpose()?;
-            json!({"v": 1, "id": 1, "cmd": "trigger", "part": part, "box": roi, "wait": true})
-        }
-        Request::Trigger { part, roi, no_wait } => {
-            let roi = roi.as_deref().map(parse_box).transpose()?;
-            json!({"v": 1, "id": 1, "cmd": "trigger", "part": part, "box": roi, "wait": !no_wait})
-        }
+        Request::Status => Command::Status,
+        Request::Last => Command::Last,
+        Request::Parts => Command::Parts,
+        Request::Subscribe => Command::Subscribe,
+        Request::Get { seq } => Command::Get(*seq),
+        Request::Bench { part, roi, .. } => Command::Trigger {
+            request: trigger_request(part, roi)?,
+            wait: true,
+        },
+        Request::Trigger { part, roi, no_wait } => Command::Trigger {
+            request: trigger_request(part, roi)?,
+            wait: !no_wait,
+        },
     })
 }
 
@@ -107,87 +120,75 @@ fn median_p99(v: &mut [f64]) -> (f64, f64) {
     (at(0.5), at(0.99))
 }
 
-/// `dcspose client bench`: sequential triggers with `wait`, timed here and by the daemon.
-fn bench(args: &Args, req: &Value, count: usize) -> anyhow::Result<()> {
-    let stream = UnixStream::connect(&args.socket).with_context(|| {
-        format!(
-            "connecting to {} (is dcsposed running?)",
-            args.socket.display()
-        )
-    })?;
-    stream.set_read_timeout(Some(Duration::from_secs(args.timeout.max(1))))?;
-    let mut w = stream.try_clone()?;
-    let mut lines = BufReader::new(stream).lines();
-    let (mut rtt, mut total, mut estimate, mut ok) = (Vec::new(), Vec::new(), Vec::new(), 0);
+fn connect(args: &Args, timeout: Option<Duration>) -> anyhow::Result<Client> {
+    Ok(Client::connect(&args.socket, timeout)?)
+}
+
+/// `dcspose client bench`: back-to-back triggers with `wait` on one connection, each sent
+/// as soon as the previous result arrives; timed here and by the daemon.
+fn bench(args: &Args, request: TriggerRequest, count: usize) -> anyhow::Result<()> {
+    let mut c = connect(args, Some(Duration::from_secs(args.timeout.max(1))))?;
+    let (mut rtt, mut total, mut estimate) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut ok, mut busy) = (0, 0);
+    let start = Instant::now();
     for _ in 0..count {
-        let t0 = std::time::Instant::now();
-        writeln!(w, "{req}")?;
-        let v: Value = loop {
-            let line = lines.next().context("the daemon closed the connection")??;
-            let v: Value = serde_json::from_str(&line)?;
-            if v.get("event").is_none() {
-                break v;
-            }
-        };
+        let t0 = Instant::now();
+        let (_, r) = c.trigger(request.clone(), true)?;
         rtt.push(t0.elapsed().as_secs_f64() * 1e3);
-        if v["ok"] != true {
-            bail!("{}: {}", v["error"]["code"], v["error"]["message"]);
-        }
-        let r = &v["result"];
-        ok += usize::from(r["status"] == "ok");
-        total.push(r["timings_us"]["total"].as_f64().unwrap_or(0.0) / 1e3);
-        estimate.push(r["timings_us"]["estimate"].as_f64().unwrap_or(0.0) / 1e3);
-        // Let the ok/ng pulse end, so the next trigger is not rejected as busy.
-        std::thread::sleep(Duration::from_millis(250));
+        let r = r.context("a trigger with wait replied without its result")?;
+        ok += usize::from(r.outcome.status() == "ok");
+        busy += usize::from(r.outcome == Outcome::Failed(Failure::Busy));
+        total.push(r.timings.total_us as f64 / 1e3);
+        estimate.push(r.timings.estimate_us as f64 / 1e3);
     }
-    println!("{count} triggers, {ok} ok");
+    let secs = start.elapsed().as_secs_f64();
+    println!("{count} triggers back to back, {ok} ok, {busy} busy");
     println!("{:<44} {:>10} {:>10}", "latency (ms)", "median", "p99");
+    let mut median_estimate = 0.0;
     for (name, v) in [
         ("client round trip (request to result line)", &mut rtt),
         ("daemon: trigger accepted to result", &mut total),
         ("daemon: estimate (crop-match-pose)", &mut estimate),
     ] {
         let (m, p) = median_p99(v);
+        median_estimate = m;
         println!("{name:<44} {m:>10.1} {p:>10.1}");
     }
+    let rate = count as f64 / secs;
+    let bound = if median_estimate > 0.0 {
+        1e3 / median_estimate
+    } else {
+        f64::INFINITY
+    };
+    println!(
+        "results/s {rate:.1}; 1 / median estimate {bound:.1}/s; ratio {:.2}",
+        rate / bound
+    );
     Ok(())
 }
 
 /// Runs `dcspose client`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let req = request_json(&args.request)?;
-    if let Request::Bench { count, .. } = args.request {
-        anyhow::ensure!(count > 0, "--count must be at least 1");
-        return bench(&args, &req, count);
+    let cmd = command(&args.request)?;
+    if let (Request::Bench { count, .. }, Command::Trigger { request, .. }) = (&args.request, &cmd)
+    {
+        anyhow::ensure!(*count > 0, "--count must be at least 1");
+        return bench(&args, request.clone(), *count);
     }
-    let stream = UnixStream::connect(&args.socket).with_context(|| {
-        format!(
-            "connecting to {} (is dcsposed running?)",
-            args.socket.display()
-        )
-    })?;
     let subscribe = matches!(args.request, Request::Subscribe);
     let timeout = (args.timeout > 0 && !subscribe).then(|| Duration::from_secs(args.timeout));
-    stream.set_read_timeout(timeout)?;
-    let mut w = stream.try_clone()?;
-    writeln!(w, "{req}")?;
-    let mut lines = BufReader::new(stream).lines();
+    let mut c = connect(&args, timeout)?;
+    c.send(cmd)?;
     loop {
-        let line = match lines.next() {
-            Some(l) => l.with_context(|| format!("reading from {}", args.socket.display()))?,
-            None => bail!(
-                "{}: the daemon closed the connection",
-                args.socket.display()
-            ),
-        };
-        println!("{line}");
-        let v: Value =
-            serde_json::from_str(&line).with_context(|| format!("reply is not JSON: {line}"))?;
-        if v.get("event").is_some() {
-            continue; // a pushed result
-        }
-        if v["ok"] != true {
-            bail!("{}: {}", v["error"]["code"], v["error"]["message"]);
+        let msg = c.recv()?;
+        std::io::stdout().write_all(c.last_line())?;
+        match msg {
+            Message::Event(_) => continue, // a pushed result
+            Message::Reply(r) => {
+                if let Err(e) = r.body {
+                    bail!("{e}");
+                }
+            }
         }
         if !subscribe {
             return Ok(());
@@ -220,10 +221,17 @@ mod tests {
             roi: Some("1,2,3,4".into()),
             no_wait: false,
         };
-        let v = request_json(&r).unwrap();
+        let cmd = command(&r).unwrap();
+        let line = dcspose_protocol::Request { id: 1.into(), cmd }.to_json();
         assert_eq!(
-            v,
-            json!({"v":1,"id":1,"cmd":"trigger","part":"obj_05","box":[1,2,3,4],"wait":true})
+            line,
+            serde_json::json!({"v":1,"id":1,"cmd":"trigger","part":"obj_05","box":[1,2,3,4],"wait":true})
         );
+        let long = Request::Trigger {
+            part: Some("p".repeat(40)),
+            roi: None,
+            no_wait: true,
+        };
+        assert!(command(&long).unwrap_err().to_string().contains("--part"));
     }
 }

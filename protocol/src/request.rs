@@ -1,16 +1,14 @@
-//! Owns the PLC socket protocol, version 1 (docs/protocol.md): parsing one request line
-//! into a [`Request`], and building reply, error and event lines.
+//! Owns the requests of protocol v1 (docs/protocol.md "Requests"): parsing one request line
+//! into a [`Request`] (the daemon) and writing one (clients).
 //!
 //! Every line is one JSON object. Requests carry `"v": 1`, an optional `"id"` (any JSON
-//! value, echoed in the reply) and `"cmd"`. Replies carry `"v"`, `"id"`, `"ok"`, and on
-//! error `"error": {"code", "message"}`. Pushed events carry `"event"` and no `"id"`.
+//! value, echoed in the reply) and `"cmd"`.
 
 use serde_json::{json, Map, Value};
 
+use crate::reply::ErrorCode;
 use crate::result::{part_name, RoiBox, TriggerRequest, PART_NAME_MAX};
-
-/// The protocol version this daemon speaks.
-pub const VERSION: u64 = 1;
+use crate::VERSION;
 
 /// A parsed request.
 #[derive(Clone, Debug, PartialEq)]
@@ -43,49 +41,6 @@ pub struct Request {
     pub id: Value,
     /// The command.
     pub cmd: Command,
-}
-
-/// Error codes (the `error.code` strings).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ErrorCode {
-    /// Not JSON, or not an object.
-    BadJson,
-    /// Missing or wrong fields.
-    BadRequest,
-    /// `v` is not 1.
-    BadVersion,
-    /// `cmd` unknown.
-    UnknownCmd,
-    /// Line longer than the limit.
-    LineTooLong,
-    /// No result with that number (never, or no longer kept).
-    NotFound,
-    /// The controller could not take the trigger (inbox full).
-    Overloaded,
-    /// Client limit reached; the connection is closed.
-    TooManyClients,
-    /// No request for too long; the connection is closed.
-    IdleTimeout,
-    /// The daemon is stopping.
-    ShuttingDown,
-}
-
-impl ErrorCode {
-    /// The wire string.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            ErrorCode::BadJson => "bad_json",
-            ErrorCode::BadRequest => "bad_request",
-            ErrorCode::BadVersion => "bad_version",
-            ErrorCode::UnknownCmd => "unknown_cmd",
-            ErrorCode::LineTooLong => "line_too_long",
-            ErrorCode::NotFound => "not_found",
-            ErrorCode::Overloaded => "overloaded",
-            ErrorCode::TooManyClients => "too_many_clients",
-            ErrorCode::IdleTimeout => "idle_timeout",
-            ErrorCode::ShuttingDown => "shutting_down",
-        }
-    }
 }
 
 /// A request that could not be parsed: the id (if one could be read) and why.
@@ -219,32 +174,46 @@ fn parse_box(v: &Value) -> Option<RoiBox> {
     (b[2] > 0 && b[3] > 0).then_some(b)
 }
 
-/// A success reply with `fields` merged in.
-pub fn reply_ok(id: &Value, fields: Value) -> Value {
-    let mut m = Map::new();
-    m.insert("v".into(), json!(VERSION));
-    m.insert("id".into(), id.clone());
-    m.insert("ok".into(), json!(true));
-    if let Value::Object(f) = fields {
-        m.extend(f);
+impl Command {
+    /// The `cmd` string.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Command::Status => "status",
+            Command::Trigger { .. } => "trigger",
+            Command::Last => "last",
+            Command::Get(_) => "get",
+            Command::Subscribe => "subscribe",
+            Command::Unsubscribe => "unsubscribe",
+            Command::Parts => "parts",
+        }
     }
-    Value::Object(m)
 }
 
-/// An error reply.
-pub fn reply_err(id: &Value, code: ErrorCode, message: &str) -> Value {
-    json!({"v": VERSION, "id": id, "ok": false, "error": {"code": code.as_str(), "message": message}})
-}
-
-/// A pushed event.
-pub fn event(name: &str, fields: Value) -> Value {
-    let mut m = Map::new();
-    m.insert("v".into(), json!(VERSION));
-    m.insert("event".into(), json!(name));
-    if let Value::Object(f) = fields {
-        m.extend(f);
+impl Request {
+    /// The request's JSON object, as [`parse`] reads it back.
+    pub fn to_json(&self) -> Value {
+        let mut m = Map::new();
+        m.insert("v".into(), json!(VERSION));
+        m.insert("id".into(), self.id.clone());
+        m.insert("cmd".into(), json!(self.cmd.name()));
+        match &self.cmd {
+            Command::Get(seq) => {
+                m.insert("seq".into(), json!(seq));
+            }
+            Command::Trigger { request, wait } => {
+                m.insert("part".into(), json!(request.part.as_deref()));
+                m.insert("box".into(), json!(request.roi));
+                m.insert("wait".into(), json!(wait));
+            }
+            _ => {}
+        }
+        Value::Object(m)
     }
-    Value::Object(m)
+
+    /// The request as one line, newline included.
+    pub fn to_line(&self) -> Vec<u8> {
+        crate::frame(&self.to_json())
+    }
 }
 
 #[cfg(test)]
@@ -313,11 +282,31 @@ mod tests {
     }
 
     #[test]
-    fn replies_have_version_id_and_ok() {
-        let r = reply_ok(&json!(3), json!({"seq": 9}));
-        assert_eq!(r, json!({"v":1,"id":3,"ok":true,"seq":9}));
-        let e = reply_err(&Value::Null, ErrorCode::LineTooLong, "too long");
-        assert_eq!(e["error"]["code"], "line_too_long");
-        assert_eq!(e["ok"], false);
+    fn requests_written_are_read_back() {
+        let cmds = [
+            Command::Status,
+            Command::Last,
+            Command::Get(u64::MAX),
+            Command::Subscribe,
+            Command::Unsubscribe,
+            Command::Parts,
+            Command::Trigger {
+                request: TriggerRequest {
+                    part: part_name("obj_05"),
+                    roi: Some([-3, 2, 30, 40]),
+                },
+                wait: true,
+            },
+            Command::Trigger {
+                request: TriggerRequest::default(),
+                wait: false,
+            },
+        ];
+        for (i, cmd) in cmds.into_iter().enumerate() {
+            let r = Request { id: json!(i), cmd };
+            let line = r.to_line();
+            assert_eq!(line.last(), Some(&b'\n'));
+            assert_eq!(parse(&line[..line.len() - 1]).unwrap(), r);
+        }
     }
 }

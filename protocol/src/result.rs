@@ -1,0 +1,374 @@
+//! Owns the result types every trigger ends in: [`PoseResult`] (sequence number, time,
+//! part, box, outcome, per-stage timings), the failure reasons, and their JSON form
+//! (docs/protocol.md "Result object"), both ways: the daemon writes it, clients read it.
+//!
+//! Every type here is fixed-size (`heapless` strings, arrays): results are built, journalled
+//! and broadcast on the trigger-to-result path without allocating.
+
+use serde::ser::SerializeMap;
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+/// Longest part name, in bytes.
+pub const PART_NAME_MAX: usize = 32;
+
+/// A part (object) name, fixed capacity.
+pub type PartName = heapless::String<PART_NAME_MAX>;
+
+/// Makes a [`PartName`]; `None` if `s` is empty or longer than [`PART_NAME_MAX`] bytes.
+pub fn part_name(s: &str) -> Option<PartName> {
+    if s.is_empty() {
+        return None;
+    }
+    PartName::try_from(s).ok()
+}
+
+/// A region of interest in pixels: `[x, y, w, h]`, top-left corner and size.
+pub type RoiBox = [i32; 4];
+
+/// Where a trigger came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    /// The GPIO trigger input.
+    Gpio,
+    /// A `trigger` request on the PLC socket.
+    Socket,
+}
+
+impl Source {
+    /// Journal code.
+    pub fn code(self) -> u8 {
+        match self {
+            Source::Gpio => 0,
+            Source::Socket => 1,
+        }
+    }
+
+    /// From a journal code.
+    pub fn from_code(c: u8) -> Option<Self> {
+        match c {
+            0 => Some(Source::Gpio),
+            1 => Some(Source::Socket),
+            _ => None,
+        }
+    }
+}
+
+/// What one trigger asks for.
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct TriggerRequest {
+    /// The part to look for; `None`: the estimator's default (or all parts it knows).
+    pub part: Option<PartName>,
+    /// Where to look, in pixels; `None`: the estimator locates the part itself.
+    pub roi: Option<RoiBox>,
+}
+
+/// Why a trigger produced no pose.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Failure {
+    /// Rejected: the pipeline was busy and the one queue slot was taken.
+    Busy,
+    /// The camera gave no frame (timeout, device error).
+    Camera,
+    /// The requested part is not in the loaded banks.
+    UnknownPart,
+    /// The box lies outside the frame or is empty.
+    BadBox,
+    /// No part was found in the frame.
+    NotFound,
+    /// The estimator failed (model or bank error).
+    Estimator,
+    /// The daemon stopped before this trigger was processed.
+    ShuttingDown,
+    /// The estimator thread is gone (it panicked or was never started).
+    PipelineDown,
+}
+
+impl Failure {
+    /// All reasons, in journal-code order.
+    pub const ALL: [Failure; 8] = [
+        Failure::Busy,
+        Failure::Camera,
+        Failure::UnknownPart,
+        Failure::BadBox,
+        Failure::NotFound,
+        Failure::Estimator,
+        Failure::ShuttingDown,
+        Failure::PipelineDown,
+    ];
+
+    /// Journal code (index in [`Failure::ALL`]).
+    pub fn code(self) -> u8 {
+        Self::ALL.iter().position(|f| *f == self).unwrap_or(0) as u8
+    }
+
+    /// From a journal code.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Self::ALL.get(c as usize).copied()
+    }
+}
+
+/// A pose estimate: `X_c = R X_m + t`, R row-major, t in millimetres.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    /// Rotation, row-major.
+    #[serde(rename = "R", serialize_with = "short_floats")]
+    pub r: [f32; 9],
+    /// Translation in millimetres.
+    #[serde(serialize_with = "short_floats")]
+    pub t: [f32; 3],
+}
+
+/// An `f32` as the `f64` with the same shortest decimal form (`0.9`, not
+/// `0.8999999761581421`). Formats a string: socket side only, never on the pipeline.
+pub fn short_float(x: f32) -> f64 {
+    x.to_string().parse().unwrap_or(x as f64)
+}
+
+fn short_floats<S: Serializer>(xs: &[f32], s: S) -> Result<S::Ok, S::Error> {
+    s.collect_seq(xs.iter().map(|x| short_float(*x)))
+}
+
+/// How a trigger ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Outcome {
+    /// A pose; `accepted` is `score >= min_score` (GPIO result-ok, else result-ng).
+    Pose {
+        /// The pose.
+        pose: Pose,
+        /// Match score.
+        score: f32,
+        /// Whether the score reached the acceptance threshold.
+        accepted: bool,
+    },
+    /// No pose, and why.
+    Failed(Failure),
+}
+
+impl Outcome {
+    /// `"ok"`, `"ng"` or `"failed"`.
+    pub fn status(&self) -> &'static str {
+        match self {
+            Outcome::Pose { accepted: true, .. } => "ok",
+            Outcome::Pose {
+                accepted: false, ..
+            } => "ng",
+            Outcome::Failed(_) => "failed",
+        }
+    }
+}
+
+/// Per-stage wall-clock timings in microseconds (JSON: `timings_us: {queued, capture,
+/// estimate, total}`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Timings {
+    /// Trigger accepted to capture start (time spent queued).
+    #[serde(rename = "queued")]
+    pub queued_us: u32,
+    /// Frame grab.
+    #[serde(rename = "capture")]
+    pub capture_us: u32,
+    /// Estimation (locate, crop, extract, match, pose).
+    #[serde(rename = "estimate")]
+    pub estimate_us: u32,
+    /// Trigger accepted to result published.
+    #[serde(rename = "total")]
+    pub total_us: u32,
+}
+
+/// The one result every trigger gets.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PoseResult {
+    /// Sequence number: strictly increasing, continues across restarts.
+    pub seq: u64,
+    /// When the trigger was accepted, Unix time in milliseconds.
+    pub time_ms: u64,
+    /// Where the trigger came from.
+    pub source: Source,
+    /// The part: found (on a pose), else requested.
+    pub part: Option<PartName>,
+    /// The requested box.
+    pub roi: Option<RoiBox>,
+    /// Pose or failure.
+    pub outcome: Outcome,
+    /// Timings.
+    pub timings: Timings,
+}
+
+impl PoseResult {
+    /// A failed result.
+    pub fn failed(
+        seq: u64,
+        time_ms: u64,
+        source: Source,
+        req: &TriggerRequest,
+        f: Failure,
+    ) -> Self {
+        Self {
+            seq,
+            time_ms,
+            source,
+            part: req.part.clone(),
+            roi: req.roi,
+            outcome: Outcome::Failed(f),
+            timings: Timings::default(),
+        }
+    }
+}
+
+/// JSON form (docs/protocol.md "Result object"): `seq, time_ms, source, part, box,
+/// status, reason, pose {R, t}, score, timings_us`.
+impl Serialize for PoseResult {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut m = s.serialize_map(None)?;
+        m.serialize_entry("seq", &self.seq)?;
+        m.serialize_entry("time_ms", &self.time_ms)?;
+        m.serialize_entry("source", &self.source)?;
+        m.serialize_entry("part", &self.part.as_deref())?;
+        m.serialize_entry("box", &self.roi)?;
+        m.serialize_entry("status", self.outcome.status())?;
+        match self.outcome {
+            Outcome::Pose { pose, score, .. } => {
+                m.serialize_entry("reason", &None::<Failure>)?;
+                m.serialize_entry("pose", &pose)?;
+                m.serialize_entry("score", &short_float(score))?;
+            }
+            Outcome::Failed(f) => {
+                m.serialize_entry("reason", &f)?;
+                m.serialize_entry("pose", &None::<Pose>)?;
+                m.serialize_entry("score", &None::<f32>)?;
+            }
+        }
+        m.serialize_entry("timings_us", &self.timings)?;
+        m.end()
+    }
+}
+
+/// The JSON form as read back (clients): checked against itself on the way in.
+#[derive(Deserialize)]
+struct WireResult {
+    seq: u64,
+    time_ms: u64,
+    source: Source,
+    part: Option<String>,
+    #[serde(rename = "box")]
+    roi: Option<RoiBox>,
+    status: String,
+    reason: Option<Failure>,
+    pose: Option<Pose>,
+    score: Option<f32>,
+    #[serde(rename = "timings_us")]
+    timings: Timings,
+}
+
+impl<'de> Deserialize<'de> for PoseResult {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let w = WireResult::deserialize(d)?;
+        let part = match w.part {
+            None => None,
+            Some(p) => Some(part_name(&p).ok_or_else(|| {
+                D::Error::custom(format!("part {p:?}: 1 to {PART_NAME_MAX} bytes"))
+            })?),
+        };
+        let outcome = match (w.status.as_str(), w.reason, w.pose, w.score) {
+            ("ok" | "ng", None, Some(pose), Some(score)) => Outcome::Pose {
+                pose,
+                score,
+                accepted: w.status == "ok",
+            },
+            ("failed", Some(f), None, None) => Outcome::Failed(f),
+            (s, ..) => {
+                return Err(D::Error::custom(format!(
+                    "result {}: status {s:?} does not match its reason, pose and score",
+                    w.seq
+                )))
+            }
+        };
+        Ok(Self {
+            seq: w.seq,
+            time_ms: w.time_ms,
+            source: w.source,
+            part,
+            roi: w.roi,
+            outcome,
+            timings: w.timings,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn failure_codes_round_trip() {
+        for f in Failure::ALL {
+            assert_eq!(Failure::from_code(f.code()), Some(f));
+        }
+        assert_eq!(Failure::from_code(200), None);
+    }
+
+    #[test]
+    fn part_name_rejects_empty_and_long() {
+        assert!(part_name("").is_none());
+        assert!(part_name(&"x".repeat(33)).is_none());
+        assert_eq!(part_name("obj_05").unwrap().as_str(), "obj_05");
+    }
+
+    #[test]
+    fn json_of_failed_result() {
+        let req = TriggerRequest {
+            part: part_name("a"),
+            roi: Some([1, 2, 3, 4]),
+        };
+        let r = PoseResult::failed(7, 99, Source::Socket, &req, Failure::Busy);
+        let v = serde_json::to_value(&r).unwrap();
+        assert_eq!(v["seq"], 7);
+        assert_eq!(v["status"], "failed");
+        assert_eq!(v["reason"], "busy");
+        assert_eq!(v["box"], serde_json::json!([1, 2, 3, 4]));
+        assert!(v["pose"].is_null());
+        assert_eq!(
+            v["timings_us"],
+            serde_json::json!({"queued":0,"capture":0,"estimate":0,"total":0})
+        );
+    }
+
+    #[test]
+    fn floats_keep_their_short_form() {
+        let pose = Pose {
+            r: [0.9, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            t: [0.1, -2.5, 700.3],
+        };
+        let v = serde_json::to_value(pose).unwrap();
+        assert_eq!(v["R"][0].as_f64(), Some(0.9));
+        assert_eq!(v["t"], serde_json::json!([0.1, -2.5, 700.3]));
+    }
+
+    #[test]
+    fn json_round_trips_and_inconsistent_results_are_refused() {
+        let req = TriggerRequest {
+            part: part_name("obj_05"),
+            roi: None,
+        };
+        let mut r = PoseResult::failed(3, 99, Source::Gpio, &req, Failure::Camera);
+        let back: PoseResult = serde_json::from_value(serde_json::to_value(&r).unwrap()).unwrap();
+        assert_eq!(back, r);
+        r.outcome = Outcome::Pose {
+            pose: Pose {
+                r: [1., 0., 0., 0., 1., 0., 0., 0., 1.],
+                t: [0.5, 1.0, 600.0],
+            },
+            score: 0.75,
+            accepted: false,
+        };
+        let v = serde_json::to_value(&r).unwrap();
+        assert_eq!(serde_json::from_value::<PoseResult>(v.clone()).unwrap(), r);
+        let mut bad = v;
+        bad["status"] = "failed".into();
+        let e = serde_json::from_value::<PoseResult>(bad).unwrap_err();
+        assert!(e.to_string().contains("status"), "{e}");
+    }
+}
