@@ -5,6 +5,7 @@
 //! - [`image`]: small owned image buffers (depth in mm, masks, grey and RGB).
 //! - [`mesh`]: triangle meshes, PLY/STL parsing from bytes, `models_info`.
 //! - [`parts`]: procedural textureless industrial parts (the project's own demo objects).
+//! - [`partgen`]: seeded random mechanical parts (plates, gears, shafts, brackets, housings, ...).
 //! - [`render`]: a CPU rasteriser: depth, mask, normals and shaded grey RGB.
 //! - [`preprocess`]: the crop-and-normalise rule shared with the Python trainer (docs/preprocessing.md).
 //! - [`pose`]: rotation and translation from a matched template and the measured depth.
@@ -27,6 +28,7 @@ pub mod matching;
 pub mod mesh;
 pub mod metrics;
 pub mod noise;
+pub mod partgen;
 pub mod parts;
 pub mod pose;
 pub mod preprocess;

@@ -18,15 +18,15 @@ use std::f32::consts::TAU;
 
 /// One star-shaped cell of a 2-D complex: a counter-clockwise boundary and, optionally,
 /// a hole given as one point per boundary point (counter-clockwise too).
-struct Cell {
-    boundary: Vec<Vec2>,
-    hole: Option<Vec<Vec2>>,
+pub(crate) struct Cell {
+    pub(crate) boundary: Vec<Vec2>,
+    pub(crate) hole: Option<Vec<Vec2>>,
 }
 
 impl Cell {
     /// A cell with a circular hole of `radius` about `centre`, each hole point on the ray
     /// from the centre through its boundary point.
-    fn with_round_hole(boundary: Vec<Vec2>, centre: Vec2, radius: f32) -> Self {
+    pub(crate) fn with_round_hole(boundary: Vec<Vec2>, centre: Vec2, radius: f32) -> Self {
         let hole = boundary
             .iter()
             .map(|b| centre + (*b - centre).normalize_or_zero() * radius)
@@ -59,7 +59,7 @@ impl Points {
 }
 
 /// Extrudes a conforming complex of cells from `z = 0` to `z = thickness`.
-fn extrude(cells: &[Cell], thickness: f32) -> Mesh {
+pub(crate) fn extrude(cells: &[Cell], thickness: f32) -> Mesh {
     let mut pts = Points::default();
     let mut tris: Vec<[u32; 3]> = Vec::new();
     for cell in cells {
@@ -175,7 +175,7 @@ pub fn cell_plate(p: &CellPlate) -> Mesh {
 }
 
 /// Moves a mesh so that its bounding box is centred on the origin.
-fn centred(mut m: Mesh) -> Mesh {
+pub(crate) fn centred(mut m: Mesh) -> Mesh {
     if let Some((lo, hi)) = m.bounds() {
         let c = (lo + hi) * 0.5;
         for v in &mut m.vertices {
@@ -219,7 +219,11 @@ pub fn flange(p: &Flange) -> Mesh {
             b.push(polar(ro, ang(s, t)));
         }
         for t in 0..k {
-            b.push(polar(ro - (ro - ri) * t as f32 / k as f32, ang(s + 1, 0)));
+            // The same expression as the next sector's first side, so the points weld.
+            b.push(polar(
+                ri + (ro - ri) * (k - t) as f32 / k as f32,
+                ang(s + 1, 0),
+            ));
         }
         for t in 0..k {
             b.push(polar(ri, ang(s, k - t)));
@@ -230,7 +234,7 @@ pub fn flange(p: &Flange) -> Mesh {
     shift_z(extrude(&cells, p.thickness), -p.thickness * 0.5)
 }
 
-fn shift_z(mut m: Mesh, dz: f32) -> Mesh {
+pub(crate) fn shift_z(mut m: Mesh, dz: f32) -> Mesh {
     for v in &mut m.vertices {
         v.z += dz;
     }
