@@ -83,23 +83,11 @@ impl Config {
         c.range("pipeline.k-coarse", p.k_coarse, 1, 64);
         let s = &p.segmentation;
         c.range(
-            "pipeline.segmentation.min-depth-mm",
-            s.min_depth_mm,
-            1.0,
-            20_000.0,
-        );
-        c.range(
             "pipeline.segmentation.max-depth-mm",
             s.max_depth_mm,
             1.0,
             20_000.0,
         );
-        if s.min_depth_mm >= s.max_depth_mm {
-            c.issue(
-                "pipeline.segmentation.max-depth-mm",
-                format!("must be greater than min-depth-mm ({})", s.min_depth_mm),
-            );
-        }
         c.range(
             "pipeline.segmentation.table-margin-mm",
             s.table_margin_mm,

@@ -12,8 +12,9 @@
 //! [`DEFAULT_PATH`] if it exists, else uses the defaults. It parses (syntax and types:
 //! errors carry the line, column and key) and resolves relative paths against the
 //! file's folder; it warns (in [`Loaded::warnings`]) when the file is world-writable.
-//! Validation is a separate step, [`Loaded::validate`], so the daemon can set up
-//! logging from a parsed config first and then report every invalid value at once.
+//! Validation is a separate step, [`Loaded::validate`] (or [`Loaded::validate_with`] and
+//! more checks), so the daemon can set up logging from a parsed config first and then
+//! report every invalid value at once.
 //! See docs/config.md for every key.
 
 pub mod check;
@@ -65,7 +66,19 @@ pub struct Loaded {
 impl Loaded {
     /// Validates the config; on failure, every issue carries its key's line.
     pub fn validate(&self, opts: CheckOptions) -> Result<(), ConfigError> {
+        self.validate_with(opts, |_| Vec::new())
+    }
+
+    /// As [`Loaded::validate`], with the issues of `more` added: the checks a user of the
+    /// config makes beyond this crate's (the daemon opens the banks and looks the socket's
+    /// owner up), so that every problem is reported at once, with its line.
+    pub fn validate_with(
+        &self,
+        opts: CheckOptions,
+        more: impl FnOnce(&Config) -> Vec<Issue>,
+    ) -> Result<(), ConfigError> {
         let mut issues = self.config.check(opts);
+        issues.extend(more(&self.config));
         if issues.is_empty() {
             return Ok(());
         }
@@ -134,7 +147,9 @@ pub fn load_file(path: &Path) -> Result<Loaded, ConfigError> {
     })
 }
 
-/// Loads `path` and validates it: what a `validate -c FILE` tool runs.
+/// Loads `path` and validates it with this crate's checks only (the daemon's
+/// `dcspose_daemon::check::validate_file`, which `dcsposed --check-config` and
+/// `dcspose validate -c FILE` run, adds the checks that need the banks and the system).
 pub fn validate_file(path: &Path, opts: CheckOptions) -> Result<Loaded, ConfigError> {
     let loaded = load_file(path)?;
     loaded.validate(opts)?;

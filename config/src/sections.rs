@@ -284,8 +284,6 @@ pub struct ModelConfig {
     pub onnxruntime: Option<PathBuf>,
     /// Intra-op threads of the inference session.
     pub threads: u32,
-    /// Use the INT8 (quantised) model.
-    pub int8: bool,
 }
 
 impl Default for ModelConfig {
@@ -294,7 +292,6 @@ impl Default for ModelConfig {
             path: PathBuf::from("/usr/share/dcspose/extractor.onnx"),
             onnxruntime: None,
             threads: 2,
-            int8: true,
         }
     }
 }
@@ -431,8 +428,6 @@ impl Default for PipelineConfig {
 pub struct SegmentationConfig {
     /// `depth` or `roi`.
     pub method: SegmentationMethod,
-    /// Nearest depth considered (mm).
-    pub min_depth_mm: f64,
     /// Farthest depth considered (mm).
     pub max_depth_mm: f64,
     /// Blobs smaller than this many pixels are ignored.
@@ -445,7 +440,6 @@ impl Default for SegmentationConfig {
     fn default() -> Self {
         Self {
             method: SegmentationMethod::Depth,
-            min_depth_mm: 300.0,
             max_depth_mm: 1500.0,
             min_area_px: 200,
             table_margin_mm: 5.0,
@@ -458,9 +452,11 @@ impl Default for SegmentationConfig {
 #[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
 pub struct LoggingConfig {
     /// A `tracing` filter: a level (`error` .. `trace`) or directives such as
-    /// `info,dcspose_daemon=debug`. `RUST_LOG` overrides it.
+    /// `info,dcspose_daemon=debug`. The `DCSPOSE_LOG` environment variable, when set and
+    /// not empty, overrides it.
     pub level: String,
-    /// Print timestamps (off under systemd, whose journal stamps lines itself).
+    /// Start each log line with a timestamp (leave it off under systemd, whose journal
+    /// stamps lines itself).
     pub timestamps: bool,
 }
 

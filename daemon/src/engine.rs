@@ -16,6 +16,7 @@ use dcspose_engine::pipeline::{
 use dcspose_hal::RgbdFrame;
 use dcspose_vision::image::BBox;
 use dcspose_vision::mesh::Units;
+use dcspose_vision::preprocess::check_box_inside;
 use dcspose_vision::segment::{Background, SegmentParams};
 
 use crate::pipeline::Estimator;
@@ -164,7 +165,11 @@ impl EngineEstimator {
 
 /// The bank search of part `name` (`[pipeline] search`, `k-coarse`) for a bank on grid
 /// `grid` (`(level, in-plane steps)`, `None` when the bank is not a grid).
-fn search_for(config: &Config, name: &str, grid: Option<(u32, u32)>) -> anyhow::Result<Search> {
+pub(crate) fn search_for(
+    config: &Config,
+    name: &str,
+    grid: Option<(u32, u32)>,
+) -> anyhow::Result<Search> {
     let c2f = Search::CoarseToFine {
         k_coarse: config.pipeline.k_coarse as usize,
     };
@@ -195,6 +200,29 @@ fn search_name(s: Search) -> String {
     }
 }
 
+/// The box to estimate in: the request's, else (method "roi") the part's region, else
+/// none (segmentation). A box that is empty or not wholly inside the frame fails the
+/// trigger `bad_box` (checked in `i64`: no box overflows into an `ok` pose).
+fn given_box(
+    req: &TriggerRequest,
+    part: &PartEntry,
+    roi_is_box: bool,
+    depth: &dcspose_vision::image::DepthImage,
+) -> Result<Option<BBox>, Failure> {
+    let given = match (req.roi, part.roi) {
+        (Some([x, y, w, h]), _) => Some(BBox { x, y, w, h }),
+        (None, Some(roi)) if roi_is_box => Some(roi),
+        _ => None,
+    };
+    if let Some(b) = given {
+        check_box_inside(b, depth.width, depth.height).map_err(|e| {
+            tracing::warn!("part {}: {e}", part.name);
+            Failure::BadBox
+        })?;
+    }
+    Ok(given)
+}
+
 impl Estimator<RgbdFrame> for EngineEstimator {
     fn parts(&self) -> &[PartName] {
         &self.names
@@ -210,22 +238,15 @@ impl Estimator<RgbdFrame> for EngineEstimator {
             None => self.parts.first(),
         }
         .ok_or(Failure::UnknownPart)?;
-        let (w, h) = (frame.depth.width as i32, frame.depth.height as i32);
-        // A box from the request, else (method "roi") the part's region.
-        let given = match (req.roi, part.roi) {
-            (Some([x, y, bw, bh]), _) => Some(BBox { x, y, w: bw, h: bh }),
-            (None, Some(roi)) if self.roi_is_box => Some(roi),
-            _ => None,
-        };
-        let bbox = match given {
-            Some(b) => {
-                if b.w <= 0 || b.h <= 0 || b.x < 0 || b.y < 0 || b.x + b.w > w || b.y + b.h > h {
-                    return Err(Failure::BadBox);
-                }
-                Some(b)
-            }
-            None => None,
-        };
+        let bbox = given_box(req, part, self.roi_is_box, &frame.depth)?;
+        // A bank file changed on disk since it was read is not used (the loaded copy no
+        // longer matches what the config names; SIGHUP reloads it).
+        if let Some(bank) = self.engine.bank(part.obj_id) {
+            bank.check_unchanged().map_err(|e| {
+                tracing::error!("part {}: {e}", part.name);
+                Failure::Estimator
+            })?;
+        }
         // A given box is the part's box (no mask: the basic depth variant); without one
         // the engine segments the part's region (or the frame) and uses the segment's mask.
         let opts = EstimateOptions {
@@ -272,6 +293,49 @@ mod tests {
         c.pipeline.search = search;
         c.pipeline.k_coarse = 5;
         c
+    }
+
+    /// Issue 10, defect 3: `box [2147483647, 0, 1, 1]` gave an `ok` pose at t = 7e10 mm.
+    #[test]
+    fn boxes_not_inside_the_frame_fail_bad_box() {
+        let depth = dcspose_vision::image::DepthImage::new(640, 480);
+        let part = PartEntry {
+            name: part_name("p").unwrap(),
+            obj_id: 1,
+            roi: Some(BBox {
+                x: 630,
+                y: 0,
+                w: 20,
+                h: 10,
+            }),
+            search: Search::Exact,
+        };
+        let req = |roi| TriggerRequest { part: None, roi };
+        for b in [
+            [i32::MAX, 0, 1, 1],
+            [0, i32::MAX, 1, 1],
+            [-1, 0, 10, 10],
+            [0, -1, 10, 10],
+            [10, 10, 0, 5],
+            [10, 10, 5, 0],
+            [600, 100, 50, 50],
+            [100, 450, 50, 50],
+            [1, 1, i32::MAX, i32::MAX],
+        ] {
+            assert_eq!(
+                given_box(&req(Some(b)), &part, false, &depth),
+                Err(Failure::BadBox),
+                "{b:?}"
+            );
+        }
+        let inside = given_box(&req(Some([600, 100, 39, 50])), &part, false, &depth).unwrap();
+        assert_eq!(inside.map(|b| (b.x, b.w)), Some((600, 39)));
+        // The part's roi used as its box is checked the same way.
+        assert_eq!(
+            given_box(&req(None), &part, true, &depth),
+            Err(Failure::BadBox)
+        );
+        assert_eq!(given_box(&req(None), &part, false, &depth), Ok(None));
     }
 
     #[test]

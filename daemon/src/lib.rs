@@ -12,7 +12,10 @@
 //! - [`protocol`] and [`server`]: the PLC socket.
 //! - [`notify`]: systemd notification and watchdog.
 //! - [`settings`], [`daemon`]: settings and start/stop; [`cli`]: the binary's entry.
+//! - [`check`]: the one validation of a config (`--check-config`, start, `SIGHUP`,
+//!   `dcspose validate`).
 
+pub mod check;
 pub mod cli;
 pub mod controller;
 pub mod daemon;

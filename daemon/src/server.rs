@@ -67,7 +67,7 @@ fn io_err<'a>(path: &'a Path, action: &'static str) -> impl FnOnce(io::Error) ->
 }
 
 /// Looks a user or group up by name in `/etc/passwd` or `/etc/group` (or takes a number).
-fn resolve_id(db: &str, name: &str) -> Option<u32> {
+pub(crate) fn resolve_id(db: &str, name: &str) -> Option<u32> {
     if let Ok(n) = name.parse() {
         return Some(n);
     }

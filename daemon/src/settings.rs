@@ -1,6 +1,8 @@
 //! Owns the daemon's runtime settings: what the socket server, the controller and the
-//! journal need, with defaults. They are filled from the typed config (the `config` crate)
-//! and the command line; tests build them directly.
+//! journal need. They are filled from the typed config (the `config` crate) and the
+//! command line; tests start from [`Settings::default`], which is the settings of
+//! [`dcspose_config::Config::default`] (one set of defaults, the config's), and change
+//! fields directly. The few values no key sets are the constants below.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -57,12 +59,21 @@ pub struct JournalSettings {
 
 /// Far enough to mean "never" for timers (a config `0`).
 const NEVER: Duration = Duration::from_secs(10 * 365 * 24 * 3600);
+/// Results buffered per subscriber (no key).
+const SUBSCRIBER_QUEUE: usize = 64;
+/// The ok / ng pulse when no wired ok or ng line names one.
+const DEFAULT_PULSE: Duration = Duration::from_millis(100);
+/// Frame buffers allocated at start-up.
+const FRAME_POOL: usize = 2;
+/// On stop, how long the running job may finish (no key).
+const SHUTDOWN_GRACE: Duration = Duration::from_millis(500);
+/// `fdatasync` each journal record (no key).
+const JOURNAL_FSYNC: bool = false;
 
 impl Settings {
     /// From the typed configuration (`dcsposed.toml`). GPIO, camera and model sections are
     /// read by their own builders; this takes what the daemon core needs.
     pub fn from_config(c: &dcspose_config::Config) -> Self {
-        let d = Settings::default();
         let ms = Duration::from_millis;
         let pulse_ms = [&c.gpio.outputs.ok, &c.gpio.outputs.ng]
             .iter()
@@ -83,7 +94,7 @@ impl Settings {
                     t => ms(t),
                 },
                 write_timeout: ms(c.socket.write_timeout_ms.max(1)),
-                subscriber_queue: d.socket.subscriber_queue,
+                subscriber_queue: SUBSCRIBER_QUEUE,
             },
             pipeline: PipelineSettings {
                 queue_depth: match c.pipeline.trigger_while_busy {
@@ -91,13 +102,14 @@ impl Settings {
                     dcspose_config::BusyPolicy::Queue => c.pipeline.queue_depth as usize,
                 },
                 min_score: c.pipeline.min_score as f32,
-                pulse: pulse_ms.map(ms).unwrap_or(d.pipeline.pulse),
-                ..d.pipeline
+                pulse: pulse_ms.map(ms).unwrap_or(DEFAULT_PULSE),
+                frame_pool: FRAME_POOL,
+                shutdown_grace: SHUTDOWN_GRACE,
             },
             journal: JournalSettings {
                 path: c.journal.path.clone(),
                 capacity: c.journal.capacity.max(2) as usize,
-                fsync: d.journal.fsync,
+                fsync: JOURNAL_FSYNC,
             },
         }
     }
@@ -115,32 +127,9 @@ pub struct Settings {
 }
 
 impl Default for Settings {
+    /// The settings of the config's defaults.
     fn default() -> Self {
-        Self {
-            socket: SocketSettings {
-                path: PathBuf::from("/run/dcspose/dcsposed.sock"),
-                mode: 0o660,
-                owner: None,
-                group: None,
-                max_clients: 8,
-                max_line: 4096,
-                idle_timeout: Duration::from_secs(300),
-                write_timeout: Duration::from_secs(2),
-                subscriber_queue: 64,
-            },
-            pipeline: PipelineSettings {
-                queue_depth: 1,
-                min_score: 0.5,
-                pulse: Duration::from_millis(100),
-                frame_pool: 2,
-                shutdown_grace: Duration::from_millis(500),
-            },
-            journal: JournalSettings {
-                path: PathBuf::from("/var/lib/dcspose/journal.bin"),
-                capacity: 10_000,
-                fsync: false,
-            },
-        }
+        Self::from_config(&dcspose_config::Config::default())
     }
 }
 
@@ -175,5 +164,33 @@ mod tests {
             d.pipeline.queue_depth, 0,
             "the config's default policy is reject"
         );
+    }
+
+    /// `Settings::default` disagreed with `Config::default` (4096 vs 64 KiB lines, 2 s vs
+    /// 1 s write timeout, 10,000 vs 1,000 results, 100 vs 200 ms pulses).
+    #[test]
+    fn default_settings_are_the_config_defaults() {
+        let c = dcspose_config::Config::default();
+        let s = Settings::default();
+        assert_eq!(s, Settings::from_config(&c));
+        assert_eq!(s.socket.max_line as u32, c.socket.max_line_bytes - 1);
+        assert_eq!(
+            s.socket.write_timeout,
+            Duration::from_millis(c.socket.write_timeout_ms)
+        );
+        assert_eq!(
+            s.socket.idle_timeout,
+            Duration::from_millis(c.socket.idle_timeout_ms)
+        );
+        assert_eq!(s.socket.max_clients as u32, c.socket.max_clients);
+        assert_eq!(
+            (s.socket.path.as_path(), s.socket.mode),
+            (c.socket.path.as_path(), c.socket.mode)
+        );
+        assert_eq!(s.journal.path, c.journal.path);
+        assert_eq!(s.journal.capacity as u32, c.journal.capacity);
+        let ok = c.gpio.outputs.ok.as_ref().unwrap().pulse_ms;
+        assert_eq!(s.pipeline.pulse, Duration::from_millis(ok));
+        assert!((s.pipeline.min_score as f64 - c.pipeline.min_score).abs() < 1e-6);
     }
 }

@@ -1,17 +1,47 @@
-//! Counts heap allocations on the trigger-to-result path (GPIO trigger edge -> controller
-//! -> estimator thread -> journal -> result broadcast -> GPIO lines) with the fake camera
-//! and estimator, after a warm-up. Its own test binary: the counting global allocator sees
-//! every thread of the process, so nothing else may run while it counts.
+//! Counts heap allocations on the trigger-to-result path, after a warm-up:
+//! - the daemon core (GPIO trigger edge -> controller -> estimator thread -> journal ->
+//!   result broadcast -> GPIO lines) with the fake camera and estimator;
+//! - the real engine's estimate (`EngineEstimator`: box check, bank check, crop, input
+//!   planes, ONNX Runtime, quantisation, matching, pose), on the tiny fixture model and a
+//!   bank built here, for a trigger with a box and one without (depth segmentation).
+//!
+//! What Rust's allocator cannot see: ONNX Runtime's own C++ allocations (its arena and
+//! the run's intermediate tensors) go to libc directly. The Rust side of the run is
+//! allocation-free because the extractor keeps its input tensors, passes them by position
+//! and has the output preallocated (docs/engine.md, "Allocation").
+//!
+//! Its own test binary: the counting global allocator sees every thread of the process,
+//! so the tests take [`SERIAL`] and nothing else runs while one counts.
 
 #![allow(unsafe_code, reason = "a GlobalAlloc impl is unsafe by definition")]
 
 mod common;
+mod engine_fixture;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Mutex, MutexGuard};
 use std::time::Duration;
 
 use dcspose_daemon::machine::Phase;
+use dcspose_daemon::pipeline::Estimator;
+use dcspose_daemon::result::{part_name, TriggerRequest};
+
+/// One test at a time (the counter is process-wide).
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Allocations made by `f`.
+fn count<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    ALLOCS.store(0, Ordering::SeqCst);
+    COUNTING.store(true, Ordering::SeqCst);
+    let r = f();
+    COUNTING.store(false, Ordering::SeqCst);
+    (r, ALLOCS.load(Ordering::SeqCst))
+}
 
 struct Counting;
 
@@ -65,8 +95,17 @@ async fn one_cycle(
         .unwrap();
 }
 
-#[tokio::test]
-async fn trigger_to_result_path_allocates_nothing_after_warm_up() {
+#[test]
+fn trigger_to_result_path_allocates_nothing_after_warm_up() {
+    let _one = serial();
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(core_path());
+}
+
+async fn core_path() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = common::settings(dir.path());
     s.journal.capacity = 64; // 32 per file: journal generations turn over while counting
@@ -107,4 +146,52 @@ async fn trigger_to_result_path_allocates_nothing_after_warm_up() {
         "allocations on the trigger-to-result path (cycle, count): {bad:?}"
     );
     h.running.stop().await;
+}
+
+/// Issue 10: the real engine's estimate allocated per trigger (`Estimate.top` as a `Vec`,
+/// a `PathBuf` clone per run, ort's named inputs as a `Vec` and its input and output
+/// values); the allocation test covered only the fake estimator.
+#[test]
+fn the_real_engine_estimates_without_allocating_after_warm_up() {
+    let _one = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let test = "the_real_engine_estimates_without_allocating_after_warm_up";
+    let Some((mut est, _bank)) = engine_fixture::estimator(dir.path(), test) else {
+        return;
+    };
+    let frame = engine_fixture::frame();
+    let boxed = TriggerRequest {
+        part: Some(part_name("part5").unwrap()),
+        roi: Some(engine_fixture::BLOCK),
+    };
+    let segmented = TriggerRequest {
+        part: None,
+        roi: None,
+    };
+    for req in [&boxed, &segmented] {
+        // Warm-up: the segmenter's buffers, ONNX Runtime's first run, thread-locals.
+        for _ in 0..3 {
+            est.estimate(&frame, req).expect("an estimate");
+        }
+        let counts: Vec<u64> = (0..5)
+            .map(|_| {
+                let (r, n) = count(|| est.estimate(&frame, req));
+                r.expect("an estimate");
+                n
+            })
+            .collect();
+        assert_eq!(
+            counts,
+            [0; 5],
+            "allocations per estimate ({})",
+            if req.roi.is_some() {
+                "box"
+            } else {
+                "segmented"
+            }
+        );
+    }
+    // The counter sees this thread's allocations.
+    let (_, n) = count(|| drop(std::hint::black_box(Vec::<u8>::with_capacity(16))));
+    assert_eq!(n, 1, "counting allocator counts");
 }

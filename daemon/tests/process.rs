@@ -1,5 +1,6 @@
 //! The `dcsposed` binary as systemd runs it: `READY=1` and watchdog pings on a fake
-//! `$NOTIFY_SOCKET`, `SIGHUP` reload, `SIGTERM` clean stop, configuration exit codes.
+//! `$NOTIFY_SOCKET`, `SIGHUP` reload, `SIGTERM` clean stop (configuration exit codes:
+//! tests/config.rs).
 
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::{UnixDatagram, UnixStream};
@@ -88,59 +89,6 @@ fn notify_ready_watchdog_reload_and_sigterm() {
     assert!(status.success(), "exit {status:?}; stderr:\n{err}");
     assert!(err.contains("SIGHUP") && err.contains("SIGTERM"), "{err}");
     assert!(!sock.exists(), "socket removed on exit");
-}
-
-#[test]
-fn check_config_and_missing_estimator_fail_with_ex_config() {
-    let check = |path: &std::path::Path| {
-        Command::new(BIN)
-            .arg("--check-config")
-            .arg(path)
-            .output()
-            .unwrap()
-    };
-    let out = check(std::path::Path::new("/etc/dcspose/none.toml"));
-    assert_eq!(out.status.code(), Some(78));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("none.toml"));
-
-    let dir = tempfile::tempdir().unwrap();
-    let bad = dir.path().join("bad.toml");
-    std::fs::write(&bad, "[socket]\nmax-clients = 4\nmax-clientz = 5\n").unwrap();
-    let out = check(&bad);
-    assert_eq!(out.status.code(), Some(78));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("bad.toml") && err.contains("max-clientz"),
-        "{err}"
-    );
-
-    let d = dir.path().display();
-    std::fs::create_dir(dir.path().join("scene")).unwrap();
-    std::fs::write(dir.path().join("scene/scene_camera.json"), b"{}").unwrap();
-    std::fs::write(dir.path().join("m.onnx"), b"x").unwrap();
-    std::fs::write(dir.path().join("a.bank"), b"x").unwrap();
-    let good = dir.path().join("good.toml");
-    let text = format!(
-        "[camera]\npath = \"{d}/scene\"\n[model]\npath = \"{d}/m.onnx\"\n\
-         [journal]\npath = \"{d}/j.bin\"\n[[parts]]\nname = \"a\"\nobj-id = 1\nbank = \"{d}/a.bank\"\n"
-    );
-    std::fs::write(&good, text).unwrap();
-    let out = check(&good);
-    assert!(out.status.success(), "{out:?}");
-
-    // Valid syntax but an empty recording: refused with EX_CONFIG, naming what is wrong.
-    let out = Command::new(BIN)
-        .arg("--config")
-        .arg(&good)
-        .arg("--socket")
-        .arg(dir.path().join("s"))
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(78), "{out:?}");
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("scene_camera.json lists no images"),
-        "{out:?}"
-    );
 }
 
 #[test]

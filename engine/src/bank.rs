@@ -1,7 +1,13 @@
 //! The template bank file: one file per object holding the template poses, boxes, masks
-//! and INT8 features, written by [`BankBuilder`] and opened by memory mapping with
+//! and INT8 features, written by [`BankBuilder`] and read whole into memory by
 //! [`Bank::open`], which validates it before handing out borrowed slices
-//! ([`Bank::templates`] gives the matcher's [`TemplateSet`] straight over the mapping).
+//! ([`Bank::templates`] gives the matcher's [`TemplateSet`] straight over that copy).
+//!
+//! Why a copy and not a memory map: a map of a file that is truncated or rewritten in
+//! place (`cp new.bank obj.bank`) kills the reader with `SIGBUS` on its next access, and
+//! no check before the access closes that race. The copy cannot change under the daemon;
+//! [`Bank::check_unchanged`] tells (one `stat`, no allocation) when the file on disk is no
+//! longer the one that was read, so that the caller refuses to use a stale bank.
 //!
 //! The byte layout is specified in docs/bank-format.md; the constants here are its source.
 //! All numbers are little-endian; opening refuses big-endian hosts.
@@ -11,8 +17,9 @@ use std::io::{self, Read, Write};
 use std::path::{Path, PathBuf};
 
 use dcspose_vision::matching::{self, mask_words, TemplateSet};
-use memmap2::Mmap;
 use sha2::{Digest, Sha256};
+use std::os::unix::fs::MetadataExt;
+use std::time::SystemTime;
 
 /// The file's first 8 bytes.
 pub const MAGIC: [u8; 8] = *b"DCSBANK\0";
@@ -116,6 +123,14 @@ pub enum BankError {
     /// Bad data given to the builder.
     #[error("bank builder: {0}")]
     Build(String),
+    /// The file on disk is no longer the one that was read ([`Bank::check_unchanged`]).
+    #[error("bank {path}: {what} since it was loaded; the loaded copy is no longer used until the bank is reloaded (SIGHUP)")]
+    Changed {
+        /// The file.
+        path: PathBuf,
+        /// What changed (`replaced`, `removed`, `resized`, `modified`).
+        what: &'static str,
+    },
 }
 
 /// How the query depth is preprocessed (DESIGN.md section 3).
@@ -414,36 +429,96 @@ pub fn sha256_file(path: &Path) -> Result<[u8; 32], io::Error> {
     Ok(h.finalize().into())
 }
 
-/// An opened, validated, memory-mapped bank.
-#[derive(Debug)]
+/// The bytes of a bank file, 8-byte aligned (the mask section is read as `u64`).
+struct Bytes {
+    words: Vec<u64>,
+    len: usize,
+}
+
+impl Bytes {
+    /// Reads exactly `len` bytes from `r`.
+    fn read(r: &mut impl Read, len: usize) -> io::Result<Self> {
+        let mut words = vec![0u64; len.div_ceil(8)];
+        let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut words);
+        r.read_exact(&mut bytes[..len])?;
+        // A file that grew while it was read is not the file whose size was taken.
+        let mut probe = [0u8; 1];
+        if r.read(&mut probe)? != 0 {
+            return Err(io::Error::other("the file grew while it was read"));
+        }
+        Ok(Self { words, len })
+    }
+}
+
+impl std::ops::Deref for Bytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        &bytemuck::cast_slice(&self.words)[..self.len]
+    }
+}
+
+/// What identifies the file a bank was read from: device, inode, size, modification time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct FileId {
+    dev: u64,
+    ino: u64,
+    size: u64,
+    modified: Option<SystemTime>,
+}
+
+impl FileId {
+    fn of(m: &std::fs::Metadata) -> Self {
+        Self {
+            dev: m.dev(),
+            ino: m.ino(),
+            size: m.len(),
+            modified: m.modified().ok(),
+        }
+    }
+}
+
+/// An opened, validated bank, held in memory.
 pub struct Bank {
     path: PathBuf,
-    map: Mmap,
+    map: Bytes,
+    id: FileId,
     info: BankInfo,
     count: usize,
     offsets: [usize; 6],
 }
 
+impl std::fmt::Debug for Bank {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Bank")
+            .field("path", &self.path)
+            .field("bytes", &self.map.len)
+            .field("info", &self.info)
+            .field("count", &self.count)
+            .finish_non_exhaustive()
+    }
+}
+
 impl Bank {
-    /// Opens and validates `path`: size, magic, version, header checksum, section layout,
-    /// payload checksum (one pass over the file: about 0.1 s for a full 272 MB bank),
-    /// mask areas, and, when `expected_extractor` is given, the extractor hash.
-    ///
-    /// The mapping is read-only; the file must not be modified in place while open (the
-    /// builder replaces files by rename, which is safe).
+    /// Reads `path` into memory and validates it: size, magic, version, header checksum,
+    /// section layout, payload checksum (one pass over the bytes), mask areas, and, when
+    /// `expected_extractor` is given, the extractor hash. A file changed while it is read
+    /// fails a check (size or checksum); a file changed later is noticed by
+    /// [`Bank::check_unchanged`].
     pub fn open(path: &Path, expected_extractor: Option<&[u8; 32]>) -> Result<Bank, BankError> {
         let p = || path.to_path_buf();
         let invalid = |what: String| BankError::Invalid { path: p(), what };
         if cfg!(target_endian = "big") {
             return Err(invalid("big-endian hosts are not supported".into()));
         }
-        let file = File::open(path).map_err(|source| BankError::Io { path: p(), source })?;
-        // SAFETY: the mapping is read-only and only read through shared slices; banks are
-        // written to a temporary file and renamed (BankBuilder::write), never changed in
-        // place, so the mapped bytes stay fixed while the Bank lives.
-        #[allow(unsafe_code)]
-        let map =
-            unsafe { Mmap::map(&file) }.map_err(|source| BankError::Io { path: p(), source })?;
+        let io = |source| BankError::Io { path: p(), source };
+        let mut file = File::open(path).map_err(io)?;
+        let id = FileId::of(&file.metadata().map_err(io)?);
+        let size = usize::try_from(id.size)
+            .map_err(|_| invalid(format!("{} bytes do not fit in memory", id.size)))?;
+        let map = Bytes::read(&mut file, size).map_err(|e| match e.kind() {
+            io::ErrorKind::UnexpectedEof => invalid("the file shrank while it was read".into()),
+            _ => io(e),
+        })?;
         let b: &[u8] = &map;
         let len = b.len() as u64;
         if b.len() < HEADER_SIZE {
@@ -570,6 +645,7 @@ impl Bank {
         let bank = Bank {
             path: p(),
             map,
+            id,
             info,
             count,
             offsets: lay,
@@ -591,6 +667,37 @@ impl Bank {
     /// The file this bank was opened from.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// Checks that the file at [`Bank::path`] is still the one that was read (same device,
+    /// inode, size and modification time); [`BankError::Changed`] says what differs. One
+    /// `stat`, no allocation for paths under 384 bytes (std's on-stack path buffer): cheap
+    /// enough for every trigger.
+    pub fn check_unchanged(&self) -> Result<(), BankError> {
+        let changed = |what| BankError::Changed {
+            path: self.path.clone(),
+            what,
+        };
+        let now = match std::fs::metadata(&self.path) {
+            Ok(m) => FileId::of(&m),
+            Err(e) if e.kind() == io::ErrorKind::NotFound => return Err(changed("removed")),
+            Err(source) => {
+                return Err(BankError::Io {
+                    path: self.path.clone(),
+                    source,
+                })
+            }
+        };
+        let what = if (now.dev, now.ino) != (self.id.dev, self.id.ino) {
+            "replaced"
+        } else if now.size != self.id.size {
+            "resized"
+        } else if now.modified != self.id.modified {
+            "modified"
+        } else {
+            return Ok(());
+        };
+        Err(changed(what))
     }
 
     /// Header information.

@@ -187,3 +187,80 @@ fn sha256_of_a_file() {
         "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
     );
 }
+
+/// Issue 10, defect 5: a bank replaced in place (`cp` truncates, then writes) killed the
+/// daemon with SIGBUS on its next read of the mapping. The bank is now a copy: reading it
+/// after the file is truncated and rewritten still works (a map would fault here and end
+/// this test binary), and the change is noticed.
+#[test]
+fn a_bank_rewritten_in_place_stays_readable_and_the_change_is_noticed() {
+    use std::io::{Seek, Write as _};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("obj_000007.bank");
+    builder(40).write(&path).unwrap();
+    let bank = Bank::open(&path, None).unwrap();
+    bank.check_unchanged().unwrap();
+    let before = bank.templates().unwrap().features(39).to_vec();
+    // In place, as `cp` and `truncate` do: same inode, first cut to 0 bytes.
+    let mut f = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
+    f.set_len(0).unwrap();
+    let e = bank.check_unchanged().unwrap_err();
+    assert!(
+        matches!(
+            e,
+            BankError::Changed {
+                what: "resized",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert_eq!(bank.templates().unwrap().features(39), &before[..]);
+    assert_eq!(bank.pose(39).index, 39);
+    // Rewritten to the same size (another bank): modified, still the old copy in use.
+    let other = builder(40);
+    let mut bytes = other.to_bytes();
+    bytes[16] ^= 1;
+    f.rewind().unwrap();
+    f.write_all(&bytes).unwrap();
+    f.sync_all().unwrap();
+    drop(f);
+    let when = std::time::SystemTime::now() + std::time::Duration::from_secs(5);
+    std::fs::File::options()
+        .write(true)
+        .open(&path)
+        .unwrap()
+        .set_modified(when)
+        .unwrap();
+    let e = bank.check_unchanged().unwrap_err().to_string();
+    assert!(
+        e.contains("obj_000007.bank") && e.contains("modified") && e.contains("reloaded"),
+        "{e}"
+    );
+    assert_eq!(bank.templates().unwrap().features(39), &before[..]);
+    // Replaced by rename (what BankBuilder::write does) and removed.
+    builder(40).write(&path).unwrap();
+    let e = bank.check_unchanged().unwrap_err();
+    assert!(
+        matches!(
+            e,
+            BankError::Changed {
+                what: "replaced",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    std::fs::remove_file(&path).unwrap();
+    let e = bank.check_unchanged().unwrap_err();
+    assert!(
+        matches!(
+            e,
+            BankError::Changed {
+                what: "removed",
+                ..
+            }
+        ),
+        "{e}"
+    );
+}

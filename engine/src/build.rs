@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use dcspose_vision::geometry::Pose;
 use dcspose_vision::matching::mask_words;
 use dcspose_vision::pose::TemplateGeometry;
-use dcspose_vision::preprocess::{cell_mask_into, Crops, PreprocessError};
+use dcspose_vision::preprocess::{cell_mask_into, to_input_planes, Crops, PreprocessError};
 use dcspose_vision::template::{render_template, TemplateError, TemplateParams};
 use dcspose_vision::viewpoints::TemplateGrid;
 use dcspose_vision::Mesh;
@@ -43,9 +43,9 @@ pub enum BuildError {
         #[source]
         source: TemplateError,
     },
-    /// A template's mask could not be reduced to cells.
-    #[error("template {index}: cell mask")]
-    CellMask {
+    /// A template's crop could not be made network input or its mask reduced to cells.
+    #[error("template {index}: preprocessing")]
+    Preprocess {
         /// Template index in the grid.
         index: usize,
         /// What went wrong.
@@ -134,18 +134,12 @@ fn render_one(
         .map_err(|source| BuildError::Render { index, source })?;
     let px = (size * size) as usize;
     let mut rgb = vec![0f32; 3 * px];
-    for (i, p) in crops.rgb.data.iter().enumerate() {
-        for (c, &v) in p.iter().enumerate() {
-            rgb[c * px + i] = v as f32;
-        }
-    }
-    let mut depth = Vec::with_capacity(depth_channels * px);
-    for _ in 0..depth_channels {
-        depth.extend(crops.depth.data.iter().map(|&d| d as f32));
-    }
+    let mut depth = vec![0f32; depth_channels * px];
+    to_input_planes(&crops, &mut rgb, &mut depth)
+        .map_err(|source| BuildError::Preprocess { index, source })?;
     let mut cm = vec![0u8; (cells * cells) as usize];
     cell_mask_into(&crops.mask.data, size, cells, &mut cm)
-        .map_err(|source| BuildError::CellMask { index, source })?;
+        .map_err(|source| BuildError::Preprocess { index, source })?;
     let mut mask = vec![0u64; mask_words(cm.len())];
     for (c, &m) in cm.iter().enumerate() {
         if m != 0 {

@@ -17,7 +17,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use ort::session::{builder::GraphOptimizationLevel, Session};
-use ort::value::{TensorElementType, TensorRef, ValueType};
+use ort::session::{HasSelectedOutputs, OutputSelector, RunOptions};
+use ort::value::{Tensor, TensorElementType, TensorRef, ValueType};
 use ort::LoadDynamicError;
 
 use crate::bank::sha256_file;
@@ -237,6 +238,21 @@ pub fn load_runtime(configured: &Path) -> Result<ort::environment::Environment, 
     Ok(env)
 }
 
+/// The contract's output among a run's outputs.
+fn contract_output<'o>(
+    outputs: &'o ort::session::SessionOutputs<'_>,
+    c: &ModelContract,
+    model: &Path,
+) -> Result<&'o ort::value::DynValue, ExtractorError> {
+    outputs
+        .get(c.output.as_str())
+        .ok_or_else(|| ExtractorError::Contract {
+            path: model.to_path_buf(),
+            tensor: c.output.clone(),
+            problem: "missing from the run's outputs".into(),
+        })
+}
+
 fn describe(dims: &[i64]) -> String {
     let d: Vec<String> = dims
         .iter()
@@ -260,6 +276,44 @@ pub struct Extractor {
     shape: ModelShape,
     pad_rgb: Vec<f32>,
     pad_depth: Vec<f32>,
+    single: Single,
+}
+
+/// The query path's run of one image, set up once at load so that a run allocates nothing
+/// on the Rust side: input tensors owned here (the images are copied in), the output
+/// preallocated through run options (ONNX Runtime writes into it), inputs passed by
+/// position in the model's order (the named form of `ort::inputs!` builds a `Vec`). What
+/// ONNX Runtime allocates inside its C++ code is not seen by Rust's allocator
+/// (docs/engine.md, "Allocation").
+struct Single {
+    rgb: Tensor<f32>,
+    depth: Tensor<f32>,
+    options: RunOptions<HasSelectedOutputs>,
+    /// The model's first input is the RGB one.
+    rgb_first: bool,
+}
+
+impl Single {
+    fn new(session: &Session, c: &ModelContract, sh: &ModelShape) -> ort::Result<Self> {
+        let s = sh.input_size;
+        let output = Tensor::<f32>::from_array((
+            [1, sh.channels, sh.grid, sh.grid],
+            vec![0.0; sh.channels * sh.grid * sh.grid],
+        ))?;
+        Ok(Self {
+            rgb: Tensor::from_array(([1, 3, s, s], vec![0.0; 3 * s * s]))?,
+            depth: Tensor::from_array((
+                [1, sh.depth_channels, s, s],
+                vec![0.0; sh.depth_channels * s * s],
+            ))?,
+            options: RunOptions::new()?.with_outputs(
+                OutputSelector::no_default()
+                    .with(c.output.as_str())
+                    .preallocate(c.output.as_str(), output),
+            ),
+            rgb_first: session.inputs().first().is_some_and(|i| i.name() == c.rgb),
+        })
+    }
 }
 
 impl std::fmt::Debug for Extractor {
@@ -305,6 +359,8 @@ impl Extractor {
                     message: e.to_string(),
                 })?;
         let shape = check_contract(&session, &config.contract, &model)?;
+        let single =
+            Single::new(&session, &config.contract, &shape).map_err(|e| rt(e.to_string()))?;
         Ok(Self {
             session,
             model,
@@ -313,6 +369,7 @@ impl Extractor {
             shape,
             pad_rgb: Vec::new(),
             pad_depth: Vec::new(),
+            single,
         })
     }
 
@@ -411,14 +468,57 @@ impl Extractor {
         Ok(())
     }
 
-    /// Extracts one pair (`n` = 1 of [`Self::extract_batch`]).
+    /// Extracts one pair (`n` = 1 of [`Self::extract_batch`]) through the preallocated
+    /// tensors: after the first call, nothing is allocated on the Rust side.
     pub fn extract(
         &mut self,
         rgb: &[f32],
         depth: &[f32],
         out: &mut [f32],
     ) -> Result<(), ExtractorError> {
-        self.extract_batch(1, rgb, depth, out)
+        if self.shape.fixed_batch.is_some_and(|b| b != 1) {
+            return self.extract_batch(1, rgb, depth, out);
+        }
+        let (il, dl, ol) = (self.rgb_len(), self.depth_len(), self.output_len());
+        if rgb.len() != il || depth.len() != dl || out.len() != ol {
+            return Err(ExtractorError::BadInput {
+                path: self.model.clone(),
+                what: format!(
+                    "one image: rgb {} / depth {} / out {} floats, expected {il} / {dl} / {ol}",
+                    rgb.len(),
+                    depth.len(),
+                    out.len()
+                ),
+            });
+        }
+        let model = &self.model;
+        let rt = |e: ort::Error| ExtractorError::Runtime {
+            path: model.clone(),
+            message: e.to_string(),
+        };
+        let single = &mut self.single;
+        single.rgb.extract_tensor_mut().1.copy_from_slice(rgb);
+        single.depth.extract_tensor_mut().1.copy_from_slice(depth);
+        let (first, second) = if single.rgb_first {
+            (&single.rgb, &single.depth)
+        } else {
+            (&single.depth, &single.rgb)
+        };
+        let outputs = self
+            .session
+            .run_with_options(ort::inputs![first, second], &single.options)
+            .map_err(rt)?;
+        let value = contract_output(&outputs, &self.contract, model)?;
+        let (_, data) = value.try_extract_tensor::<f32>().map_err(rt)?;
+        if data.len() != ol {
+            return Err(ExtractorError::Contract {
+                path: model.clone(),
+                tensor: self.contract.output.clone(),
+                problem: format!("run produced {} floats, expected {ol}", data.len()),
+            });
+        }
+        out.copy_from_slice(data);
+        Ok(())
     }
 
     /// Runs the session on `b` images; copies the first `out.len()` floats of the output.
@@ -429,7 +529,7 @@ impl Extractor {
         depth: &[f32],
         out: &mut [f32],
     ) -> Result<(), ExtractorError> {
-        let model = self.model.clone();
+        let model = &self.model;
         let rt = |e: ort::Error| ExtractorError::Runtime {
             path: model.clone(),
             message: e.to_string(),
@@ -441,14 +541,7 @@ impl Extractor {
         let inputs =
             ort::inputs![self.contract.rgb.as_str() => tr, self.contract.depth.as_str() => td];
         let outputs = self.session.run(inputs).map_err(rt)?;
-        let value =
-            outputs
-                .get(self.contract.output.as_str())
-                .ok_or_else(|| ExtractorError::Contract {
-                    path: model.clone(),
-                    tensor: self.contract.output.clone(),
-                    problem: "missing from the run's outputs".into(),
-                })?;
+        let value = contract_output(&outputs, &self.contract, model)?;
         let (oshape, data) = value.try_extract_tensor::<f32>().map_err(rt)?;
         let want = [
             b as i64,

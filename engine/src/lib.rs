@@ -7,6 +7,7 @@
 //!   and the borrowed [`dcspose_vision::matching::TemplateSet`] the matcher runs over.
 //! - [`build`]: building a bank (render the grid's templates, extract, write).
 //! - [`pipeline`]: crop-match-pose end to end ([`pipeline::Estimator`]).
+//! - [`testing`]: the one ONNX Runtime gate of the tests ([`testing::ort_or_skip`]).
 //!
 //! The matcher itself is pure and lives in `dcspose_vision::matching`.
 
@@ -14,3 +15,4 @@ pub mod bank;
 pub mod build;
 pub mod extractor;
 pub mod pipeline;
+pub mod testing;

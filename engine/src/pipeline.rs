@@ -26,7 +26,9 @@ use dcspose_vision::mesh::Mesh;
 use dcspose_vision::pose::{
     estimate_pose, median_masked_depth, QueryGeometry, TemplateGeometry, TranslationMode,
 };
-use dcspose_vision::preprocess::{preprocess_into, Crops, DepthMode, PreprocessError};
+use dcspose_vision::preprocess::{
+    preprocess_into, to_input_planes, Crops, DepthMode, PreprocessError,
+};
 use dcspose_vision::refine::{refine_icp, IcpParams, IcpStats};
 use dcspose_vision::segment::{Background, SegmentError, SegmentParams, Segmenter};
 use dcspose_vision::viewpoints::{Hierarchy, TemplateGrid, MAX_LEVEL};
@@ -184,8 +186,8 @@ pub struct Estimate {
     pub score: f32,
     /// Index of the best template in the bank.
     pub template: u32,
-    /// The best matches (template, score), best first.
-    pub top: Vec<(u32, f32)>,
+    /// The best matches (template, score), best first (fixed capacity: no heap).
+    pub top: heapless::Vec<(u32, f32), TOP_K>,
     /// The query box used (given or segmented).
     pub bbox: BBox,
     /// Whether the translation's z came from the measured depth.
@@ -494,17 +496,7 @@ impl Estimator {
             &mut self.crops,
             &mut self.crop_mm,
         )?;
-        let px = self.crops.rgb.data.len();
-        for (i, p) in self.crops.rgb.data.iter().enumerate() {
-            for (c, &v) in p.iter().enumerate() {
-                self.rgb_in[c * px + i] = v as f32;
-            }
-        }
-        for plane in self.depth_in.chunks_exact_mut(px) {
-            for (o, &d) in plane.iter_mut().zip(&self.crops.depth.data) {
-                *o = d as f32;
-            }
-        }
+        to_input_planes(&self.crops, &mut self.rgb_in, &mut self.depth_in)?;
         tm.preprocess = t0.elapsed();
         // 3. Extract and quantise.
         let t0 = Instant::now();

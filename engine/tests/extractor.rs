@@ -8,7 +8,8 @@
 //! model truncated to 300 bytes.
 //!
 //! Needs the ONNX Runtime library (`ORT_DYLIB_PATH` or the onnxruntime wheel in a venv);
-//! without it each test prints why and returns.
+//! without it each test prints why and returns, or fails with `DCSPOSE_REQUIRE_ORT=1`
+//! (the one gate, `dcspose_engine::testing::ort_or_skip`).
 
 mod common;
 
@@ -17,10 +18,7 @@ use dcspose_engine::extractor::{
 };
 
 fn config(model: &str) -> Option<ExtractorConfig> {
-    let Some(library) = common::ort_library() else {
-        eprintln!("skipped: no ONNX Runtime library (set ORT_DYLIB_PATH)");
-        return None;
-    };
+    let library = common::ort_library(model)?;
     Some(ExtractorConfig {
         library,
         model: common::models_dir().join(model),

@@ -73,8 +73,7 @@ fn library_errors_name_the_file_and_the_problem() {
     }
 
     // After the failures the real library still loads, and only that one.
-    let Some(lib) = common::ort_library() else {
-        eprintln!("skipped: no ONNX Runtime library");
+    let Some(lib) = common::ort_library("library_errors_name_the_file_and_the_problem") else {
         return;
     };
     load_runtime(&lib).unwrap();

@@ -25,9 +25,6 @@ use dcspose_daemon::notify::Watchdog;
 use dcspose_daemon::pipeline::FrameSource;
 use dcspose_daemon::result::Failure;
 use dcspose_daemon::settings::Settings;
-use dcspose_engine::bank::DepthVariant;
-use dcspose_engine::build::{build_bank, BuildSpec};
-use dcspose_engine::extractor::{Extractor, ExtractorConfig, ModelContract};
 use dcspose_hal::gpio::sim::{SimGpio, SimHandle, SimSettings};
 use dcspose_hal::{MonotonicClock, RgbdFrame};
 use dcspose_vision::geometry::rotation_angle_deg;
@@ -58,20 +55,14 @@ pub fn repo_root() -> PathBuf {
 
 /// The tiny fixture extractor.
 pub fn tiny_model() -> PathBuf {
-    repo_root().join("tests/data/models/tiny_extractor.onnx")
+    dcspose_engine::testing::tiny_model()
 }
 
 /// The ONNX Runtime library (`ORT_DYLIB_PATH` or the repository's venv), if present.
 /// With `DCSPOSE_REQUIRE_ORT=1` (set by scripts/test.sh, so CI never skips these tests)
 /// a missing library is a failure, not a skip.
 pub fn ort_library() -> Option<PathBuf> {
-    let lib = dcspose_engine::extractor::dev_library(&repo_root());
-    if lib.is_none() && std::env::var("DCSPOSE_REQUIRE_ORT").as_deref() == Ok("1") {
-        panic!(
-            "DCSPOSE_REQUIRE_ORT=1 but no ONNX Runtime library: set ORT_DYLIB_PATH or run scripts/setup.sh"
-        );
-    }
-    lib
+    dcspose_engine::testing::ort_or_skip("dcspose-tests")
 }
 
 /// Writes a one-frame BOP scene under `dir/scene` (and the part's mesh as `dir/part.ply`):
@@ -155,28 +146,8 @@ pub fn record_scene(dir: &Path, grid: &TemplateGrid, distractor: bool) -> (Pose,
 
 /// Builds `dir/part.bank` for the part on `grid` with the tiny model.
 pub fn make_bank(dir: &Path, grid: &TemplateGrid, lib: &Path) -> PathBuf {
-    let mesh = dcspose_vision::parts::catalogue()
-        .into_iter()
-        .find(|p| p.obj_id == OBJ)
-        .expect("catalogue part")
-        .mesh;
-    let mut extractor = Extractor::load(&ExtractorConfig {
-        library: lib.to_path_buf(),
-        model: tiny_model(),
-        intra_threads: 1,
-        spinning: true,
-        contract: ModelContract::default(),
-    })
-    .expect("the tiny model loads");
-    let spec = BuildSpec {
-        mesh: &mesh,
-        obj_id: OBJ,
-        grid,
-        variant: DepthVariant::Masked,
-        batch: 16,
-    };
     let bank = dir.join("part.bank");
-    build_bank(&spec, &mut extractor, &bank, &mut |_| {}).expect("bank build");
+    dcspose_engine::testing::catalogue_bank(lib, OBJ, grid, &bank).expect("bank build");
     bank
 }
 
@@ -210,10 +181,7 @@ impl Fixture {
     }
 
     fn build(distractor: bool, extra: &str, part_keys: &dyn Fn(BBox) -> String) -> Option<Fixture> {
-        let Some(lib) = ort_library() else {
-            eprintln!("skipped: no ONNX Runtime library (ORT_DYLIB_PATH or .venv)");
-            return None;
-        };
+        let lib = ort_library()?;
         let dir = tempfile::tempdir().unwrap();
         let grid = TemplateGrid::new(0, 6).unwrap();
         let (truth, bbox) = record_scene(dir.path(), &grid, distractor);

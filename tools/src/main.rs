@@ -12,7 +12,7 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("dcspose: error: {err:#}");
-            ExitCode::FAILURE
+            cmd::validate::exit_code(&err)
         }
     }
 }

@@ -12,7 +12,8 @@
 //! or cluttered data (docs/estimate.md has those numbers).
 //!
 //! Needs the ONNX Runtime library (`ORT_DYLIB_PATH`, or the onnxruntime wheel in the
-//! repository's `.venv`); without it the tests print "skipped" and pass.
+//! repository's `.venv`); without it the tests print "skipped" and pass, or fail with
+//! `DCSPOSE_REQUIRE_ORT=1` (the one gate, `dcspose_engine::testing::ort_or_skip`).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -26,6 +27,7 @@ use dcspose_engine::extractor::{Extractor, ExtractorConfig, ModelContract};
 use dcspose_engine::pipeline::{
     Estimate, EstimateError, EstimateOptions, Estimator, Refine, Search, ICP_MAX_TURN_DEG,
 };
+use dcspose_engine::testing::ort_or_skip;
 use dcspose_vision::geometry::rotation_angle_deg;
 use dcspose_vision::image::{BBox, MaskImage};
 use dcspose_vision::pose::{ray_rotation, TranslationMode};
@@ -40,10 +42,6 @@ use glam::DVec3;
 const OBJ: u32 = 5;
 const LEVEL: u32 = 0;
 const INPLANE: u32 = 6;
-
-fn ort_library() -> Option<PathBuf> {
-    dcspose_engine::extractor::dev_library(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".."))
-}
 
 fn model() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/data/models/tiny_extractor.onnx")
@@ -186,8 +184,7 @@ fn estimator(lib: &Path, bank: &Path, mesh: Option<Mesh>, grid: (u32, u32)) -> E
 
 #[test]
 fn recovers_grid_poses_through_the_whole_pipeline() {
-    let Some(lib) = ort_library() else {
-        eprintln!("skipped: no ONNX Runtime library");
+    let Some(lib) = ort_or_skip("recovers_grid_poses_through_the_whole_pipeline") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -286,8 +283,7 @@ fn recovers_grid_poses_through_the_whole_pipeline() {
 
 #[test]
 fn coarse_to_fine_finds_the_exact_best_on_a_level_1_bank() {
-    let Some(lib) = ort_library() else {
-        eprintln!("skipped: no ONNX Runtime library");
+    let Some(lib) = ort_or_skip("coarse_to_fine_finds_the_exact_best_on_a_level_1_bank") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -429,8 +425,7 @@ fn estimate(root: &Path, lib: &Path, out: &Path, extra: &[&str]) -> String {
 
 #[test]
 fn bank_build_then_estimate_gives_a_csv_that_eval_scores() {
-    let Some(lib) = ort_library() else {
-        eprintln!("skipped: no ONNX Runtime library");
+    let Some(lib) = ort_or_skip("bank_build_then_estimate_gives_a_csv_that_eval_scores") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();

@@ -3,7 +3,7 @@
 
 Uses only `onnx` and `numpy`. Run from the repository root:
 
-    /work/main/.venv/bin/python tools/train/make_fixture_onnx.py
+    .venv/bin/python tools/train/make_fixture_onnx.py
 
 Fixtures (all far below 200 KB):
 - tiny_extractor.onnx: the extractor contract (docs/engine.md, docs/training.md): inputs

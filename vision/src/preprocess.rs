@@ -69,6 +69,53 @@ pub enum PreprocessError {
     /// A depth mode that needs a mask was given none.
     #[error("depth mode {0:?} needs a mask")]
     MaskRequired(DepthMode),
+    /// A box that is empty or not inside the frame ([`check_box_inside`]).
+    #[error("bad box [{x}, {y}, {w}, {h}]: {why} (frame {width}x{height})")]
+    OutsideFrame {
+        /// Left column.
+        x: i32,
+        /// Top row.
+        y: i32,
+        /// Width.
+        w: i32,
+        /// Height.
+        h: i32,
+        /// The frame's width.
+        width: u32,
+        /// The frame's height.
+        height: u32,
+        /// What is wrong with it.
+        why: &'static str,
+    },
+}
+
+/// Checks that box `b` (BOP rule: it covers pixels `x..=x + w`, `y..=y + h`) has a
+/// positive width and height and lies wholly inside a `width x height` frame. The sums
+/// are taken in `i64`, so no box can overflow (`[i32::MAX, 0, 1, 1]` is refused).
+pub fn check_box_inside(b: BBox, width: u32, height: u32) -> Result<(), PreprocessError> {
+    let why = if b.w <= 0 || b.h <= 0 {
+        Some("width and height must be positive")
+    } else if b.x < 0 || b.y < 0 {
+        Some("starts left of or above the frame")
+    } else if i64::from(b.x) + i64::from(b.w) >= i64::from(width)
+        || i64::from(b.y) + i64::from(b.h) >= i64::from(height)
+    {
+        Some("ends right of or below the frame")
+    } else {
+        None
+    };
+    match why {
+        None => Ok(()),
+        Some(why) => Err(PreprocessError::OutsideFrame {
+            x: b.x,
+            y: b.y,
+            w: b.w,
+            h: b.h,
+            width,
+            height,
+            why,
+        }),
+    }
 }
 
 /// How the depth crop is normalised.
@@ -113,9 +160,10 @@ impl CropWindow {
                 h: b.h,
             });
         }
-        let cx = b.x as f64 + b.w as f64 / 2.0;
-        let cy = b.y as f64 + b.h as f64 / 2.0;
-        let side = (b.w.max(b.h) + 1) as f64;
+        let cx = f64::from(b.x) + f64::from(b.w) / 2.0;
+        let cy = f64::from(b.y) + f64::from(b.h) / 2.0;
+        // In f64: `max(w, h) + 1` overflows i32 for a box of width i32::MAX.
+        let side = f64::from(b.w.max(b.h)) + 1.0;
         Ok(Self {
             left: cx - side / 2.0,
             top: cy - side / 2.0,
@@ -391,7 +439,10 @@ pub fn preprocess(
 }
 
 /// Writes the crops as the ONNX model's inputs: `rgb` as planar `3 x n x n` and `depth` as
-/// `1 x n x n`, both `f32` in 0..255 (the model scales them itself).
+/// `k x n x n` (the normalised depth repeated in each of the `k` planes the model takes:
+/// 1 for the dual-channel model, 3 for a trunk that wants depth as RGB), both `f32` in
+/// 0..255 (the model scales them itself). The one conversion from a crop to network input:
+/// bank building, queries and the parity tests all call it. Allocates nothing.
 pub fn to_input_planes(
     crops: &Crops,
     rgb_out: &mut [f32],
@@ -405,20 +456,26 @@ pub fn to_input_planes(
             expected: 3 * px,
         });
     }
-    if depth_out.len() != px {
+    if px == 0
+        || depth_out.is_empty()
+        || !depth_out.len().is_multiple_of(px)
+        || crops.depth.data.len() != px
+    {
         return Err(PreprocessError::BufferSize {
-            what: "depth plane",
+            what: "depth planes",
             got: depth_out.len(),
             expected: px,
         });
     }
     for (i, p) in crops.rgb.data.iter().enumerate() {
-        for c in 0..3 {
-            rgb_out[c * px + i] = p[c] as f32;
+        for (c, &v) in p.iter().enumerate() {
+            rgb_out[c * px + i] = f32::from(v);
         }
     }
-    for (o, &d) in depth_out.iter_mut().zip(&crops.depth.data) {
-        *o = d as f32;
+    for plane in depth_out.chunks_exact_mut(px) {
+        for (o, &d) in plane.iter_mut().zip(&crops.depth.data) {
+            *o = f32::from(d);
+        }
     }
     Ok(())
 }
@@ -449,6 +506,30 @@ mod tests {
             h: 3
         })
         .is_err());
+    }
+
+    /// Issue 10, defect 3: boxes outside the frame are refused, without i32 overflow.
+    #[test]
+    fn boxes_outside_the_frame_are_refused_without_overflow() {
+        let b = |x, y, w, h| BBox { x, y, w, h };
+        let why = |r: Result<(), PreprocessError>| match r {
+            Err(PreprocessError::OutsideFrame { why, .. }) => why,
+            other => panic!("expected OutsideFrame, got {other:?}"),
+        };
+        assert!(why(check_box_inside(b(i32::MAX, 0, 1, 1), 640, 480)).contains("ends right"));
+        assert!(why(check_box_inside(b(0, 0, i32::MAX, i32::MAX), 640, 480)).contains("ends"));
+        assert!(why(check_box_inside(b(-5, 10, 20, 20), 640, 480)).contains("starts"));
+        assert!(why(check_box_inside(b(10, i32::MIN, 20, 20), 640, 480)).contains("starts"));
+        assert!(why(check_box_inside(b(10, 10, 0, 20), 640, 480)).contains("positive"));
+        assert!(why(check_box_inside(b(10, 10, 20, -3), 640, 480)).contains("positive"));
+        // Partly outside: the last column (x + w) would be column 640.
+        assert!(why(check_box_inside(b(600, 10, 40, 20), 640, 480)).contains("ends right"));
+        assert!(why(check_box_inside(b(10, 470, 20, 10), 640, 480)).contains("ends"));
+        check_box_inside(b(600, 10, 39, 20), 640, 480).unwrap();
+        check_box_inside(b(0, 0, 639, 479), 640, 480).unwrap();
+        // The crop window of a huge box is finite (no overflow, no panic in debug).
+        let w = CropWindow::from_bbox(b(i32::MAX, 0, i32::MAX, 1)).unwrap();
+        assert_eq!(w.side, f64::from(i32::MAX) + 1.0);
     }
 
     #[test]
@@ -489,6 +570,26 @@ mod tests {
         assert_eq!(out, [0, 0, 0, 255]); // one valid pixel: flat
         normalise_depth_into(&depth, Some(&[1, 0, 0, 0]), &mut out).unwrap();
         assert_eq!(out, [0, 0, 0, 0]); // the only masked pixel is a hole
+    }
+
+    #[test]
+    fn input_planes_are_planar_and_repeat_depth() {
+        let mut crops = Crops::new(2);
+        crops.rgb.data = vec![[1, 2, 3], [4, 5, 6], [7, 8, 9], [10, 11, 12]];
+        crops.depth.data = vec![255, 1, 0, 128];
+        let mut rgb = [0.0; 12];
+        let mut depth = [9.0; 12];
+        to_input_planes(&crops, &mut rgb, &mut depth).unwrap();
+        assert_eq!(rgb[..4], [1.0, 4.0, 7.0, 10.0]);
+        assert_eq!(rgb[8..], [3.0, 6.0, 9.0, 12.0]);
+        for plane in depth.chunks_exact(4) {
+            assert_eq!(plane, [255.0, 1.0, 0.0, 128.0]);
+        }
+        let mut one = [0.0; 4];
+        to_input_planes(&crops, &mut rgb, &mut one).unwrap();
+        assert_eq!(one, [255.0, 1.0, 0.0, 128.0]);
+        assert!(to_input_planes(&crops, &mut rgb, &mut [0.0; 5]).is_err());
+        assert!(to_input_planes(&crops, &mut [0.0; 11], &mut one).is_err());
     }
 
     #[test]

@@ -8,7 +8,8 @@ pub fn models_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/data/models")
 }
 
-/// The ONNX Runtime library for tests (`ORT_DYLIB_PATH`, else the repository's venv).
-pub fn ort_library() -> Option<PathBuf> {
-    dcspose_engine::extractor::dev_library(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".."))
+/// The ONNX Runtime library for test `test`: the one gate, [`dcspose_engine::testing::ort_or_skip`]
+/// (skips without it, fails with `DCSPOSE_REQUIRE_ORT=1`).
+pub fn ort_library(test: &str) -> Option<PathBuf> {
+    dcspose_engine::testing::ort_or_skip(test)
 }

@@ -13,8 +13,10 @@
 //! depth frames already delivered, so depth and colour are of the same frame
 //! (docs/oni.md).
 //!
-//! Lifetime: `openni2::Stream` borrows its `Device`, so the device is leaked to
-//! `'static` (a few bytes per open) and closed explicitly, after its streams, on drop.
+//! Lifetime: `openni2::Stream` borrows its `Device`, and both live in the camera, so the
+//! camera owns the device through [`OwnedDevice`] (a heap allocation that does not move
+//! while the streams borrow it) and drops the streams first, then the device, which closes
+//! it and frees it: a reconnect (a new camera per reopen) leaks nothing.
 //! Known faults of the `openni2` 0.4 crate: `set_playback_repeat_enabled` always fails
 //! (it is not called; a recording plays as the player defaults); stepping a recording
 //! manually blocks (not used).
@@ -82,12 +84,43 @@ impl super::Error for OpenNi2Error {
     }
 }
 
+/// An OpenNI2 device on the heap, owned by the camera that holds it: freed (and closed,
+/// by `Device`'s own `Drop`) when this is dropped. Held as a raw pointer, not a `Box`, so
+/// that moving the camera does not assert unique access to a device its streams borrow.
+struct OwnedDevice(std::ptr::NonNull<Device>);
+
+impl OwnedDevice {
+    fn new(device: Device) -> Self {
+        Self(std::ptr::NonNull::from(Box::leak(Box::new(device))))
+    }
+
+    /// The device, for streams that the owner of `self` drops before `self`.
+    #[allow(unsafe_code)]
+    fn get(&self) -> &'static Device {
+        // SAFETY: the pointer comes from `Box::leak` and stays valid until `self` drops;
+        // only shared references are ever made from it; every `'static` reference handed
+        // out goes to a stream stored beside `self` in the same camera (or a local of
+        // `open_with_clock`), and the camera drops its streams before its device
+        // (`OpenNi2Camera`'s `Drop`), so no reference outlives the allocation.
+        unsafe { self.0.as_ref() }
+    }
+}
+
+impl Drop for OwnedDevice {
+    #[allow(unsafe_code)]
+    fn drop(&mut self) {
+        // SAFETY: made by `Box::leak` in `new` and freed only here, once; no reference
+        // from `get` is alive any more (see there).
+        drop(unsafe { Box::from_raw(self.0.as_ptr()) });
+    }
+}
+
 /// An open OpenNI2 device with running depth and colour streams.
 pub struct OpenNi2Camera<C: Clock = MonotonicClock> {
     uri: String,
-    // Declared before `device`; dropped explicitly in `Drop` before the device closes.
+    // Dropped in `Drop` before `device` (which closes the device when it drops).
     streams: Option<(Stream<'static>, Stream<'static>)>,
-    device: &'static Device,
+    device: OwnedDevice,
     format: FrameFormat,
     clock: C,
     seq: u64,
@@ -96,9 +129,9 @@ pub struct OpenNi2Camera<C: Clock = MonotonicClock> {
     recording: bool,
 }
 
-// SAFETY: the device and stream handles are owned by this value alone (the leaked
-// `&'static Device` is never shared: no other copy of the reference exists), so moving
-// the value moves sole use of them. OpenNI2 handles have no thread affinity (the
+// SAFETY: the device and stream handles are owned by this value alone (the device's
+// references are held only by its own streams, inside this value), so moving the value
+// moves sole use of them. OpenNI2 handles have no thread affinity (the
 // library runs its own reader threads and its C API may be called from any thread), so
 // using them from the thread the camera moved to is sound. `Sync` is not claimed.
 #[allow(unsafe_code)]
@@ -141,7 +174,8 @@ impl<C: Clock> OpenNi2Camera<C> {
         .map_err(err("open"))?;
         // Sync is best effort: recordings do not support it.
         let _ = device.enable_color_depth_sync(true);
-        let device: &'static Device = Box::leak(Box::new(device));
+        let owned = OwnedDevice::new(device);
+        let device = owned.get();
         let opened = (|| {
             // Recordings cannot register (their frames are stored as recorded).
             if device.is_image_registration_mode_supported(
@@ -160,25 +194,21 @@ impl<C: Clock> OpenNi2Camera<C> {
             depth.start().map_err(err("start depth stream"))?;
             color.start().map_err(err("start colour stream"))?;
             let format = stream_format(&name, &depth, &color)?;
-            Ok((device, depth, color, format))
+            Ok((depth, color, format))
         })();
-        match opened {
-            Ok((device, depth, color, format)) => Ok(Self {
-                recording: device.get_playback_speed().is_ok(),
-                uri: name,
-                streams: Some((depth, color)),
-                device,
-                format,
-                clock,
-                seq: 0,
-                timeouts: 0,
-            }),
-            Err(e) => {
-                // The streams made so far are already dropped; close the device.
-                device.close();
-                Err(e)
-            }
-        }
+        // On an error the streams made so far are already dropped, and `owned` drops
+        // (closes and frees the device) on return.
+        let (depth, color, format) = opened?;
+        Ok(Self {
+            recording: device.get_playback_speed().is_ok(),
+            uri: name,
+            streams: Some((depth, color)),
+            device: owned,
+            format,
+            clock,
+            seq: 0,
+            timeouts: 0,
+        })
     }
 
     fn wait(&mut self, stream: &Stream<'static>, which: &'static str) -> Result<(), OpenNi2Error> {
@@ -370,6 +400,6 @@ impl<C: Clock> Drop for OpenNi2Camera<C> {
             depth.stop();
             color.stop();
         }
-        self.device.close();
+        // `self.device` drops after this: `Device`'s `Drop` closes it, then it is freed.
     }
 }

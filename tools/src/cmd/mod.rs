@@ -12,6 +12,7 @@ pub mod parts;
 pub mod stats;
 pub mod synth;
 pub mod train_data;
+pub mod validate;
 
 /// dcspose: offline tools for the DCSPose pose estimator.
 #[derive(Debug, Parser)]
@@ -45,6 +46,8 @@ pub enum Command {
     Oni(oni::Args),
     /// Write a training-pair folder (queries from synthetic scenes, positive templates).
     TrainData(train_data::Args),
+    /// Check a dcsposed configuration file as the daemon's start does (exit 78 if invalid).
+    Validate(validate::Args),
 }
 
 /// Runs one parsed command line.
@@ -60,5 +63,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Client(a) => client::run(a),
         Command::Oni(a) => oni::run(a),
         Command::TrainData(a) => train_data::run(a),
+        Command::Validate(a) => validate::run(a),
     }
 }

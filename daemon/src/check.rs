@@ -1,0 +1,230 @@
+//! Owns the one validation of a configuration before the daemon uses it: the config
+//! crate's checks ([`dcspose_config::Config::check`]) plus every check the start would
+//! otherwise fail later with exit 70: part names the results cannot carry (over 32
+//! bytes), banks that do not open or are for another object or another model, a bank
+//! search the bank's grid cannot run, refinement without a mesh, an owner or group of the
+//! socket that does not exist, a backend this build lacks. `dcsposed --check-config`,
+//! the daemon's start and `SIGHUP`, and `dcspose validate -c FILE` all run
+//! [`validate`], so a config that passes starts (or fails only on what no file shows,
+//! such as a model ONNX Runtime refuses), and one that fails exits 78 (`EX_CONFIG`).
+
+use std::path::Path;
+
+use dcspose_config::{
+    CameraBackend, CheckOptions, Config, ConfigError, GpioBackend, Issue, Loaded,
+};
+use dcspose_engine::bank::{hex, sha256_file, Bank};
+use dcspose_engine::pipeline::infer_grid;
+
+use crate::result::part_name;
+
+/// Loads `path` (or, without one, the default location) and validates it with
+/// [`validate`].
+pub fn load_checked(path: Option<&Path>, opts: CheckOptions) -> Result<Loaded, ConfigError> {
+    let loaded = dcspose_config::load(path)?;
+    validate(&loaded, opts)?;
+    Ok(loaded)
+}
+
+/// Loads the file at `path` and validates it with [`validate`]: what `--check-config` and
+/// `dcspose validate -c FILE` run.
+pub fn validate_file(path: &Path, opts: CheckOptions) -> Result<Loaded, ConfigError> {
+    load_checked(Some(path), opts)
+}
+
+/// Every problem of `loaded`, the config crate's and the daemon's, reported at once with
+/// key paths and lines. With `check_files: false` only what the text itself shows is
+/// checked (no files, banks, users or groups: a config written for another machine).
+pub fn validate(loaded: &Loaded, opts: CheckOptions) -> Result<(), ConfigError> {
+    loaded.validate_with(opts, |c| daemon_issues(c, opts))
+}
+
+/// The daemon's checks beyond the config crate's.
+fn daemon_issues(c: &Config, opts: CheckOptions) -> Vec<Issue> {
+    let mut out = Vec::new();
+    for (i, p) in c.parts.iter().enumerate() {
+        if !p.name.is_empty() && part_name(&p.name).is_none() {
+            out.push(Issue::new(
+                format!("parts[{i}].name"),
+                format!(
+                    "`{}` is {} bytes; results carry part names of at most 32 bytes",
+                    p.name,
+                    p.name.len()
+                ),
+            ));
+        }
+        if c.pipeline.refine && p.mesh.is_none() {
+            out.push(Issue::new(
+                format!("parts[{i}].mesh"),
+                "required when pipeline.refine = true (ICP needs the part's mesh)",
+            ));
+        }
+    }
+    backends(c, &mut out);
+    if opts.check_files {
+        banks(c, &mut out);
+        socket_ids(c, &mut out);
+    }
+    out
+}
+
+/// Backends this build was compiled without.
+fn backends(c: &Config, out: &mut Vec<Issue>) {
+    let missing =
+        |feature: &str| format!("this dcsposed was built without the `{feature}` feature");
+    if c.gpio.backend == GpioBackend::Cdev && !cfg!(feature = "gpio-cdev") {
+        out.push(Issue::new("gpio.backend", missing("gpio-cdev")));
+    }
+    match c.camera.backend {
+        CameraBackend::Openni2 if !cfg!(feature = "openni2") => {
+            out.push(Issue::new("camera.backend", missing("openni2")));
+        }
+        CameraBackend::V4l if !cfg!(feature = "v4l") => {
+            out.push(Issue::new("camera.backend", missing("v4l")));
+        }
+        _ => {}
+    }
+}
+
+/// Each part's bank: it opens and validates, it was built with the configured model, it
+/// is for the configured object, and the configured search can run on its grid.
+fn banks(c: &Config, out: &mut Vec<Issue>) {
+    // A missing model file is the config crate's issue already.
+    let model_sha = sha256_file(&c.model.path).ok();
+    for (i, p) in c.parts.iter().enumerate() {
+        if !p.bank.is_file() {
+            continue; // the config crate reports it
+        }
+        let bank = match Bank::open(&p.bank, None) {
+            Ok(b) => b,
+            Err(e) => {
+                out.push(Issue::new(format!("parts[{i}].bank"), error_chain(&e)));
+                continue;
+            }
+        };
+        let info = bank.info();
+        if info.object_id != p.obj_id {
+            out.push(Issue::new(
+                format!("parts[{i}].obj-id"),
+                format!(
+                    "{} does not match the bank {}, which is for object {}",
+                    p.obj_id,
+                    p.bank.display(),
+                    info.object_id
+                ),
+            ));
+        }
+        if let Some(sha) = model_sha {
+            if sha != info.extractor_sha256 {
+                out.push(Issue::new(
+                    format!("parts[{i}].bank"),
+                    format!(
+                        "{} was built with the extractor of sha256 {}, but model.path {} has \
+                         sha256 {}; rebuild the bank with this model",
+                        p.bank.display(),
+                        hex(&info.extractor_sha256),
+                        c.model.path.display(),
+                        hex(&sha)
+                    ),
+                ));
+            }
+        }
+        if let Err(e) = crate::engine::search_for(c, &p.name, infer_grid(&bank)) {
+            out.push(Issue::new("pipeline.search", format!("{e:#}")));
+        }
+    }
+}
+
+/// The socket's owner and group exist on this machine.
+fn socket_ids(c: &Config, out: &mut Vec<Issue>) {
+    for (key, db, what, name) in [
+        ("socket.owner", "/etc/passwd", "user", &c.socket.owner),
+        ("socket.group", "/etc/group", "group", &c.socket.group),
+    ] {
+        if let Some(n) = name.as_deref().filter(|n| !n.trim().is_empty()) {
+            if crate::server::resolve_id(db, n).is_none() {
+                out.push(Issue::new(
+                    key,
+                    format!("no {what} `{n}` on this machine (not in {db})"),
+                ));
+            }
+        }
+    }
+}
+
+/// An error and its sources, `: `-joined.
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut src = e.source();
+    while let Some(cause) = src {
+        s.push_str(": ");
+        s.push_str(&cause.to_string());
+        src = cause.source();
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parsed(text: &str) -> Loaded {
+        Loaded {
+            config: dcspose_config::parse_str(text, Path::new("t.toml")).unwrap(),
+            origin: dcspose_config::Origin::File("t.toml".into()),
+            source: Some(text.into()),
+            warnings: Vec::new(),
+        }
+    }
+
+    fn issues(text: &str, files: bool) -> Vec<Issue> {
+        let loaded = parsed(text);
+        match validate(&loaded, CheckOptions { check_files: files }) {
+            Ok(()) => Vec::new(),
+            Err(e) => e.issues().to_vec(),
+        }
+    }
+
+    #[test]
+    fn long_names_missing_meshes_and_unbuilt_backends_are_issues_with_lines() {
+        let long = "x".repeat(33);
+        let text = format!(
+            "[camera]\npath = \".\"\n[gpio]\nbackend = \"cdev\"\n[pipeline]\nrefine = true\n\
+             [[parts]]\nname = \"{long}\"\nobj-id = 1\nbank = \"b.bank\"\n"
+        );
+        let got = issues(&text, false);
+        let find = |k: &str| got.iter().find(|i| i.key == k);
+        let name = find("parts[0].name").expect("long name");
+        assert!(name.message.contains("33 bytes"), "{name:?}");
+        assert_eq!(name.line, Some(8));
+        assert!(find("parts[0].mesh").is_some(), "{got:?}");
+        assert_eq!(
+            find("gpio.backend").is_some(),
+            !cfg!(feature = "gpio-cdev"),
+            "{got:?}"
+        );
+        // 32 bytes is fine.
+        let ok = text.replace(&long, &"x".repeat(32));
+        assert!(issues(&ok, false).iter().all(|i| i.key != "parts[0].name"));
+    }
+
+    #[test]
+    fn unknown_socket_owner_and_group_are_issues_only_with_system_checks() {
+        let text = "[camera]\npath = \".\"\n[socket]\nowner = \"no-such-user-xyz\"\n\
+                    group = \"no-such-group-xyz\"\n[[parts]]\nname = \"a\"\nobj-id = 1\n\
+                    bank = \"b.bank\"\n";
+        let with = issues(text, true);
+        let owner = with.iter().find(|i| i.key == "socket.owner").unwrap();
+        assert!(owner.message.contains("no-such-user-xyz"), "{owner:?}");
+        assert_eq!(owner.line, Some(4));
+        assert!(with.iter().any(|i| i.key == "socket.group"));
+        let without = issues(text, false);
+        assert!(without.iter().all(|i| !i.key.starts_with("socket.")));
+        let root = text
+            .replace("no-such-user-xyz", "root")
+            .replace("no-such-group-xyz", "0");
+        assert!(issues(&root, true)
+            .iter()
+            .all(|i| !i.key.starts_with("socket.")));
+    }
+}

@@ -1,0 +1,134 @@
+//! Owns the running daemon's life: starting the core with a camera, an estimator factory
+//! and GPIO, `READY=1`, and the signal loop (`SIGTERM`/`SIGINT` stop, `SIGHUP` reloads the
+//! configuration once and then the model and banks, `SIGUSR1` is a simulated trigger
+//! edge); and the fake estimator's camera and factory.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::signal::unix::{signal, SignalKind};
+
+use super::camera::open_replay;
+use super::config::ConfigSource;
+use super::gpio::{no_gpio, Gpio};
+use crate::daemon::{self, Hardware};
+use crate::fake::{FakeCamera, FakeEstimator, FrameCounter};
+use crate::hw::HalCamera;
+use crate::io::{OutputLines, TriggerInput};
+use crate::notify::{self, Watchdog};
+use crate::pipeline::{EstimatorFactory, FrameSource};
+use crate::settings::Settings;
+
+/// The fake estimator's part names: the config's parts, or one `fake_part`.
+fn part_names(c: &dcspose_config::Config) -> Vec<String> {
+    if c.parts.is_empty() {
+        vec!["fake_part".to_string()]
+    } else {
+        c.parts.iter().map(|p| p.name.clone()).collect()
+    }
+}
+
+/// The fake estimator's factory: it takes the part names of the current configuration.
+fn fake_factory<F: FrameCounter>(source: Arc<ConfigSource>, delay_ms: u64) -> EstimatorFactory<F> {
+    let delay = Duration::from_millis(delay_ms);
+    Box::new(move || {
+        let names = part_names(&source.current());
+        let names: Vec<&str> = names.iter().map(String::as_str).collect();
+        Ok(Box::new(FakeEstimator::new(&names, delay, 0.9)) as _)
+    })
+}
+
+/// Runs the fake estimator: on the hal replay camera when `[camera]` names a replay
+/// folder, else on the fake camera; no GPIO.
+pub async fn serve_fake(
+    settings: Settings,
+    source: Arc<ConfigSource>,
+    delay_ms: u64,
+) -> anyhow::Result<()> {
+    let config = source.current();
+    match (config.camera.backend, &config.camera.path) {
+        (dcspose_config::CameraBackend::Replay, Some(_)) => {
+            let camera = HalCamera(open_replay(&config)?);
+            let factory = fake_factory(source.clone(), delay_ms);
+            serve_with(settings, camera, factory, source, no_gpio()).await
+        }
+        _ => {
+            tracing::info!("camera: fake (no replay folder configured)");
+            let factory = fake_factory(source.clone(), delay_ms);
+            serve_with(settings, FakeCamera::default(), factory, source, no_gpio()).await
+        }
+    }
+}
+
+/// Starts the core and runs the signal loop until `SIGTERM` or `SIGINT`.
+pub async fn serve_with<S: FrameSource, L: OutputLines, T: TriggerInput>(
+    settings: Settings,
+    camera: S,
+    factory: EstimatorFactory<S::Frame>,
+    source: Arc<ConfigSource>,
+    gpio: Gpio<L, T>,
+) -> anyhow::Result<()> {
+    let mut term = signal(SignalKind::terminate())?;
+    let mut int = signal(SignalKind::interrupt())?;
+    let mut hup = signal(SignalKind::hangup())?;
+    let mut usr1 = signal(SignalKind::user_defined1())?;
+    let sim = gpio.sim;
+    let hw = Hardware {
+        camera,
+        factory,
+        lines: gpio.lines,
+        trigger: gpio.trigger,
+    };
+    notify::status("loading model and banks");
+    let running = daemon::start(&settings, hw, Watchdog::from_env()).await?;
+    let n = running.shared.info.borrow().parts.len();
+    notify::ready(&format!(
+        "ready: {n} parts, socket {}",
+        settings.socket.path.display()
+    ));
+    tracing::info!("ready");
+    loop {
+        tokio::select! {
+            _ = term.recv() => { tracing::info!("SIGTERM: stopping"); break; }
+            _ = int.recv() => { tracing::info!("SIGINT: stopping"); break; }
+            _ = usr1.recv() => match &sim {
+                Some(h) => { tracing::info!("SIGUSR1: simulated trigger edge"); h.trigger(); }
+                None => tracing::warn!("SIGUSR1 ignored: the GPIO lines are not simulated"),
+            },
+            _ = hup.recv() => reload(&running, &source).await,
+        }
+    }
+    notify::stopping();
+    running.stop().await;
+    tracing::info!("stopped");
+    Ok(())
+}
+
+/// `SIGHUP`: reads the configuration once; if it is valid, rebuilds the estimator from it
+/// (the factory reads it from `source`). A bad file, or a model or bank that fails to
+/// load, keeps the old configuration, model and banks. Socket, journal and GPIO settings
+/// apply at the next restart.
+async fn reload(running: &daemon::Running, source: &ConfigSource) {
+    tracing::info!("SIGHUP: reloading configuration, model and banks");
+    notify::reloading();
+    let old = match source.reload() {
+        Ok(old) => old,
+        Err(e) => {
+            let e = anyhow::Error::from(e);
+            tracing::error!("reload: {e:#}; keeping the old configuration, model and banks");
+            notify::ready("ready: reload failed, old configuration kept");
+            return;
+        }
+    };
+    match running.reload().await {
+        Ok(info) => {
+            tracing::info!("reloaded: {} ({} parts)", info.describe, info.parts.len());
+            notify::ready(&format!("ready: {} parts (reloaded)", info.parts.len()));
+        }
+        Err(e) => {
+            source.restore(old);
+            tracing::error!("reload failed, keeping the old model and banks: {e}");
+            notify::ready("ready: reload failed, old model and banks kept");
+        }
+    }
+}
