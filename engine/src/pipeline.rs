@@ -538,7 +538,10 @@ impl Estimator {
                 )?
             }
         };
-        let mut best = top.best().ok_or(MatchError::Dims("empty bank".into()))?;
+        // Lazily: an eager `ok_or` built this error's String on every estimate.
+        let mut best = top
+            .best()
+            .ok_or_else(|| MatchError::Dims("empty bank".into()))?;
         if let Some(t) = opts.forced_template {
             if t as usize >= set.len() {
                 return Err(MatchError::Candidate {
