@@ -2,10 +2,18 @@
 //! drives the output lines, journals and broadcasts every result, and publishes the
 //! `status` snapshot. It is the only writer of results; socket handlers only read.
 //!
+//! Every number is journalled (an accepted record) before it is given out, and results
+//! are published strictly in sequence order: a `busy` rejection waits behind the lower
+//! numbers still running or queued, so the history, `last` and subscribers see numbers
+//! in order. The ok / ng pulse does not hold the machine: the next job starts as soon as a
+//! result is published, while the line still pulses.
+//!
 //! Nothing on its path from a trigger to a published result allocates: jobs and results are
 //! fixed-size, the channels are bounded and preallocated, the pulse timer is one pinned
-//! `Sleep` that is reset, and the journal writes one stack buffer.
+//! `Sleep` that is reset, the deferred rejections have a preallocated queue, and the
+//! journal writes one stack buffer.
 
+use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -103,13 +111,17 @@ impl Shared {
         (Arc::new(shared), inbox)
     }
 
-    /// Hands a trigger to the controller without waiting; counts it dropped if the inbox
-    /// is full (the controller never blocks, so that means a trigger storm).
+    /// Hands a trigger to the controller without waiting. If the inbox is full (the
+    /// controller never blocks, so that means a trigger storm) a GPIO edge is counted in
+    /// `dropped_triggers`; a socket trigger is not (its client gets `overloaded`).
     pub fn trigger(&self, msg: TriggerMsg) -> bool {
+        let gpio = msg.source == Source::Gpio;
         match self.triggers.try_send(msg) {
             Ok(()) => true,
             Err(_) => {
-                self.dropped_triggers.fetch_add(1, Ordering::Relaxed);
+                if gpio {
+                    self.dropped_triggers.fetch_add(1, Ordering::Relaxed);
+                }
                 false
             }
         }
@@ -123,6 +135,12 @@ fn unix_ms() -> u64 {
         .unwrap_or(0)
 }
 
+/// Busy rejections that may wait behind lower numbers (more allocate, and still work).
+const DEFERRED: usize = 64;
+
+/// At most one busy WARN per this interval; the others are counted into the next.
+const BUSY_WARN_EVERY: Duration = Duration::from_secs(1);
+
 /// The controller.
 pub struct Controller<L: OutputLines> {
     machine: Machine,
@@ -131,6 +149,11 @@ pub struct Controller<L: OutputLines> {
     lines: L,
     settings: PipelineSettings,
     fault: bool,
+    /// Busy rejections waiting for the lower numbers before them.
+    deferred: VecDeque<PoseResult>,
+    /// When the last busy WARN went out, and how many rejections since.
+    busy_warned: Option<Instant>,
+    busy_unwarned: u64,
 }
 
 impl<L: OutputLines> Controller<L> {
@@ -149,6 +172,9 @@ impl<L: OutputLines> Controller<L> {
             lines,
             settings,
             fault: false,
+            deferred: VecDeque::with_capacity(DEFERRED),
+            busy_warned: None,
+            busy_unwarned: 0,
         }
     }
 
@@ -170,17 +196,23 @@ impl<L: OutputLines> Controller<L> {
         }
         let pulse = tokio::time::sleep(Duration::ZERO);
         tokio::pin!(pulse);
+        let mut pulsing = false;
         loop {
-            let signalling = self.machine.phase() == Phase::Signal;
             tokio::select! {
                 biased;
                 () = cancel.cancelled() => break,
                 Some(ev) = events.recv() => {
-                    if self.on_worker(ev) {
+                    // A zero pulse width holds the line until the next result.
+                    if self.on_worker(ev) && !self.settings.pulse.is_zero() {
                         pulse.as_mut().reset(tokio::time::Instant::now() + self.settings.pulse);
+                        pulsing = true;
                     }
                 }
-                () = &mut pulse, if signalling => self.on_pulse_end(),
+                () = &mut pulse, if pulsing => {
+                    pulsing = false;
+                    self.set(Line::Ok, false);
+                    self.set(Line::Ng, false);
+                }
                 Some(msg) = inbox.recv() => self.on_trigger(msg),
             }
         }
@@ -188,13 +220,23 @@ impl<L: OutputLines> Controller<L> {
     }
 
     fn on_trigger(&mut self, msg: TriggerMsg) {
+        let time_ms = unix_ms();
+        let request = msg.request.clone();
         let action = self
             .machine
-            .on_trigger(msg.source, msg.request, Instant::now(), unix_ms());
+            .on_trigger(msg.source, msg.request, Instant::now(), time_ms);
         let seq = match &action {
             TriggerAction::Start(j) | TriggerAction::Rejected(j) => j.seq,
             TriggerAction::Queued(s) => *s,
         };
+        // Journalled before the number is given out: after a crash it is never reused,
+        // and it answers `get` (as `interrupted`) if its result never came.
+        if let Err(e) = self.journal(|j| j.accept(seq, time_ms, msg.source, &request)) {
+            tracing::error!(seq, "journal: {e}");
+            self.shared
+                .status
+                .send_modify(|s| s.counters.journal_errors += 1);
+        }
         if let Some(reply) = msg.reply {
             let _ = reply.send(seq);
         }
@@ -206,10 +248,7 @@ impl<L: OutputLines> Controller<L> {
             }
             TriggerAction::Queued(seq) => tracing::debug!(seq, "trigger queued (busy)"),
             TriggerAction::Rejected(job) => {
-                tracing::warn!(
-                    seq = job.seq,
-                    "trigger rejected: busy and one already queued"
-                );
+                self.warn_busy(job.seq);
                 let r = PoseResult::failed(
                     job.seq,
                     job.time_ms,
@@ -217,10 +256,47 @@ impl<L: OutputLines> Controller<L> {
                     &job.request,
                     Failure::Busy,
                 );
-                self.publish(r);
+                self.publish_in_order(r);
             }
         }
         self.update_status();
+    }
+
+    /// One WARN per [`BUSY_WARN_EVERY`] at most, with the count since the last one.
+    fn warn_busy(&mut self, seq: u64) {
+        self.busy_unwarned += 1;
+        let now = Instant::now();
+        if self
+            .busy_warned
+            .is_some_and(|t| now.duration_since(t) < BUSY_WARN_EVERY)
+        {
+            return;
+        }
+        let n = std::mem::take(&mut self.busy_unwarned);
+        self.busy_warned = Some(now);
+        match self.settings.queue_depth {
+            0 => tracing::warn!(
+                seq,
+                rejected = n,
+                "trigger rejected: busy (trigger-while-busy = reject)"
+            ),
+            depth => tracing::warn!(
+                seq,
+                rejected = n,
+                depth,
+                "trigger rejected: busy and the queue is full"
+            ),
+        }
+    }
+
+    fn journal<T>(
+        &self,
+        f: impl FnOnce(&mut Journal) -> Result<T, crate::journal::JournalError>,
+    ) -> Result<T, String> {
+        match self.shared.journal.lock() {
+            Ok(mut j) => f(&mut j).map_err(|e| e.to_string()),
+            Err(_) => Err("journal lock poisoned".into()),
+        }
     }
 
     fn start(&mut self, job: Job) {
@@ -231,14 +307,11 @@ impl<L: OutputLines> Controller<L> {
         };
         if let Err(f) = self.worker.submit(wj) {
             tracing::error!(seq = job.seq, "estimator thread is gone");
-            if self.finish(job.seq, Err(f), Default::default()) {
-                // No pulse timer from here: finish the signal phase at once.
-                self.on_pulse_end();
-            }
+            self.finish(job.seq, Err(f), Default::default());
         }
     }
 
-    /// Returns whether a pulse started.
+    /// Returns whether a result line went active (a pulse starts).
     fn on_worker(&mut self, ev: WorkerEvent) -> bool {
         match ev {
             WorkerEvent::Captured(seq) => {
@@ -264,6 +337,8 @@ impl<L: OutputLines> Controller<L> {
         }
     }
 
+    /// Publishes job `seq`'s result, drives its line, and moves on at once: the next
+    /// queued job starts (or the machine goes idle) while the line still pulses.
     fn finish(
         &mut self,
         seq: u64,
@@ -292,15 +367,16 @@ impl<L: OutputLines> Controller<L> {
             }
             Err(f) => (job.request.part.clone(), Outcome::Failed(f)),
         };
-        let line = match outcome {
-            Outcome::Pose { accepted: true, .. } => Line::Ok,
+        let (line, other) = match outcome {
+            Outcome::Pose { accepted: true, .. } => (Line::Ok, Line::Ng),
             Outcome::Failed(Failure::Camera | Failure::Estimator | Failure::PipelineDown) => {
                 self.fault = true;
                 self.set(Line::Fault, true);
-                Line::Ng
+                (Line::Ng, Line::Ok)
             }
-            _ => Line::Ng,
+            _ => (Line::Ng, Line::Ok),
         };
+        self.set(other, false);
         self.set(line, true);
         let r = PoseResult {
             seq,
@@ -311,39 +387,68 @@ impl<L: OutputLines> Controller<L> {
             outcome,
             timings,
         };
-        self.publish(r);
+        match self.machine.on_signalled(seq) {
+            Ok(next) => {
+                // Published after the machine moved on, so that busy rejections behind
+                // this number (and before the next) go out with it.
+                self.publish_in_order(r);
+                match next {
+                    Some(next) => self.start(next),
+                    None => self.set(Line::Busy, false),
+                }
+            }
+            Err(e) => {
+                tracing::error!("{e}");
+                self.publish_in_order(r);
+            }
+        }
         true
     }
 
-    fn on_pulse_end(&mut self) {
-        self.set(Line::Ok, false);
-        self.set(Line::Ng, false);
-        let seq = self.machine.running().map(|j| j.seq).unwrap_or(u64::MAX);
-        match self.machine.on_signalled(seq) {
-            Ok(Some(next)) => self.start(next),
-            Ok(None) => self.set(Line::Busy, false),
-            Err(e) => tracing::error!("{e}"),
+    /// The lowest number given out whose result is not published yet (running or
+    /// queued; deferred rejections excluded).
+    fn lowest_unpublished(&self) -> Option<u64> {
+        let running = self.machine.running().map(|j| j.seq);
+        match (running, self.machine.pending_seq()) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
         }
-        self.update_status();
+    }
+
+    /// Publishes `r` unless a lower number is still unpublished (then it waits, for a
+    /// busy rejection), and any deferred rejections that are now next.
+    fn publish_in_order(&mut self, r: PoseResult) {
+        if self.lowest_unpublished().is_some_and(|low| low < r.seq) {
+            self.deferred.push_back(r);
+            return;
+        }
+        // Deferred rejections below r first (they were numbered before it).
+        while self.deferred.front().is_some_and(|d| d.seq < r.seq) {
+            let d = self.deferred.pop_front().expect("checked");
+            self.publish(d);
+        }
+        self.publish(r);
+        while let Some(d) = self.deferred.front() {
+            if self.lowest_unpublished().is_some_and(|low| low < d.seq) {
+                break;
+            }
+            let d = self.deferred.pop_front().expect("checked");
+            self.publish(d);
+        }
     }
 
     fn publish(&mut self, r: PoseResult) {
-        match self.shared.journal.lock() {
-            Ok(mut j) => {
-                if let Err(e) = j.append(&r) {
-                    tracing::error!(seq = r.seq, "{e}");
-                    self.shared
-                        .status
-                        .send_modify(|s| s.counters.journal_errors += 1);
-                }
-            }
-            Err(_) => tracing::error!(seq = r.seq, "journal lock poisoned"),
+        if let Err(e) = self.journal(|j| j.append(&r)) {
+            tracing::error!(seq = r.seq, "{e}");
+            self.shared
+                .status
+                .send_modify(|s| s.counters.journal_errors += 1);
         }
         let status = r.outcome.status();
         tracing::debug!(seq = r.seq, status, "result");
         let busy = r.outcome == Outcome::Failed(Failure::Busy);
         self.shared.status.send_modify(|s| {
-            s.last_seq = Some(r.seq);
+            s.last_seq = Some(s.last_seq.map_or(r.seq, |l| l.max(r.seq)));
             match (status, busy) {
                 ("ok", _) => s.counters.ok += 1,
                 ("ng", _) => s.counters.ng += 1,
@@ -387,14 +492,22 @@ impl<L: OutputLines> Controller<L> {
             }
         }
         let (running, pending) = self.machine.on_shutdown();
-        for job in running.into_iter().chain(pending) {
-            let r = PoseResult::failed(
-                job.seq,
-                job.time_ms,
-                job.source,
-                &job.request,
-                Failure::ShuttingDown,
-            );
+        let mut left: Vec<PoseResult> = running
+            .into_iter()
+            .chain(pending)
+            .map(|job| {
+                PoseResult::failed(
+                    job.seq,
+                    job.time_ms,
+                    job.source,
+                    &job.request,
+                    Failure::ShuttingDown,
+                )
+            })
+            .chain(self.deferred.drain(..))
+            .collect();
+        left.sort_by_key(|r| r.seq);
+        for r in left {
             self.publish(r);
         }
         for line in Line::ALL {

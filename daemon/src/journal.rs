@@ -3,34 +3,60 @@
 //!
 //! # Format (docs/daemon.md "Journal")
 //! Two files: the journal path, e.g. `/var/lib/dcspose/journal.bin` (appended to), and the
-//! same path with `.old` appended (the previous generation). Each holds fixed-size records of [`RECORD_SIZE`] bytes, little
-//! endian, the last four bytes a CRC-32 of the rest. When the current file holds
-//! `capacity / 2` records it is renamed over `results.old` and a new one begins, so the
-//! journal keeps between `capacity / 2` and `capacity` results.
+//! same path with `.old` appended (the previous generation). Each holds fixed-size records
+//! of [`RECORD_SIZE`] bytes, little endian, each starting with the magic `DCSJ` and ending
+//! with a CRC-32 of the rest. A trigger writes an *accepted* record before its number is
+//! given out, and its result record when it ends. When the current file holds
+//! `capacity / 2` results it is renamed over `.old` and a new one begins, so the journal
+//! keeps between `capacity / 2` and `capacity` results.
 //!
-//! On open, a trailing partial record (a torn write) is cut off; a whole record whose CRC
-//! does not match at the end of the current file is cut off too; a bad record elsewhere is
-//! skipped and counted. The next sequence number is one past the largest one read.
+//! # Safety on open
+//! The files are opened with `O_NOFOLLOW` and created `0600`; a symlink, a non-regular
+//! file, or a file that does not start with the magic is refused with an error naming it,
+//! and never written to. Anything undecodable (a torn tail, a bad record, a number above
+//! [`MAX_SEQ`]) is copied, whole file, to `<file>.corrupt` before the file is rewritten with
+//! its good records. An accepted record without a result (the daemon died in between)
+//! gets a `failed` / `interrupted` result, journalled at once. The next sequence number is
+//! one past the largest one read (accepted or result); if a journal had bad records and
+//! no good one, numbering cannot continue safely and opening fails.
 //!
-//! Appending (and turning a generation over) allocates nothing. Writes are plain `write(2)` calls of one record: the page cache keeps them across a
-//! process kill. `fsync = true` adds an `fdatasync` per record, for power loss.
+//! Appending (and turning a generation over) allocates nothing. Writes are plain `write(2)`
+//! calls of one record: the page cache keeps them across a process kill. `fsync = true`
+//! adds an `fdatasync` per record (accepted and result), for power loss.
 
 use std::collections::VecDeque;
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Read, Write};
+use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
 
-use crate::result::{Failure, Outcome, PartName, Pose, PoseResult, Source, Timings};
+use crate::result::{
+    Failure, Outcome, PartName, Pose, PoseResult, Source, Timings, TriggerRequest,
+};
 
 /// Bytes per record.
 pub const RECORD_SIZE: usize = 160;
+/// The largest sequence number the journal accepts (2^53: exact in every JSON reader). A
+/// record above it is damage or forgery, never a number this daemon gave.
+pub const MAX_SEQ: u64 = 1 << 53;
 const MAGIC: &[u8; 4] = b"DCSJ";
 const VERSION: u8 = 1;
+/// Status byte of an accepted record.
+const ACCEPTED: u8 = 3;
 
 /// The previous generation's path: `path` with `.old` appended.
 pub fn old_path(path: &Path) -> PathBuf {
+    with_suffix(path, ".old")
+}
+
+/// Where undecodable content of `path` is kept: `path` with `.corrupt` appended.
+pub fn corrupt_path(path: &Path) -> PathBuf {
+    with_suffix(path, ".corrupt")
+}
+
+fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
     let mut s = path.as_os_str().to_os_string();
-    s.push(".old");
+    s.push(suffix);
     PathBuf::from(s)
 }
 
@@ -49,10 +75,24 @@ pub enum JournalError {
     /// The capacity is too small.
     #[error("journal capacity {0} is too small (at least 2 records)")]
     Capacity(usize),
+    /// A symlink, device or folder at a journal path.
+    #[error("journal {0} is a symlink or not a regular file; refusing to use it")]
+    NotAFile(PathBuf),
+    /// A file that is not a dcsposed journal.
+    #[error("journal {0} is not a dcsposed journal (no DCSJ magic); refusing to touch it (move it away or set [journal] path)")]
+    Foreign(PathBuf),
+    /// Damage without one good record: the highest number given is unknown.
+    #[error("journal {path} has no valid record left (its content is kept in {kept}); numbering cannot continue safely: remove both files to start at 0")]
+    NoValidRecord {
+        /// The journal.
+        path: PathBuf,
+        /// Where its content was kept.
+        kept: PathBuf,
+    },
 }
 
 /// What [`Journal::open`] found.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Recovery {
     /// Results read back.
     pub records: usize,
@@ -60,6 +100,10 @@ pub struct Recovery {
     pub torn_bytes: u64,
     /// Records skipped because their checksum or contents were bad.
     pub bad_records: usize,
+    /// Triggers numbered but never finished (now `failed` / `interrupted`).
+    pub interrupted: usize,
+    /// Files whose undecodable content was kept aside (`<file>.corrupt`).
+    pub kept_aside: Vec<PathBuf>,
 }
 
 /// The journal: files plus in-memory history.
@@ -83,6 +127,43 @@ fn io_err(path: &Path) -> impl FnOnce(io::Error) -> JournalError + '_ {
     }
 }
 
+/// Opens a journal file without following a symlink, created `0600`.
+fn open_file(path: &Path, opts: &mut OpenOptions) -> Result<File, JournalError> {
+    let f = opts
+        .mode(0o600)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(path)
+        .map_err(|e| match e.raw_os_error() {
+            Some(libc::ELOOP) => JournalError::NotAFile(path.to_path_buf()),
+            _ => io_err(path)(e),
+        })?;
+    let meta = f.metadata().map_err(io_err(path))?;
+    if !meta.is_file() {
+        return Err(JournalError::NotAFile(path.to_path_buf()));
+    }
+    Ok(f)
+}
+
+fn open_append(path: &Path) -> Result<File, JournalError> {
+    open_file(path, OpenOptions::new().create(true).append(true))
+}
+
+/// One decoded record.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Record {
+    /// A trigger was numbered (the result it gets if it never finishes).
+    Accepted(PoseResult),
+    /// A result.
+    Result(PoseResult),
+}
+
+/// What one file held.
+#[derive(Default)]
+struct FileContent {
+    accepted: Vec<PoseResult>,
+    results: Vec<PoseResult>,
+}
+
 impl Journal {
     /// Opens (or creates) the journal file `path` (and its parent folder), keeping at most
     /// `capacity` results.
@@ -99,43 +180,54 @@ impl Journal {
         }
         let per_file = capacity / 2;
         let mut rec = Recovery::default();
-        let mut history = VecDeque::with_capacity(capacity);
         let old_path = old_path(path);
-        if old_path.exists() {
-            for r in read_records(&old_path, false, &mut rec)? {
-                history.push_back(r);
-            }
-        }
         let cur_path = path.to_path_buf();
-        let cur = if cur_path.exists() {
-            read_records(&cur_path, true, &mut rec)?
-        } else {
-            Vec::new()
-        };
-        let cur_records = cur.len();
-        history.extend(cur);
-        // Bad or reordered files never make sequence numbers go backwards.
-        let next_seq = history.iter().map(|r| r.seq + 1).max().unwrap_or(0);
-        while history.len() > capacity {
-            history.pop_front();
+        let old = read_file(&old_path, &mut rec)?;
+        let cur = read_file(&cur_path, &mut rec)?;
+        let cur_records = cur.results.len();
+        let mut results: Vec<PoseResult> = old.results.into_iter().chain(cur.results).collect();
+        results.sort_by_key(|r| r.seq);
+        results.dedup_by_key(|r| r.seq);
+        let accepted: Vec<PoseResult> = old.accepted.into_iter().chain(cur.accepted).collect();
+        let next_seq = results
+            .iter()
+            .chain(&accepted)
+            .map(|r| r.seq + 1)
+            .max()
+            .unwrap_or(0);
+        if next_seq == 0 && rec.bad_records > 0 {
+            return Err(JournalError::NoValidRecord {
+                path: cur_path,
+                kept: rec.kept_aside.first().cloned().unwrap_or_default(),
+            });
         }
-        rec.records = history.len();
-        let file = OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&cur_path)
-            .map_err(io_err(&cur_path))?;
-        let j = Self {
+        let interrupted: Vec<PoseResult> = accepted
+            .into_iter()
+            .filter(|a| results.binary_search_by_key(&a.seq, |r| r.seq).is_err())
+            .collect();
+        let mut history: VecDeque<PoseResult> = results.into();
+        let file = open_append(&cur_path)?;
+        let mut j = Self {
             cur_path,
             old_path,
             file,
             cur_records,
             per_file,
             fsync,
-            history,
+            history: VecDeque::new(),
             capacity,
             next_seq,
         };
+        history.reserve(capacity);
+        j.history = history;
+        rec.interrupted = interrupted.len();
+        for r in interrupted {
+            j.insert_sorted(&r)?;
+        }
+        while j.history.len() > capacity {
+            j.history.pop_front();
+        }
+        rec.records = j.history.len();
         Ok((j, rec))
     }
 
@@ -144,7 +236,7 @@ impl Journal {
         self.next_seq
     }
 
-    /// The newest result.
+    /// The newest result (the highest number).
     pub fn last(&self) -> Option<&PoseResult> {
         self.history.back()
     }
@@ -161,22 +253,56 @@ impl Journal {
         self.history.iter()
     }
 
-    /// Appends `r` to disk and history. Allocates nothing. The history keeps the result even if the disk write fails.
+    /// Journals that trigger `seq` was numbered, before the number is given out: if the
+    /// daemon dies before its result, the next start gives it `failed` / `interrupted`.
+    /// Allocates nothing.
+    pub fn accept(
+        &mut self,
+        seq: u64,
+        time_ms: u64,
+        source: Source,
+        request: &TriggerRequest,
+    ) -> Result<(), JournalError> {
+        self.next_seq = self.next_seq.max(seq + 1);
+        let r = PoseResult::failed(seq, time_ms, source, request, Failure::Interrupted);
+        let mut buf = encode(&r);
+        buf[5] = ACCEPTED;
+        seal(&mut buf);
+        self.write(&buf)
+    }
+
+    /// Appends `r` to disk and history. Allocates nothing. The history keeps the result
+    /// even if the disk write fails. Results come in sequence order (the controller
+    /// publishes them so); one out of order is placed where it belongs.
     pub fn append(&mut self, r: &PoseResult) -> Result<(), JournalError> {
         if self.history.len() == self.capacity {
             self.history.pop_front();
         }
-        self.history.push_back(r.clone());
+        self.insert_sorted(r)
+    }
+
+    fn insert_sorted(&mut self, r: &PoseResult) -> Result<(), JournalError> {
+        match self.history.back() {
+            Some(last) if last.seq >= r.seq => {
+                let i = self.history.partition_point(|h| h.seq < r.seq);
+                self.history.insert(i, r.clone());
+            }
+            _ => self.history.push_back(r.clone()),
+        }
         self.next_seq = self.next_seq.max(r.seq + 1);
         if self.cur_records >= self.per_file {
             self.rotate()?;
         }
-        let buf = encode(r);
-        self.file.write_all(&buf).map_err(io_err(&self.cur_path))?;
+        self.write(&encode(r))?;
+        self.cur_records += 1;
+        Ok(())
+    }
+
+    fn write(&mut self, buf: &[u8; RECORD_SIZE]) -> Result<(), JournalError> {
+        self.file.write_all(buf).map_err(io_err(&self.cur_path))?;
         if self.fsync {
             self.file.sync_data().map_err(io_err(&self.cur_path))?;
         }
-        self.cur_records += 1;
         Ok(())
     }
 
@@ -184,58 +310,60 @@ impl Journal {
     /// (short paths go to the kernel through a stack buffer).
     fn rotate(&mut self) -> Result<(), JournalError> {
         fs::rename(&self.cur_path, &self.old_path).map_err(io_err(&self.cur_path))?;
-        self.file = OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&self.cur_path)
-            .map_err(io_err(&self.cur_path))?;
+        self.file = open_append(&self.cur_path)?;
         self.cur_records = 0;
         Ok(())
     }
 }
 
-/// Reads the records of one file; with `repair`, cuts a torn or bad tail off the file.
-fn read_records(
-    path: &Path,
-    repair: bool,
-    rec: &mut Recovery,
-) -> Result<Vec<PoseResult>, JournalError> {
+/// Reads the records of one journal file (absent: empty). Refuses a symlink, a
+/// non-regular file and a foreign file; keeps undecodable content aside in
+/// `<file>.corrupt` and rewrites the file with its good records.
+fn read_file(path: &Path, rec: &mut Recovery) -> Result<FileContent, JournalError> {
+    let mut f = match open_file(path, OpenOptions::new().read(true)) {
+        Ok(f) => f,
+        Err(JournalError::Io { source, .. }) if source.kind() == io::ErrorKind::NotFound => {
+            return Ok(FileContent::default())
+        }
+        Err(e) => return Err(e),
+    };
     let mut bytes = Vec::new();
-    File::open(path)
-        .and_then(|mut f| f.read_to_end(&mut bytes))
-        .map_err(io_err(path))?;
-    let whole = bytes.len() / RECORD_SIZE;
-    let mut keep_len = whole * RECORD_SIZE;
-    let torn = (bytes.len() - keep_len) as u64;
-    let mut out = Vec::with_capacity(whole);
-    let mut tail_bad = 0;
+    f.read_to_end(&mut bytes).map_err(io_err(path))?;
+    let head = &bytes[..bytes.len().min(MAGIC.len())];
+    if !MAGIC.starts_with(head) && head.iter().any(|&b| b != 0) {
+        return Err(JournalError::Foreign(path.to_path_buf()));
+    }
+    let mut out = FileContent::default();
+    let mut good = Vec::with_capacity(bytes.len());
+    let mut torn = bytes.len() % RECORD_SIZE;
     for chunk in bytes.chunks_exact(RECORD_SIZE) {
-        match decode(chunk) {
-            Some(r) => {
-                out.push(r);
-                tail_bad = 0;
+        match decode_record(chunk) {
+            Some(Record::Accepted(a)) => out.accepted.push(a),
+            Some(Record::Result(r)) => out.results.push(r),
+            // All zeros: the size grew before the data landed (a torn write).
+            None if chunk.iter().all(|&b| b == 0) => {
+                torn += RECORD_SIZE;
+                continue;
             }
             None => {
                 rec.bad_records += 1;
-                tail_bad += 1;
+                continue;
             }
         }
+        good.extend_from_slice(chunk);
     }
-    // Bad records at the very end are a torn write (the size grew before the data landed).
-    if repair && tail_bad > 0 {
-        rec.bad_records -= tail_bad;
-        rec.torn_bytes += (tail_bad * RECORD_SIZE) as u64;
-        keep_len -= tail_bad * RECORD_SIZE;
+    rec.torn_bytes += torn as u64;
+    if good.len() < bytes.len() {
+        let kept = corrupt_path(path);
+        fs::write(&kept, &bytes).map_err(io_err(&kept))?;
+        let tmp = with_suffix(path, ".tmp");
+        let _ = fs::remove_file(&tmp);
+        let mut t = open_file(&tmp, OpenOptions::new().create_new(true).write(true))?;
+        t.write_all(&good).map_err(io_err(&tmp))?;
+        t.sync_all().map_err(io_err(&tmp))?;
+        fs::rename(&tmp, path).map_err(io_err(path))?;
+        rec.kept_aside.push(kept);
     }
-    rec.torn_bytes += torn;
-    if repair && keep_len < bytes.len() {
-        let f = OpenOptions::new()
-            .write(true)
-            .open(path)
-            .map_err(io_err(path))?;
-        f.set_len(keep_len as u64).map_err(io_err(path))?;
-    }
-    out.sort_by_key(|r| r.seq);
     Ok(out)
 }
 
@@ -257,7 +385,7 @@ fn get_u64(buf: &[u8], at: usize) -> u64 {
     u64::from_le_bytes(buf[at..at + 8].try_into().expect("8 bytes"))
 }
 
-// Layout: 0 magic[4] | 4 version | 5 status (0 ok, 1 ng, 2 failed) | 6 reason | 7 source |
+// Layout: 0 magic[4] | 4 version | 5 status (0 ok, 1 ng, 2 failed, 3 accepted) | 6 reason | 7 source |
 // 8 seq u64 | 16 time_ms u64 | 24 part_len (0xff none) | 25 part[32] | 57 has_box |
 // 58 box 4 x i32 | 74 R 9 x f32 | 110 t 3 x f32 | 122 score f32 | 126 timings 4 x u32 |
 // 142 reserved (zero) | 156 crc32 of bytes 0..156.
@@ -305,17 +433,35 @@ pub fn encode(r: &PoseResult) -> [u8; RECORD_SIZE] {
     {
         b[126 + i * 4..130 + i * 4].copy_from_slice(&v.to_le_bytes());
     }
-    let crc = crc32fast::hash(&b[..156]);
-    b[156..160].copy_from_slice(&crc.to_le_bytes());
+    seal(&mut b);
     b
 }
 
-/// Decodes one record; `None` if its magic, version, checksum or contents are bad.
+/// Writes the record's CRC.
+fn seal(b: &mut [u8; RECORD_SIZE]) {
+    let crc = crc32fast::hash(&b[..156]);
+    b[156..160].copy_from_slice(&crc.to_le_bytes());
+}
+
+/// Decodes one result record; `None` if it is an accepted record, or its magic, version,
+/// checksum or contents are bad.
 pub fn decode(b: &[u8]) -> Option<PoseResult> {
+    match decode_record(b)? {
+        Record::Result(r) => Some(r),
+        Record::Accepted(_) => None,
+    }
+}
+
+/// Decodes one record; `None` if its magic, version, checksum or contents are bad, or its
+/// number is above [`MAX_SEQ`].
+pub fn decode_record(b: &[u8]) -> Option<Record> {
     if b.len() != RECORD_SIZE || &b[0..4] != MAGIC || b[4] != VERSION {
         return None;
     }
     if crc32fast::hash(&b[..156]) != get_u32(b, 156) {
+        return None;
+    }
+    if get_u64(b, 8) > MAX_SEQ {
         return None;
     }
     let source = Source::from_code(b[7])?;
@@ -354,7 +500,7 @@ pub fn decode(b: &[u8]) -> Option<PoseResult> {
                 accepted: b[5] == 0,
             }
         }
-        2 => Outcome::Failed(Failure::from_code(b[6])?),
+        2 | ACCEPTED => Outcome::Failed(Failure::from_code(b[6])?),
         _ => return None,
     };
     let timings = Timings {
@@ -363,7 +509,7 @@ pub fn decode(b: &[u8]) -> Option<PoseResult> {
         estimate_us: get_u32(b, 134),
         total_us: get_u32(b, 138),
     };
-    Some(PoseResult {
+    let r = PoseResult {
         seq: get_u64(b, 8),
         time_ms: get_u64(b, 16),
         source,
@@ -371,6 +517,11 @@ pub fn decode(b: &[u8]) -> Option<PoseResult> {
         roi,
         outcome,
         timings,
+    };
+    Some(if b[5] == ACCEPTED {
+        Record::Accepted(r)
+    } else {
+        Record::Result(r)
     })
 }
 

@@ -25,7 +25,7 @@ use crate::controller::{Shared, TriggerMsg};
 use crate::result::{PoseResult, Source};
 use crate::settings::SocketSettings;
 use dcspose_protocol::reply::{self as protocol, ErrorCode};
-use dcspose_protocol::{Command, StatusReport};
+use dcspose_protocol::{Command, ParseError, Request, StatusReport};
 
 /// A socket set-up failure, naming the path.
 #[derive(Debug, thiserror::Error)]
@@ -310,35 +310,42 @@ impl Connection {
         let idle = tokio::time::sleep(self.idle);
         tokio::pin!(idle);
         loop {
-            let subscribed = self.subscription.is_some();
             let step: Result<(), End> = tokio::select! {
                 () = self.cancel.cancelled() => {
                     let _ = self.send(&protocol::reply_err(&Value::Null, ErrorCode::ShuttingDown, "daemon stopping")).await;
                     Err(End::Closed)
                 }
-                () = &mut idle, if !subscribed => {
+                // Subscribed or not: a connection that sends no request for the idle
+                // timeout gives its slot back (a subscriber keeps alive with `status`).
+                () = &mut idle => {
                     let msg = format!("no request for {:?}", self.idle);
                     let _ = self.send(&protocol::reply_err(&Value::Null, ErrorCode::IdleTimeout, &msg)).await;
                     Err(End::Closed)
                 }
                 r = recv(&mut self.subscription) => self.push(r).await,
-                r = self.reader.next() => {
-                    idle.as_mut().reset(tokio::time::Instant::now() + self.idle);
-                    match r {
-                        Ok(Read::Line) => {
-                            let line = std::mem::take(&mut self.reader.buf);
-                            let res = self.request(&line).await;
+                r = self.reader.next() => match r {
+                    Ok(Read::Line) => {
+                        let line = std::mem::take(&mut self.reader.buf);
+                        // Blank lines are ignored, and do not count as activity.
+                        if line.iter().all(u8::is_ascii_whitespace) {
                             self.reader.buf = line;
                             self.reader.buf.clear();
-                            res
+                            continue;
                         }
-                        Ok(Read::TooLong) => {
-                            let msg = format!("request line longer than {} bytes; discarded", self.reader.max);
-                            self.send(&protocol::reply_err(&Value::Null, ErrorCode::LineTooLong, &msg)).await
-                        }
-                        Ok(Read::Eof) | Err(_) => Err(End::Closed),
+                        idle.as_mut().reset(tokio::time::Instant::now() + self.idle);
+                        let (parsed, mut line) = parse_off_runtime(line).await;
+                        let res = self.request(parsed).await;
+                        line.clear();
+                        self.reader.buf = line;
+                        res
                     }
-                }
+                    Ok(Read::TooLong) => {
+                        idle.as_mut().reset(tokio::time::Instant::now() + self.idle);
+                        let msg = format!("request line longer than {} bytes; discarded", self.reader.max);
+                        self.send(&protocol::reply_err(&Value::Null, ErrorCode::LineTooLong, &msg)).await
+                    }
+                    Ok(Read::Eof) | Err(_) => Err(End::Closed),
+                },
             };
             if step.is_err() {
                 break;
@@ -359,11 +366,8 @@ impl Connection {
         }
     }
 
-    async fn request(&mut self, line: &[u8]) -> Result<(), End> {
-        if line.iter().all(u8::is_ascii_whitespace) {
-            return Ok(()); // blank lines are ignored
-        }
-        let req = match dcspose_protocol::parse(line) {
+    async fn request(&mut self, parsed: Result<Request, ParseError>) -> Result<(), End> {
+        let req = match parsed {
             Ok(r) => r,
             Err(e) => {
                 return self
@@ -438,9 +442,20 @@ impl Connection {
         let Some(results) = results.as_mut() else {
             return protocol::reply_ok(id, json!({ "seq": seq }));
         };
+        // A stopping daemon still publishes every numbered result (journalled, and
+        // `shutting_down` for what it cannot finish): wait for it, bounded.
+        let stopped = self.cancel.clone();
+        let deadline = async move {
+            stopped.cancelled().await;
+            tokio::time::sleep(SHUTDOWN_WAIT).await;
+        };
+        tokio::pin!(deadline);
         loop {
             tokio::select! {
-                () = self.cancel.cancelled() => {
+                () = &mut deadline => {
+                    if let Some(r) = self.shared.journal.lock().ok().and_then(|j| j.get(seq).cloned()) {
+                        return protocol::reply_ok(id, json!({ "seq": seq, "result": r }));
+                    }
                     return protocol::reply_err(id, ErrorCode::ShuttingDown, "daemon stopping");
                 }
                 r = results.recv() => match r {
@@ -477,6 +492,32 @@ impl Connection {
             clients: self.shared.clients.load(Ordering::Relaxed) as u64,
             estimator: info.describe.clone(),
             parts: info.parts.clone(),
+        }
+    }
+}
+
+/// Lines longer than this are parsed on tokio's blocking pool, so that a large request
+/// never holds the runtime the controller runs on.
+const PARSE_INLINE_MAX: usize = 4096;
+
+/// How long a `wait: true` trigger waits for its result once the daemon is stopping (the
+/// controller publishes it within the shutdown grace).
+const SHUTDOWN_WAIT: Duration = Duration::from_secs(5);
+
+/// Parses `line`, off the runtime when it is long; gives the buffer back for reuse.
+async fn parse_off_runtime(line: Vec<u8>) -> (Result<Request, ParseError>, Vec<u8>) {
+    if line.len() <= PARSE_INLINE_MAX {
+        return (dcspose_protocol::parse(&line), line);
+    }
+    match tokio::task::spawn_blocking(move || (dcspose_protocol::parse(&line), line)).await {
+        Ok(r) => r,
+        Err(e) => {
+            let err = ParseError {
+                id: Value::Null,
+                code: ErrorCode::BadRequest,
+                message: format!("request could not be parsed: {e}"),
+            };
+            (Err(err), Vec::new())
         }
     }
 }

@@ -296,12 +296,8 @@ async fn idle_connections_are_closed() {
     let r = c.recv().await;
     assert_eq!(r["error"]["code"], "idle_timeout", "{r}");
     assert!(c.recv_opt().await.is_none());
-    // A subscriber is exempt.
-    let mut sub = Client::connect(&h.socket).await;
-    sub.call(r#"{"v":1,"cmd":"subscribe"}"#).await;
-    tokio::time::sleep(Duration::from_secs(1000)).await;
-    assert_eq!(sub.reply_to(r#"{"v":1,"cmd":"status"}"#).await["ok"], true);
-    // (Only the socket is used here: the estimator thread runs on real time.)
+    // (Subscribers too: regression::defect06. Only the socket is used here: the
+    // estimator thread runs on real time.)
     h.running.stop().await;
 }
 

@@ -83,11 +83,14 @@ pub enum Failure {
     ShuttingDown,
     /// The estimator thread is gone (it panicked or was never started).
     PipelineDown,
+    /// The daemon died (crash, `kill -9`, power loss) after numbering this trigger and
+    /// before its result: found in the journal at the next start.
+    Interrupted,
 }
 
 impl Failure {
     /// All reasons, in journal-code order.
-    pub const ALL: [Failure; 8] = [
+    pub const ALL: [Failure; 9] = [
         Failure::Busy,
         Failure::Camera,
         Failure::UnknownPart,
@@ -96,6 +99,7 @@ impl Failure {
         Failure::Estimator,
         Failure::ShuttingDown,
         Failure::PipelineDown,
+        Failure::Interrupted,
     ];
 
     /// Journal code (index in [`Failure::ALL`]).

@@ -1,0 +1,290 @@
+//! Regression tests named after the defects of issue 10 (ripgrep's `regression` habit):
+//! each failed on the code before its fix.
+
+mod common;
+
+use std::time::Duration;
+
+use common::{settings, start, Client};
+use dcspose_daemon::controller::{Shared, TriggerMsg};
+use dcspose_daemon::journal::{self, Journal, JournalError, RECORD_SIZE};
+use dcspose_daemon::pipeline::EstimatorInfo;
+use dcspose_daemon::result::{Failure, PoseResult, Source, TriggerRequest};
+use dcspose_protocol::Command;
+use serde_json::Value;
+
+/// Reads pushed result events until `n` results, returning their numbers in arrival order.
+async fn results(sub: &mut Client, n: usize) -> Vec<Value> {
+    let mut out = Vec::new();
+    while out.len() < n {
+        let v = sub.recv().await;
+        if v["event"] == "result" {
+            out.push(v["result"].clone());
+        }
+    }
+    out
+}
+
+/// Defect 1: a `busy` rejection overtook the running lower number, so the history was out
+/// of order, `get` missed results it held, and `last` was not the highest number.
+#[tokio::test]
+async fn defect01_results_come_in_sequence_order_and_get_finds_each() {
+    let dir = tempfile::tempdir().unwrap();
+    let h = start(&settings(dir.path()), Duration::from_millis(200)).await;
+    let mut sub = Client::connect(&h.socket).await;
+    sub.call_cmd(Command::Subscribe).await;
+    let mut c = Client::connect(&h.socket).await;
+    for _ in 0..4 {
+        c.call(r#"{"v":1,"cmd":"trigger"}"#).await; // 0 runs, 1 queued, 2 and 3 busy
+    }
+    let got = results(&mut sub, 4).await;
+    let seqs: Vec<u64> = got.iter().map(|r| r["seq"].as_u64().unwrap()).collect();
+    assert_eq!(seqs, [0, 1, 2, 3], "subscribers see numbers in order");
+    assert_eq!(got[2]["reason"], "busy");
+    for seq in 0..4 {
+        let r = c.call_cmd(Command::Get(seq)).await;
+        assert_eq!(r["result"]["seq"], seq, "get {seq}: {r}");
+    }
+    assert_eq!(c.call_cmd(Command::Last).await["result"]["seq"], 3);
+    h.running.stop().await;
+}
+
+fn journal_path(dir: &std::path::Path) -> std::path::PathBuf {
+    dir.join("journal.bin")
+}
+
+fn failed(seq: u64) -> PoseResult {
+    PoseResult::failed(
+        seq,
+        1,
+        Source::Socket,
+        &TriggerRequest::default(),
+        Failure::NotFound,
+    )
+}
+
+/// Defect 2: a number acknowledged but not yet finished was given again after a crash.
+/// Now it is journalled before the ack; the next start answers it as `interrupted`.
+#[test]
+fn defect02_a_number_acknowledged_before_a_crash_is_never_reused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = journal_path(dir.path());
+    {
+        let (mut j, _) = Journal::open(&path, 10, false).unwrap();
+        j.append(&failed(0)).unwrap();
+        j.accept(1, 7, Source::Gpio, &TriggerRequest::default())
+            .unwrap();
+        // kill -9 here: no result for 1.
+    }
+    let (j, rec) = Journal::open(&path, 10, false).unwrap();
+    assert_eq!(j.next_seq(), 2, "1 is never given again");
+    assert_eq!(rec.interrupted, 1);
+    let r = j.get(1).expect("1 answers get");
+    assert_eq!(
+        r.outcome,
+        dcspose_daemon::result::Outcome::Failed(Failure::Interrupted)
+    );
+    assert_eq!((r.time_ms, r.source), (7, Source::Gpio));
+    drop(j);
+    // ... and the interrupted result was journalled: a second restart finds no new one.
+    let (j, rec) = Journal::open(&path, 10, false).unwrap();
+    assert_eq!((rec.interrupted, j.next_seq()), (0, 2));
+}
+
+/// Defect 2: a garbage journal restarted numbering at 0; a crafted record near 2^64
+/// wrapped it.
+#[test]
+fn defect02_garbage_or_crafted_journals_never_restart_or_wrap_numbering() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = journal_path(dir.path());
+    std::fs::write(&path, vec![0x5a; 3 * RECORD_SIZE]).unwrap();
+    let e = Journal::open(&path, 10, false).unwrap_err();
+    assert!(matches!(e, JournalError::Foreign(_)), "{e}");
+    assert_eq!(std::fs::read(&path).unwrap(), vec![0x5a; 3 * RECORD_SIZE]);
+
+    // A valid record, then one numbered just below 2^64 (CRC correct: crafted).
+    let mut bytes = journal::encode(&failed(5)).to_vec();
+    bytes.extend_from_slice(&journal::encode(&failed(u64::MAX - 1)));
+    std::fs::write(&path, &bytes).unwrap();
+    let (j, rec) = Journal::open(&path, 10, false).unwrap();
+    assert_eq!(j.next_seq(), 6, "the highest valid number is recovered");
+    assert_eq!(rec.bad_records, 1);
+    assert_eq!(std::fs::read(journal::corrupt_path(&path)).unwrap(), bytes);
+    drop(j);
+    // Only crafted content: refused, nothing restarts at 0.
+    std::fs::write(&path, journal::encode(&failed(u64::MAX))).unwrap();
+    let e = Journal::open(&path, 10, false).unwrap_err();
+    assert!(e.to_string().contains("numbering cannot continue"), "{e}");
+}
+
+/// Defect 4: the journal followed a symlink and truncated the file behind it, dropped
+/// undecodable content, and was created 0644.
+#[test]
+fn defect04_journal_refuses_symlinks_keeps_damage_aside_and_is_private() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let precious = dir.path().join("notes.txt");
+    let text = "x".repeat(6000);
+    std::fs::write(&precious, &text).unwrap();
+    let path = journal_path(dir.path());
+    std::os::unix::fs::symlink(&precious, &path).unwrap();
+    let e = Journal::open(&path, 10, false).unwrap_err();
+    assert!(e.to_string().contains("symlink"), "{e}");
+    assert_eq!(std::fs::read_to_string(&precious).unwrap(), text);
+    std::fs::remove_file(&path).unwrap();
+    std::fs::copy(&precious, &path).unwrap();
+    assert!(matches!(
+        Journal::open(&path, 10, false).unwrap_err(),
+        JournalError::Foreign(_)
+    ));
+    std::fs::remove_file(&path).unwrap();
+
+    let (mut j, _) = Journal::open(&path, 10, false).unwrap();
+    let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o600);
+    for s in 0..3 {
+        j.append(&failed(s)).unwrap();
+    }
+    drop(j);
+    let mut bytes = std::fs::read(&path).unwrap();
+    bytes[RECORD_SIZE + 40] ^= 1;
+    std::fs::write(&path, &bytes).unwrap();
+    let (j, rec) = Journal::open(&path, 10, false).unwrap();
+    assert_eq!((rec.bad_records, j.next_seq()), (1, 3));
+    assert_eq!(rec.kept_aside, [journal::corrupt_path(&path)]);
+    assert_eq!(std::fs::read(journal::corrupt_path(&path)).unwrap(), bytes);
+    assert_eq!(
+        std::fs::metadata(&path).unwrap().len(),
+        2 * RECORD_SIZE as u64
+    );
+}
+
+/// Defect 6: subscribed connections were exempt from the idle timeout and a blank line
+/// reset it, so eight idle local clients held every slot forever.
+#[tokio::test(start_paused = true)]
+async fn defect06_idle_subscribers_and_blank_lines_lose_their_slot() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings(dir.path());
+    s.socket.idle_timeout = Duration::from_secs(5);
+    let h = start(&s, Duration::ZERO).await;
+    let mut sub = Client::connect(&h.socket).await;
+    sub.call_cmd(Command::Subscribe).await;
+    let mut blank = Client::connect(&h.socket).await;
+    for _ in 0..3 {
+        blank.send("").await;
+        tokio::time::sleep(Duration::from_secs(2)).await;
+    }
+    // Blank lines at 0, 2 and 4 s: closed at 5 s (a reset would have kept it to 9 s).
+    let r = tokio::time::timeout(Duration::from_millis(1500), blank.recv())
+        .await
+        .expect("closed at the idle timeout, blank lines or not");
+    assert_eq!(r["error"]["code"], "idle_timeout");
+    assert!(blank.recv_opt().await.is_none());
+    assert_eq!(sub.recv().await["error"]["code"], "idle_timeout");
+    assert!(sub.recv_opt().await.is_none());
+    h.running.stop().await;
+}
+
+/// Defect 7: one large request was parsed on the runtime that runs the controller and
+/// every connection, so it stalled `status` (and GPIO edges) until it was parsed. On a
+/// current-thread runtime `status` on another connection now answers first.
+#[tokio::test]
+async fn defect07_a_large_request_does_not_hold_other_connections() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings(dir.path());
+    s.socket.max_line = 16 << 20;
+    let h = start(&s, Duration::ZERO).await;
+    // About 12 MiB of numbers: slow to parse into JSON values.
+    let mut big = String::from(r#"{"v":1,"id":"big","cmd":"status","pad":["#);
+    big.push_str(&"1,".repeat(6 << 20));
+    big.push_str("1]}\n");
+    let (mut r, mut w) = tokio::net::UnixStream::connect(&h.socket)
+        .await
+        .unwrap()
+        .into_split();
+    use tokio::io::{AsyncBufReadExt, AsyncWriteExt};
+    w.write_all(big.as_bytes()).await.unwrap();
+    let mut other = Client::connect(&h.socket).await;
+    other.send_cmd("small".into(), Command::Status).await;
+    let mut big_reply = String::new();
+    let mut reader = tokio::io::BufReader::new(&mut r);
+    let first = tokio::select! {
+        v = other.recv() => v["id"].clone(),
+        _ = reader.read_line(&mut big_reply) => Value::from("big"),
+    };
+    assert_eq!(first, "small", "status waited for the large request");
+    h.running.stop().await;
+}
+
+/// Defect 9: `dropped_triggers` counted socket `overloaded` replies, though
+/// docs/protocol.md says it counts GPIO edges lost to a full inbox.
+#[test]
+fn defect09_dropped_triggers_counts_gpio_edges_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let (j, _) = Journal::open(&journal_path(dir.path()), 10, false).unwrap();
+    let info = EstimatorInfo {
+        parts: vec![],
+        describe: String::new(),
+    };
+    let (shared, _inbox) = Shared::new(j, info, 4);
+    let msg = |source| TriggerMsg {
+        source,
+        request: TriggerRequest::default(),
+        reply: None,
+    };
+    for _ in 0..dcspose_protocol::TRIGGER_INBOX {
+        assert!(shared.trigger(msg(Source::Socket)));
+    }
+    assert!(!shared.trigger(msg(Source::Socket)));
+    assert_eq!(
+        shared
+            .dropped_triggers
+            .load(std::sync::atomic::Ordering::Relaxed),
+        0
+    );
+    assert!(!shared.trigger(msg(Source::Gpio)));
+    assert_eq!(
+        shared
+            .dropped_triggers
+            .load(std::sync::atomic::Ordering::Relaxed),
+        1
+    );
+}
+
+/// Defect 9: SIGTERM during a `wait: true` trigger journalled the result but answered the
+/// client `shutting_down`.
+#[tokio::test]
+async fn defect09_stopping_delivers_the_result_a_waiting_trigger_gets() {
+    let dir = tempfile::tempdir().unwrap();
+    let h = start(&settings(dir.path()), Duration::from_millis(200)).await;
+    let mut c = Client::connect(&h.socket).await;
+    c.send(r#"{"v":1,"id":1,"cmd":"trigger","wait":true}"#)
+        .await;
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let stop = tokio::spawn(h.running.stop());
+    let r = c.recv().await;
+    assert_eq!(r["ok"], true, "{r}");
+    assert_eq!(r["result"]["seq"], 0, "{r}");
+    stop.await.unwrap();
+}
+
+/// Defect 10: the ok/ng pulse gated the next trigger, so a client triggering as soon as
+/// its result arrived was answered `busy` for the pulse width.
+#[tokio::test]
+async fn defect10_back_to_back_triggers_are_not_busy_during_the_pulse() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings(dir.path());
+    s.pipeline.pulse = Duration::from_millis(200);
+    let h = start(&s, Duration::from_millis(2)).await;
+    let mut c = Client::connect(&h.socket).await;
+    for i in 0..6 {
+        let r = c.call(r#"{"v":1,"cmd":"trigger","wait":true}"#).await;
+        assert_eq!(r["result"]["status"], "ok", "trigger {i}: {r}");
+    }
+    // The last pulse is still on (200 ms) while the machine is already idle.
+    let st = c.call_cmd(Command::Status).await;
+    assert_eq!(st["status"]["phase"], "idle", "{st}");
+    assert!(h.lines.is_active(dcspose_daemon::io::Line::Ok));
+    assert!(!h.lines.is_active(dcspose_daemon::io::Line::Busy));
+    h.running.stop().await;
+}
