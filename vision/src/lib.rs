@@ -16,6 +16,7 @@
 //! - [`noise`]: the structured-light depth sensor model used by scene synthesis.
 //! - [`matching`]: masked local cosine similarity of INT8 feature maps against a template set, top-k.
 //! - [`metrics`]: VSD and the other BOP pose-error functions.
+//! - [`overlay`]: drawing poses over frames (silhouette, contour, axes, boxes, text), plots, contact sheets.
 //!
 //! Nothing in this crate touches files, sockets, threads other than rayon's pool, or hardware.
 //! `unsafe` is denied everywhere except [`matching::simd`] (runtime-detected SIMD kernels).
@@ -27,6 +28,7 @@ pub mod matching;
 pub mod mesh;
 pub mod metrics;
 pub mod noise;
+pub mod overlay;
 pub mod parts;
 pub mod pose;
 pub mod preprocess;

@@ -14,14 +14,14 @@ use dcspose_bop::results::{write_results, Estimate as BopEstimate};
 use dcspose_bop::scene::{SceneDir, TestTarget};
 use dcspose_engine::bank::DepthVariant;
 use dcspose_engine::pipeline::{EstimateOptions, Estimator, Refine, Search, StageTimings};
-use dcspose_vision::image::{BBox, MaskImage, RgbImage};
+use dcspose_vision::image::{BBox, MaskImage};
 use dcspose_vision::mesh::Units;
+use dcspose_vision::overlay::{draw_contour, GREEN};
 use dcspose_vision::pose::{ray_rotation, TranslationMode};
 use dcspose_vision::refine::IcpParams;
-use dcspose_vision::render::render_depth;
 use dcspose_vision::segment::{Background, SegmentParams};
 use dcspose_vision::viewpoints::TemplateGrid;
-use dcspose_vision::{Intrinsics, Mesh, Pose};
+use dcspose_vision::Mesh;
 
 use super::bank::{load_extractor, parse_variant, DEFAULT_MODEL, DEFAULT_ORT_LIB};
 
@@ -145,31 +145,6 @@ pub fn median_p99_ms(v: &mut [f64]) -> (f64, f64) {
     v.sort_by(f64::total_cmp);
     let rank = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
     (rank(0.5), rank(0.99))
-}
-
-/// Paints the contour of `mesh` at `pose` over `rgb` (green), in place.
-pub fn draw_contour(rgb: &mut RgbImage, mesh: &Mesh, pose: &Pose, k: &Intrinsics) {
-    let d = render_depth(mesh, pose, k);
-    let (w, h) = (d.width as usize, d.height as usize);
-    let on = |x: usize, y: usize| d.data[y * w + x] > 0.0;
-    for y in 0..h {
-        for x in 0..w {
-            if !on(x, y) {
-                continue;
-            }
-            let edge = x == 0
-                || y == 0
-                || x + 1 == w
-                || y + 1 == h
-                || !on(x - 1, y)
-                || !on(x + 1, y)
-                || !on(x, y - 1)
-                || !on(x, y + 1);
-            if edge {
-                rgb.data[y * w + x] = [0, 255, 0];
-            }
-        }
-    }
 }
 
 struct Stage {
@@ -397,7 +372,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             let mut canvas = rgb.clone();
             for e in &image_results {
                 if let Some(m) = meshes.get(&e.obj_id) {
-                    draw_contour(&mut canvas, m, &e.pose, &k);
+                    draw_contour(&mut canvas, m, &e.pose, &k, GREEN);
                 }
             }
             let p = d.join(format!("{scene_id:06}_{im_id:06}.png"));

@@ -7,6 +7,7 @@ pub mod client;
 pub mod estimate;
 pub mod eval;
 pub mod gt_results;
+pub mod inspect;
 pub mod oni;
 pub mod parts;
 pub mod stats;
@@ -45,6 +46,8 @@ pub enum Command {
     Oni(oni::Args),
     /// Write a training-pair folder (queries from synthetic scenes, positive templates).
     TrainData(train_data::Args),
+    /// Overlays of estimated poses on their frames, a contact sheet, score and cycle plots.
+    Inspect(inspect::Args),
 }
 
 /// Runs one parsed command line.
@@ -60,5 +63,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Client(a) => client::run(a),
         Command::Oni(a) => oni::run(a),
         Command::TrainData(a) => train_data::run(a),
+        Command::Inspect(a) => inspect::run(a),
     }
 }

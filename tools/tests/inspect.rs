@@ -1,0 +1,278 @@
+//! End-to-end tests of `dcspose inspect` on a small synthetic dataset (`dcspose synth
+//! --primitives` at QVGA, one scene of two images): the drawn silhouette at the ground
+//! truth's pose covers the ground-truth mask, the axes start at the projected
+//! translation, journal results are drawn and scored against the scene's ground truth,
+//! and bad input names what is wrong.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use dcspose_bop::images::{read_mask, read_rgb};
+use dcspose_bop::mesh_file::load_mesh;
+use dcspose_bop::scene::SceneDir;
+use dcspose_daemon::journal::encode;
+use dcspose_daemon::result::{part_name, Failure, Outcome, Pose, PoseResult, Source, Timings};
+use dcspose_vision::mesh::Units;
+use dcspose_vision::overlay::{draw_model, ModelStyle, ORIGIN};
+
+fn dcspose(args: &[&str], extra: &[&Path]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_dcspose"))
+        .args(args)
+        .args(extra)
+        .output()
+        .expect("run dcspose")
+}
+
+fn ok(out: &Output) -> String {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// `dcspose inspect results` of `csv` over the dataset `root`, written to `out`.
+fn inspect_results(root: &Path, csv: &Path, out: &Path) -> Output {
+    let args = ["inspect", "results", "--dataset"];
+    dcspose(
+        &args,
+        &[root, Path::new("--results"), csv, Path::new("--out"), out],
+    )
+}
+
+/// A dataset of one scene, two images, at `root`; returns the scene folder.
+fn dataset(root: &Path) -> PathBuf {
+    let args = [
+        "synth",
+        "--primitives",
+        "--scenes",
+        "1",
+        "--images-per-scene",
+        "2",
+        "--width",
+        "320",
+        "--height",
+        "240",
+        "--focal",
+        "400",
+        "--seed",
+        "7",
+        "--out",
+    ];
+    ok(&dcspose(&args, &[root]));
+    root.join("test/000001")
+}
+
+#[test]
+fn silhouette_at_the_true_pose_covers_the_true_mask() {
+    let t = tempfile::tempdir().unwrap();
+    let scene = dataset(&t.path().join("ds"));
+    let dir = SceneDir::new(&scene);
+    let gt = dir.read_gt().unwrap();
+    let cams = dir.read_camera().unwrap();
+    let mut checked = 0;
+    for (&im_id, insts) in &gt {
+        let rgb = read_rgb(&dir.rgb(im_id)).unwrap();
+        let k = cams[&im_id].intrinsics(rgb.width, rgb.height);
+        for (i, g) in insts.iter().enumerate() {
+            let mesh_path = t.path().join(format!("ds/models/obj_{:06}.ply", g.obj_id));
+            let mesh = load_mesh(&mesh_path, Units::Millimetre).unwrap();
+            let mut img = rgb.clone();
+            let drawn = draw_model(&mut img, &mesh, &g.pose(), &k, &ModelStyle::default());
+            let truth = read_mask(&dir.mask(im_id, i)).unwrap();
+            let (mut inter, mut union) = (0u32, 0u32);
+            for (a, b) in drawn.data.iter().zip(&truth.data) {
+                inter += u32::from(*a != 0 && *b != 0);
+                union += u32::from(*a != 0 || *b != 0);
+            }
+            if union > 0 {
+                let iou = inter as f64 / union as f64;
+                assert!(iou > 0.97, "image {im_id} instance {i}: IoU {iou}");
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked >= 4, "only {checked} instances in view");
+}
+
+#[test]
+fn results_overlays_paint_the_parts_and_mark_the_origin() {
+    let t = tempfile::tempdir().unwrap();
+    let root = t.path().join("ds");
+    let scene = dataset(&root);
+    let csv = t.path().join("gt.csv");
+    ok(&dcspose(
+        &["gt-results", "--dataset"],
+        &[&root, Path::new("--out"), &csv],
+    ));
+    let out = t.path().join("inspect");
+    let table = ok(&inspect_results(&root, &csv, &out));
+    for f in ["contact_sheet.png", "scores.png", "cycle_times.png"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    // The ground truth as the estimate: zero error, VSD 0.
+    assert!(table.contains(" 0.00 "), "{table}");
+    assert!(table.contains("0.000"), "{table}");
+    let dir = SceneDir::new(&scene);
+    let gt = dir.read_gt().unwrap();
+    let cams = dir.read_camera().unwrap();
+    let frame = read_rgb(&dir.rgb(0)).unwrap();
+    let img = read_rgb(&out.join("overlays/000001_000000.png")).unwrap();
+    let k = cams[&0].intrinsics(frame.width, frame.height);
+    // Every instance's projected translation carries the origin marker (drawn last).
+    for g in &gt[&0] {
+        let p = k.project(g.pose().t);
+        if p.x >= 0.0 && p.y >= 20.0 && p.x < 320.0 && p.y < 240.0 {
+            assert_eq!(*img.get(p.x.round() as u32, p.y.round() as u32), ORIGIN);
+        }
+    }
+    // Pixels of the true masks are painted; most pixels far from every part are not.
+    let mut union = vec![false; frame.data.len()];
+    for i in 0..gt[&0].len() {
+        let m = read_mask(&dir.mask(0, i)).unwrap();
+        for (u, v) in union.iter_mut().zip(&m.data) {
+            *u |= *v != 0;
+        }
+    }
+    let painted_inside = union
+        .iter()
+        .zip(frame.data.iter().zip(&img.data))
+        .filter(|(u, (a, b))| **u && a != b)
+        .count();
+    let inside = union.iter().filter(|u| **u).count();
+    assert!(painted_inside as f64 > 0.95 * inside as f64);
+    let rows_below_title = 30 * 320;
+    let outside_changed = (rows_below_title..frame.data.len())
+        .filter(|&i| !union[i] && frame.data[i] != img.data[i])
+        .count();
+    assert!(
+        (outside_changed as f64) < 0.05 * (frame.data.len() - rows_below_title) as f64,
+        "{outside_changed} pixels changed away from the parts"
+    );
+}
+
+fn journal_record(seq: u64, outcome: Outcome, total_us: u32) -> [u8; 160] {
+    encode(&PoseResult {
+        seq,
+        time_ms: 1_700_000_000_000 + seq,
+        source: Source::Socket,
+        part: part_name("part"),
+        roi: None,
+        outcome,
+        timings: Timings {
+            total_us,
+            ..Timings::default()
+        },
+    })
+}
+
+#[test]
+fn journal_results_are_drawn_and_scored_against_the_scene() {
+    let t = tempfile::tempdir().unwrap();
+    let root = t.path().join("ds");
+    let scene = dataset(&root);
+    let g = SceneDir::new(&scene).read_gt().unwrap()[&0][0].clone();
+    let f32s = |v: &[f64]| v.iter().map(|x| *x as f32).collect::<Vec<_>>();
+    let pose = Pose {
+        r: f32s(&g.cam_r_m2c).try_into().unwrap(),
+        t: f32s(&g.cam_t_m2c).try_into().unwrap(),
+    };
+    let good = Outcome::Pose {
+        pose,
+        score: 0.8,
+        accepted: true,
+    };
+    let mut bytes = Vec::new();
+    bytes.extend(journal_record(0, good, 85_000));
+    bytes.extend(journal_record(
+        1,
+        Outcome::Failed(Failure::NotFound),
+        40_000,
+    ));
+    bytes.extend([0u8; 160]); // a bad record is skipped
+    let journal = t.path().join("journal.bin");
+    std::fs::write(&journal, &bytes).unwrap();
+    let mesh = root.join(format!("models/obj_{:06}.ply", g.obj_id));
+    let out = t.path().join("inspect");
+    let obj = g.obj_id.to_string();
+    let o = dcspose(
+        &["inspect", "journal", "--im-id", "0", "--obj-id", &obj],
+        &[
+            Path::new("--journal"),
+            &journal,
+            Path::new("--scene"),
+            &scene,
+            Path::new("--mesh"),
+            &mesh,
+            Path::new("--out"),
+            &out,
+        ],
+    );
+    let table = ok(&o);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("1 record(s) skipped"));
+    let good_row = table.lines().find(|l| l.starts_with("#0 ")).unwrap();
+    assert!(
+        good_row.contains("ok") && good_row.contains("85.0"),
+        "{good_row}"
+    );
+    // f32 journal poses: within rounding of the ground truth.
+    let cols: Vec<&str> = good_row.split_whitespace().collect();
+    let num = |i: usize| cols[i].parse::<f64>().unwrap();
+    assert!(num(5) < 0.05 && num(6) < 0.1 && num(7) < 0.01, "{good_row}");
+    assert!(table.contains("not_found"), "{table}");
+    assert!(table.contains("2 results (failed 1, ok 1)"), "{table}");
+    for f in ["seq_00000000.png", "seq_00000001.png"] {
+        assert!(out.join("overlays").join(f).is_file(), "{f} missing");
+    }
+    assert!(out.join("cycle_series.png").is_file());
+}
+
+#[test]
+fn bad_paths_and_malformed_csv_are_named() {
+    let t = tempfile::tempdir().unwrap();
+    let root = t.path().join("ds");
+    dataset(&root);
+    let csv = t.path().join("bad.csv");
+    std::fs::write(
+        &csv,
+        "scene_id,im_id,obj_id,score,R,t,time\n1,0,1,0.5,1 0 0 0 1 0 0 0 1,0 0 500,0.1\n1,0,x,0.5,1 0 0,0 0 500,0.1\n",
+    )
+    .unwrap();
+    let err = |o: Output| {
+        assert!(!o.status.success());
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let out = t.path().join("o");
+    let e = err(inspect_results(&root, &csv, &out));
+    assert!(
+        e.contains("bad.csv") && e.contains("line 3") && e.contains("obj_id"),
+        "{e}"
+    );
+    let missing = t.path().join("nope.csv");
+    let e = err(dcspose(
+        &["inspect", "results", "--dataset"],
+        &[&root, Path::new("--results"), &missing],
+    ));
+    assert!(e.contains("nope.csv"), "{e}");
+    let e = err(dcspose(
+        &["inspect", "results", "--results"],
+        &[
+            &csv,
+            Path::new("--dataset"),
+            &t.path().join("no-such-dataset"),
+        ],
+    ));
+    assert!(
+        e.contains("no-such-dataset") && e.contains("not a folder"),
+        "{e}"
+    );
+    let e = err(dcspose(
+        &["inspect", "journal", "--journal"],
+        &[&t.path().join("no-journal.bin")],
+    ));
+    assert!(
+        e.contains("no-journal.bin") && e.contains("no such file"),
+        "{e}"
+    );
+}
