@@ -13,6 +13,12 @@ bin="$top/target/release"
 for f in "$bin/dcsposed" "$bin/dcspose"; do
     [ -x "$f" ] || { echo "install.sh: $f missing: build with cargo build --release first" >&2; exit 1; }
 done
+# The ONNX Runtime library the example configuration names (model.onnxruntime), from the
+# venv's onnxruntime wheel (scripts/setup.sh); ORT_LIB=FILE picks another copy.
+ort=${ORT_LIB:-$(ls "$top"/.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.1* 2>/dev/null | head -n 1)}
+[ -n "$ort" ] && [ -f "$ort" ] || { echo "install.sh: no libonnxruntime.so.1.* in $top/.venv: run scripts/setup.sh (or set ORT_LIB)" >&2; exit 1; }
+ort_name=$(basename "$ort")
+grep -q "\"/usr/lib/dcspose/$ort_name\"" "$top/config/dcsposed.example.toml" || echo "install.sh: warning: config/dcsposed.example.toml does not name /usr/lib/dcspose/$ort_name" >&2
 
 install -Dm0755 "$bin/dcsposed" "$DESTDIR$PREFIX/bin/dcsposed"
 install -Dm0755 "$bin/dcspose" "$DESTDIR$PREFIX/bin/dcspose"
@@ -21,6 +27,7 @@ install -Dm0644 "$here/dcspose.sysusers.conf" "$DESTDIR/usr/lib/sysusers.d/dcspo
 install -Dm0644 "$here/dcspose.tmpfiles.conf" "$DESTDIR/usr/lib/tmpfiles.d/dcspose.conf"
 # The shipped extractor, where the example configuration expects it.
 install -Dm0644 "$top/models/edge.int8.onnx" "$DESTDIR/usr/share/dcspose/extractor-int8.onnx"
+install -Dm0644 "$ort" "$DESTDIR/usr/lib/dcspose/$ort_name"
 install -Dm0644 "$top/models/MODEL_CARD.md" "$DESTDIR/usr/share/doc/dcspose/MODEL_CARD.md"
 install -Dm0644 "$top/config/dcsposed.example.toml" "$DESTDIR/usr/share/doc/dcspose/dcsposed.example.toml"
 install -Dm0644 "$top/docs/daemon.md" "$DESTDIR/usr/share/doc/dcspose/daemon.md"
