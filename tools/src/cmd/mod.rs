@@ -7,6 +7,7 @@ pub mod client;
 pub mod estimate;
 pub mod eval;
 pub mod gt_results;
+pub mod inspect;
 pub mod oni;
 pub mod parts;
 pub mod stats;
@@ -48,6 +49,8 @@ pub enum Command {
     TrainData(train_data::Args),
     /// Check a dcsposed configuration file as the daemon's start does (exit 78 if invalid).
     Validate(validate::Args),
+    /// Overlays of estimated poses on their frames, a contact sheet, score and cycle plots.
+    Inspect(inspect::Args),
 }
 
 /// Runs one parsed command line.
@@ -64,5 +67,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Oni(a) => oni::run(a),
         Command::TrainData(a) => train_data::run(a),
         Command::Validate(a) => validate::run(a),
+        Command::Inspect(a) => inspect::run(a),
     }
 }
