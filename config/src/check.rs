@@ -71,6 +71,9 @@ impl Config {
         self.check_socket(&mut c);
         self.check_model(&mut c);
         self.check_parts(&mut c);
+        if let Some(r) = &self.robot {
+            c.issues.extend(r.check(&self.parts));
+        }
         let j = &self.journal;
         c.range("journal.capacity", j.capacity, 1, 1_000_000);
         match j.path.parent() {

@@ -4,6 +4,7 @@
 //! - [`sections`]: the schema: one struct per table, kebab-case keys, unknown keys
 //!   refused, defaults from hand-written `Default`s.
 //! - [`check`]: validation after parsing (files exist, line offsets distinct, ranges).
+//! - [`robot`]: the `[robot]` section (hand-eye transform, angle convention, grasps).
 //! - [`locate`]: finding the line of a key path in the source, for error messages.
 //! - [`error`]: [`ConfigError`] and [`Issue`], naming file, key and line.
 //!
@@ -19,6 +20,7 @@
 pub mod check;
 pub mod error;
 pub mod locate;
+pub mod robot;
 pub mod sections;
 
 pub use check::CheckOptions;

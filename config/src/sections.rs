@@ -28,6 +28,8 @@ pub struct Config {
     pub pipeline: PipelineConfig,
     /// Log output.
     pub logging: LoggingConfig,
+    /// The robot cell: hand-eye transform, angle convention, grasps (docs/robot.md).
+    pub robot: Option<crate::robot::RobotConfig>,
 }
 
 /// Which camera backend.
