@@ -4,7 +4,8 @@
 //! the tool pose closest to a reference orientation (so that the wrist never turns 180
 //! degrees between two picks of a symmetric part).
 
-use crate::{Rigid, RobotError};
+use crate::rigid::{angle_deg, distance_mm};
+use crate::{Pose, RobotError};
 use dcspose_config::robot::{GraspConfig, SymmetryConfig};
 use glam::{DMat3, DQuat, DVec3};
 
@@ -17,7 +18,7 @@ pub struct Grasp {
     /// Lower is tried first.
     pub priority: u32,
     /// `model_from_tool`.
-    pub model_from_tool: Rigid,
+    pub model_from_tool: Pose,
 }
 
 impl Grasp {
@@ -29,7 +30,7 @@ impl Grasp {
         Ok(Self {
             name: g.name.clone(),
             priority: g.priority,
-            model_from_tool: Rigid::new(rotation, DVec3::from(g.position)),
+            model_from_tool: Pose::new(rotation, DVec3::from(g.position)),
         })
     }
 }
@@ -51,11 +52,11 @@ pub const MAX_SYMMETRIES: usize = 4096;
 /// A part's symmetry set: model-frame transforms `S` with `pose * S` equivalent to `pose`
 /// (always contains the identity first).
 #[derive(Clone, Debug, PartialEq)]
-pub struct Symmetries(pub Vec<Rigid>);
+pub struct Symmetries(pub Vec<Pose>);
 
 impl Default for Symmetries {
     fn default() -> Self {
-        Self(vec![Rigid::IDENTITY])
+        Self(vec![Pose::IDENTITY])
     }
 }
 
@@ -66,29 +67,29 @@ impl Symmetries {
         part: &str,
         entries: impl IntoIterator<Item = &'a SymmetryConfig>,
     ) -> Result<Self, RobotError> {
-        let mut set = vec![Rigid::IDENTITY];
+        let mut set = vec![Pose::IDENTITY];
         for e in entries {
             let axis = DVec3::from(e.axis)
                 .try_normalize()
                 .ok_or_else(|| RobotError::BadSymmetry(part.into()))?;
             let n = if e.fold == 0 { 360 } else { e.fold };
             let p = DVec3::from(e.point);
-            let gen: Vec<Rigid> = (0..n)
+            let gen: Vec<Pose> = (0..n)
                 .map(|k| {
                     let r = DMat3::from_quat(DQuat::from_axis_angle(
                         axis,
                         std::f64::consts::TAU * k as f64 / n as f64,
                     ));
-                    Rigid::new(r, p - r * p)
+                    Pose::new(r, p - r * p)
                 })
                 .collect();
-            let mut next: Vec<Rigid> = Vec::with_capacity(set.len() * gen.len());
+            let mut next: Vec<Pose> = Vec::with_capacity(set.len() * gen.len());
             for s in &set {
                 for g in &gen {
-                    let c = *s * *g;
+                    let c = s.compose(g);
                     if !next
                         .iter()
-                        .any(|o| o.angle_deg_to(&c) < 1e-6 && o.distance_mm_to(&c) < 1e-6)
+                        .any(|o| angle_deg(o, &c) < 1e-6 && distance_mm(o, &c) < 1e-6)
                     {
                         next.push(c);
                     }
@@ -114,9 +115,9 @@ pub struct ChosenGrasp {
     /// Index into the part's symmetries (0: the pose as estimated).
     pub symmetry: usize,
     /// `base_from_object * S`: the equivalent object pose the grasp belongs to.
-    pub base_from_object: Rigid,
+    pub base_from_object: Pose,
     /// The tool pose, `base_from_tool`.
-    pub base_from_tool: Rigid,
+    pub base_from_tool: Pose,
     /// Rotation from the reference orientation to the tool's, degrees.
     pub angle_to_reference_deg: f64,
 }
@@ -127,7 +128,7 @@ pub struct ChosenGrasp {
 pub fn choose(
     grasps: &[Grasp],
     symmetries: &Symmetries,
-    base_from_object: &Rigid,
+    base_from_object: &Pose,
     reference: DMat3,
     max_tilt_deg: f64,
 ) -> Option<ChosenGrasp> {
@@ -138,13 +139,13 @@ pub fn choose(
             continue;
         }
         for (si, s) in symmetries.0.iter().enumerate() {
-            let obj = *base_from_object * *s;
-            let tool = obj * g.model_from_tool;
-            let tilt = tool.rotation.z_axis.dot(ref_z).clamp(-1.0, 1.0).acos();
+            let obj = base_from_object.compose(s);
+            let tool = obj.compose(&g.model_from_tool);
+            let tilt = tool.r.z_axis.dot(ref_z).clamp(-1.0, 1.0).acos();
             if tilt.to_degrees() > max_tilt_deg + 1e-9 {
                 continue;
             }
-            let angle = crate::rotation_angle(reference.transpose() * tool.rotation).to_degrees();
+            let angle = crate::rotation_angle(reference.transpose() * tool.r).to_degrees();
             let better = match &best {
                 None => true,
                 Some((p, b)) => g.priority < *p || angle < b.angle_to_reference_deg - 1e-9,

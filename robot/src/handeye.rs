@@ -17,7 +17,8 @@
 //! against their mean: mm and degrees per sample.
 
 use crate::eigen::symmetric_eigen;
-use crate::{rotation_angle, Rigid, RobotError};
+use crate::rigid::{angle_deg, distance_mm, orthonormalized, rotation_angle};
+use crate::{Pose, RobotError};
 use dcspose_config::robot::HandEyeMode;
 use glam::{DMat3, DQuat, DVec3};
 
@@ -25,9 +26,9 @@ use glam::{DMat3, DQuat, DVec3};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sample {
     /// The robot's flange pose (`base_from_flange`).
-    pub base_from_flange: Rigid,
+    pub base_from_flange: Pose,
     /// The calibration part's pose seen by the camera (`camera_from_target`).
-    pub camera_from_target: Rigid,
+    pub camera_from_target: Pose,
 }
 
 /// What counts as a good calibration.
@@ -80,9 +81,9 @@ pub struct Residual {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Calibration {
     /// `flange_from_camera` (eye-in-hand) or `base_from_camera` (eye-to-hand).
-    pub transform: Rigid,
+    pub transform: Pose,
     /// `base_from_target` (eye-in-hand) or `flange_from_target` (eye-to-hand).
-    pub target: Rigid,
+    pub target: Pose,
     /// Per sample, in input order.
     pub residuals: Vec<Residual>,
     /// Root mean square of the position residuals, mm.
@@ -122,14 +123,14 @@ pub fn calibrate(
     }
     let rx = solve_rotation(&motions)?;
     let tx = solve_translation(&motions, rx)?;
-    let x = Rigid::new(rx, tx).orthonormalized();
-    let targets: Vec<Rigid> = samples.iter().map(|s| constant(mode, s, &x)).collect();
+    let x = orthonormalized(&Pose::new(rx, tx));
+    let targets: Vec<Pose> = samples.iter().map(|s| constant(mode, s, &x)).collect();
     let target = mean(&targets);
     let residuals: Vec<Residual> = targets
         .iter()
         .map(|z| Residual {
-            mm: z.distance_mm_to(&target),
-            deg: z.angle_deg_to(&target),
+            mm: distance_mm(z, &target),
+            deg: angle_deg(z, &target),
         })
         .collect();
     let n = residuals.len() as f64;
@@ -158,26 +159,32 @@ pub fn calibrate(
 }
 
 /// The transform that should be the same for every sample, given `x`.
-pub fn constant(mode: HandEyeMode, s: &Sample, x: &Rigid) -> Rigid {
+pub fn constant(mode: HandEyeMode, s: &Sample, x: &Pose) -> Pose {
     match mode {
-        HandEyeMode::EyeInHand => s.base_from_flange * *x * s.camera_from_target,
-        HandEyeMode::EyeToHand => s.base_from_flange.inverse() * *x * s.camera_from_target,
+        HandEyeMode::EyeInHand => s.base_from_flange.compose(x).compose(&s.camera_from_target),
+        HandEyeMode::EyeToHand => s
+            .base_from_flange
+            .inverse()
+            .compose(x)
+            .compose(&s.camera_from_target),
     }
 }
 
 /// The (A, B) motion pairs with usable rotations, over all sample pairs.
-fn motions(mode: HandEyeMode, samples: &[Sample]) -> Vec<(Rigid, Rigid)> {
+fn motions(mode: HandEyeMode, samples: &[Sample]) -> Vec<(Pose, Pose)> {
     let mut out = Vec::new();
     for (i, si) in samples.iter().enumerate() {
         for sj in &samples[i + 1..] {
             let (fi, fj) = (si.base_from_flange, sj.base_from_flange);
             let a = match mode {
-                HandEyeMode::EyeInHand => fj.inverse() * fi,
-                HandEyeMode::EyeToHand => fj * fi.inverse(),
+                HandEyeMode::EyeInHand => fj.inverse().compose(&fi),
+                HandEyeMode::EyeToHand => fj.compose(&fi.inverse()),
             };
-            let b = sj.camera_from_target * si.camera_from_target.inverse();
+            let b = sj
+                .camera_from_target
+                .compose(&si.camera_from_target.inverse());
             // Near 0 the axis is noise; near 180 its sign is ambiguous.
-            let ok = |r: &Rigid| (1.0..175.0).contains(&rotation_angle(r.rotation).to_degrees());
+            let ok = |r: &Pose| (1.0..175.0).contains(&rotation_angle(r.r).to_degrees());
             if ok(&a) && ok(&b) {
                 out.push((a, b));
             }
@@ -191,11 +198,11 @@ fn log(r: DMat3) -> DVec3 {
 }
 
 /// `R_X` minimising `Σ |α - R_X β|²` (Horn's quaternion method).
-fn solve_rotation(motions: &[(Rigid, Rigid)]) -> Result<DMat3, RobotError> {
+fn solve_rotation(motions: &[(Pose, Pose)]) -> Result<DMat3, RobotError> {
     let mut s = [[0.0f64; 3]; 3];
     let mut spread = [[0.0f64; 3]; 3];
     for (a, b) in motions {
-        let (alpha, beta) = (log(a.rotation), log(b.rotation));
+        let (alpha, beta) = (log(a.r), log(b.r));
         let (ua, ub) = (alpha.to_array(), beta.to_array());
         let dir = alpha.normalize().to_array();
         for r in 0..3 {
@@ -226,13 +233,13 @@ fn solve_rotation(motions: &[(Rigid, Rigid)]) -> Result<DMat3, RobotError> {
 }
 
 /// `t_X` from the stacked `(R_A - I) t_X = R_X t_B - t_A`.
-fn solve_translation(motions: &[(Rigid, Rigid)], rx: DMat3) -> Result<DVec3, RobotError> {
+fn solve_translation(motions: &[(Pose, Pose)], rx: DMat3) -> Result<DVec3, RobotError> {
     let mut m = DMat3::ZERO;
     let mut v = DVec3::ZERO;
     for (a, b) in motions {
-        let c = a.rotation - DMat3::IDENTITY;
+        let c = a.r - DMat3::IDENTITY;
         m += c.transpose() * c;
-        v += c.transpose() * (rx * b.translation - a.translation);
+        v += c.transpose() * (rx * b.t - a.t);
     }
     let (ev, _) = symmetric_eigen(m.transpose().to_cols_array_2d());
     if ev[0] <= 1e-9 * ev[2].max(1e-300) {
@@ -246,17 +253,17 @@ fn solve_translation(motions: &[(Rigid, Rigid)], rx: DMat3) -> Result<DVec3, Rob
 
 /// The mean of transforms close to each other: translations averaged, rotations by the
 /// normalised sum of sign-aligned quaternions (the chordal mean).
-pub fn mean(ts: &[Rigid]) -> Rigid {
+pub fn mean(ts: &[Pose]) -> Pose {
     let Some(first) = ts.first() else {
-        return Rigid::IDENTITY;
+        return Pose::IDENTITY;
     };
-    let q0 = DQuat::from_mat3(&first.rotation);
+    let q0 = DQuat::from_mat3(&first.r);
     let mut q = DQuat::from_xyzw(0.0, 0.0, 0.0, 0.0);
     let mut t = DVec3::ZERO;
     for r in ts {
-        let qi = DQuat::from_mat3(&r.rotation);
+        let qi = DQuat::from_mat3(&r.r);
         q += if qi.dot(q0) < 0.0 { -qi } else { qi };
-        t += r.translation;
+        t += r.t;
     }
-    Rigid::new(DMat3::from_quat(q.normalize()), t / ts.len() as f64)
+    Pose::new(DMat3::from_quat(q.normalize()), t / ts.len() as f64)
 }

@@ -1,7 +1,8 @@
 //! dcspose-robot: the robot side of a pose, pure (no I/O, no async).
 //!
 //! # Layout
-//! - [`rigid`]: [`Rigid`] transforms (mm), composition, inverse, angles between poses.
+//! - [`rigid`]: what the robot side adds to the vision core's [`Pose`] (mm): angles
+//!   and distances between transforms.
 //! - [`convention`]: each vendor's orientation numbers (ZYX, fixed XYZ, ZYZ, rotation
 //!   vector, quaternion) and units, both ways, with a defined gimbal-lock branch.
 //! - [`grasp`]: grasp points in the model frame, symmetry sets, and the choice of grasp
@@ -28,7 +29,7 @@ pub use dcspose_config::robot::{
     AngleUnit, Convention, HandEyeMode, LengthUnit, RobotConfig, RobotPoseConfig,
 };
 pub use grasp::{ChosenGrasp, Grasp, Symmetries};
-pub use rigid::{is_rotation, rotation_angle, Rigid};
+pub use rigid::{angle_deg, distance_mm, is_rotation, rotation_angle, Pose};
 
 use glam::DMat3;
 use std::collections::BTreeMap;
@@ -107,7 +108,7 @@ pub struct Cell {
     /// Where the camera is.
     pub mode: HandEyeMode,
     /// `base_from_camera` (eye-to-hand) or `flange_from_camera` (eye-in-hand).
-    pub transform: Rigid,
+    pub transform: Pose,
     /// The robot's orientation convention.
     pub convention: Convention,
     /// The robot's length unit.
@@ -157,29 +158,29 @@ impl Cell {
     }
 
     /// `base_from_camera` for one trigger (eye-in-hand needs the flange pose).
-    pub fn base_from_camera(&self, base_from_flange: Option<&Rigid>) -> Result<Rigid, RobotError> {
+    pub fn base_from_camera(&self, base_from_flange: Option<&Pose>) -> Result<Pose, RobotError> {
         match self.mode {
             HandEyeMode::EyeToHand => Ok(self.transform),
             HandEyeMode::EyeInHand => base_from_flange
-                .map(|f| *f * self.transform)
+                .map(|f| f.compose(&self.transform))
                 .ok_or(RobotError::NoFlangePose),
         }
     }
 
     /// A pose in the robot's numbers.
-    pub fn to_robot(&self, p: &Rigid) -> RobotPose {
+    pub fn to_robot(&self, p: &Pose) -> RobotPose {
         RobotPose {
-            position: convention::from_mm(p.translation, self.length_unit),
-            orientation: convention::orientation_of(&p.rotation, self.convention, self.angle_unit),
+            position: convention::from_mm(p.t, self.length_unit),
+            orientation: convention::orientation_of(&p.r, self.convention, self.angle_unit),
         }
     }
 
     /// A pose from the robot's numbers (`orientation` has `convention.len()` entries).
-    pub fn from_robot(&self, position: [f64; 3], orientation: &[f64]) -> Result<Rigid, RobotError> {
+    pub fn from_robot(&self, position: [f64; 3], orientation: &[f64]) -> Result<Pose, RobotError> {
         if position.iter().any(|v| !v.is_finite()) {
             return Err(RobotError::NotFinite("position"));
         }
-        Ok(Rigid::new(
+        Ok(Pose::new(
             convention::rotation_from(orientation, self.convention, self.angle_unit)?,
             convention::to_mm(position, self.length_unit),
         ))
@@ -187,7 +188,7 @@ impl Cell {
 
     /// The grasp for a part at `base_from_object`; `None` when the part has no grasps or
     /// none is within the tilt limit.
-    pub fn choose_grasp(&self, part: &str, base_from_object: &Rigid) -> Option<ChosenGrasp> {
+    pub fn choose_grasp(&self, part: &str, base_from_object: &Pose) -> Option<ChosenGrasp> {
         let p = self.parts.get(part)?;
         grasp::choose(
             &p.grasps,
@@ -199,22 +200,22 @@ impl Cell {
     }
 }
 
-/// A config pose (robot numbers) as a [`Rigid`] in mm.
-pub fn pose_from_config(p: &RobotPoseConfig, c: &RobotConfig) -> Result<Rigid, RobotError> {
+/// A config pose (robot numbers) as a [`Pose`] in mm.
+pub fn pose_from_config(p: &RobotPoseConfig, c: &RobotConfig) -> Result<Pose, RobotError> {
     if p.position.iter().any(|v| !v.is_finite()) {
         return Err(RobotError::NotFinite("position"));
     }
-    Ok(Rigid::new(
+    Ok(Pose::new(
         convention::rotation_from(&p.orientation, c.convention, c.angle_unit)?,
         convention::to_mm(p.position, c.length_unit),
     ))
 }
 
-/// A [`Rigid`] as a config pose in `c`'s units and convention.
-pub fn pose_to_config(p: &Rigid, c: &RobotConfig) -> RobotPoseConfig {
-    let o = convention::orientation_of(&p.rotation, c.convention, c.angle_unit);
+/// A [`Pose`] as a config pose in `c`'s units and convention.
+pub fn pose_to_config(p: &Pose, c: &RobotConfig) -> RobotPoseConfig {
+    let o = convention::orientation_of(&p.r, c.convention, c.angle_unit);
     RobotPoseConfig {
-        position: convention::from_mm(p.translation, c.length_unit),
+        position: convention::from_mm(p.t, c.length_unit),
         orientation: o[..c.convention.len()].to_vec(),
     }
 }

@@ -3,8 +3,8 @@
 
 use dcspose_robot::convention::{orientation_of, rotation_from, rx, ry, rz, to_zyx, to_zyz};
 use dcspose_robot::{
-    AngleUnit, Cell, Convention, HandEyeMode, LengthUnit, Rigid, RobotConfig, RobotError,
-    RobotPoseConfig,
+    angle_deg, distance_mm, AngleUnit, Cell, Convention, HandEyeMode, LengthUnit, Pose,
+    RobotConfig, RobotError, RobotPoseConfig,
 };
 use glam::{DMat3, DQuat, DVec3};
 use rand::{Rng, SeedableRng};
@@ -224,25 +224,25 @@ fn eye_to_hand_maps_camera_poses_into_the_base_in_robot_units() {
     let cell = ur_cell(HandEyeMode::EyeToHand);
     let b = cell.base_from_camera(None).unwrap();
     // A part 600 mm in front of the camera, 50 mm to its right (camera x).
-    let cam_obj = Rigid::new(DMat3::IDENTITY, DVec3::new(50.0, 0.0, 600.0));
-    let base_obj = b * cam_obj;
-    assert!((base_obj.translation - DVec3::new(150.0, 200.0, 400.0)).length() < 1e-9);
+    let cam_obj = Pose::new(DMat3::IDENTITY, DVec3::new(50.0, 0.0, 600.0));
+    let base_obj = b.compose(&cam_obj);
+    assert!((base_obj.t - DVec3::new(150.0, 200.0, 400.0)).length() < 1e-9);
     let p = cell.to_robot(&base_obj);
     for (g, w) in p.position.iter().zip([0.15, 0.2, 0.4]) {
         assert!((g - w).abs() < 1e-12, "{p:?}");
     }
     let back = cell.from_robot(p.position, &p.orientation[..3]).unwrap();
-    assert!(back.distance_mm_to(&base_obj) < 1e-9 && back.angle_deg_to(&base_obj) < 1e-9);
+    assert!(distance_mm(&back, &base_obj) < 1e-9 && angle_deg(&back, &base_obj) < 1e-9);
 }
 
 #[test]
 fn eye_in_hand_needs_and_uses_the_flange_pose() {
     let cell = ur_cell(HandEyeMode::EyeInHand);
     assert_eq!(cell.base_from_camera(None), Err(RobotError::NoFlangePose));
-    let flange = Rigid::new(rz(deg(90.0)), DVec3::new(500.0, 0.0, 300.0));
+    let flange = Pose::new(rz(deg(90.0)), DVec3::new(500.0, 0.0, 300.0));
     let b = cell.base_from_camera(Some(&flange)).unwrap();
-    let want = flange * cell.transform;
-    assert!(b.distance_mm_to(&want) < 1e-12 && b.angle_deg_to(&want) < 1e-12);
+    let want = flange.compose(&cell.transform);
+    assert!(distance_mm(&b, &want) < 1e-12 && angle_deg(&b, &want) < 1e-12);
     // The camera origin: flange + Rz(90) (100, 200, 1000) mm.
-    assert!((b.translation - DVec3::new(300.0, 100.0, 1300.0)).length() < 1e-9);
+    assert!((b.t - DVec3::new(300.0, 100.0, 1300.0)).length() < 1e-9);
 }

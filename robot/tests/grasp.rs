@@ -4,7 +4,7 @@
 use dcspose_config::robot::{GraspConfig, SymmetryConfig};
 use dcspose_robot::convention::rz;
 use dcspose_robot::grasp::{choose, Grasp, Symmetries, TOOL_DOWN};
-use dcspose_robot::{Rigid, RobotError};
+use dcspose_robot::{distance_mm, Pose, RobotError};
 use glam::{DMat3, DVec3};
 
 fn grasp(name: &str, priority: u32, position: [f64; 3], approach: [f64; 3]) -> Grasp {
@@ -33,8 +33,8 @@ fn sym(axis: [f64; 3], fold: u32) -> SymmetryConfig {
 }
 
 /// The tool's rotation about the base z relative to the reference, degrees in (-180, 180].
-fn tool_yaw(tool: &Rigid) -> f64 {
-    let x = tool.rotation.x_axis;
+fn tool_yaw(tool: &Pose) -> f64 {
+    let x = tool.r.x_axis;
     x.y.atan2(x.x).to_degrees()
 }
 
@@ -47,19 +47,19 @@ fn symmetric_parts_never_turn_the_wrist_past_half_the_symmetry() {
         assert_eq!(s.0.len(), fold as usize);
         for k in 0..72 {
             let yaw = k as f64 * 5.0;
-            let obj = Rigid::new(rz(yaw.to_radians()), DVec3::new(300.0, 0.0, 0.0));
+            let obj = Pose::new(rz(yaw.to_radians()), DVec3::new(300.0, 0.0, 0.0));
             let c = choose(&g, &s, &obj, TOOL_DOWN, 90.0).unwrap();
             let t = tool_yaw(&c.base_from_tool);
             assert!(t.abs() <= limit + 1e-6, "fold {fold} yaw {yaw}: tool {t}");
             assert!((c.angle_to_reference_deg - t.abs()).abs() < 1e-6);
             // The tool is where the grasp is on the equivalent pose.
-            let want = c.base_from_object * g[0].model_from_tool;
-            assert!(want.distance_mm_to(&c.base_from_tool) < 1e-9);
-            assert!((c.base_from_tool.translation - DVec3::new(300.0, 0.0, 10.0)).length() < 1e-9);
+            let want = c.base_from_object.compose(&g[0].model_from_tool);
+            assert!(distance_mm(&want, &c.base_from_tool) < 1e-9);
+            assert!((c.base_from_tool.t - DVec3::new(300.0, 0.0, 10.0)).length() < 1e-9);
         }
         // Without the symmetry the wrist follows the part all the way round.
         let none = Symmetries::default();
-        let obj = Rigid::new(rz(170f64.to_radians()), DVec3::ZERO);
+        let obj = Pose::new(rz(170f64.to_radians()), DVec3::ZERO);
         let c = choose(&g, &none, &obj, TOOL_DOWN, 90.0).unwrap();
         assert!((tool_yaw(&c.base_from_tool) - 170.0).abs() < 1e-6);
     }
@@ -70,7 +70,7 @@ fn continuous_and_dihedral_symmetries() {
     let g = vec![grasp("top", 0, [0.0, 0.0, 10.0], [0.0, 0.0, -1.0])];
     let round = Symmetries::from_config("p", &[sym([0.0, 0.0, 1.0], 0)]).unwrap();
     assert_eq!(round.0.len(), 360);
-    let obj = Rigid::new(rz(123.4f64.to_radians()), DVec3::ZERO);
+    let obj = Pose::new(rz(123.4f64.to_radians()), DVec3::ZERO);
     let c = choose(&g, &round, &obj, TOOL_DOWN, 90.0).unwrap();
     assert!(
         c.angle_to_reference_deg <= 0.5 + 1e-9,
@@ -82,7 +82,7 @@ fn continuous_and_dihedral_symmetries() {
     let boxy =
         Symmetries::from_config("p", &[sym([0.0, 0.0, 1.0], 2), sym([1.0, 0.0, 0.0], 2)]).unwrap();
     assert_eq!(boxy.0.len(), 4);
-    let flipped = Rigid::new(DMat3::from_rotation_x(std::f64::consts::PI), DVec3::ZERO);
+    let flipped = Pose::new(DMat3::from_rotation_x(std::f64::consts::PI), DVec3::ZERO);
     let c = choose(&g, &boxy, &flipped, TOOL_DOWN, 10.0).unwrap();
     assert!(c.angle_to_reference_deg < 1e-6);
     assert!(choose(&g, &Symmetries::default(), &flipped, TOOL_DOWN, 10.0).is_none());
@@ -96,14 +96,14 @@ fn priorities_and_the_tilt_limit() {
         grasp("side", 0, [-20.0, 0.0, 0.0], [1.0, 0.0, 0.0]),
     ];
     let s = Symmetries::default();
-    let obj = Rigid::IDENTITY;
+    let obj = Pose::IDENTITY;
     // Sideways is 90 degrees from the tool-down reference: allowed at 90, not at 45.
     let c = choose(&g, &s, &obj, TOOL_DOWN, 90.0).unwrap();
     assert_eq!(c.grasp, 1);
     let c = choose(&g, &s, &obj, TOOL_DOWN, 45.0).unwrap();
     assert_eq!(c.grasp, 0);
     // Part upside down: the top grasp approaches upwards, the side one still sideways.
-    let up = Rigid::new(DMat3::from_rotation_x(std::f64::consts::PI), DVec3::ZERO);
+    let up = Pose::new(DMat3::from_rotation_x(std::f64::consts::PI), DVec3::ZERO);
     assert!(choose(&g, &s, &up, TOOL_DOWN, 45.0).is_none());
     assert_eq!(choose(&g, &s, &up, TOOL_DOWN, 90.0).unwrap().grasp, 1);
 }

@@ -4,7 +4,7 @@
 //! (docs/robot.md quotes it).
 
 use dcspose_robot::handeye::{calibrate, Sample, Tolerance, Verdict};
-use dcspose_robot::{HandEyeMode, Rigid, RobotError};
+use dcspose_robot::{angle_deg, distance_mm, HandEyeMode, Pose, RobotError};
 use glam::{DMat3, DQuat, DVec3};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -27,18 +27,18 @@ fn random_axis(rng: &mut impl Rng) -> DVec3 {
 }
 
 /// A pose perturbed by Gaussian noise: `sigma_mm` per axis, `sigma_deg` about a random axis.
-fn noisy(p: Rigid, sigma_mm: f64, sigma_deg: f64, rng: &mut impl Rng) -> Rigid {
+fn noisy(p: Pose, sigma_mm: f64, sigma_deg: f64, rng: &mut impl Rng) -> Pose {
     if sigma_mm == 0.0 && sigma_deg == 0.0 {
         return p;
     }
     let n = Normal::new(0.0, 1.0).unwrap();
     let dt = DVec3::new(n.sample(rng), n.sample(rng), n.sample(rng)) * sigma_mm;
     let dr = rot(random_axis(rng), n.sample(rng) * sigma_deg);
-    Rigid::new(dr * p.rotation, p.translation + dt)
+    Pose::new(dr * p.r, p.t + dt)
 }
 
 struct Setup {
-    x: Rigid,
+    x: Pose,
     samples: Vec<Sample>,
 }
 
@@ -50,25 +50,25 @@ fn setup(mode: HandEyeMode, n: usize, sigma_mm: f64, sigma_deg: f64, seed: u64) 
     let (x, fixed) = match mode {
         // Camera 80 mm off the flange, looking along the tool; target 500 mm below.
         HandEyeMode::EyeInHand => (
-            Rigid::new(
+            Pose::new(
                 rot(DVec3::new(0.3, -0.2, 1.0), 25.0),
                 DVec3::new(60.0, -40.0, 80.0),
             ),
-            Rigid::new(rot(DVec3::Z, 40.0), DVec3::new(600.0, 100.0, 0.0)),
+            Pose::new(rot(DVec3::Z, 40.0), DVec3::new(600.0, 100.0, 0.0)),
         ),
         // Camera 1.2 m above the base looking down; the target held 120 mm off the flange.
         HandEyeMode::EyeToHand => (
-            Rigid::new(
+            Pose::new(
                 flip * rot(DVec3::new(0.1, 0.2, 1.0), 30.0),
                 DVec3::new(400.0, -150.0, 1200.0),
             ),
-            Rigid::new(
+            Pose::new(
                 rot(DVec3::new(1.0, 1.0, 0.0), 15.0),
                 DVec3::new(10.0, 0.0, 120.0),
             ),
         ),
     };
-    let home = Rigid::new(flip, DVec3::new(600.0, 100.0, 500.0));
+    let home = Pose::new(flip, DVec3::new(600.0, 100.0, 500.0));
     let samples = (0..n)
         .map(|_| {
             let wobble = rot(random_axis(&mut rng), rng.random_range(10.0..35.0));
@@ -77,10 +77,10 @@ fn setup(mode: HandEyeMode, n: usize, sigma_mm: f64, sigma_deg: f64, seed: u64) 
                 rng.random_range(-100.0..100.0),
                 rng.random_range(-50.0..50.0),
             );
-            let f = Rigid::new(home.rotation * wobble, home.translation + shift);
+            let f = Pose::new(home.r * wobble, home.t + shift);
             let c = match mode {
-                HandEyeMode::EyeInHand => (f * x).inverse() * fixed,
-                HandEyeMode::EyeToHand => x.inverse() * f * fixed,
+                HandEyeMode::EyeInHand => f.compose(&x).inverse().compose(&fixed),
+                HandEyeMode::EyeToHand => x.inverse().compose(&f).compose(&fixed),
             };
             Sample {
                 base_from_flange: f,
@@ -99,8 +99,8 @@ fn recovers_the_transform_for_both_mounts_against_the_noise() {
         for (sigma_mm, sigma_deg) in [(0.0, 0.0), (0.2, 0.05), (0.5, 0.1), (1.0, 0.3)] {
             let s = setup(mode, 15, sigma_mm, sigma_deg, 11);
             let cal = calibrate(mode, &s.samples, Tolerance::default()).unwrap();
-            let e_mm = cal.transform.distance_mm_to(&s.x);
-            let e_deg = cal.transform.angle_deg_to(&s.x);
+            let e_mm = distance_mm(&cal.transform, &s.x);
+            let e_deg = angle_deg(&cal.transform, &s.x);
             println!(
                 "| {mode:?} | {} | {sigma_mm} | {sigma_deg} | {e_mm:.3} | {e_deg:.4} | {:.3} | {:.4} | {} |",
                 s.samples.len(),
@@ -137,7 +137,7 @@ fn a_bad_sample_shows_in_its_residual_and_the_verdict() {
     let good = calibrate(mode, &s.samples, Tolerance::default()).unwrap();
     assert_eq!(good.verdict, Verdict::Good, "{good:?}");
     // The robot reported the wrong flange pose for sample 4: 15 mm off.
-    s.samples[4].base_from_flange.translation.x += 15.0;
+    s.samples[4].base_from_flange.t.x += 15.0;
     let bad = calibrate(mode, &s.samples, Tolerance::default()).unwrap();
     assert_eq!(bad.verdict, Verdict::Poor);
     let worst = (0..10)
@@ -157,16 +157,16 @@ fn degenerate_motions_and_too_few_samples_are_errors() {
     // Flange turning about its z only (a common mistake: only the last joint moves).
     let base = setup(mode, 6, 0.0, 0.0, 3);
     let x = base.x;
-    let fixed = Rigid::new(DMat3::IDENTITY, DVec3::new(600.0, 0.0, 0.0));
+    let fixed = Pose::new(DMat3::IDENTITY, DVec3::new(600.0, 0.0, 0.0));
     let samples: Vec<Sample> = (0..6)
         .map(|k| {
-            let f = Rigid::new(
+            let f = Pose::new(
                 rot(DVec3::Z, 20.0 * k as f64),
                 DVec3::new(500.0, 0.0, 400.0),
             );
             Sample {
                 base_from_flange: f,
-                camera_from_target: (f * x).inverse() * fixed,
+                camera_from_target: f.compose(&x).inverse().compose(&fixed),
             }
         })
         .collect();

@@ -1,0 +1,3 @@
+//! dcspose-bridge: the Modbus/TCP server (being written).
+
+fn main() {}
