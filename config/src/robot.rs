@@ -148,16 +148,16 @@ pub struct RobotConfig {
     pub transform: RobotPoseConfig,
     /// The base-frame tool orientation grasps are chosen closest to (the convention's
     /// numbers); absent: the tool pointing down the base's -z.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reference_orientation: Option<Vec<f64>>,
     /// Grasps whose approach is further than this from the reference's are skipped.
     #[serde(default = "default_tilt")]
     pub max_approach_tilt_deg: f64,
     /// Grasp points, per part.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub grasps: Vec<GraspConfig>,
     /// Symmetries, per part.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub symmetries: Vec<SymmetryConfig>,
 }
 

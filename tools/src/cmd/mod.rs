@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod bank;
+pub mod calibrate;
 pub mod client;
 pub mod estimate;
 pub mod eval;
@@ -45,6 +46,8 @@ pub enum Command {
     Oni(oni::Args),
     /// Write a training-pair folder (queries from synthetic scenes, positive templates).
     TrainData(train_data::Args),
+    /// Calibrations: `dcspose calibrate hand-eye` writes the `[robot]` section.
+    Calibrate(calibrate::Args),
 }
 
 /// Runs one parsed command line.
@@ -60,5 +63,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Client(a) => client::run(a),
         Command::Oni(a) => oni::run(a),
         Command::TrainData(a) => train_data::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
     }
 }
