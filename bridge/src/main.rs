@@ -1,3 +1,5 @@
-//! dcspose-bridge: the Modbus/TCP server (being written).
+//! `dcspose-bridge`: see the library's docs; `main` only runs [`dcspose_bridge::cli`].
 
-fn main() {}
+fn main() -> std::process::ExitCode {
+    dcspose_bridge::cli::main()
+}

@@ -72,7 +72,8 @@ impl Config {
         self.check_model(&mut c);
         self.check_parts(&mut c);
         if let Some(r) = &self.robot {
-            c.issues.extend(r.check(&self.parts));
+            let names: Vec<&str> = self.parts.iter().map(|p| p.name.as_str()).collect();
+            c.issues.extend(r.check(&names));
         }
         let j = &self.journal;
         c.range("journal.capacity", j.capacity, 1, 1_000_000);

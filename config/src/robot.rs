@@ -5,7 +5,6 @@
 //! module holds the values and their validation.
 
 use crate::error::Issue;
-use crate::sections::PartConfig;
 use serde::{Deserialize, Serialize};
 
 /// Where the camera is mounted.
@@ -174,8 +173,9 @@ fn norm(v: &[f64]) -> f64 {
 }
 
 impl RobotConfig {
-    /// Every problem, keyed `robot.*` (lines are filled in by the caller).
-    pub fn check(&self, parts: &[PartConfig]) -> Vec<Issue> {
+    /// Every problem, keyed `robot.*` (lines are filled in by the caller). `parts` are
+    /// the known part names (empty: any name is accepted).
+    pub fn check(&self, parts: &[&str]) -> Vec<Issue> {
         let mut out = Vec::new();
         check_pose(
             "robot.transform",
@@ -192,7 +192,7 @@ impl RobotConfig {
                 format!("{} is out of range 0..=180", self.max_approach_tilt_deg),
             ));
         }
-        let known = |name: &str| parts.is_empty() || parts.iter().any(|p| p.name == name);
+        let known = |name: &str| parts.is_empty() || parts.contains(&name);
         for (i, g) in self.grasps.iter().enumerate() {
             let k = |f: &str| format!("robot.grasps[{i}].{f}");
             if !known(&g.part) {

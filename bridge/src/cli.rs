@@ -1,0 +1,212 @@
+//! Owns the `dcspose-bridge` command line: `serve` (the service), `check` (validate a
+//! config), `unit-addresses` (the systemd `IPAddressAllow=` lines for a config), and
+//! `bench` (trigger-to-data-ready latency through a real Modbus client).
+
+use crate::config::{load_robot, BridgeConfig, DEFAULT_PATH};
+use crate::convert::Converter;
+use crate::link::UnixDaemon;
+use crate::registers::{self, Registers};
+use crate::server::{Bridge, Timing};
+use anyhow::Context;
+use clap::Parser;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio_util::sync::CancellationToken;
+
+/// dcspose-bridge: Modbus/TCP server for dcsposed (docs/modbus.md).
+#[derive(Debug, Parser)]
+#[command(name = "dcspose-bridge", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Cmd {
+    /// Serve the register map.
+    Serve {
+        /// The bridge config.
+        #[arg(short, long, default_value = DEFAULT_PATH)]
+        config: PathBuf,
+    },
+    /// Validate a config (and the `[robot]` section it names), print nothing on success.
+    Check {
+        /// The bridge config.
+        #[arg(short, long)]
+        config: PathBuf,
+    },
+    /// Print the systemd `IPAddressAllow=` line matching a config's `modbus.allow`.
+    UnitAddresses {
+        /// The bridge config.
+        #[arg(short, long)]
+        config: PathBuf,
+    },
+    /// Trigger COUNT commands through Modbus and print the latency from the command
+    /// write to the data-ready change (median, p99).
+    Bench {
+        /// The bridge's Modbus address.
+        #[arg(long, default_value = "127.0.0.1:502")]
+        addr: std::net::SocketAddr,
+        /// Commands.
+        #[arg(long, default_value_t = 100)]
+        count: u32,
+        /// Part number to ask for (0: any).
+        #[arg(long, default_value_t = 0)]
+        part: u16,
+    },
+}
+
+/// Runs the command line; errors are printed with their causes.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("dcspose-bridge: error: {e:#}");
+            // sysexits EX_CONFIG for config problems, else 1.
+            if e.downcast_ref::<crate::config::ConfigError>().is_some() {
+                ExitCode::from(78)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}
+
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")
+}
+
+/// The config and the converter it describes.
+pub fn load(path: &std::path::Path) -> anyhow::Result<(BridgeConfig, Converter)> {
+    let c = BridgeConfig::load(path)?;
+    let robot = match &c.robot_config {
+        Some(p) => load_robot(p, &c.parts)?,
+        None => None,
+    };
+    let conv = Converter::new(c.parts.clone(), robot.as_ref()).context("the [robot] section")?;
+    Ok((c, conv))
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.cmd {
+        Cmd::Check { config } => load(&config).map(|_| ()),
+        Cmd::UnitAddresses { config } => {
+            let (c, _) = load(&config)?;
+            let nets: Vec<String> = c.allow().iter().map(|n| n.systemd()).collect();
+            println!("IPAddressAllow={}", nets.join(" "));
+            Ok(())
+        }
+        Cmd::Serve { config } => serve(&config),
+        Cmd::Bench { addr, count, part } => runtime()?.block_on(bench(addr, count, part)),
+    }
+}
+
+fn serve(path: &std::path::Path) -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    let (c, converter) = load(path)?;
+    let rt = runtime()?;
+    rt.block_on(async move {
+        let addr = std::net::SocketAddr::new(c.modbus.bind, c.modbus.port);
+        let listener = tokio::net::TcpListener::bind(addr)
+            .await
+            .with_context(|| format!("cannot listen on {addr}"))?;
+        tracing::info!(%addr, allow = ?c.modbus.allow, "serving Modbus/TCP");
+        let stop = CancellationToken::new();
+        let s = stop.clone();
+        tokio::spawn(async move {
+            use tokio::signal::unix::{signal, SignalKind};
+            let Ok(mut term) = signal(SignalKind::terminate()) else {
+                return;
+            };
+            tokio::select! {
+                _ = term.recv() => {}
+                _ = tokio::signal::ctrl_c() => {}
+            }
+            s.cancel();
+        });
+        let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
+        let d = &c.daemon;
+        let bridge = Bridge {
+            daemon: UnixDaemon {
+                path: d.socket.clone(),
+                reply_timeout: Duration::from_millis(d.reply_timeout_ms),
+            },
+            converter,
+            regs: Arc::new(Mutex::new(Registers::new(
+                c.modbus.slots,
+                c.modbus.word_order,
+            ))),
+            allow: c.allow(),
+            max_clients: c.modbus.max_clients,
+            timing: Timing {
+                status_interval: Duration::from_millis(d.status_interval_ms),
+                result_timeout: Duration::from_millis(d.result_timeout_ms),
+                reconnect_max: Duration::from_millis(d.reconnect_max_ms),
+                heartbeat: Duration::from_secs(1),
+            },
+        };
+        bridge.run(listener, stop).await.context("Modbus server")
+    })
+}
+
+/// Latency from writing the command counter to seeing the data-ready counter move.
+async fn bench(addr: std::net::SocketAddr, count: u32, part: u16) -> anyhow::Result<()> {
+    use tokio_modbus::prelude::*;
+    let mut ctx = tcp::connect(addr)
+        .await
+        .with_context(|| format!("cannot connect to {addr}"))?;
+    let read = async |ctx: &mut client::Context| -> anyhow::Result<Vec<u16>> {
+        Ok(ctx
+            .read_holding_registers(registers::ACK, registers::FRAME - registers::ACK + 1)
+            .await??)
+    };
+    let start = read(&mut ctx).await?;
+    let mut counter = start[0];
+    let mut ms = Vec::with_capacity(count as usize);
+    let mut failed = 0u32;
+    ctx.write_multiple_registers(registers::PART, &[part, 0])
+        .await??;
+    for _ in 0..count {
+        let before = read(&mut ctx).await?;
+        let ready = before[(registers::DATA_READY - registers::ACK) as usize];
+        counter = counter.wrapping_add(1).max(1);
+        let t0 = Instant::now();
+        ctx.write_single_register(registers::CMD, counter).await??;
+        loop {
+            let v = read(&mut ctx).await?;
+            let at = |a: u16| v[(a - registers::ACK) as usize];
+            if at(registers::DATA_READY) != ready && at(registers::RESULT_CMD) == counter {
+                if at(registers::STATUS) == registers::Status::Failed as u16 {
+                    failed += 1;
+                }
+                break;
+            }
+            anyhow::ensure!(t0.elapsed() < Duration::from_secs(30), "no result in 30 s");
+        }
+        ms.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    ms.sort_by(f64::total_cmp);
+    let q = |p: f64| ms[((ms.len() - 1) as f64 * p).round() as usize];
+    println!("| commands | failed | median ms | p99 ms | min ms | max ms |");
+    println!("|---|---|---|---|---|---|");
+    println!(
+        "| {count} | {failed} | {:.2} | {:.2} | {:.2} | {:.2} |",
+        q(0.5),
+        q(0.99),
+        ms[0],
+        ms[ms.len() - 1]
+    );
+    Ok(())
+}

@@ -1,0 +1,292 @@
+//! Owns the bridge's TOML config (`/etc/dcspose/bridge.toml`, docs/modbus.md
+//! "Configuration"): the Modbus listener and its allow-list, the daemon's socket, the
+//! register options, the part numbering, and where the `[robot]` section is read from.
+//! Parsing refuses unknown keys; [`BridgeConfig::check`] reports every bad value.
+
+use crate::registers::{WordOrder, MAX_SLOTS};
+use dcspose_config::robot::RobotConfig;
+use serde::{Deserialize, Serialize};
+use std::net::IpAddr;
+use std::path::{Path, PathBuf};
+
+/// Where the bridge looks when no `-c` is given.
+pub const DEFAULT_PATH: &str = "/etc/dcspose/bridge.toml";
+
+/// Why the config cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// Not readable.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Not valid TOML or not the schema.
+    #[error("{path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message (with line and column).
+        message: String,
+    },
+    /// Values that cannot be used.
+    #[error("{path}: {}", .issues.join("; "))]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// `key: problem`, each.
+        issues: Vec<String>,
+    },
+}
+
+/// `[modbus]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct ModbusConfig {
+    /// Address to listen on.
+    pub bind: IpAddr,
+    /// TCP port (502 is Modbus's; below 1024 needs CAP_NET_BIND_SERVICE).
+    pub port: u16,
+    /// Client addresses or `address/prefix` networks allowed to connect; others are
+    /// closed at once. The systemd unit's `IPAddressAllow=` must name the same.
+    pub allow: Vec<String>,
+    /// Connections served at once (more are closed).
+    pub max_clients: u32,
+    /// Instance slots in the register map (1..=16).
+    pub slots: u16,
+    /// How 32-bit values split over two registers.
+    pub word_order: WordOrder,
+}
+
+impl Default for ModbusConfig {
+    fn default() -> Self {
+        Self {
+            bind: IpAddr::from([0, 0, 0, 0]),
+            port: 502,
+            allow: Vec::new(),
+            max_clients: 4,
+            slots: 4,
+            word_order: WordOrder::HighFirst,
+        }
+    }
+}
+
+/// `[daemon]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct DaemonConfig {
+    /// The daemon's socket.
+    pub socket: PathBuf,
+    /// How often the daemon's health is asked for while idle.
+    pub status_interval_ms: u64,
+    /// Longest wait for one reply.
+    pub reply_timeout_ms: u64,
+    /// Longest wait for a result after the trigger was taken.
+    pub result_timeout_ms: u64,
+    /// Longest pause between reconnect attempts (doubling from 100 ms).
+    pub reconnect_max_ms: u64,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        Self {
+            socket: PathBuf::from("/run/dcspose/dcsposed.sock"),
+            status_interval_ms: 500,
+            reply_timeout_ms: 2000,
+            result_timeout_ms: 10_000,
+            reconnect_max_ms: 2000,
+        }
+    }
+}
+
+/// The whole bridge config.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct BridgeConfig {
+    /// The Modbus side.
+    pub modbus: ModbusConfig,
+    /// The daemon side.
+    pub daemon: DaemonConfig,
+    /// Part numbers: part number n (1-based) is the n-th name; 0 means any part.
+    pub parts: Vec<String>,
+    /// A TOML file with the `[robot]` section (the daemon's `dcsposed.toml`, or the file
+    /// `dcspose calibrate hand-eye` wrote); absent: poses stay in the camera frame.
+    pub robot_config: Option<PathBuf>,
+}
+
+/// An allow-list entry: an address and a prefix length.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Net {
+    addr: IpAddr,
+    prefix: u8,
+}
+
+impl Net {
+    /// `a.b.c.d`, `a.b.c.d/n`, or IPv6 alike.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        let (a, p) = match s.split_once('/') {
+            Some((a, p)) => (a, Some(p)),
+            None => (s, None),
+        };
+        let addr: IpAddr = a
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{s}` is not an IP address"))?;
+        let max = if addr.is_ipv4() { 32 } else { 128 };
+        let prefix = match p {
+            Some(p) => p
+                .trim()
+                .parse::<u8>()
+                .ok()
+                .filter(|p| *p <= max)
+                .ok_or_else(|| format!("`{s}`: prefix must be 0..={max}"))?,
+            None => max,
+        };
+        Ok(Self { addr, prefix })
+    }
+
+    /// Whether `ip` is in this network (IPv4-mapped IPv6 counts as IPv4).
+    pub fn contains(&self, ip: IpAddr) -> bool {
+        let ip = match ip {
+            IpAddr::V6(v6) => v6.to_ipv4_mapped().map_or(ip, IpAddr::V4),
+            v4 => v4,
+        };
+        let bits = |a: IpAddr| -> u128 {
+            match a {
+                IpAddr::V4(v) => u32::from(v) as u128,
+                IpAddr::V6(v) => u128::from(v),
+            }
+        };
+        if ip.is_ipv4() != self.addr.is_ipv4() {
+            return false;
+        }
+        let width = if ip.is_ipv4() { 32 } else { 128 };
+        let shift = width - self.prefix as u32;
+        let mask = if shift >= 128 { 0 } else { u128::MAX << shift };
+        (bits(ip) & mask) == (bits(self.addr) & mask)
+    }
+
+    /// As systemd's `IPAddressAllow=` writes it.
+    pub fn systemd(&self) -> String {
+        format!("{}/{}", self.addr, self.prefix)
+    }
+}
+
+impl BridgeConfig {
+    /// Reads and parses `path` (relative `robot-config` is taken from its folder).
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.into(),
+            source,
+        })?;
+        let mut c: BridgeConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+            path: path.into(),
+            message: e.to_string().trim().to_owned(),
+        })?;
+        if let (Some(r), Some(dir)) = (&mut c.robot_config, path.parent()) {
+            if r.is_relative() {
+                *r = dir.join(&*r);
+            }
+        }
+        c.check().map_err(|issues| ConfigError::Invalid {
+            path: path.into(),
+            issues,
+        })?;
+        Ok(c)
+    }
+
+    /// The allow-list, parsed.
+    pub fn allow(&self) -> Vec<Net> {
+        self.modbus
+            .allow
+            .iter()
+            .filter_map(|s| Net::parse(s).ok())
+            .collect()
+    }
+
+    /// Every problem as `key: what`.
+    pub fn check(&self) -> Result<(), Vec<String>> {
+        let mut out = Vec::new();
+        let m = &self.modbus;
+        if m.allow.is_empty() {
+            out.push("modbus.allow: empty, so no PLC could connect; list the PLC's address".into());
+        }
+        for (i, a) in m.allow.iter().enumerate() {
+            if let Err(e) = Net::parse(a) {
+                out.push(format!("modbus.allow[{i}]: {e}"));
+            }
+        }
+        if !(1..=MAX_SLOTS).contains(&m.slots) {
+            out.push(format!(
+                "modbus.slots: {} is out of range 1..={MAX_SLOTS}",
+                m.slots
+            ));
+        }
+        if !(1..=64).contains(&m.max_clients) {
+            out.push(format!(
+                "modbus.max-clients: {} is out of range 1..=64",
+                m.max_clients
+            ));
+        }
+        let d = &self.daemon;
+        for (k, v) in [
+            ("daemon.status-interval-ms", d.status_interval_ms),
+            ("daemon.reply-timeout-ms", d.reply_timeout_ms),
+            ("daemon.result-timeout-ms", d.result_timeout_ms),
+            ("daemon.reconnect-max-ms", d.reconnect_max_ms),
+        ] {
+            if !(1..=600_000).contains(&v) {
+                out.push(format!("{k}: {v} is out of range 1..=600000"));
+            }
+        }
+        if d.socket.as_os_str().is_empty() {
+            out.push("daemon.socket: must name the daemon's socket".into());
+        }
+        for (i, p) in self.parts.iter().enumerate() {
+            if p.trim().is_empty() {
+                out.push(format!("parts[{i}]: empty name"));
+            } else if self.parts[..i].contains(p) {
+                out.push(format!("parts[{i}]: `{p}` is listed twice"));
+            }
+        }
+        if out.is_empty() {
+            Ok(())
+        } else {
+            Err(out)
+        }
+    }
+}
+
+/// Reads the `[robot]` section from a TOML file (other tables are ignored); validated
+/// against the bridge's part names.
+pub fn load_robot(path: &Path, parts: &[String]) -> Result<Option<RobotConfig>, ConfigError> {
+    #[derive(Deserialize)]
+    struct OnlyRobot {
+        robot: Option<RobotConfig>,
+    }
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.into(),
+        source,
+    })?;
+    let c: OnlyRobot = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+        path: path.into(),
+        message: e.to_string().trim().to_owned(),
+    })?;
+    if let Some(r) = &c.robot {
+        let named: Vec<&str> = parts.iter().map(String::as_str).collect();
+        let issues = r.check(&named);
+        if !issues.is_empty() {
+            return Err(ConfigError::Invalid {
+                path: path.into(),
+                issues: issues
+                    .iter()
+                    .map(|i| format!("{}: {}", i.key, i.message))
+                    .collect(),
+            });
+        }
+    }
+    Ok(c.robot)
+}

@@ -1,0 +1,22 @@
+//! dcspose-bridge: a Modbus/TCP server between dcsposed's local socket and the plant
+//! network (docs/modbus.md), so that the daemon keeps no network access.
+//!
+//! # Layout
+//! - [`registers`]: the register map and its state machine (pure): reads, writes, the
+//!   command counter's edge, acknowledge, data-ready, heartbeat, state and fault.
+//! - [`convert`]: commands to daemon triggers, daemon results to register slots (base
+//!   frame, robot convention, grasps), through dcspose-robot.
+//! - [`link`]: the [`link::Daemon`] trait and its implementation over the daemon's
+//!   socket protocol.
+//! - [`server`]: the running bridge: Modbus service, allow-list, link task, heartbeat.
+//! - [`config`]: the bridge's TOML config.
+//! - [`cli`]: the `dcspose-bridge` command line (serve, bench, unit addresses).
+
+#![forbid(unsafe_code)]
+
+pub mod cli;
+pub mod config;
+pub mod convert;
+pub mod link;
+pub mod registers;
+pub mod server;

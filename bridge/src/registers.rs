@@ -1,0 +1,432 @@
+//! Owns the register map (docs/modbus.md) and its state machine, pure: what a read
+//! returns, what a write does (the command counter's edge), and how acknowledgements,
+//! results, heartbeat and faults appear in the registers. The server holds one
+//! [`Registers`] under a lock, so every Modbus request sees one consistent state and a
+//! result is replaced whole before the data-ready counter moves.
+
+use tokio_modbus::ExceptionCode;
+
+/// PLC to vision: the first writable address.
+pub const CMD: u16 = 0;
+/// Part number (0: any part).
+pub const PART: u16 = 1;
+/// 1 when the box registers hold a box.
+pub const BOX_VALID: u16 = 2;
+/// Box x, y, w, h (pixels), 4 registers.
+pub const BOX: u16 = 3;
+/// 1 when the flange pose registers hold the robot's current flange pose.
+pub const FLANGE_VALID: u16 = 7;
+/// Flange x, y, z, o1..o4 as 7 f32 (14 registers).
+pub const FLANGE: u16 = 8;
+/// One past the last writable address.
+pub const PLC_END: u16 = 22;
+
+/// Vision to PLC: the first read-only address (acknowledge counter).
+pub const ACK: u16 = 100;
+/// Heartbeat counter, about 1 Hz.
+pub const HEARTBEAT: u16 = 101;
+/// [`State`].
+pub const STATE: u16 = 102;
+/// [`Fault`].
+pub const FAULT: u16 = 103;
+/// Data-ready counter: changes once a whole new result is in place.
+pub const DATA_READY: u16 = 104;
+/// Result sequence number (u32, 2 registers).
+pub const SEQ: u16 = 105;
+/// [`Status`] of the result.
+pub const STATUS: u16 = 107;
+/// [`Reason`] of a failed result.
+pub const REASON: u16 = 108;
+/// Instances in the result.
+pub const COUNT: u16 = 109;
+/// The command counter this result answers.
+pub const RESULT_CMD: u16 = 110;
+/// 0: poses in the camera frame; 1: in the robot base frame.
+pub const FRAME: u16 = 111;
+/// The first instance slot.
+pub const SLOTS: u16 = 120;
+/// Registers per slot: x, y, z, o1..o4 (f32), score (f32), part, grasp, 2 spare.
+pub const SLOT_LEN: u16 = 20;
+/// Offset of the score in a slot.
+pub const SLOT_SCORE: u16 = 14;
+/// Offset of the part number in a slot.
+pub const SLOT_PART: u16 = 16;
+/// Offset of the grasp number in a slot (0: the object pose; n: grasp n).
+pub const SLOT_GRASP: u16 = 17;
+/// The most slots a bridge may have (the vision block stays one 125-register read).
+pub const MAX_SLOTS: u16 = 16;
+
+/// The bridge's state register.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u16)]
+pub enum State {
+    /// Ready for a command.
+    Idle = 0,
+    /// A command is being measured.
+    Busy = 1,
+    /// The daemon cannot be reached or reports a fault ([`Fault`] says which).
+    Fault = 2,
+}
+
+/// The fault register.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u16)]
+pub enum Fault {
+    /// No fault.
+    None = 0,
+    /// The daemon's socket cannot be reached (the bridge keeps reconnecting).
+    DaemonUnreachable = 1,
+    /// The daemon reports a fault (camera or pipeline down).
+    DaemonFault = 2,
+}
+
+/// The status register of a result.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u16)]
+pub enum Status {
+    /// No result yet.
+    None = 0,
+    /// Found, score at least the daemon's `min-score`.
+    Ok = 1,
+    /// Found, score below it.
+    Ng = 2,
+    /// Not measured; [`Reason`] says why.
+    Failed = 3,
+}
+
+/// The reason register of a failed result.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u16)]
+pub enum Reason {
+    /// Not failed.
+    None = 0,
+    /// A command came while the last was still running.
+    Busy = 1,
+    /// The camera gave no frame.
+    Camera = 2,
+    /// The daemon does not know the part.
+    UnknownPart = 3,
+    /// The box is empty or outside the image.
+    BadBox = 4,
+    /// No part found.
+    NotFound = 5,
+    /// The estimator failed.
+    Estimator = 6,
+    /// The daemon is stopping.
+    ShuttingDown = 7,
+    /// The daemon's pipeline is down.
+    PipelineDown = 8,
+    /// The daemon's trigger queue is full.
+    Overloaded = 9,
+    /// Eye-in-hand cell and the command carried no flange pose.
+    NoFlangePose = 10,
+    /// The part number is not in the bridge's `parts` list.
+    BadPartNumber = 11,
+    /// The daemon cannot be reached.
+    DaemonUnreachable = 12,
+    /// No result within `result-timeout-ms`.
+    Timeout = 13,
+    /// A reason this bridge does not know.
+    Other = 15,
+}
+
+impl Reason {
+    /// From the daemon's reason string.
+    pub fn from_daemon(s: &str) -> Self {
+        match s {
+            "busy" => Reason::Busy,
+            "camera" => Reason::Camera,
+            "unknown_part" => Reason::UnknownPart,
+            "bad_box" => Reason::BadBox,
+            "not_found" => Reason::NotFound,
+            "estimator" => Reason::Estimator,
+            "shutting_down" => Reason::ShuttingDown,
+            "pipeline_down" => Reason::PipelineDown,
+            "overloaded" => Reason::Overloaded,
+            _ => Reason::Other,
+        }
+    }
+}
+
+/// How a 32-bit value is split over two registers.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WordOrder {
+    /// The high word in the lower address ("ABCD", Modbus's usual big-endian).
+    #[default]
+    HighFirst,
+    /// The low word in the lower address ("CDAB", some PLCs' native order).
+    LowFirst,
+}
+
+impl WordOrder {
+    /// The two registers of `v`.
+    pub fn split(self, v: u32) -> [u16; 2] {
+        let (hi, lo) = ((v >> 16) as u16, v as u16);
+        match self {
+            WordOrder::HighFirst => [hi, lo],
+            WordOrder::LowFirst => [lo, hi],
+        }
+    }
+
+    /// The value of two registers.
+    pub fn join(self, w: [u16; 2]) -> u32 {
+        let (hi, lo) = match self {
+            WordOrder::HighFirst => (w[0], w[1]),
+            WordOrder::LowFirst => (w[1], w[0]),
+        };
+        ((hi as u32) << 16) | lo as u32
+    }
+}
+
+/// What the PLC asked for with one command.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Command {
+    /// The command counter's new value.
+    pub counter: u16,
+    /// Part number (0: any).
+    pub part: u16,
+    /// `[x, y, w, h]` pixels, if given.
+    pub roi: Option<[u16; 4]>,
+    /// Flange x, y, z, o1..o4 in the robot's numbers, if given.
+    pub flange: Option<[f32; 7]>,
+}
+
+/// One instance of a result as the registers carry it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Slot {
+    /// x, y, z, o1..o4 in the robot's (or the camera's) numbers.
+    pub pose: [f32; 7],
+    /// Match score.
+    pub score: f32,
+    /// Part number (0: not in the `parts` list).
+    pub part: u16,
+    /// 0: `pose` is the object's; n: it is the tool pose of the part's grasp n.
+    pub grasp: u16,
+}
+
+/// A complete result to publish.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Published {
+    /// The daemon's sequence number (0 for results the bridge made itself).
+    pub seq: u32,
+    /// Status.
+    pub status: Option<Status>,
+    /// Reason when failed.
+    pub reason: Option<Reason>,
+    /// Poses in the robot base frame (else the camera frame).
+    pub base_frame: bool,
+    /// Instances, at most the slot count (the rest are dropped).
+    pub slots: Vec<Slot>,
+}
+
+/// The register table and its state.
+#[derive(Clone, Debug)]
+pub struct Registers {
+    plc: [u16; PLC_END as usize],
+    vision: Vec<u16>,
+    order: WordOrder,
+    slots: u16,
+    last_cmd: u16,
+    state: State,
+    fault: Fault,
+}
+
+fn idx(addr: u16) -> usize {
+    addr as usize
+}
+
+impl Registers {
+    /// A table with `slots` instance slots (1..=[`MAX_SLOTS`]), state `fault`
+    /// (unreachable) until the daemon is connected.
+    pub fn new(slots: u16, order: WordOrder) -> Self {
+        let slots = slots.clamp(1, MAX_SLOTS);
+        let mut r = Self {
+            plc: [0; PLC_END as usize],
+            vision: vec![0; idx(SLOTS - ACK + slots * SLOT_LEN)],
+            order,
+            slots,
+            last_cmd: 0,
+            state: State::Fault,
+            fault: Fault::DaemonUnreachable,
+        };
+        r.sync_state();
+        r
+    }
+
+    /// One past the last readable address.
+    pub fn end(&self) -> u16 {
+        SLOTS + self.slots * SLOT_LEN
+    }
+
+    /// The state register.
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    /// Reads `count` registers from `addr` (FC 3 and FC 4 alike). Both blocks can be
+    /// read, each within itself; anything else is `IllegalDataAddress`.
+    pub fn read(&self, addr: u16, count: u16) -> Result<Vec<u16>, ExceptionCode> {
+        let end = addr as u32 + count as u32;
+        if count == 0 || count > 125 {
+            return Err(ExceptionCode::IllegalDataValue);
+        }
+        if end <= PLC_END as u32 {
+            Ok(self.plc[idx(addr)..end as usize].to_vec())
+        } else if addr >= ACK && end <= self.end() as u32 {
+            Ok(self.vision[idx(addr - ACK)..(end - ACK as u32) as usize].to_vec())
+        } else {
+            Err(ExceptionCode::IllegalDataAddress)
+        }
+    }
+
+    /// Writes `values` at `addr` (FC 6 and FC 16). Only the PLC block is writable
+    /// (`IllegalDataAddress`); the flags take 0 or 1 (`IllegalDataValue`, nothing
+    /// written). The whole write lands first, then the command counter is looked at:
+    /// a new value is a [`Command`], which the caller must pass to [`Self::begin`].
+    pub fn write(&mut self, addr: u16, values: &[u16]) -> Result<Option<Command>, ExceptionCode> {
+        let end = addr as usize + values.len();
+        if values.is_empty() || values.len() > 123 {
+            return Err(ExceptionCode::IllegalDataValue);
+        }
+        if end > PLC_END as usize {
+            return Err(ExceptionCode::IllegalDataAddress);
+        }
+        for (i, v) in values.iter().enumerate() {
+            let a = addr + i as u16;
+            if (a == BOX_VALID || a == FLANGE_VALID) && *v > 1 {
+                return Err(ExceptionCode::IllegalDataValue);
+            }
+        }
+        self.plc[idx(addr)..end].copy_from_slice(values);
+        let counter = self.plc[idx(CMD)];
+        if counter == self.last_cmd {
+            return Ok(None);
+        }
+        self.last_cmd = counter;
+        let p = &self.plc;
+        let roi = (p[idx(BOX_VALID)] == 1).then(|| {
+            let b = idx(BOX);
+            [p[b], p[b + 1], p[b + 2], p[b + 3]]
+        });
+        let flange = (p[idx(FLANGE_VALID)] == 1).then(|| {
+            std::array::from_fn(|k| {
+                let a = idx(FLANGE) + 2 * k;
+                f32::from_bits(self.order.join([p[a], p[a + 1]]))
+            })
+        });
+        Ok(Some(Command {
+            counter,
+            part: p[idx(PART)],
+            roi,
+            flange,
+        }))
+    }
+
+    /// Decides on a new command: `Ok` when idle (the state turns busy and the caller
+    /// sends it to the daemon), else the reason it is answered at once (busy, or the
+    /// daemon unreachable), with that failed result already published.
+    pub fn begin(&mut self, cmd: &Command) -> Result<(), Reason> {
+        let reason = match self.state {
+            State::Idle => {
+                self.state = State::Busy;
+                self.sync_state();
+                return Ok(());
+            }
+            State::Busy => Reason::Busy,
+            State::Fault if self.fault == Fault::DaemonFault => Reason::PipelineDown,
+            State::Fault => Reason::DaemonUnreachable,
+        };
+        self.set(ACK, cmd.counter);
+        self.publish_for(cmd.counter, &failed(reason));
+        Err(reason)
+    }
+
+    /// The daemon took the command (the acknowledge counter echoes it).
+    pub fn acknowledge(&mut self, counter: u16) {
+        self.set(ACK, counter);
+    }
+
+    /// The result of the running command: the slots, header, then the data-ready
+    /// counter; the state returns to idle (or fault).
+    pub fn finish(&mut self, counter: u16, result: &Published) {
+        self.set(ACK, counter);
+        self.publish_for(counter, result);
+        if self.state == State::Busy {
+            self.state = if self.fault == Fault::None {
+                State::Idle
+            } else {
+                State::Fault
+            };
+        }
+        self.sync_state();
+    }
+
+    fn publish_for(&mut self, counter: u16, r: &Published) {
+        let order = self.order;
+        let [s0, s1] = order.split(r.seq);
+        let n = r.slots.len().min(self.slots as usize);
+        self.set(SEQ, s0);
+        self.set(SEQ + 1, s1);
+        self.set(STATUS, r.status.unwrap_or(Status::None) as u16);
+        self.set(REASON, r.reason.unwrap_or(Reason::None) as u16);
+        self.set(COUNT, n as u16);
+        self.set(RESULT_CMD, counter);
+        self.set(FRAME, r.base_frame as u16);
+        for k in 0..self.slots {
+            let s = r.slots.get(k as usize).copied().unwrap_or_default();
+            let base = SLOTS + k * SLOT_LEN;
+            let floats = s.pose.iter().chain(std::iter::once(&s.score));
+            for (i, f) in floats.enumerate() {
+                let [a, b] = order.split(f.to_bits());
+                self.set(base + 2 * i as u16, a);
+                self.set(base + 2 * i as u16 + 1, b);
+            }
+            self.set(base + SLOT_PART, s.part);
+            self.set(base + SLOT_GRASP, s.grasp);
+        }
+        let ready = self.get(DATA_READY).wrapping_add(1);
+        self.set(DATA_READY, ready);
+    }
+
+    /// The daemon's reachability and health; a running command keeps the state busy.
+    pub fn set_fault(&mut self, fault: Fault) {
+        self.fault = fault;
+        if self.state != State::Busy {
+            self.state = if fault == Fault::None {
+                State::Idle
+            } else {
+                State::Fault
+            };
+        }
+        self.sync_state();
+    }
+
+    /// One heartbeat step.
+    pub fn beat(&mut self) {
+        let v = self.get(HEARTBEAT).wrapping_add(1);
+        self.set(HEARTBEAT, v);
+    }
+
+    fn sync_state(&mut self) {
+        self.set(STATE, self.state as u16);
+        self.set(FAULT, self.fault as u16);
+    }
+
+    fn get(&self, addr: u16) -> u16 {
+        self.vision[idx(addr - ACK)]
+    }
+
+    fn set(&mut self, addr: u16, v: u16) {
+        self.vision[idx(addr - ACK)] = v;
+    }
+}
+
+/// A failed result with no instances.
+pub fn failed(reason: Reason) -> Published {
+    Published {
+        status: Some(Status::Failed),
+        reason: Some(reason),
+        ..Published::default()
+    }
+}

@@ -1,0 +1,160 @@
+//! The register map's state machine without a network: the command counter's edge, the
+//! exception codes of bad reads and writes, word order, and a result that appears whole
+//! with one data-ready step.
+
+use dcspose_bridge::registers::*;
+use tokio_modbus::ExceptionCode;
+
+fn idle(slots: u16, order: WordOrder) -> Registers {
+    let mut r = Registers::new(slots, order);
+    r.set_fault(Fault::None);
+    r
+}
+
+fn at(r: &Registers, a: u16) -> u16 {
+    r.read(a, 1).unwrap()[0]
+}
+
+fn f32_at(r: &Registers, a: u16, order: WordOrder) -> f32 {
+    let w = r.read(a, 2).unwrap();
+    f32::from_bits(order.join([w[0], w[1]]))
+}
+
+#[test]
+fn a_new_counter_value_is_one_command_with_its_parameters() {
+    let order = WordOrder::LowFirst;
+    let mut r = idle(2, order);
+    // Parameters first: no command while the counter stays.
+    assert_eq!(r.write(PART, &[2, 1, 10, 20, 30, 40]).unwrap(), None);
+    let mut flange = vec![1u16];
+    for v in [500.0f32, -20.5, 300.0, 180.0, 0.0, 90.0, 0.0] {
+        flange.extend(order.split(v.to_bits()));
+    }
+    assert_eq!(r.write(FLANGE_VALID, &flange).unwrap(), None);
+    let cmd = r.write(CMD, &[7]).unwrap().expect("a command");
+    assert_eq!(cmd.counter, 7);
+    assert_eq!(cmd.part, 2);
+    assert_eq!(cmd.roi, Some([10, 20, 30, 40]));
+    assert_eq!(
+        cmd.flange,
+        Some([500.0, -20.5, 300.0, 180.0, 0.0, 90.0, 0.0])
+    );
+    // The same value again is no edge.
+    assert_eq!(r.write(CMD, &[7]).unwrap(), None);
+    // One write with counter and parameters: the whole write lands first.
+    let cmd = r.write(CMD, &[8, 0, 0]).unwrap().unwrap();
+    assert_eq!((cmd.part, cmd.roi), (0, None));
+    assert_eq!(r.state(), State::Idle);
+    r.begin(&cmd).unwrap();
+    assert_eq!(at(&r, STATE), State::Busy as u16);
+}
+
+#[test]
+fn bad_addresses_values_and_read_only_writes_are_exceptions() {
+    let mut r = idle(4, WordOrder::HighFirst);
+    let end = SLOTS + 4 * SLOT_LEN;
+    assert_eq!(
+        r.read(PLC_END - 1, 2),
+        Err(ExceptionCode::IllegalDataAddress)
+    );
+    assert_eq!(r.read(50, 1), Err(ExceptionCode::IllegalDataAddress));
+    assert_eq!(r.read(end - 1, 2), Err(ExceptionCode::IllegalDataAddress));
+    assert!(r.read(ACK, end - ACK).is_ok());
+    assert_eq!(r.read(ACK, 0), Err(ExceptionCode::IllegalDataValue));
+    assert_eq!(r.write(ACK, &[1]), Err(ExceptionCode::IllegalDataAddress));
+    assert_eq!(
+        r.write(PLC_END - 1, &[0, 0]),
+        Err(ExceptionCode::IllegalDataAddress)
+    );
+    // A flag other than 0/1 is refused and nothing of that write lands (nor its counter).
+    assert_eq!(
+        r.write(CMD, &[5, 1, 2]),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    assert_eq!(r.read(CMD, 3).unwrap(), vec![0, 0, 0]);
+    assert_eq!(
+        r.write(FLANGE_VALID, &[3]),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+}
+
+#[test]
+fn results_appear_whole_with_one_data_ready_step_in_either_word_order() {
+    for order in [WordOrder::HighFirst, WordOrder::LowFirst] {
+        let mut r = idle(2, order);
+        let cmd = r.write(CMD, &[1]).unwrap().unwrap();
+        r.begin(&cmd).unwrap();
+        r.acknowledge(1);
+        assert_eq!(at(&r, ACK), 1);
+        let ready = at(&r, DATA_READY);
+        let slot = Slot {
+            pose: [100.5, -200.25, 3.0, 10.0, 20.0, 30.0, 0.0],
+            score: 0.875,
+            part: 2,
+            grasp: 1,
+        };
+        r.finish(
+            1,
+            &Published {
+                seq: 70_000,
+                status: Some(Status::Ok),
+                reason: None,
+                base_frame: true,
+                slots: vec![slot, slot, slot],
+            },
+        );
+        assert_eq!(at(&r, DATA_READY), ready.wrapping_add(1));
+        assert_eq!(at(&r, STATE), State::Idle as u16);
+        let w = r.read(SEQ, 2).unwrap();
+        assert_eq!(order.join([w[0], w[1]]), 70_000);
+        assert_eq!(at(&r, STATUS), Status::Ok as u16);
+        assert_eq!(at(&r, COUNT), 2, "clipped to the slots");
+        assert_eq!(at(&r, RESULT_CMD), 1);
+        assert_eq!(at(&r, FRAME), 1);
+        for k in 0..2 {
+            let b = SLOTS + k * SLOT_LEN;
+            for (i, v) in slot.pose.iter().enumerate() {
+                assert_eq!(f32_at(&r, b + 2 * i as u16, order), *v);
+            }
+            assert_eq!(f32_at(&r, b + SLOT_SCORE, order), 0.875);
+            assert_eq!(at(&r, b + SLOT_PART), 2);
+            assert_eq!(at(&r, b + SLOT_GRASP), 1);
+        }
+        // The high word of 100.5f32 is 0x42C9.
+        let raw = r.read(SLOTS, 2).unwrap();
+        let want = if order == WordOrder::HighFirst { 0 } else { 1 };
+        assert_eq!(raw[want], 0x42C9);
+    }
+}
+
+#[test]
+fn busy_and_fault_answer_at_once_and_every_command_gets_one_result() {
+    let mut r = Registers::new(1, WordOrder::HighFirst);
+    assert_eq!(at(&r, STATE), State::Fault as u16);
+    assert_eq!(at(&r, FAULT), Fault::DaemonUnreachable as u16);
+    let c1 = r.write(CMD, &[1]).unwrap().unwrap();
+    assert_eq!(r.begin(&c1), Err(Reason::DaemonUnreachable));
+    assert_eq!((at(&r, ACK), at(&r, RESULT_CMD)), (1, 1));
+    assert_eq!(at(&r, STATUS), Status::Failed as u16);
+    assert_eq!(at(&r, REASON), Reason::DaemonUnreachable as u16);
+    assert_eq!(at(&r, DATA_READY), 1);
+    r.set_fault(Fault::None);
+    let c2 = r.write(CMD, &[2]).unwrap().unwrap();
+    r.begin(&c2).unwrap();
+    let c3 = r.write(CMD, &[3]).unwrap().unwrap();
+    assert_eq!(r.begin(&c3), Err(Reason::Busy));
+    assert_eq!(
+        (at(&r, RESULT_CMD), at(&r, REASON)),
+        (3, Reason::Busy as u16)
+    );
+    // A fault while busy keeps busy until the result, then shows the fault.
+    r.set_fault(Fault::DaemonFault);
+    assert_eq!(r.state(), State::Busy);
+    r.finish(2, &failed(Reason::PipelineDown));
+    assert_eq!(r.state(), State::Fault);
+    assert_eq!(at(&r, FAULT), Fault::DaemonFault as u16);
+    assert_eq!(at(&r, DATA_READY), 3);
+    let h = at(&r, HEARTBEAT);
+    r.beat();
+    assert_eq!(at(&r, HEARTBEAT), h.wrapping_add(1));
+}
