@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod bank;
+pub mod calibrate;
 pub mod client;
 pub mod estimate;
 pub mod eval;
@@ -51,6 +52,8 @@ pub enum Command {
     Validate(validate::Args),
     /// Overlays of estimated poses on their frames, a contact sheet, score and cycle plots.
     Inspect(inspect::Args),
+    /// Calibrations: `dcspose calibrate hand-eye` writes the `[robot]` section.
+    Calibrate(calibrate::Args),
 }
 
 /// Runs one parsed command line.
@@ -68,5 +71,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::TrainData(a) => train_data::run(a),
         Command::Validate(a) => validate::run(a),
         Command::Inspect(a) => inspect::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
     }
 }
