@@ -7,7 +7,12 @@
 //!
 //! Needs Debian `libopenni2-0` (its `OniFile` driver under
 //! `/usr/lib/x86_64-linux-gnu/OpenNI2/Drivers`); see docs/oni.md.
+//!
+//! Also: opening and dropping the camera (what every reconnect does) leaves nothing
+//! allocated (issue 10: the device was leaked with `Box::leak` on every open), counted by
+//! a global allocator that counts only on the thread that asks it to.
 #![cfg(feature = "openni2")]
+#![allow(unsafe_code, reason = "a GlobalAlloc impl is unsafe by definition")]
 
 use dcspose_bop::images::{write_depth, write_rgb};
 use dcspose_bop::scene::{write_json, CameraEntry, SceneCamera, SceneDir};
@@ -15,8 +20,48 @@ use dcspose_hal::camera::{AnyCamera, CameraSpec};
 use dcspose_hal::oni::record_scene;
 use dcspose_hal::{Camera, RgbdFrame};
 use dcspose_vision::{DepthImage, RgbImage};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::path::PathBuf;
 use std::time::Duration;
+
+/// Net bytes allocated on this thread while counting is on.
+struct ThreadCounting;
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static NET_BYTES: Cell<i64> = const { Cell::new(0) };
+}
+
+fn add(bytes: i64) {
+    if COUNTING.try_with(Cell::get).unwrap_or(false) {
+        let _ = NET_BYTES.try_with(|n| n.set(n.get() + bytes));
+    }
+}
+
+// SAFETY: forwards to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for ThreadCounting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        add(layout.size() as i64);
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        add(-(layout.size() as i64));
+        // SAFETY: same contract as ours.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        add(new_size as i64 - layout.size() as i64);
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: ThreadCounting = ThreadCounting;
 
 const W: u32 = 64;
 const H: u32 = 48;
@@ -72,20 +117,26 @@ fn write_scene(root: &std::path::Path) {
     write_json(&scene.root.join("scene_camera.json"), &cams).unwrap();
 }
 
-#[test]
-fn oni_recording_plays_back_frame_exact_through_the_openni2_backend() {
+/// The test scene recorded as `.oni` in a temp dir named after `tag`, and the camera spec
+/// that opens it.
+fn recording(tag: &str) -> (TempDir, CameraSpec) {
     let dir =
-        TempDir(std::env::temp_dir().join(format!("dcspose-oni-play-{}", std::process::id())));
+        TempDir(std::env::temp_dir().join(format!("dcspose-oni-{tag}-{}", std::process::id())));
     std::fs::remove_dir_all(&dir.0).ok();
     let scene = dir.0.join("000001");
     write_scene(&scene);
     let oni = dir.0.join("scene.oni");
     let summary = record_scene(&scene, &oni, FPS).unwrap();
     assert_eq!(summary.frames, FRAMES);
-
     let spec = CameraSpec::OpenNi2 {
         uri: Some(oni.to_str().unwrap().to_owned()),
     };
+    (dir, spec)
+}
+
+#[test]
+fn oni_recording_plays_back_frame_exact_through_the_openni2_backend() {
+    let (_dir, spec) = recording("play");
     let mut cam = AnyCamera::open(&spec).unwrap_or_else(|e| panic!("{e}"));
     let format = cam.format();
     assert_eq!((format.width(), format.height()), (W, H));
@@ -126,6 +177,33 @@ fn oni_recording_plays_back_frame_exact_through_the_openni2_backend() {
             "frames in recorded order: {indices:?}"
         );
     }
+}
+
+/// Reopening (the reconnecting camera drops the old camera and opens a new one) frees
+/// the device each time: 5 open/drop cycles leave no byte allocated.
+#[test]
+fn reopening_the_camera_leaves_nothing_allocated() {
+    let (_dir, spec) = recording("reopen");
+    let mut frame: Option<RgbdFrame> = None;
+    let mut cycle = || {
+        let mut cam = AnyCamera::open(&spec).unwrap_or_else(|e| panic!("{e}"));
+        let f = frame.get_or_insert_with(|| RgbdFrame::for_format(&cam.format()));
+        cam.grab_into(f).unwrap_or_else(|e| panic!("grab: {e}"));
+    };
+    // Warm-up: OpenNI2's initialisation, the driver, lazily made statics.
+    cycle();
+    cycle();
+    NET_BYTES.set(0);
+    COUNTING.set(true);
+    for _ in 0..5 {
+        cycle();
+    }
+    COUNTING.set(false);
+    assert_eq!(
+        NET_BYTES.get(),
+        0,
+        "bytes left allocated by 5 open/drop cycles"
+    );
 }
 
 /// Real sensor frames (the shared data's 5 Redwood frames, 640x480, real noise and holes),

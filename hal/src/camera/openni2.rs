@@ -120,6 +120,7 @@ pub struct OpenNi2Camera<C: Clock = MonotonicClock> {
     uri: String,
     // Dropped in `Drop` before `device` (which closes the device when it drops).
     streams: Option<(Stream<'static>, Stream<'static>)>,
+    #[expect(dead_code, reason = "held for its Drop: the streams borrow the device")]
     device: OwnedDevice,
     format: FrameFormat,
     clock: C,
