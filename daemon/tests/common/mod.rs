@@ -27,6 +27,8 @@ pub struct Harness {
 
 pub fn settings(dir: &Path) -> Settings {
     let mut s = Settings::default();
+    // The config's default policy is `reject`; these tests queue one trigger.
+    s.pipeline.queue_depth = 1;
     s.socket.path = dir.join("dcspose.sock");
     s.journal.path = dir.join("state").join("journal.bin");
     s.journal.capacity = 1000;
