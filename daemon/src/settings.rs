@@ -36,7 +36,7 @@ pub struct PipelineSettings {
     pub queue_depth: usize,
     /// Poses with a score at least this are `ok`, below it `ng`.
     pub min_score: f32,
-    /// How long the ok / ng line is held active.
+    /// How long the ok / ng line is held active; zero: held until the next result.
     pub pulse: Duration,
     /// Frame buffers allocated at start-up.
     pub frame_pool: usize,
@@ -67,8 +67,7 @@ impl Settings {
         let pulse_ms = [&c.gpio.outputs.ok, &c.gpio.outputs.ng]
             .iter()
             .filter_map(|l| l.as_ref().map(|l| l.pulse_ms))
-            .max()
-            .filter(|p| *p > 0);
+            .max();
         Self {
             socket: SocketSettings {
                 path: c.socket.path.clone(),

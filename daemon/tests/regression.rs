@@ -288,3 +288,32 @@ async fn defect10_back_to_back_triggers_are_not_busy_during_the_pulse() {
     assert!(!h.lines.is_active(dcspose_daemon::io::Line::Busy));
     h.running.stop().await;
 }
+
+/// `pulse-ms = 0` is documented as a held level (docs/config.md) but became 100 ms: now
+/// the ok line stays active until a result of the other kind.
+#[tokio::test]
+async fn pulse_ms_zero_holds_the_result_level() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings(dir.path());
+    s.pipeline.pulse = Duration::ZERO;
+    let h = start(&s, Duration::from_millis(1)).await;
+    let mut c = Client::connect(&h.socket).await;
+    for _ in 0..2 {
+        let r = c.call(r#"{"v":1,"cmd":"trigger","wait":true}"#).await;
+        assert_eq!(r["result"]["status"], "ok", "{r}");
+    }
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    use dcspose_daemon::io::Line;
+    assert!(h.lines.is_active(Line::Ok), "held, not pulsed");
+    assert_eq!(
+        h.lines.activations(Line::Ok),
+        1,
+        "two ok results: one held level"
+    );
+    let r = c
+        .call(r#"{"v":1,"cmd":"trigger","part":"nope","wait":true}"#)
+        .await;
+    assert_eq!(r["result"]["status"], "failed", "{r}");
+    assert!(h.lines.is_active(Line::Ng) && !h.lines.is_active(Line::Ok));
+    h.running.stop().await;
+}
