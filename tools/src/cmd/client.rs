@@ -1,5 +1,8 @@
 //! `dcspose client`: talks to a running `dcsposed` over its PLC socket (docs/protocol.md),
-//! one request per invocation, printing each reply or pushed event as one JSON line.
+//! one request per invocation, printing each reply or pushed event as one JSON line; and
+//! the bounded probes `bench`, `fuzz` and `load` ([`probe`]).
+
+mod probe;
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -70,6 +73,32 @@ pub enum Request {
         #[arg(long = "box", value_name = "X,Y,W,H")]
         roi: Option<String>,
     },
+    /// Malformed inputs of many kinds on one connection (each must get one reply) while
+    /// `status` is timed on another; then checks the daemon still answers.
+    Fuzz {
+        /// Inputs to send.
+        #[arg(long, default_value_t = 10_000)]
+        count: usize,
+        /// Random seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// The daemon's `socket.max-line-bytes` (huge lines are made just above it).
+        #[arg(long, default_value_t = dcspose_protocol::DEFAULT_MAX_LINE_BYTES)]
+        max_line: usize,
+    },
+    /// Mixed socket triggers from several connections at a fixed total rate; checks seq
+    /// gaps and duplicates, order and `get` misses (all must be 0).
+    Load {
+        /// Connections.
+        #[arg(long, default_value_t = 8)]
+        clients: usize,
+        /// Triggers per second, all connections together.
+        #[arg(long, default_value_t = 30.0)]
+        rate: f64,
+        /// How long, in seconds (at most 600).
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+    },
 }
 
 fn parse_box(s: &str) -> anyhow::Result<[i32; 4]> {
@@ -110,6 +139,7 @@ fn command(r: &Request) -> anyhow::Result<Command> {
             request: trigger_request(part, roi)?,
             wait: !no_wait,
         },
+        Request::Fuzz { .. } | Request::Load { .. } => Command::Status,
     })
 }
 
@@ -169,6 +199,19 @@ fn bench(args: &Args, request: TriggerRequest, count: usize) -> anyhow::Result<(
 
 /// Runs `dcspose client`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.request {
+        Request::Fuzz {
+            count,
+            seed,
+            max_line,
+        } => return probe::fuzz(&args.socket, count, seed, max_line),
+        Request::Load {
+            clients,
+            rate,
+            seconds,
+        } => return probe::load(&args.socket, clients, rate, seconds),
+        _ => {}
+    }
     let cmd = command(&args.request)?;
     if let (Request::Bench { count, .. }, Command::Trigger { request, .. }) = (&args.request, &cmd)
     {
