@@ -17,6 +17,8 @@
 #                  epoch time (seconds since 1970; unset: no limit)
 #   STEPS          steps per epoch (max_steps_per_epoch) (20); BATCH (16)
 #   SKIP_DATA=1    reuse WORK/pairs; SKIP_TRAIN=1 only export/quantise/compare
+#   OUTDIR_OVERRIDE where the ONNX files go (default models/ or models/ablation/);
+#   CURVES         the training-curve PNG (default docs/img/training_curves[_MODEL].png)
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 MODEL=${MODEL:-edge}
@@ -25,6 +27,7 @@ case "$MODEL" in
   rgb|1ch) OUTDIR=$ROOT/models/ablation ;;
   *) echo "train_edge: MODEL must be edge, rgb or 1ch, not '$MODEL'" >&2; exit 2 ;;
 esac
+OUTDIR=${OUTDIR_OVERRIDE:-$OUTDIR}
 WORK=${1:-/tmp/dcspose_$MODEL}
 PY=${PY:-$ROOT/.venv/bin/python}
 TLESS=${TLESS:-${DCSPOSE_DATA:-$ROOT/../shared/data}/tless/models_stl}
@@ -95,6 +98,7 @@ INT8=$OUTDIR/$MODEL.int8.onnx
 "$PY" -m dcspose_train compare --fp32 "$FP32" --int8 "$INT8" --data "$WORK/val" | tee "$RUN/compare.txt"
 curves=$ROOT/docs/img/training_curves.png
 [ "$MODEL" = edge ] || curves=$ROOT/docs/img/training_curves_$MODEL.png
+curves=${CURVES:-$curves}
 "$PY" "$ROOT/scripts/edge_pairs.py" plot --log "$RUN/log.csv" --val "$RUN/val.csv" --out "$curves"
 sha256sum "$FP32" "$INT8" | tee "$RUN/sha256.txt"
 

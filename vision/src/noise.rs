@@ -1,4 +1,6 @@
-//! A structured-light (PrimeSense / Kinect-1-like) depth sensor model.
+//! Depth sensor models: structured light (PrimeSense / Kinect-1-like, [`apply`], the
+//! default of scene synthesis), a time-of-flight model ([`apply_tof`]) and two add-ons
+//! that training draws on top of any sensor ([`flying_pixels`], [`drop_where`]).
 //!
 //! [`apply`] turns a clean rendered depth image (mm) and its normals into what a
 //! PrimeSense-class sensor would deliver. The steps, in order:
@@ -330,6 +332,121 @@ fn is_edge(d: &DepthImage, x: usize, y: usize, jump: f32) -> bool {
         || (y + 1 < h && check(x, y + 1))
 }
 
+/// Parameters of the time-of-flight model (Kinect-v2 / Azure-Kinect-like): no disparity
+/// quantisation and no projector shadow; axial noise grows with distance and falls with
+/// the returned amplitude (reflectance times cos of the incidence angle); mixed pixels
+/// ("flying pixels") at depth edges; no return below `min_amplitude`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TimeOfFlight {
+    /// Axial sigma (mm) at 1 m for a white fronto-parallel surface.
+    pub sigma_1m_mm: f64,
+    /// Probability that an edge pixel is a mixed (flying) pixel.
+    pub flying_prob: f64,
+    /// Depth jump (mm) that makes a depth edge.
+    pub edge_jump_mm: f32,
+    /// Smallest returned amplitude (reflectance x cos theta) that still gives a depth.
+    pub min_amplitude: f64,
+    /// Multipath: relative depth bias added where the surface is steep (0 = none).
+    pub multipath: f64,
+}
+
+impl Default for TimeOfFlight {
+    fn default() -> Self {
+        Self {
+            sigma_1m_mm: 1.5,
+            flying_prob: 0.6,
+            edge_jump_mm: 20.0,
+            min_amplitude: 0.06,
+            multipath: 0.004,
+        }
+    }
+}
+
+/// Applies the time-of-flight model to a clean depth image with its normals and the
+/// per-pixel reflectance (0..1, same size), then mixes edge pixels ([`flying_pixels`]).
+pub fn apply_tof<R: Rng + ?Sized>(
+    clean: &DepthImage,
+    normals: &Image<Vec3>,
+    reflectance: &[f32],
+    k: &Intrinsics,
+    p: &TimeOfFlight,
+    rng: &mut R,
+) -> DepthImage {
+    let (w, h) = (clean.width as usize, clean.height as usize);
+    let unit = Normal::new(0.0, 1.0).expect("unit normal");
+    let mut out = DepthImage::new(clean.width, clean.height);
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let z = clean.data[i] as f64;
+            if z <= 0.0 {
+                continue;
+            }
+            let n = normals.data[i];
+            let theta = if n == Vec3::ZERO {
+                0.0
+            } else {
+                incidence(k, x, y, n)
+            };
+            let amp = reflectance.get(i).copied().unwrap_or(0.5) as f64 * theta.cos();
+            if amp < p.min_amplitude {
+                continue;
+            }
+            let zm = z / 1000.0;
+            let sigma = p.sigma_1m_mm * zm * zm.sqrt() / amp.max(0.05).sqrt();
+            let bias = p.multipath * z * (theta.sin() * theta.sin());
+            out.data[i] = (z + bias + sigma * unit.sample(rng)).max(1.0) as f32;
+        }
+    }
+    flying_pixels(&mut out, clean, p.edge_jump_mm, p.flying_prob, rng);
+    out
+}
+
+/// Mixed pixels at depth edges: with probability `prob`, a valid pixel next to a jump of
+/// more than `jump_mm` in `clean` takes a random depth between its own and the farther
+/// (or nearer) neighbour's, as a sensor integrating over both surfaces reports.
+pub fn flying_pixels<R: Rng + ?Sized>(
+    depth: &mut DepthImage,
+    clean: &DepthImage,
+    jump_mm: f32,
+    prob: f64,
+    rng: &mut R,
+) {
+    let (w, h) = (clean.width as usize, clean.height as usize);
+    for y in 1..h.saturating_sub(1) {
+        for x in 1..w.saturating_sub(1) {
+            let i = y * w + x;
+            let z = clean.data[i];
+            if z <= 0.0 || depth.data[i] <= 0.0 || !is_edge(clean, x, y, jump_mm) {
+                continue;
+            }
+            if !rng.random_bool(prob.clamp(0.0, 1.0)) {
+                continue;
+            }
+            let nb = [i - 1, i + 1, i - w, i + w]
+                .into_iter()
+                .map(|j| clean.data[j])
+                .filter(|&o| o > 0.0 && (o - z).abs() > jump_mm)
+                .fold(z, |a, o| if (o - z).abs() > (a - z).abs() { o } else { a });
+            let t: f32 = rng.random_range(0.1..0.9);
+            depth.data[i] = z + (nb - z) * t;
+        }
+    }
+}
+
+/// Missing returns where `lost(i)` says so (dark or shiny pixels, chosen by the caller
+/// from reflectance and shading); returns how many valid pixels were dropped.
+pub fn drop_where(depth: &mut DepthImage, lost: impl Fn(usize) -> bool) -> usize {
+    let mut n = 0;
+    for (i, z) in depth.data.iter_mut().enumerate() {
+        if *z > 0.0 && lost(i) {
+            *z = 0.0;
+            n += 1;
+        }
+    }
+    n
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -455,5 +572,58 @@ mod tests {
         assert_ne!(a, c);
         let holes = a.data.iter().filter(|&&z| z == 0.0).count();
         assert!(holes > 50, "{holes} hole pixels");
+    }
+
+    #[test]
+    fn tof_noise_grows_with_distance_and_dark_surfaces_vanish() {
+        let k = Intrinsics::new(500.0, 500.0, 31.5, 31.5, 64, 64);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let spread = |z: f32, refl: f32, rng: &mut rand_chacha::ChaCha8Rng| {
+            let clean = DepthImage::filled(64, 64, z);
+            let normals = Image::filled(64, 64, Vec3::new(0.0, 0.0, -1.0));
+            let r = vec![refl; 64 * 64];
+            let p = TimeOfFlight::default();
+            let d = apply_tof(&clean, &normals, &r, &k, &p, rng);
+            let v: Vec<f64> = d
+                .data
+                .iter()
+                .filter(|&&z| z > 0.0)
+                .map(|&z| z as f64)
+                .collect();
+            let m = v.iter().sum::<f64>() / v.len().max(1) as f64;
+            let sd =
+                (v.iter().map(|z| (z - m).powi(2)).sum::<f64>() / v.len().max(1) as f64).sqrt();
+            (v.len(), sd)
+        };
+        let (n_near, sd_near) = spread(600.0, 0.8, &mut rng);
+        let (_, sd_far) = spread(1500.0, 0.8, &mut rng);
+        assert_eq!(n_near, 64 * 64);
+        assert!(sd_far > 2.0 * sd_near, "{sd_near} {sd_far}");
+        let (n_dark, _) = spread(600.0, 0.03, &mut rng);
+        assert_eq!(n_dark, 0, "black surfaces return nothing");
+    }
+
+    #[test]
+    fn flying_pixels_lie_between_the_two_surfaces() {
+        let mut clean = DepthImage::filled(16, 16, 1000.0);
+        for y in 0..16 {
+            for x in 8..16 {
+                *clean.get_mut(x, y) = 600.0;
+            }
+        }
+        let mut d = clean.clone();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        flying_pixels(&mut d, &clean, 20.0, 1.0, &mut rng);
+        let mixed: Vec<f32> = d
+            .data
+            .iter()
+            .zip(&clean.data)
+            .filter(|(a, b)| a != b)
+            .map(|(a, _)| *a)
+            .collect();
+        assert!(mixed.len() >= 20, "{}", mixed.len());
+        assert!(mixed.iter().all(|&z| z > 600.0 && z < 1000.0), "{mixed:?}");
+        let mut e = clean.clone();
+        assert_eq!(drop_where(&mut e, |i| i < 10), 10);
     }
 }

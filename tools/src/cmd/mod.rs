@@ -12,6 +12,7 @@ pub mod parts;
 pub mod stats;
 pub mod synth;
 pub mod train_data;
+pub mod train_sources;
 
 /// dcspose: offline tools for the DCSPose pose estimator.
 #[derive(Debug, Parser)]

@@ -17,7 +17,9 @@ use dcspose_bop::scene::{
 use dcspose_vision::mesh::Units;
 use dcspose_vision::noise::StructuredLight;
 use dcspose_vision::synth::gt_info::{gt_info, BOP_VISIB_DELTA_MM};
-use dcspose_vision::synth::{compose, render_frame, sample_camera, seeded_rng, Scene, SceneConfig};
+use dcspose_vision::synth::{
+    compose, render_frame, sample_camera, seeded_rng, style, Scene, SceneConfig,
+};
 use dcspose_vision::{Intrinsics, Mesh};
 use rayon::prelude::*;
 
@@ -68,6 +70,12 @@ pub struct Args {
     /// First scene id.
     #[arg(long, default_value_t = 1)]
     pub first_scene: u32,
+    /// Rendering style: `default` (PrimeSense-like, the camera above), `cross` (the style
+    /// held out of training: Oren-Nayar under a ring light, time-of-flight depth, a
+    /// RealSense-like 848x480 camera; ignores --width/--height/--focal) or `random` (the
+    /// training styles, drawn per image). See docs/synthesis.md.
+    #[arg(long, default_value = "default")]
+    pub style: String,
 }
 
 /// Parses `19-26,30` into sorted unique ids.
@@ -196,6 +204,7 @@ struct Shared<'a> {
     meshes: &'a [&'a Mesh],
     ids: &'a [u32],
     k: Intrinsics,
+    style: &'a str,
 }
 
 fn render_image(
@@ -205,18 +214,34 @@ fn render_image(
     im_id: u32,
     dir: &SceneDir,
 ) -> anyhow::Result<ImageResult> {
-    let (meshes, ids, k) = (sh.meshes, sh.ids, &sh.k);
+    let (meshes, ids) = (sh.meshes, sh.ids);
     let cfg = SceneConfig::default();
     let mut rng = seeded_rng(sh.seed, scene_id as u64, im_id as u64);
     let cam = sample_camera(&cfg, &mut rng);
-    let mut frame = render_frame(
-        scene,
-        meshes,
-        &cam,
-        k,
-        &StructuredLight::default(),
-        &mut rng,
-    );
+    let (mut frame, k) = match sh.style {
+        "cross" => {
+            let k = style::cross_camera();
+            let st = style::Style::cross(&mut rng);
+            (
+                style::render_styled(scene, meshes, &cam, &k, &st, &mut rng),
+                k,
+            )
+        }
+        "random" => {
+            let k = style::train_camera(&mut rng);
+            let st = style::Style::random_train(&mut rng, &k);
+            (
+                style::render_styled(scene, meshes, &cam, &k, &st, &mut rng),
+                k,
+            )
+        }
+        _ => {
+            let sl = StructuredLight::default();
+            let f = render_frame(scene, meshes, &cam, &sh.k, &sl, &mut rng);
+            (f, sh.k)
+        }
+    };
+    let k = &k;
     as_stored(&mut frame.depth);
     write_rgb(&dir.rgb(im_id), &frame.rgb)?;
     write_depth(&dir.depth(im_id), &frame.depth, DEPTH_SCALE)?;
@@ -252,6 +277,9 @@ fn render_image(
 
 /// Runs `dcspose synth`.
 pub fn run(a: Args) -> anyhow::Result<()> {
+    if !matches!(a.style.as_str(), "default" | "cross" | "random") {
+        bail!("--style {:?}: expected default, cross or random", a.style);
+    }
     let models = load_models(&a)?;
     let ids: Vec<u32> = models.iter().map(|(id, _)| *id).collect();
     let meshes: Vec<&Mesh> = models.iter().map(|(_, m)| m).collect();
@@ -289,6 +317,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         meshes: &meshes,
         ids: &ids,
         k,
+        style: &a.style,
     };
     let start = Instant::now();
     let results: Vec<ImageResult> = jobs

@@ -5,6 +5,11 @@
 //! perturbed by a small random rotation. Only seen objects are allowed by default (the
 //! unseen T-LESS objects 19-26 and 30 must never enter training), and seeds live in a
 //! space disjoint from the test sets' (test sets use seeds < 1000; training >= 100000).
+//! Beside T-LESS, shapes may come from the part generator, the random blocky shapes and
+//! the TRAIN half of the parts meshes ([`super::train_sources`]); `--style random` draws
+//! each image's camera, shading, light, colour camera and depth sensor
+//! (`dcspose_vision::synth::style`), and `--crop-jitter` shifts and scales query boxes and
+//! frays query masks as a detector's would be.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -19,7 +24,9 @@ use dcspose_vision::noise::StructuredLight;
 use dcspose_vision::pose::ray_rotation;
 use dcspose_vision::preprocess::{preprocess_into, Crops, DepthMode};
 use dcspose_vision::synth::gt_info::{gt_info, BOP_VISIB_DELTA_MM};
-use dcspose_vision::synth::{compose, render_frame, sample_camera, seeded_rng, Scene, SceneConfig};
+use dcspose_vision::synth::{
+    compose, render_frame, sample_camera, seeded_rng, style, Scene, SceneConfig,
+};
 use dcspose_vision::template::{render_template, TemplateParams};
 use dcspose_vision::{Intrinsics, Mesh};
 use glam::{DMat3, DVec3};
@@ -42,6 +49,29 @@ pub struct Args {
     /// The T-LESS STL folder (`obj_NN.stl`, millimetres).
     #[arg(long, conflicts_with_all = ["models", "primitives"])]
     pub tless: Option<PathBuf>,
+    /// List each --tless / --models object this many times in the scene composer's model
+    /// list (weights the few T-LESS shapes against thousands of others).
+    #[arg(long, default_value_t = 1)]
+    pub repeat: u32,
+    /// Also train on this many generated parts (`dcspose parts --generate`), ids 10000+.
+    #[arg(long, default_value_t = 0)]
+    pub generate: u32,
+    /// First generator seed (>= 100000; seeds 900-999 are test parts).
+    #[arg(long, default_value_t = super::train_sources::MIN_GEN_SEED)]
+    pub gen_seed: u64,
+    /// Also train on the `shape_NNN.ply` files of this folder (ids 1000 + NNN).
+    #[arg(long)]
+    pub random_shapes: Option<PathBuf>,
+    /// Also train on the TRAIN half of this parts folder (ids 201-210).
+    #[arg(long)]
+    pub parts: Option<PathBuf>,
+    /// Rendering: `default` (the synthesiser's PrimeSense look, fixed camera) or `random`
+    /// (per image: camera, shading model, lights, colour camera, depth sensor).
+    #[arg(long, default_value = "default")]
+    pub style: String,
+    /// Query boxes shifted and scaled by up to this fraction, masks frayed (0 = exact).
+    #[arg(long, default_value_t = 0.0)]
+    pub crop_jitter: f64,
     /// A BOP `models` folder (`obj_XXXXXX.ply`, millimetres), e.g. from `dcspose parts`.
     #[arg(long, conflicts_with = "primitives")]
     pub models: Option<PathBuf>,
@@ -125,6 +155,12 @@ fn validate(a: &Args) -> anyhow::Result<(DepthMode, &'static str)> {
     if a.width < 16 || a.height < 16 || a.focal <= 0.0 {
         bail!("bad camera: {}x{} focal {}", a.width, a.height, a.focal);
     }
+    if !(0.0..=0.3).contains(&a.crop_jitter) {
+        bail!("--crop-jitter {} must lie in 0..0.3", a.crop_jitter);
+    }
+    if !matches!(a.style.as_str(), "default" | "random") {
+        bail!("--style {:?}: expected default or random", a.style);
+    }
     match a.query_depth.as_str() {
         "masked" => Ok((DepthMode::Masked, "masked")),
         "basic" => Ok((DepthMode::Basic, "basic")),
@@ -154,8 +190,11 @@ fn load_models(a: &Args) -> anyhow::Result<Vec<(u32, Mesh)>> {
     if let Some(w) = &wanted {
         check_seen(w, a.allow_unseen)?;
     }
+    let extra = a.generate > 0 || a.random_shapes.is_some() || a.parts.is_some();
     let mut models = if a.primitives {
         dcspose_vision::synth::demo_models()
+    } else if a.models.is_none() && a.tless.is_none() && extra {
+        Vec::new()
     } else {
         let (dir, ext) = match (&a.models, &a.tless) {
             (Some(d), None) => (d, ".ply"),
@@ -194,6 +233,19 @@ fn load_models(a: &Args) -> anyhow::Result<Vec<(u32, Mesh)>> {
         if !missing.is_empty() {
             bail!("models not found for object ids {missing:?}");
         }
+    }
+    let base = models.clone();
+    for _ in 1..a.repeat.max(1) {
+        models.extend(base.iter().cloned());
+    }
+    if a.generate > 0 {
+        models.extend(super::train_sources::generated(a.generate, a.gen_seed)?);
+    }
+    if let Some(d) = &a.random_shapes {
+        models.extend(super::train_sources::random_shapes(d)?);
+    }
+    if let Some(d) = &a.parts {
+        models.extend(super::train_sources::parts_train(d)?);
     }
     if models.is_empty() {
         bail!("no models selected");
@@ -245,6 +297,50 @@ struct Job<'a> {
     jitter_deg: f64,
     out: &'a Path,
     tparams: TemplateParams,
+    random_style: bool,
+    crop_jitter: f64,
+}
+
+/// A detector-like box: centre shifted and sides scaled by up to `j` of the box size,
+/// kept inside the image.
+fn jitter_box<R: Rng + ?Sized>(rng: &mut R, b: BBox, j: f64, w: u32, h: u32) -> BBox {
+    if j <= 0.0 {
+        return b;
+    }
+    let (bw, bh) = (b.w as f64, b.h as f64);
+    let cx = b.x as f64 + bw / 2.0 + rng.random_range(-j..=j) * bw;
+    let cy = b.y as f64 + bh / 2.0 + rng.random_range(-j..=j) * bh;
+    let nw = (bw * rng.random_range(1.0 - j..=1.0 + j)).max(4.0);
+    let nh = (bh * rng.random_range(1.0 - j..=1.0 + j)).max(4.0);
+    let x0 = (cx - nw / 2.0).round().clamp(0.0, w as f64 - 2.0);
+    let y0 = (cy - nh / 2.0).round().clamp(0.0, h as f64 - 2.0);
+    let x1 = (cx + nw / 2.0).round().clamp(x0 + 1.0, w as f64 - 1.0);
+    let y1 = (cy + nh / 2.0).round().clamp(y0 + 1.0, h as f64 - 1.0);
+    BBox {
+        x: x0 as i32,
+        y: y0 as i32,
+        w: (x1 - x0) as i32,
+        h: (y1 - y0) as i32,
+    }
+}
+
+/// Frays a mask's boundary: `passes` times, each boundary pixel (a 4-neighbour differs)
+/// flips with probability 0.4, so masks look like a segmenter's, not a renderer's.
+fn fray_mask<R: Rng + ?Sized>(rng: &mut R, m: &mut MaskImage, passes: usize) {
+    let (w, h) = (m.width as usize, m.height as usize);
+    for _ in 0..passes {
+        let src = m.data.clone();
+        for y in 1..h.saturating_sub(1) {
+            for x in 1..w.saturating_sub(1) {
+                let i = y * w + x;
+                let v = src[i];
+                let edge = [i - 1, i + 1, i - w, i + w].iter().any(|&j| src[j] != v);
+                if edge && rng.random_bool(0.4) {
+                    m.data[i] = 1 - v.min(1);
+                }
+            }
+        }
+    }
 }
 
 fn save_crops(out: &Path, kind: &str, stem: &str, c: &Crops, mask: bool) -> anyhow::Result<()> {
@@ -277,14 +373,24 @@ fn image_pairs(
     let cfg = SceneConfig::default();
     let mut rng = seeded_rng(j.seed, scene_id as u64, im_id as u64);
     let cam = sample_camera(&cfg, &mut rng);
-    let frame = render_frame(
-        scene,
-        j.meshes,
-        &cam,
-        &j.k,
-        &StructuredLight::default(),
-        &mut rng,
-    );
+    let (frame, k) = if j.random_style {
+        let k = style::train_camera(&mut rng);
+        let st = style::Style::random_train(&mut rng, &k);
+        (
+            style::render_styled(scene, j.meshes, &cam, &k, &st, &mut rng),
+            k,
+        )
+    } else {
+        let f = render_frame(
+            scene,
+            j.meshes,
+            &cam,
+            &j.k,
+            &StructuredLight::default(),
+            &mut rng,
+        );
+        (f, j.k)
+    };
     let mut pairs = Vec::new();
     let mut skipped = 0;
     let n = j.crop as usize;
@@ -293,7 +399,7 @@ fn image_pairs(
     let mut scratch = vec![0.0f32; n * n];
     for (gi, (o, pose)) in scene.objects.iter().zip(&frame.gt_poses).enumerate() {
         let mesh = j.meshes[o.model];
-        let g = gt_info(mesh, pose, &j.k, &frame.depth, BOP_VISIB_DELTA_MM);
+        let g = gt_info(mesh, pose, &k, &frame.depth, BOP_VISIB_DELTA_MM);
         if g.visib_fract < j.min_visib || g.px_count_all == 0 {
             skipped += 1;
             continue;
@@ -306,9 +412,9 @@ fn image_pairs(
             h: bh,
         };
         let label = gi as u16 + 1;
-        let mask = MaskImage {
-            width: j.k.width,
-            height: j.k.height,
+        let mut mask = MaskImage {
+            width: k.width,
+            height: k.height,
             data: frame
                 .labels
                 .data
@@ -317,11 +423,16 @@ fn image_pairs(
                 .map(|(&l, &z)| u8::from(l == label && z > 0.0))
                 .collect(),
         };
+        let qbox = jitter_box(&mut rng, bbox, j.crop_jitter, k.width, k.height);
+        if j.crop_jitter > 0.0 {
+            let passes = rng.random_range(0..=2);
+            fray_mask(&mut rng, &mut mask, passes);
+        }
         if preprocess_into(
             &frame.rgb,
             &frame.depth,
             Some(&mask),
-            bbox,
+            qbox,
             j.mode,
             &mut q,
             &mut scratch,
@@ -355,6 +466,8 @@ fn image_pairs(
                 "im_id": im_id,
                 "inst_id": gi,
                 "bbox": [bx, by, bw, bh],
+                "bbox_query": [qbox.x, qbox.y, qbox.w, qbox.h],
+                "camera": [k.fx, k.fy, k.cx, k.cy, k.width, k.height],
                 "bbox_visib": g.bbox_visib,
                 "visib_fract": g.visib_fract,
             }),
@@ -424,6 +537,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         jitter_deg: a.jitter_deg,
         out: &a.out,
         tparams: TemplateParams::default(),
+        random_style: a.style == "random",
+        crop_jitter: a.crop_jitter,
     };
     let jobs: Vec<(usize, u32)> = (0..scenes.len())
         .flat_map(|s| (0..a.images_per_scene).map(move |i| (s, i)))
@@ -491,13 +606,21 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "positive_max_deg": POSITIVE_MAX_DEG,
         "generator": "dcspose train-data",
         "seed": a.seed,
-        "obj_ids": ids,
+        "obj_ids": ids.iter().copied().collect::<std::collections::BTreeSet<u32>>(),
         "scenes": a.scenes,
         "images_per_scene": a.images_per_scene,
         "val_scenes": (a.scenes - n_val + 1..=a.scenes).collect::<Vec<u32>>(),
         "min_visib": a.min_visib,
         "jitter_deg": a.jitter_deg,
         "camera": {"width": a.width, "height": a.height, "focal": a.focal},
+        "style": a.style,
+        "crop_jitter": a.crop_jitter,
+        "sources": {
+            "tless": a.tless.as_ref().map(|p| p.display().to_string()),
+            "generated": {"count": a.generate, "first_seed": a.gen_seed},
+            "random_shapes": a.random_shapes.as_ref().map(|p| p.display().to_string()),
+            "parts_train": a.parts.as_ref().map(|_| super::train_sources::PARTS_TRAIN.to_vec()),
+        },
         "template": {"focal_px": tp.focal_px, "distance_mm": tp.distance_mm},
         "pairs": n_pairs,
         "val_pairs": n_val_q,

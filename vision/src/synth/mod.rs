@@ -18,6 +18,7 @@
 
 pub mod appearance;
 pub mod gt_info;
+pub mod style;
 
 use crate::geometry::{look_at, Intrinsics, Pose};
 use crate::image::{DepthImage, Image, RgbImage};
