@@ -15,6 +15,7 @@ pub mod stats;
 pub mod synth;
 pub mod train_data;
 pub mod validate;
+pub mod train_sources;
 
 /// dcspose: offline tools for the DCSPose pose estimator.
 #[derive(Debug, Parser)]
