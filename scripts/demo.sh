@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The demo on built-in data only: the project's procedural parts, a synthetic
 # PrimeSense-like recorded sequence of them (BOP format), the evaluation chain, then the
-# daemon on the shipped model (scripts/demo_daemon.sh).
+# daemon on the shipped model (scripts/demo_daemon.sh), and pictures of what it found
+# (`dcspose inspect`: overlays, pose error against the recording's ground truth).
 # Output goes to out/demo/. Run scripts/setup.sh first.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -28,4 +29,9 @@ $bin eval --dataset "$out/dataset" --results "$out/gt.csv" --unseen 1-6 --json "
 $bin gt-results --dataset "$out/dataset" --out "$out/gt_z25.csv" --shift-z 25
 $bin eval --dataset "$out/dataset" --results "$out/gt_z25.csv" --unseen 1-6 | tail -n 3
 scripts/demo_daemon.sh "$out"
+
+echo "== what the cell saw: the daemon's results (journal) over the recorded frame, and each pose's error against its ground truth"
+$bin inspect journal --journal "$out/journal.bin" --scene "$out/recording/test/000001" \
+  --mesh "$out/parts/models/obj_000005.ply" --obj-id 5 --out "$out/inspect"
+echo "(overlays: $out/inspect/overlays/, contact sheet and plots: $out/inspect/*.png; docs/inspect.md)"
 echo "demo: done; outputs in $out/ (daemon log: $out/dcsposed.log)"

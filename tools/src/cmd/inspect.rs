@@ -525,7 +525,7 @@ fn gt_as_estimates(scene: &Path) -> anyhow::Result<Vec<dcspose_bop::results::Est
 }
 
 /// Reads every result of a journal (its `.old` generation first), read-only: records
-/// that do not decode are skipped and counted.
+/// that do not decode as results (`journal::decode`) are skipped and counted.
 fn read_journal(path: &Path) -> anyhow::Result<(Vec<PoseResult>, usize)> {
     let mut out = Vec::new();
     let mut bad = 0;
@@ -556,7 +556,7 @@ fn journal_shots(j: &JournalArgs) -> anyhow::Result<(Vec<Shot>, Meshes, Option<f
     let (results, bad) = read_journal(&j.journal)?;
     if bad > 0 {
         eprintln!(
-            "journal {}: {bad} record(s) skipped (torn or bad checksum)",
+            "journal {}: {bad} record(s) skipped (no result: torn, bad checksum, or not a result record)",
             j.journal.display()
         );
     }
