@@ -1,0 +1,84 @@
+//! The bridge config: the shipped example parses and validates, its defaults match the
+//! documented ones, bad values are all reported with their keys, the allow-list
+//! matches addresses and networks, and a `[robot]` section is read from another file.
+
+use dcspose_bridge::config::{load_robot, BridgeConfig, ConfigError, Net};
+use std::path::PathBuf;
+
+fn example() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("bridge.example.toml")
+}
+
+#[test]
+fn the_example_validates_and_sets_the_defaults() {
+    let c = BridgeConfig::load(&example()).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(c.parts, ["bracket", "nut"]);
+    assert_eq!(c.modbus.allow.len(), 2);
+    let d = BridgeConfig::default();
+    assert_eq!(c.modbus.port, d.modbus.port);
+    assert_eq!(c.modbus.slots, d.modbus.slots);
+    assert_eq!(c.daemon, d.daemon);
+    let nets = c.allow();
+    assert_eq!(nets[1].systemd(), "192.168.10.0/24");
+}
+
+#[test]
+fn bad_values_are_reported_with_their_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("b.toml");
+    std::fs::write(
+        &p,
+        "parts = [\"a\", \"a\"]\n[modbus]\nallow = [\"10.0.0.300\", \"10.0.0.0/40\"]\nslots = 0\n\
+         [daemon]\nresult-timeout-ms = 0\n",
+    )
+    .unwrap();
+    let Err(ConfigError::Invalid { issues, .. }) = BridgeConfig::load(&p) else {
+        panic!("expected invalid");
+    };
+    let want = [
+        "modbus.allow[0]: `10.0.0.300` is not an IP address",
+        "modbus.allow[1]: `10.0.0.0/40`: prefix must be 0..=32",
+        "modbus.slots: 0 is out of range 1..=16",
+        "daemon.result-timeout-ms: 0 is out of range 1..=600000",
+        "parts[1]: `a` is listed twice",
+    ];
+    assert_eq!(issues, want);
+    std::fs::write(&p, "[modbus]\nalow = []\n").unwrap();
+    let e = BridgeConfig::load(&p).unwrap_err().to_string();
+    assert!(e.contains("alow") && e.contains("line 2"), "{e}");
+    std::fs::write(&p, "[modbus]\n").unwrap();
+    let e = BridgeConfig::load(&p).unwrap_err().to_string();
+    assert!(e.contains("modbus.allow: empty"), "{e}");
+}
+
+#[test]
+fn allow_list_entries_match_addresses_and_networks() {
+    let one = Net::parse("127.0.0.1").unwrap();
+    assert!(one.contains("127.0.0.1".parse().unwrap()));
+    assert!(!one.contains("127.0.0.2".parse().unwrap()));
+    assert!(one.contains("::ffff:127.0.0.1".parse().unwrap()));
+    let net = Net::parse("192.168.10.0/28").unwrap();
+    assert!(net.contains("192.168.10.15".parse().unwrap()));
+    assert!(!net.contains("192.168.10.16".parse().unwrap()));
+    assert!(Net::parse("0.0.0.0/0")
+        .unwrap()
+        .contains("8.8.8.8".parse().unwrap()));
+    assert!(!net.contains("fe80::1".parse().unwrap()));
+}
+
+#[test]
+fn the_robot_section_is_read_from_its_file_and_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("dcsposed.toml");
+    let text = "[camera]\nbackend = \"replay\"\n\n[robot]\nmode = \"eye-in-hand\"\n\
+                transform = { position = [0.0, 0.0, 50.0], orientation = [0.0, 0.0, 0.0] }\n\n\
+                [[robot.grasps]]\npart = \"bracket\"\nposition = [0.0, 0.0, 5.0]\napproach = [0.0, 0.0, -1.0]\n";
+    std::fs::write(&p, text).unwrap();
+    let r = load_robot(&p, &["bracket".into()]).unwrap().unwrap();
+    assert_eq!(r.grasps.len(), 1);
+    let e = load_robot(&p, &["nut".into()]).unwrap_err().to_string();
+    assert!(
+        e.contains("robot.grasps[0].part: `bracket` is not a [[parts]] name"),
+        "{e}"
+    );
+}
