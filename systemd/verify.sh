@@ -8,11 +8,15 @@
 #  - dcspose.sysusers.conf: `systemd-sysusers --dry-run` into an empty root;
 #  - dcspose.tmpfiles.conf (as root only): sysusers, then `systemd-tmpfiles --create`
 #    into that root, checking the state directory's owner and mode.
-# Usage: systemd/verify.sh [DCSPOSED]   (default: target/debug/dcsposed)
+#  - dcspose-bridge.service: the same two checks (threshold 20: exposure 2.0), and its
+#    IPAddressAllow=/RestrictAddressFamilies= lines against bridge/bridge.example.toml;
+# Usage: systemd/verify.sh [DCSPOSED [DCSPOSE_BRIDGE]]
+#   (defaults: target/debug/dcsposed, target/debug/dcspose-bridge)
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 top=$(cd "$here/.." && pwd)
 bin=$(realpath -m "${1:-$top/target/debug/dcsposed}")
+bridge=$(realpath -m "${2:-$top/target/debug/dcspose-bridge}")
 threshold=${DCSPOSE_SECURITY_THRESHOLD:-10}
 
 if ! command -v systemd-analyze >/dev/null 2>&1; then
@@ -23,26 +27,45 @@ fi
 
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-unit="$tmp/dcsposed.service"
-sed "s#^ExecStart=/usr/bin/dcsposed #ExecStart=$bin #" "$here/dcsposed.service" > "$unit"
-grep -q "^ExecStart=$bin " "$unit" || { echo "verify.sh: no ExecStart=/usr/bin/dcsposed line to rewrite" >&2; exit 1; }
 
-out=$(systemd-analyze verify "$unit" 2>&1) || { echo "$out" >&2; echo "verify.sh: systemd-analyze verify failed" >&2; exit 1; }
-ours=$(printf '%s\n' "$out" | grep -F -e "$tmp" -e dcsposed -e dcspose || true)
-if [ -n "$ours" ]; then
-    echo "$ours" >&2
-    echo "verify.sh: systemd-analyze verify warns about dcsposed.service" >&2
-    exit 1
-fi
-[ -n "$out" ] && printf 'systemd-analyze verify (not about our unit):\n%s\n' "$out"
-echo "systemd-analyze verify: dcsposed.service OK ($(systemd-analyze --version | head -n 1))"
-
-sec=$(systemd-analyze security --offline=yes --threshold="$threshold" "$unit" 2>&1) || {
-    echo "$sec" >&2
-    echo "verify.sh: exposure above the threshold $threshold" >&2
-    exit 1
+# verify_unit UNIT BINARY THRESHOLD: verify and security-score one unit, its ExecStart
+# pointed at BINARY.
+verify_unit() {
+    local name=$1 exe=$2 limit=$3 unit="$tmp/$1" base=${1%.service}
+    sed "s#^ExecStart=/usr/bin/$base #ExecStart=$exe #" "$here/$name" > "$unit"
+    grep -q "^ExecStart=$exe " "$unit" || { echo "verify.sh: no ExecStart=/usr/bin/$base line to rewrite in $name" >&2; exit 1; }
+    local out ours sec
+    out=$(systemd-analyze verify "$unit" 2>&1) || { echo "$out" >&2; echo "verify.sh: systemd-analyze verify failed for $name" >&2; exit 1; }
+    ours=$(printf '%s\n' "$out" | grep -F -e "$tmp" -e "$base" -e dcspose || true)
+    if [ -n "$ours" ]; then
+        echo "$ours" >&2
+        echo "verify.sh: systemd-analyze verify warns about $name" >&2
+        exit 1
+    fi
+    [ -n "$out" ] && printf 'systemd-analyze verify (not about our unit):\n%s\n' "$out"
+    echo "systemd-analyze verify: $name OK ($(systemd-analyze --version | head -n 1))"
+    sec=$(systemd-analyze security --offline=yes --threshold="$limit" "$unit" 2>&1) || {
+        echo "$sec" >&2
+        echo "verify.sh: $name exposure above the threshold $limit" >&2
+        exit 1
+    }
+    printf '%s\n' "$sec" | grep "Overall exposure level"
 }
-printf '%s\n' "$sec" | grep "Overall exposure level"
+
+verify_unit dcsposed.service "$bin" "$threshold"
+
+# dcspose-bridge.service: exposure <= 2.0, and its address lines match the shipped
+# example config (what `dcspose-bridge unit-addresses` derives from it).
+[ -x "$bridge" ] || { echo "verify.sh: $bridge missing: run cargo build -p dcspose-bridge" >&2; exit 1; }
+verify_unit dcspose-bridge.service "$bridge" "${DCSPOSE_BRIDGE_SECURITY_THRESHOLD:-20}"
+want=$("$bridge" unit-addresses -c "$top/bridge/bridge.example.toml")
+while IFS= read -r line; do
+    grep -qxF "$line" "$here/dcspose-bridge.service" || {
+        echo "verify.sh: dcspose-bridge.service lacks '$line' (from bridge/bridge.example.toml)" >&2
+        exit 1
+    }
+done <<< "$want"
+echo "dcspose-bridge.service: address lines match bridge/bridge.example.toml"
 
 root="$tmp/root"
 install -Dm0644 "$here/dcspose.sysusers.conf" "$root/usr/lib/sysusers.d/dcspose.conf"

@@ -5,14 +5,14 @@
 use crate::config::{load_robot, BridgeConfig, DEFAULT_PATH};
 use crate::convert::Converter;
 use crate::link::UnixDaemon;
-use crate::registers::{self, Registers};
+use crate::registers::Registers;
 use crate::server::{Bridge, Timing};
 use anyhow::Context;
 use clap::Parser;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tokio_util::sync::CancellationToken;
 
 /// dcspose-bridge: Modbus/TCP server for dcsposed (docs/modbus.md).
@@ -36,8 +36,13 @@ enum Cmd {
         /// The bridge config.
         #[arg(short, long)]
         config: PathBuf,
+        /// Do not read the `robot-config` file (for example configs, whose paths belong
+        /// to the target machine).
+        #[arg(long)]
+        no_robot: bool,
     },
-    /// Print the systemd `IPAddressAllow=` line matching a config's `modbus.allow`.
+    /// Print the systemd `RestrictAddressFamilies=` and `IPAddressAllow=` lines matching
+    /// a config's `modbus.bind` and `modbus.allow`.
     UnitAddresses {
         /// The bridge config.
         #[arg(short, long)]
@@ -96,9 +101,21 @@ pub fn load(path: &std::path::Path) -> anyhow::Result<(BridgeConfig, Converter)>
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.cmd {
-        Cmd::Check { config } => load(&config).map(|_| ()),
+        Cmd::Check { config, no_robot } => {
+            if no_robot {
+                BridgeConfig::load(&config).map(|_| ()).map_err(Into::into)
+            } else {
+                load(&config).map(|_| ())
+            }
+        }
         Cmd::UnitAddresses { config } => {
-            let (c, _) = load(&config)?;
+            let c = BridgeConfig::load(&config)?;
+            let inet = if c.modbus.bind.is_ipv4() {
+                "AF_INET"
+            } else {
+                "AF_INET6"
+            };
+            println!("RestrictAddressFamilies={inet} AF_UNIX");
             let nets: Vec<String> = c.allow().iter().map(|n| n.systemd()).collect();
             println!("IPAddressAllow={}", nets.join(" "));
             Ok(())
@@ -161,52 +178,13 @@ fn serve(path: &std::path::Path) -> anyhow::Result<()> {
     })
 }
 
-/// Latency from writing the command counter to seeing the data-ready counter move.
+/// Latency from writing the command counter to seeing the result (docs/benchmarks.md).
 async fn bench(addr: std::net::SocketAddr, count: u32, part: u16) -> anyhow::Result<()> {
-    use tokio_modbus::prelude::*;
-    let mut ctx = tcp::connect(addr)
+    anyhow::ensure!(count > 0, "--count must be at least 1");
+    let mut ctx = tokio_modbus::client::tcp::connect(addr)
         .await
         .with_context(|| format!("cannot connect to {addr}"))?;
-    let read = async |ctx: &mut client::Context| -> anyhow::Result<Vec<u16>> {
-        Ok(ctx
-            .read_holding_registers(registers::ACK, registers::FRAME - registers::ACK + 1)
-            .await??)
-    };
-    let start = read(&mut ctx).await?;
-    let mut counter = start[0];
-    let mut ms = Vec::with_capacity(count as usize);
-    let mut failed = 0u32;
-    ctx.write_multiple_registers(registers::PART, &[part, 0])
-        .await??;
-    for _ in 0..count {
-        let before = read(&mut ctx).await?;
-        let ready = before[(registers::DATA_READY - registers::ACK) as usize];
-        counter = counter.wrapping_add(1).max(1);
-        let t0 = Instant::now();
-        ctx.write_single_register(registers::CMD, counter).await??;
-        loop {
-            let v = read(&mut ctx).await?;
-            let at = |a: u16| v[(a - registers::ACK) as usize];
-            if at(registers::DATA_READY) != ready && at(registers::RESULT_CMD) == counter {
-                if at(registers::STATUS) == registers::Status::Failed as u16 {
-                    failed += 1;
-                }
-                break;
-            }
-            anyhow::ensure!(t0.elapsed() < Duration::from_secs(30), "no result in 30 s");
-        }
-        ms.push(t0.elapsed().as_secs_f64() * 1e3);
-    }
-    ms.sort_by(f64::total_cmp);
-    let q = |p: f64| ms[((ms.len() - 1) as f64 * p).round() as usize];
-    println!("| commands | failed | median ms | p99 ms | min ms | max ms |");
-    println!("|---|---|---|---|---|---|");
-    println!(
-        "| {count} | {failed} | {:.2} | {:.2} | {:.2} | {:.2} |",
-        q(0.5),
-        q(0.99),
-        ms[0],
-        ms[ms.len() - 1]
-    );
+    let b = crate::client::bench(&mut ctx, count, part).await?;
+    print!("{}", b.table());
     Ok(())
 }

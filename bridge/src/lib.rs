@@ -10,11 +10,13 @@
 //!   socket protocol.
 //! - [`server`]: the running bridge: Modbus service, allow-list, link task, heartbeat.
 //! - [`config`]: the bridge's TOML config.
+//! - [`client`]: the PLC side as code (read, wait, latency bench), for bench and tests.
 //! - [`cli`]: the `dcspose-bridge` command line (serve, bench, unit addresses).
 
 #![forbid(unsafe_code)]
 
 pub mod cli;
+pub mod client;
 pub mod config;
 pub mod convert;
 pub mod link;

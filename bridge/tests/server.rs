@@ -4,6 +4,7 @@
 //! `fault` and recovers, bad requests get exception codes, and a client outside the
 //! allow-list is refused.
 
+use dcspose_bridge::client::{wait_until, Vision};
 use dcspose_bridge::config::Net;
 use dcspose_bridge::convert::Converter;
 use dcspose_bridge::link::{
@@ -16,7 +17,7 @@ use glam::{DMat3, DVec3};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tokio_modbus::prelude::*;
 use tokio_util::sync::CancellationToken;
 
@@ -110,35 +111,17 @@ async fn start(order: WordOrder, allow: &str) -> Running {
     Running { addr, fake, stop }
 }
 
-async fn vision(ctx: &mut client::Context) -> Vec<u16> {
-    ctx.read_holding_registers(reg::ACK, reg::SLOTS + 2 * reg::SLOT_LEN - reg::ACK)
+/// Waits (5 s at most) until `f` holds on the vision block of a 2-slot bridge.
+async fn wait_for(
+    ctx: &mut client::Context,
+    order: WordOrder,
+    what: &str,
+    f: impl Fn(&Vision) -> bool,
+) -> Vision {
+    let (limit, poll) = (Duration::from_secs(5), Duration::from_millis(5));
+    wait_until(ctx, 2, order, what, limit, poll, f)
         .await
         .unwrap()
-        .unwrap()
-}
-
-fn at(v: &[u16], a: u16) -> u16 {
-    v[(a - reg::ACK) as usize]
-}
-
-fn f32_at(v: &[u16], a: u16, order: WordOrder) -> f32 {
-    let i = (a - reg::ACK) as usize;
-    f32::from_bits(order.join([v[i], v[i + 1]]))
-}
-
-async fn wait_for(ctx: &mut client::Context, what: &str, f: impl Fn(&[u16]) -> bool) -> Vec<u16> {
-    let t0 = Instant::now();
-    loop {
-        let v = vision(ctx).await;
-        if f(&v) {
-            return v;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(5),
-            "timed out waiting for {what}: {v:?}"
-        );
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -146,8 +129,8 @@ async fn trigger_through_registers_gives_the_base_frame_pose() {
     for order in [WordOrder::HighFirst, WordOrder::LowFirst] {
         let r = start(order, "127.0.0.1").await;
         let mut ctx = tcp::connect(r.addr).await.unwrap();
-        wait_for(&mut ctx, "idle", |v| {
-            at(v, reg::STATE) == reg::State::Idle as u16
+        wait_for(&mut ctx, order, "idle", |v| {
+            v.at(reg::STATE) == reg::State::Idle as u16
         })
         .await;
         // Part 2 ("nut") in a box, then the counter.
@@ -159,20 +142,23 @@ async fn trigger_through_registers_gives_the_base_frame_pose() {
             .await
             .unwrap()
             .unwrap();
-        let v = wait_for(&mut ctx, "data ready", |v| at(v, reg::DATA_READY) == 1).await;
-        assert_eq!(at(&v, reg::ACK), 1);
-        assert_eq!(at(&v, reg::RESULT_CMD), 1);
-        assert_eq!(at(&v, reg::STATUS), reg::Status::Ok as u16);
-        assert_eq!(at(&v, reg::COUNT), 1);
-        assert_eq!(at(&v, reg::FRAME), 1);
-        assert_eq!(order.join([at(&v, reg::SEQ), at(&v, reg::SEQ + 1)]), 1);
-        assert_eq!(at(&v, reg::SLOTS + reg::SLOT_PART), 2);
-        assert_eq!(f32_at(&v, reg::SLOTS + reg::SLOT_SCORE, order), 0.75);
+        let v = wait_for(&mut ctx, order, "data ready", |v| {
+            v.at(reg::DATA_READY) == 1
+        })
+        .await;
+        assert_eq!(v.at(reg::ACK), 1);
+        assert_eq!(v.at(reg::RESULT_CMD), 1);
+        assert_eq!(v.at(reg::STATUS), reg::Status::Ok as u16);
+        assert_eq!(v.at(reg::COUNT), 1);
+        assert_eq!(v.at(reg::FRAME), 1);
+        assert_eq!(v.u32_at(reg::SEQ), 1);
+        assert_eq!(v.at(reg::SLOTS + reg::SLOT_PART), 2);
+        assert_eq!(v.f32_at(reg::SLOTS + reg::SLOT_SCORE), 0.75);
         // base = Rx(180) at (100, 200, 1000): camera (50, 0, 600) is base (150, 200, 400);
         // the rotation Rx(180) Rz(0.3 rad) is ZYX (A, B, C) = (-17.19, 0, 180).
         let want = [150.0, 200.0, 400.0, -0.3f32.to_degrees(), 0.0, 180.0];
         for (i, w) in want.iter().enumerate() {
-            let got = f32_at(&v, reg::SLOTS + 2 * i as u16, order);
+            let got = v.pose_value(0, i as u16);
             assert!((got.abs() - w.abs()).abs() < 1e-3, "{i}: {got} vs {w}");
         }
         let t = r.fake.triggers.lock().unwrap().clone();
@@ -188,10 +174,13 @@ async fn trigger_through_registers_gives_the_base_frame_pose() {
             .await
             .unwrap()
             .unwrap();
-        let v = wait_for(&mut ctx, "second result", |v| at(v, reg::RESULT_CMD) == 2).await;
-        assert_eq!(at(&v, reg::STATUS), reg::Status::Failed as u16);
-        assert_eq!(at(&v, reg::REASON), reg::Reason::BadPartNumber as u16);
-        assert_eq!(at(&v, reg::DATA_READY), 2);
+        let v = wait_for(&mut ctx, order, "second result", |v| {
+            v.at(reg::RESULT_CMD) == 2
+        })
+        .await;
+        assert_eq!(v.at(reg::STATUS), reg::Status::Failed as u16);
+        assert_eq!(v.at(reg::REASON), reg::Reason::BadPartNumber as u16);
+        assert_eq!(v.at(reg::DATA_READY), 2);
         assert_eq!(r.fake.triggers.lock().unwrap().len(), 1);
         r.stop.cancel();
     }
@@ -201,31 +190,37 @@ async fn trigger_through_registers_gives_the_base_frame_pose() {
 async fn heartbeat_moves_and_an_outage_shows_fault_then_recovers() {
     let r = start(WordOrder::HighFirst, "127.0.0.0/8").await;
     let mut ctx = tcp::connect(r.addr).await.unwrap();
-    let v = wait_for(&mut ctx, "idle", |v| {
-        at(v, reg::STATE) == reg::State::Idle as u16
+    let v = wait_for(&mut ctx, WordOrder::HighFirst, "idle", |v| {
+        v.at(reg::STATE) == reg::State::Idle as u16
     })
     .await;
-    let h = at(&v, reg::HEARTBEAT);
-    wait_for(&mut ctx, "heartbeat", |v| at(v, reg::HEARTBEAT) != h).await;
+    let h = v.at(reg::HEARTBEAT);
+    wait_for(&mut ctx, WordOrder::HighFirst, "heartbeat", |v| {
+        v.at(reg::HEARTBEAT) != h
+    })
+    .await;
     r.fake.down.store(true, Ordering::SeqCst);
-    let v = wait_for(&mut ctx, "fault", |v| {
-        at(v, reg::STATE) == reg::State::Fault as u16
+    let v = wait_for(&mut ctx, WordOrder::HighFirst, "fault", |v| {
+        v.at(reg::STATE) == reg::State::Fault as u16
     })
     .await;
-    assert_eq!(at(&v, reg::FAULT), reg::Fault::DaemonUnreachable as u16);
+    assert_eq!(v.at(reg::FAULT), reg::Fault::DaemonUnreachable as u16);
     // A command now is answered at once with the reason.
     ctx.write_single_register(reg::CMD, 5)
         .await
         .unwrap()
         .unwrap();
-    let v = wait_for(&mut ctx, "failed result", |v| at(v, reg::RESULT_CMD) == 5).await;
-    assert_eq!(at(&v, reg::REASON), reg::Reason::DaemonUnreachable as u16);
-    r.fake.down.store(false, Ordering::SeqCst);
-    let v = wait_for(&mut ctx, "recovery", |v| {
-        at(v, reg::STATE) == reg::State::Idle as u16
+    let v = wait_for(&mut ctx, WordOrder::HighFirst, "failed result", |v| {
+        v.at(reg::RESULT_CMD) == 5
     })
     .await;
-    assert_eq!(at(&v, reg::FAULT), 0);
+    assert_eq!(v.at(reg::REASON), reg::Reason::DaemonUnreachable as u16);
+    r.fake.down.store(false, Ordering::SeqCst);
+    let v = wait_for(&mut ctx, WordOrder::HighFirst, "recovery", |v| {
+        v.at(reg::STATE) == reg::State::Idle as u16
+    })
+    .await;
+    assert_eq!(v.at(reg::FAULT), 0);
     r.stop.cancel();
 }
 

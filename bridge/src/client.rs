@@ -1,0 +1,178 @@
+//! Owns the PLC's side as code, over a tokio-modbus client: reading the vision block,
+//! waiting for a condition on it, and the command-to-data-ready latency run that
+//! `dcspose-bridge bench` prints. The tests drive the bridge through the same functions.
+
+use crate::registers::{self as reg, WordOrder};
+use std::time::{Duration, Instant};
+use tokio_modbus::client::{Context, Reader, Writer};
+use tokio_modbus::ExceptionCode;
+
+/// Why a client call failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    /// The connection failed.
+    #[error("Modbus: {0}")]
+    Modbus(#[from] tokio_modbus::Error),
+    /// The bridge answered with an exception.
+    #[error("Modbus exception: {0:?}")]
+    Exception(ExceptionCode),
+    /// The condition did not come true in time.
+    #[error("timed out after {timeout:?} waiting for {what}; registers 100..: {last:?}")]
+    Timeout {
+        /// What was awaited.
+        what: String,
+        /// The limit.
+        timeout: Duration,
+        /// The last registers read.
+        last: Vec<u16>,
+    },
+}
+
+/// A snapshot of the vision block (registers 100 to the end of the slots read).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Vision {
+    /// Registers from [`reg::ACK`] on.
+    pub regs: Vec<u16>,
+    /// The bridge's word order.
+    pub order: WordOrder,
+}
+
+impl Vision {
+    /// Register `addr`.
+    pub fn at(&self, addr: u16) -> u16 {
+        self.regs[(addr - reg::ACK) as usize]
+    }
+
+    /// The 32-bit value at `addr`, `addr + 1`.
+    pub fn u32_at(&self, addr: u16) -> u32 {
+        self.order.join([self.at(addr), self.at(addr + 1)])
+    }
+
+    /// The f32 at `addr`, `addr + 1`.
+    pub fn f32_at(&self, addr: u16) -> f32 {
+        f32::from_bits(self.u32_at(addr))
+    }
+
+    /// Number `i` of slot `k`'s pose (x, y, z, o1..o4).
+    pub fn pose_value(&self, k: u16, i: u16) -> f32 {
+        self.f32_at(reg::SLOTS + k * reg::SLOT_LEN + 2 * i)
+    }
+}
+
+/// Reads the header and `slots` slots in one request.
+pub async fn read_vision(
+    ctx: &mut Context,
+    slots: u16,
+    order: WordOrder,
+) -> Result<Vision, ClientError> {
+    let n = reg::SLOTS + slots * reg::SLOT_LEN - reg::ACK;
+    let regs = ctx
+        .read_holding_registers(reg::ACK, n)
+        .await?
+        .map_err(ClientError::Exception)?;
+    Ok(Vision { regs, order })
+}
+
+/// Reads until `f` holds (polling every `poll`), or `timeout` passes.
+pub async fn wait_until(
+    ctx: &mut Context,
+    slots: u16,
+    order: WordOrder,
+    what: &str,
+    timeout: Duration,
+    poll: Duration,
+    f: impl Fn(&Vision) -> bool,
+) -> Result<Vision, ClientError> {
+    let t0 = Instant::now();
+    loop {
+        let v = read_vision(ctx, slots, order).await?;
+        if f(&v) {
+            return Ok(v);
+        }
+        if t0.elapsed() > timeout {
+            return Err(ClientError::Timeout {
+                what: what.into(),
+                timeout,
+                last: v.regs,
+            });
+        }
+        if !poll.is_zero() {
+            tokio::time::sleep(poll).await;
+        }
+    }
+}
+
+/// Latencies of a [`bench`] run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bench {
+    /// Milliseconds from the command write to the data-ready change, sorted.
+    pub ms: Vec<f64>,
+    /// Results that came back failed.
+    pub failed: u32,
+}
+
+impl Bench {
+    /// The `p` quantile (0..=1), nearest rank.
+    pub fn quantile(&self, p: f64) -> f64 {
+        self.ms[((self.ms.len() - 1) as f64 * p).round() as usize]
+    }
+
+    /// A markdown table: commands, failed, median, p99, min, max.
+    pub fn table(&self) -> String {
+        format!(
+            "| commands | failed | median ms | p99 ms | min ms | max ms |\n|---|---|---|---|---|---|\n\
+             | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} |\n",
+            self.ms.len(),
+            self.failed,
+            self.quantile(0.5),
+            self.quantile(0.99),
+            self.ms[0],
+            self.ms[self.ms.len() - 1]
+        )
+    }
+}
+
+/// `count` commands one after another (part number `part`, no box), each timed from
+/// the counter write to the data-ready change that answers it, polling without pause.
+pub async fn bench(ctx: &mut Context, count: u32, part: u16) -> Result<Bench, ClientError> {
+    let order = WordOrder::HighFirst;
+    let mut counter = read_vision(ctx, 0, order).await?.at(reg::ACK);
+    ctx.write_multiple_registers(reg::PART, &[part, 0])
+        .await?
+        .map_err(ClientError::Exception)?;
+    let mut ms = Vec::with_capacity(count as usize);
+    let mut failed = 0;
+    for _ in 0..count {
+        wait_until(
+            ctx,
+            0,
+            order,
+            "idle",
+            Duration::from_secs(30),
+            Duration::from_millis(1),
+            |v| v.at(reg::STATE) == reg::State::Idle as u16,
+        )
+        .await?;
+        counter = counter.wrapping_add(1).max(1);
+        let t0 = Instant::now();
+        ctx.write_single_register(reg::CMD, counter)
+            .await?
+            .map_err(ClientError::Exception)?;
+        let v = wait_until(
+            ctx,
+            0,
+            order,
+            "the result",
+            Duration::from_secs(30),
+            Duration::ZERO,
+            |v| v.at(reg::RESULT_CMD) == counter,
+        )
+        .await?;
+        ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        if v.at(reg::STATUS) == reg::Status::Failed as u16 {
+            failed += 1;
+        }
+    }
+    ms.sort_by(f64::total_cmp);
+    Ok(Bench { ms, failed })
+}
