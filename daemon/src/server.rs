@@ -204,6 +204,8 @@ enum Read {
     Line,
     TooLong,
     Eof,
+    /// Part of a line arrived (the rest is still to come).
+    Partial,
 }
 
 /// A cancel-safe, bounded line reader: an over-long line is discarded up to its newline,
@@ -213,6 +215,8 @@ struct LineReader<R> {
     buf: Vec<u8>,
     max: usize,
     overflow: bool,
+    /// Return [`Read::Partial`] after each chunk without a newline (for the read timeout).
+    partial_reports: bool,
 }
 
 impl<R: tokio::io::AsyncRead + Unpin> LineReader<R> {
@@ -222,6 +226,7 @@ impl<R: tokio::io::AsyncRead + Unpin> LineReader<R> {
             buf: Vec::new(),
             max,
             overflow: false,
+            partial_reports: false,
         }
     }
 
@@ -249,6 +254,9 @@ impl<R: tokio::io::AsyncRead + Unpin> LineReader<R> {
                 let overflow = std::mem::take(&mut self.overflow);
                 return Ok(if overflow { Read::TooLong } else { Read::Line });
             }
+            if self.partial_reports {
+                return Ok(Read::Partial);
+            }
         }
     }
 }
@@ -260,6 +268,7 @@ struct Connection {
     shared: Arc<Shared>,
     cancel: CancellationToken,
     idle: Duration,
+    read_timeout: Duration,
     write_timeout: Duration,
     subscription: Option<broadcast::Receiver<PoseResult>>,
 }
@@ -278,12 +287,15 @@ impl Connection {
         cancel: CancellationToken,
     ) -> Self {
         let (r, w) = stream.into_split();
+        let mut reader = LineReader::new(r, s.max_line);
+        reader.partial_reports = true;
         Self {
-            reader: LineReader::new(r, s.max_line),
+            reader,
             writer: w,
             shared,
             cancel,
             idle: s.idle_timeout,
+            read_timeout: s.read_timeout,
             write_timeout: s.write_timeout,
             subscription: None,
         }
@@ -309,6 +321,10 @@ impl Connection {
     async fn run(mut self) {
         let idle = tokio::time::sleep(self.idle);
         tokio::pin!(idle);
+        // Armed while a request line is begun and not yet ended.
+        let read = tokio::time::sleep(self.read_timeout);
+        tokio::pin!(read);
+        let mut in_line = false;
         loop {
             let step: Result<(), End> = tokio::select! {
                 () = self.cancel.cancelled() => {
@@ -322,9 +338,22 @@ impl Connection {
                     let _ = self.send(&protocol::reply_err(&Value::Null, ErrorCode::IdleTimeout, &msg)).await;
                     Err(End::Closed)
                 }
+                () = &mut read, if in_line => {
+                    let msg = format!("request line not ended within {:?}", self.read_timeout);
+                    let _ = self.send(&protocol::reply_err(&Value::Null, ErrorCode::ReadTimeout, &msg)).await;
+                    Err(End::Closed)
+                }
                 r = recv(&mut self.subscription) => self.push(r).await,
                 r = self.reader.next() => match r {
+                    Ok(Read::Partial) => {
+                        if !in_line {
+                            in_line = true;
+                            read.as_mut().reset(tokio::time::Instant::now() + self.read_timeout);
+                        }
+                        Ok(())
+                    }
                     Ok(Read::Line) => {
+                        in_line = false;
                         let line = std::mem::take(&mut self.reader.buf);
                         // Blank lines are ignored, and do not count as activity.
                         if line.iter().all(u8::is_ascii_whitespace) {
@@ -340,6 +369,7 @@ impl Connection {
                         res
                     }
                     Ok(Read::TooLong) => {
+                        in_line = false;
                         idle.as_mut().reset(tokio::time::Instant::now() + self.idle);
                         let msg = format!("request line longer than {} bytes; discarded", self.reader.max);
                         self.send(&protocol::reply_err(&Value::Null, ErrorCode::LineTooLong, &msg)).await

@@ -20,9 +20,12 @@ pub struct SocketSettings {
     pub max_clients: usize,
     /// Longest request line in bytes, newline excluded.
     pub max_line: usize,
-    /// A connection that sends no complete request for this long is closed (subscribers
-    /// are exempt while they are subscribed).
+    /// A connection that sends no request (blank lines do not count) for this long is
+    /// closed, subscribed or not.
     pub idle_timeout: Duration,
+    /// A request line begun must end (newline) within this time, else the connection is
+    /// closed (`read_timeout`).
+    pub read_timeout: Duration,
     /// A reply or pushed result that cannot be written within this time drops the client.
     pub write_timeout: Duration,
     /// Results buffered per subscriber; a subscriber further behind skips (gets `lagged`).
@@ -82,6 +85,7 @@ impl Settings {
                     t => ms(t),
                 },
                 write_timeout: ms(c.socket.write_timeout_ms.max(1)),
+                read_timeout: ms(c.socket.read_timeout_ms.max(1)),
                 subscriber_queue: d.socket.subscriber_queue,
             },
             pipeline: PipelineSettings {
@@ -91,6 +95,7 @@ impl Settings {
                 },
                 min_score: c.pipeline.min_score as f32,
                 pulse: pulse_ms.map(ms).unwrap_or(d.pipeline.pulse),
+                frame_pool: c.camera.pool_frames.max(1) as usize,
                 ..d.pipeline
             },
             journal: JournalSettings {
@@ -125,6 +130,7 @@ impl Default for Settings {
                 max_line: 4096,
                 idle_timeout: Duration::from_secs(300),
                 write_timeout: Duration::from_secs(2),
+                read_timeout: Duration::from_secs(5),
                 subscriber_queue: 64,
             },
             pipeline: PipelineSettings {

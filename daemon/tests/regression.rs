@@ -317,3 +317,42 @@ async fn pulse_ms_zero_holds_the_result_level() {
     assert!(h.lines.is_active(Line::Ng) && !h.lines.is_active(Line::Ok));
     h.running.stop().await;
 }
+
+/// `socket.read-timeout-ms` did nothing: a request line begun and never ended held its
+/// connection until the idle timeout. Now it is closed `read-timeout-ms` after it began.
+#[tokio::test(start_paused = true)]
+async fn read_timeout_closes_a_line_that_never_ends() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings(dir.path());
+    s.socket.read_timeout = Duration::from_secs(2);
+    s.socket.idle_timeout = Duration::from_secs(60);
+    let h = start(&s, Duration::ZERO).await;
+    let mut c = Client::connect(&h.socket).await;
+    c.send_raw(br#"{"v":1,"cmd":"sta"#).await;
+    let r = tokio::time::timeout(Duration::from_secs(10), c.recv())
+        .await
+        .expect("closed at the read timeout, not the idle timeout");
+    assert_eq!(r["error"]["code"], "read_timeout", "{r}");
+    assert!(c.recv_opt().await.is_none());
+    h.running.stop().await;
+}
+
+/// `camera.pool-frames` did nothing (the frame pool was always 2); `pulse-ms` and
+/// `read-timeout-ms` are read too.
+#[test]
+fn config_keys_reach_the_settings() {
+    let mut c = dcspose_config::Config::default();
+    c.camera.pool_frames = 7;
+    c.socket.read_timeout_ms = 1234;
+    let s = dcspose_daemon::settings::Settings::from_config(&c);
+    assert_eq!(s.pipeline.frame_pool, 7);
+    assert_eq!(s.socket.read_timeout, Duration::from_millis(1234));
+    if let Some(ok) = c.gpio.outputs.ok.as_mut() {
+        ok.pulse_ms = 0;
+    }
+    if let Some(ng) = c.gpio.outputs.ng.as_mut() {
+        ng.pulse_ms = 0;
+    }
+    let s = dcspose_daemon::settings::Settings::from_config(&c);
+    assert_eq!(s.pipeline.pulse, Duration::ZERO, "0 is a held level");
+}

@@ -34,6 +34,8 @@ pub enum ErrorCode {
     TooManyClients,
     /// No request for too long; the connection is closed.
     IdleTimeout,
+    /// A request line begun did not end within the read timeout; the connection is closed.
+    ReadTimeout,
     /// The daemon is stopping.
     ShuttingDown,
 }
@@ -51,6 +53,7 @@ impl ErrorCode {
             ErrorCode::Overloaded => "overloaded",
             ErrorCode::TooManyClients => "too_many_clients",
             ErrorCode::IdleTimeout => "idle_timeout",
+            ErrorCode::ReadTimeout => "read_timeout",
             ErrorCode::ShuttingDown => "shutting_down",
         }
     }

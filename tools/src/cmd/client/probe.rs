@@ -5,9 +5,10 @@
 //! - fuzz: malformed inputs of many kinds on one connection, each line answered by exactly
 //!   one reply, while a second connection times `status`; then checks the daemon still
 //!   answers.
-//! - load: `clients` connections triggering at `rate` per second in all, mixed `wait` and
-//!   not, with `get` of each result as soon as it is seen; a subscriber checks order; at
-//!   the end every acknowledged number is fetched again. Counts seq gaps, duplicates,
+//! - load: `clients` connections in all (the daemon's `max-clients` is 8 by default): one
+//!   subscriber that checks order, one that times `status`, the rest triggering at `rate`
+//!   per second together, mixed `wait` and not, with `get` of each result as soon as it is
+//!   seen; at the end every acknowledged number is fetched again. Counts seq gaps, duplicates,
 //!   out-of-order events and `get` misses (all must be 0), busy results and status latency.
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -252,6 +253,11 @@ pub fn load(sock: &Path, clients: usize, rate: f64, seconds: f64) -> anyhow::Res
         "--clients, --rate and --seconds must be positive"
     );
     anyhow::ensure!(seconds <= 600.0, "--seconds is at most 600");
+    anyhow::ensure!(
+        clients >= 3,
+        "--clients: at least 3 (a subscriber, a status prober, a trigger client)"
+    );
+    let triggering = clients - 2;
     let stop = Arc::new(AtomicBool::new(false));
     let prober = status_prober(sock, stop.clone());
     let mut sub = Client::connect(sock, Some(Duration::from_secs(30)))?;
@@ -270,15 +276,15 @@ pub fn load(sock: &Path, clients: usize, rate: f64, seconds: f64) -> anyhow::Res
             }
         })
     };
-    let period = Duration::from_secs_f64(clients as f64 / rate);
+    let period = Duration::from_secs_f64(triggering as f64 / rate);
     let end = Instant::now() + Duration::from_secs_f64(seconds);
     let tally = Arc::new(Mutex::new(Tally::default()));
-    let workers: Vec<_> = (0..clients)
+    let workers: Vec<_> = (0..triggering)
         .map(|i| {
             let (sock, tally) = (sock.to_path_buf(), tally.clone());
             std::thread::spawn(move || -> anyhow::Result<()> {
                 let mut c = Client::connect(&sock, Some(Duration::from_secs(30)))?;
-                let mut next = Instant::now() + period.mul_f64(i as f64 / clients as f64);
+                let mut next = Instant::now() + period.mul_f64(i as f64 / triggering as f64);
                 let mut n = 0u64;
                 while Instant::now() < end {
                     std::thread::sleep(next.saturating_duration_since(Instant::now()));
@@ -326,11 +332,17 @@ pub fn load(sock: &Path, clients: usize, rate: f64, seconds: f64) -> anyhow::Res
     let _ = sub_thread.join();
     let mut lat = prober.join().unwrap_or_default();
     let t = std::mem::take(&mut *tally.lock().unwrap());
-    let mut end_misses = 0;
-    for &seq in &t.acked {
-        end_misses += usize::from(c.get(seq)?.is_none());
-    }
+    // Numbers older than the journal's window are gone by design: count the misses from
+    // the oldest number still kept on.
     let acked: BTreeSet<u64> = t.acked.iter().copied().collect();
+    let (mut end_misses, mut kept_from) = (0, None);
+    for &seq in &acked {
+        let found = c.get(seq)?.is_some();
+        if found && kept_from.is_none() {
+            kept_from = Some(seq);
+        }
+        end_misses += usize::from(!found && kept_from.is_some());
+    }
     let duplicates = t.acked.len() - acked.len();
     let (lo, hi) = (
         acked.first().copied().unwrap_or(0),
@@ -345,7 +357,7 @@ pub fn load(sock: &Path, clients: usize, rate: f64, seconds: f64) -> anyhow::Res
         .count();
     let (worst, median) = worst_median(&mut lat);
     println!(
-        "{clients} clients, {rate} triggers/s in all, {seconds} s: {} acknowledged ({} .. {}), {} overloaded",
+        "{clients} connections ({triggering} triggering, 1 subscriber, 1 status prober), {rate} triggers/s in all, {seconds} s: {} acknowledged ({} .. {}), {} overloaded",
         t.acked.len(),
         lo,
         hi,
@@ -357,7 +369,12 @@ pub fn load(sock: &Path, clients: usize, rate: f64, seconds: f64) -> anyhow::Res
         "{:<44} {:>8}",
         "get misses right after a result", t.get_misses
     );
-    println!("{:<44} {:>8}", "get misses at the end", end_misses);
+    let kept = kept_from.map_or("none".to_string(), |k| format!("from {k}"));
+    println!(
+        "{:<44} {:>8}",
+        format!("get misses at the end (kept {kept})"),
+        end_misses
+    );
     println!(
         "{:<44} {:>8}",
         "subscriber: events out of order", out_of_order
