@@ -1,8 +1,7 @@
 //! The `dcsposed` binary as systemd runs it: `READY=1` and watchdog pings on a fake
 //! `$NOTIFY_SOCKET`, `SIGHUP` reload, `SIGTERM` clean stop, configuration exit codes.
 
-use std::io::{BufRead, BufReader, Write};
-use std::os::unix::net::{UnixDatagram, UnixStream};
+use std::os::unix::net::UnixDatagram;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -57,15 +56,12 @@ fn notify_ready_watchdog_reload_and_sigterm() {
     let mut seen = Vec::new();
     wait_for(&notify, "READY=1", &mut seen);
     // READY comes after the socket listens.
-    let mut s = UnixStream::connect(&sock).expect("socket is up at READY");
-    s.write_all(b"{\"v\":1,\"id\":1,\"cmd\":\"trigger\",\"wait\":true}\n")
+    let mut c = dcspose_protocol::Client::connect(&sock, Some(Duration::from_secs(20)))
+        .expect("socket is up at READY");
+    let (_, r) = c
+        .trigger(dcspose_protocol::TriggerRequest::default(), true)
         .unwrap();
-    let mut line = String::new();
-    BufReader::new(s.try_clone().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let v: serde_json::Value = serde_json::from_str(&line).unwrap();
-    assert_eq!(v["result"]["status"], "ok", "{line}");
+    assert_eq!(r.expect("a result").outcome.status(), "ok");
     wait_for(&notify, "WATCHDOG=1", &mut seen);
     kill(child.id(), "-HUP");
     wait_for(&notify, "RELOADING=1", &mut seen);
