@@ -67,18 +67,22 @@ fn io_err<'a>(path: &'a Path, action: &'static str) -> impl FnOnce(io::Error) ->
     }
 }
 
-/// Looks a user or group up by name in `/etc/passwd` or `/etc/group` (or takes a number).
-fn resolve_id(db: &str, name: &str) -> Option<u32> {
+/// Looks a user or group up by name through the system's name service (`getpwnam_r` /
+/// `getgrnam_r`: files, LDAP, systemd's dynamic users alike), or takes a number.
+fn resolve_id(what: &str, name: &str) -> Option<u32> {
     if let Ok(n) = name.parse() {
         return Some(n);
     }
-    let text = std::fs::read_to_string(db).ok()?;
-    text.lines().find_map(|l| {
-        let mut f = l.split(':');
-        (f.next()? == name).then_some(())?;
-        f.next()?;
-        f.next()?.parse().ok()
-    })
+    match what {
+        "user" => nix::unistd::User::from_name(name)
+            .ok()
+            .flatten()
+            .map(|u| u.uid.as_raw()),
+        _ => nix::unistd::Group::from_name(name)
+            .ok()
+            .flatten()
+            .map(|g| g.gid.as_raw()),
+    }
 }
 
 /// Binds the socket: replaces a stale socket file (only a socket, and only if nobody
@@ -97,23 +101,19 @@ pub fn bind(s: &SocketSettings) -> Result<UnixListener, BindError> {
         Err(e) => return Err(io_err(path, "checking path")(e)),
     }
     let uid = match &s.owner {
-        Some(n) => Some(
-            resolve_id("/etc/passwd", n).ok_or_else(|| BindError::UnknownId {
-                path: path.clone(),
-                what: "user",
-                name: n.clone(),
-            })?,
-        ),
+        Some(n) => Some(resolve_id("user", n).ok_or_else(|| BindError::UnknownId {
+            path: path.clone(),
+            what: "user",
+            name: n.clone(),
+        })?),
         None => None,
     };
     let gid = match &s.group {
-        Some(n) => Some(
-            resolve_id("/etc/group", n).ok_or_else(|| BindError::UnknownId {
-                path: path.clone(),
-                what: "group",
-                name: n.clone(),
-            })?,
-        ),
+        Some(n) => Some(resolve_id("group", n).ok_or_else(|| BindError::UnknownId {
+            path: path.clone(),
+            what: "group",
+            name: n.clone(),
+        })?),
         None => None,
     };
     let listener = UnixListener::bind(path).map_err(io_err(path, "binding"))?;
@@ -639,6 +639,9 @@ mod tests {
         let _g = rt.enter();
         let e = bind(&s).unwrap_err();
         assert!(e.to_string().contains("no-such-group-xyz"), "{e}");
-        assert_eq!(resolve_id("/etc/group", "root"), Some(0));
+        assert_eq!(resolve_id("group", "root"), Some(0));
+        assert_eq!(resolve_id("user", "root"), Some(0));
+        assert_eq!(resolve_id("user", "1234"), Some(1234));
+        assert_eq!(resolve_id("user", "no-such-user-xyz"), None);
     }
 }
