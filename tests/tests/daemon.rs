@@ -73,8 +73,8 @@ async fn gpio_and_socket_triggers_give_the_recorded_pose_on_both_outputs() {
 
 /// The documented busy policy with `trigger-while-busy = "queue"`, `queue-depth = 1`: while
 /// a trigger is held in capture, the next one is queued and runs after it, later ones
-/// (socket or GPIO) are answered at once with `failed`/`busy` under their own numbers,
-/// and a rejection pulses no line.
+/// (socket or GPIO) get `failed`/`busy` under their own numbers, published in sequence
+/// order after the lower ones, and a rejection pulses no line.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_trigger_while_busy_is_queued_once_then_rejected() {
     let extra = "[pipeline]\ntrigger-while-busy = \"queue\"\nqueue-depth = 1\n";
@@ -89,42 +89,49 @@ async fn a_trigger_while_busy_is_queued_once_then_rejected() {
     for seq in 0..3 {
         assert_eq!(c.call(&trig).await["seq"], seq);
     }
-    // Seq 2 is rejected while seq 0 is still held in capture.
-    let rejected = sub.next_result().await;
-    assert_eq!(
-        (
-            rejected["seq"].clone(),
-            rejected["status"].clone(),
-            rejected["reason"].clone()
-        ),
-        (json!(2), json!("failed"), json!("busy")),
-        "{rejected}"
-    );
+    // Seq 2 is rejected while seq 0 is still held in capture, and a GPIO edge is too
+    // (seq 3); results come in sequence order, so both wait behind 0 and 1.
     assert!(h.gpio.output(Signal::Busy), "{:?}", h.gpio.log());
     h.gpio.trigger();
-    let gpio = sub.next_result().await;
+    let mut probe = Client::connect(&h.socket).await;
+    for _ in 0..2000 {
+        let st = probe.call(r#"{"v":1,"cmd":"status"}"#).await;
+        if st["status"]["next_seq"] == 4 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    gate.open();
+    let got = [
+        sub.next_result().await,
+        sub.next_result().await,
+        sub.next_result().await,
+        sub.next_result().await,
+    ];
+    let seqs: Vec<_> = got.iter().map(|r| r["seq"].clone()).collect();
+    assert_eq!(seqs, [json!(0), json!(1), json!(2), json!(3)]);
+    let (first, queued, rejected, gpio) = (&got[0], &got[1], &got[2], &got[3]);
     assert_eq!(
-        (
-            gpio["seq"].clone(),
-            gpio["source"].clone(),
-            gpio["reason"].clone()
-        ),
-        (json!(3), json!("gpio"), json!("busy")),
+        (rejected["status"].clone(), rejected["reason"].clone()),
+        (json!("failed"), json!("busy")),
+        "{rejected}"
+    );
+    assert_eq!(
+        (gpio["source"].clone(), gpio["reason"].clone()),
+        (json!("gpio"), json!("busy")),
         "{gpio}"
     );
-    gate.open();
-    let first = sub.next_result().await;
-    let queued = sub.next_result().await;
-    assert_eq!(
-        (first["seq"].clone(), queued["seq"].clone()),
-        (json!(0), json!(1))
-    );
-    fx.assert_truth(&first, "the running trigger");
-    fx.assert_truth(&queued, "the queued trigger");
+    fx.assert_truth(first, "the running trigger");
+    fx.assert_truth(queued, "the queued trigger");
     eventually("busy released", || !h.gpio.output(Signal::Busy)).await;
     let log = h.gpio.log();
     let pulses = |s| log.iter().filter(|t| t.signal == s && t.active).count();
-    assert_eq!((pulses(Signal::Ok), pulses(Signal::Ng)), (2, 0), "{log:?}");
+    // Two ok results (one pulse, or two when the second came after the first ended); a
+    // rejection pulses no line.
+    assert!(
+        (1..=2).contains(&pulses(Signal::Ok)) && pulses(Signal::Ng) == 0,
+        "{log:?}"
+    );
     let st = c.call(r#"{"v":1,"cmd":"status"}"#).await;
     let counters = &st["status"]["counters"];
     assert_eq!(
