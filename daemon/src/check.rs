@@ -137,15 +137,15 @@ fn banks(c: &Config, out: &mut Vec<Issue>) {
 
 /// The socket's owner and group exist on this machine.
 fn socket_ids(c: &Config, out: &mut Vec<Issue>) {
-    for (key, db, what, name) in [
-        ("socket.owner", "/etc/passwd", "user", &c.socket.owner),
-        ("socket.group", "/etc/group", "group", &c.socket.group),
+    for (key, what, name) in [
+        ("socket.owner", "user", &c.socket.owner),
+        ("socket.group", "group", &c.socket.group),
     ] {
         if let Some(n) = name.as_deref().filter(|n| !n.trim().is_empty()) {
-            if crate::server::resolve_id(db, n).is_none() {
+            if crate::server::resolve_id(what, n).is_none() {
                 out.push(Issue::new(
                     key,
-                    format!("no {what} `{n}` on this machine (not in {db})"),
+                    format!("no {what} `{n}` on this machine (system user and group database)"),
                 ));
             }
         }

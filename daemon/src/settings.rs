@@ -22,9 +22,12 @@ pub struct SocketSettings {
     pub max_clients: usize,
     /// Longest request line in bytes, newline excluded.
     pub max_line: usize,
-    /// A connection that sends no complete request for this long is closed (subscribers
-    /// are exempt while they are subscribed).
+    /// A connection that sends no request (blank lines do not count) for this long is
+    /// closed, subscribed or not.
     pub idle_timeout: Duration,
+    /// A request line begun must end (newline) within this time, else the connection is
+    /// closed (`read_timeout`).
+    pub read_timeout: Duration,
     /// A reply or pushed result that cannot be written within this time drops the client.
     pub write_timeout: Duration,
     /// Results buffered per subscriber; a subscriber further behind skips (gets `lagged`).
@@ -63,8 +66,6 @@ const NEVER: Duration = Duration::from_secs(10 * 365 * 24 * 3600);
 const SUBSCRIBER_QUEUE: usize = 64;
 /// The ok / ng pulse when no wired ok or ng line names one.
 const DEFAULT_PULSE: Duration = Duration::from_millis(100);
-/// Frame buffers allocated at start-up.
-const FRAME_POOL: usize = 2;
 /// On stop, how long the running job may finish (no key).
 const SHUTDOWN_GRACE: Duration = Duration::from_millis(500);
 /// `fdatasync` each journal record (no key).
@@ -93,6 +94,7 @@ impl Settings {
                     t => ms(t),
                 },
                 write_timeout: ms(c.socket.write_timeout_ms.max(1)),
+                read_timeout: ms(c.socket.read_timeout_ms.max(1)),
                 subscriber_queue: SUBSCRIBER_QUEUE,
             },
             pipeline: PipelineSettings {
@@ -102,7 +104,7 @@ impl Settings {
                 },
                 min_score: c.pipeline.min_score as f32,
                 pulse: pulse_ms.map(ms).unwrap_or(DEFAULT_PULSE),
-                frame_pool: FRAME_POOL,
+                frame_pool: c.camera.pool_frames.max(1) as usize,
                 shutdown_grace: SHUTDOWN_GRACE,
             },
             journal: JournalSettings {
