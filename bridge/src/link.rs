@@ -49,6 +49,8 @@ pub enum LinkError {
 pub struct Health {
     /// The daemon reports a fault.
     pub fault: bool,
+    /// The daemon's phase is `idle` (it would take a trigger now).
+    pub idle: bool,
 }
 
 /// What one trigger asks for.
@@ -289,12 +291,13 @@ impl UnixConn {
 impl DaemonConn for UnixConn {
     async fn status(&mut self) -> Result<Health, LinkError> {
         let v = self.request(json!({"cmd": "status"})).await?;
-        let fault = v
-            .get("status")
+        let s = v.get("status");
+        let fault = s
             .and_then(|s| s.get("fault"))
             .and_then(Value::as_bool)
             .ok_or_else(|| LinkError::Protocol("status without fault".into()))?;
-        Ok(Health { fault })
+        let idle = s.and_then(|s| s.get("phase")).and_then(Value::as_str) == Some("idle");
+        Ok(Health { fault, idle })
     }
 
     async fn trigger(&mut self, t: &Trigger) -> Result<u64, LinkError> {

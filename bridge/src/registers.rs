@@ -350,8 +350,19 @@ impl Registers {
     /// The result of the running command: the slots, header, then the data-ready
     /// counter; the state returns to idle (or fault).
     pub fn finish(&mut self, counter: u16, result: &Published) {
+        self.publish(counter, result);
+        self.release();
+    }
+
+    /// As [`Self::finish`] but the state stays busy (the daemon is still signalling
+    /// the result on its lines and would refuse a trigger): [`Self::release`] ends it.
+    pub fn publish(&mut self, counter: u16, result: &Published) {
         self.set(ACK, counter);
         self.publish_for(counter, result);
+    }
+
+    /// The running command is over: idle (or fault).
+    pub fn release(&mut self) {
         if self.state == State::Busy {
             self.state = if self.fault == Fault::None {
                 State::Idle

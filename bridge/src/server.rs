@@ -337,8 +337,21 @@ async fn run_command<C: DaemonConn>(
     lock(regs).acknowledge(cmd.counter);
     match tokio::time::timeout(timing.result_timeout, conn.result(seq)).await {
         Ok(Ok(r)) => {
-            finish(&conv.publish(&r, prepared.base_from_camera.as_ref()));
-            None
+            lock(regs).publish(
+                cmd.counter,
+                &conv.publish(&r, prepared.base_from_camera.as_ref()),
+            );
+            // Busy until the daemon has signalled the result and takes triggers again.
+            let t0 = tokio::time::Instant::now();
+            let err = loop {
+                match conn.status().await {
+                    Ok(h) if h.idle || t0.elapsed() > timing.result_timeout => break None,
+                    Ok(_) => tokio::time::sleep(Duration::from_millis(2)).await,
+                    Err(e) => break Some(e),
+                }
+            };
+            lock(regs).release();
+            err
         }
         Ok(Err(e)) => {
             finish(&registers::failed(Reason::DaemonUnreachable));

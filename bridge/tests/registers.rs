@@ -154,6 +154,15 @@ fn busy_and_fault_answer_at_once_and_every_command_gets_one_result() {
     assert_eq!(r.state(), State::Fault);
     assert_eq!(at(&r, FAULT), Fault::DaemonFault as u16);
     assert_eq!(at(&r, DATA_READY), 3);
+    // Published but the daemon still signals: data-ready moves, the state stays busy.
+    r.set_fault(Fault::None);
+    let c4 = r.write(CMD, &[4]).unwrap().unwrap();
+    r.begin(&c4).unwrap();
+    r.publish(4, &failed(Reason::NotFound));
+    assert_eq!((at(&r, DATA_READY), at(&r, RESULT_CMD)), (4, 4));
+    assert_eq!(r.state(), State::Busy);
+    r.release();
+    assert_eq!(r.state(), State::Idle);
     let h = at(&r, HEARTBEAT);
     r.beat();
     assert_eq!(at(&r, HEARTBEAT), h.wrapping_add(1));

@@ -50,7 +50,10 @@ impl DaemonConn for FakeConn {
         if self.0.down.load(Ordering::SeqCst) {
             return Err(LinkError::Closed);
         }
-        Ok(Health { fault: false })
+        Ok(Health {
+            fault: false,
+            idle: true,
+        })
     }
     async fn trigger(&mut self, t: &Trigger) -> Result<u64, LinkError> {
         self.0.triggers.lock().unwrap().push(t.clone());

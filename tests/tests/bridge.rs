@@ -130,8 +130,6 @@ fn modbus_trigger_result_heartbeat_and_daemon_restart() {
             })
             .await;
             let h = v.at(reg::HEARTBEAT);
-            // The daemon answers `busy` while it still signals the last result.
-            tokio::task::block_in_place(|| wait_idle_blocking(&socket));
             let b = fx.bbox;
             let (x, y, w, bh) = (b.x as u16, b.y as u16, b.w as u16, b.h as u16);
             ctx.write_multiple_registers(reg::CMD, &[1, 1, 1, x, y, w, bh])
