@@ -1,7 +1,8 @@
 //! Owns the bridge's TOML config (`/etc/dcspose/bridge.toml`, docs/modbus.md
 //! "Configuration"): the Modbus listener and its allow-list, the daemon's socket, the
 //! register options, the part numbering, and where the `[robot]` section is read from.
-//! Parsing refuses unknown keys; [`BridgeConfig::check`] reports every bad value.
+//! Parsing refuses unknown keys; [`BridgeConfig::check`] reports every bad value. Errors
+//! are the config crate's [`ConfigError`] (file, key, line), as for the daemon's config.
 
 use crate::registers::{WordOrder, MAX_SLOTS};
 use dcspose_config::robot::RobotConfig;
@@ -12,35 +13,8 @@ use std::path::{Path, PathBuf};
 /// Where the bridge looks when no `-c` is given.
 pub const DEFAULT_PATH: &str = "/etc/dcspose/bridge.toml";
 
-/// Why the config cannot be used.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    /// Not readable.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The OS error.
-        #[source]
-        source: std::io::Error,
-    },
-    /// Not valid TOML or not the schema.
-    #[error("{path}: {message}")]
-    Parse {
-        /// The file.
-        path: PathBuf,
-        /// The parser's message (with line and column).
-        message: String,
-    },
-    /// Values that cannot be used.
-    #[error("{path}: {}", .issues.join("; "))]
-    Invalid {
-        /// The file.
-        path: PathBuf,
-        /// `key: problem`, each.
-        issues: Vec<String>,
-    },
-}
+use dcspose_config::locate;
+pub use dcspose_config::{ConfigError, Issue};
 
 /// `[modbus]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -176,25 +150,16 @@ impl Net {
 }
 
 impl BridgeConfig {
-    /// Reads and parses `path` (relative `robot-config` is taken from its folder).
+    /// Reads, parses and checks `path` (relative `robot-config` is taken from its folder).
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.into(),
-            source,
-        })?;
-        let mut c: BridgeConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
-            path: path.into(),
-            message: e.to_string().trim().to_owned(),
-        })?;
+        let text = read(path)?;
+        let mut c: BridgeConfig = parse(&text, path)?;
         if let (Some(r), Some(dir)) = (&mut c.robot_config, path.parent()) {
             if r.is_relative() {
                 *r = dir.join(&*r);
             }
         }
-        c.check().map_err(|issues| ConfigError::Invalid {
-            path: path.into(),
-            issues,
-        })?;
+        invalid(path, &text, c.check())?;
         Ok(c)
     }
 
@@ -207,29 +172,28 @@ impl BridgeConfig {
             .collect()
     }
 
-    /// Every problem as `key: what`.
-    pub fn check(&self) -> Result<(), Vec<String>> {
+    /// Every problem (empty when the config is usable).
+    pub fn check(&self) -> Vec<Issue> {
         let mut out = Vec::new();
         let m = &self.modbus;
         if m.allow.is_empty() {
-            out.push("modbus.allow: empty, so no PLC could connect; list the PLC's address".into());
+            out.push(Issue::new(
+                "modbus.allow",
+                "empty, so no PLC could connect; list the PLC's address",
+            ));
         }
         for (i, a) in m.allow.iter().enumerate() {
             if let Err(e) = Net::parse(a) {
-                out.push(format!("modbus.allow[{i}]: {e}"));
+                out.push(Issue::new(format!("modbus.allow[{i}]"), e));
             }
         }
         if !(1..=MAX_SLOTS).contains(&m.slots) {
-            out.push(format!(
-                "modbus.slots: {} is out of range 1..={MAX_SLOTS}",
-                m.slots
-            ));
+            let msg = format!("{} is out of range 1..={MAX_SLOTS}", m.slots);
+            out.push(Issue::new("modbus.slots", msg));
         }
         if !(1..=64).contains(&m.max_clients) {
-            out.push(format!(
-                "modbus.max-clients: {} is out of range 1..=64",
-                m.max_clients
-            ));
+            let msg = format!("{} is out of range 1..=64", m.max_clients);
+            out.push(Issue::new("modbus.max-clients", msg));
         }
         let d = &self.daemon;
         for (k, v) in [
@@ -239,25 +203,58 @@ impl BridgeConfig {
             ("daemon.reconnect-max-ms", d.reconnect_max_ms),
         ] {
             if !(1..=600_000).contains(&v) {
-                out.push(format!("{k}: {v} is out of range 1..=600000"));
+                out.push(Issue::new(k, format!("{v} is out of range 1..=600000")));
             }
         }
         if d.socket.as_os_str().is_empty() {
-            out.push("daemon.socket: must name the daemon's socket".into());
+            out.push(Issue::new("daemon.socket", "must name the daemon's socket"));
         }
         for (i, p) in self.parts.iter().enumerate() {
             if p.trim().is_empty() {
-                out.push(format!("parts[{i}]: empty name"));
+                out.push(Issue::new(format!("parts[{i}]"), "empty name"));
             } else if self.parts[..i].contains(p) {
-                out.push(format!("parts[{i}]: `{p}` is listed twice"));
+                out.push(Issue::new(
+                    format!("parts[{i}]"),
+                    format!("`{p}` is listed twice"),
+                ));
             }
         }
-        if out.is_empty() {
-            Ok(())
-        } else {
-            Err(out)
-        }
+        out
     }
+}
+
+fn read(path: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.into(),
+        source,
+    })
+}
+
+fn parse<T: serde::de::DeserializeOwned>(text: &str, path: &Path) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|e| {
+        let (line, column) = e.span().map_or((1, 1), |s| locate::line_col(text, s.start));
+        ConfigError::Parse {
+            path: path.into(),
+            line,
+            column,
+            key: None,
+            message: e.message().trim().to_owned(),
+        }
+    })
+}
+
+/// `Err` with every issue at its line, or `Ok` when there are none.
+fn invalid(path: &Path, text: &str, mut issues: Vec<Issue>) -> Result<(), ConfigError> {
+    if issues.is_empty() {
+        return Ok(());
+    }
+    for i in &mut issues {
+        i.line = locate::line_of(text, &i.key);
+    }
+    Err(ConfigError::Invalid {
+        path: path.into(),
+        issues,
+    })
 }
 
 /// Reads the `[robot]` section from a TOML file (other tables are ignored); validated
@@ -267,26 +264,11 @@ pub fn load_robot(path: &Path, parts: &[String]) -> Result<Option<RobotConfig>, 
     struct OnlyRobot {
         robot: Option<RobotConfig>,
     }
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-        path: path.into(),
-        source,
-    })?;
-    let c: OnlyRobot = toml::from_str(&text).map_err(|e| ConfigError::Parse {
-        path: path.into(),
-        message: e.to_string().trim().to_owned(),
-    })?;
+    let text = read(path)?;
+    let c: OnlyRobot = parse(&text, path)?;
     if let Some(r) = &c.robot {
         let named: Vec<&str> = parts.iter().map(String::as_str).collect();
-        let issues = r.check(&named);
-        if !issues.is_empty() {
-            return Err(ConfigError::Invalid {
-                path: path.into(),
-                issues: issues
-                    .iter()
-                    .map(|i| format!("{}: {}", i.key, i.message))
-                    .collect(),
-            });
-        }
+        invalid(path, &text, r.check(&named))?;
     }
     Ok(c.robot)
 }

@@ -1,11 +1,16 @@
 //! Owns the bridge's side of the daemon's socket: the [`Daemon`] trait (connect, status,
 //! trigger, wait for a result) that the server drives, the result as the bridge needs
-//! it, and [`UnixDaemon`], the implementation over the daemon's newline-delimited JSON
-//! protocol, version 1 (docs/protocol.md). Tests put an in-process fake behind the same
-//! trait.
+//! it, and [`UnixDaemon`], the implementation over the daemon's socket protocol,
+//! version 1 (docs/protocol.md), written and read with the typed wire types of
+//! `dcspose-protocol` (async here; that crate's own client is blocking). Tests put an
+//! in-process fake behind the same trait.
 
+use dcspose_protocol::reply::DecodeError;
+use dcspose_protocol::result::part_name;
+use dcspose_protocol::{
+    Command, Event, Message, Outcome, Phase, PoseResult, Reply, Request, TriggerRequest,
+};
 use dcspose_robot::Pose;
-use serde_json::{json, Value};
 use std::collections::VecDeque;
 use std::future::Future;
 use std::path::PathBuf;
@@ -104,66 +109,32 @@ pub trait DaemonConn: Send + 'static {
     fn result(&mut self, seq: u64) -> impl Future<Output = Result<DaemonResult, LinkError>> + Send;
 }
 
-/// Reads a result object (docs/protocol.md "Result object"): `instances` when the
-/// daemon sends them, else its single `pose`/`score`.
-pub fn parse_result(v: &Value) -> Result<DaemonResult, LinkError> {
-    let bad = |what: &str| LinkError::Protocol(format!("result: {what}"));
-    let seq = v
-        .get("seq")
-        .and_then(Value::as_u64)
-        .ok_or_else(|| bad("no seq"))?;
-    let status = v
-        .get("status")
-        .and_then(Value::as_str)
-        .ok_or_else(|| bad("no status"))?
-        .to_owned();
-    let reason = v.get("reason").and_then(Value::as_str).map(str::to_owned);
-    let part = v.get("part").and_then(Value::as_str).map(str::to_owned);
-    let instance = |o: &Value, part: Option<String>| -> Result<Option<Instance>, LinkError> {
-        let Some(p) = o.get("pose").filter(|p| !p.is_null()) else {
-            return Ok(None);
-        };
-        let nums = |k: &str, n: usize| -> Result<Vec<f64>, LinkError> {
-            let a = p
-                .get(k)
-                .and_then(Value::as_array)
-                .ok_or_else(|| bad("pose without R/t"))?;
-            let v: Vec<f64> = a.iter().filter_map(Value::as_f64).collect();
-            if v.len() == n {
-                Ok(v)
-            } else {
-                Err(bad("pose R/t of the wrong length"))
-            }
-        };
-        let (r, t) = (nums("R", 9)?, nums("t", 3)?);
-        Ok(Some(Instance {
-            part: o
-                .get("part")
-                .and_then(Value::as_str)
-                .map(str::to_owned)
-                .or(part),
-            pose: Pose::from_bop(
-                &r.try_into().unwrap_or([0.0; 9]),
-                &t.try_into().unwrap_or([0.0; 3]),
-            ),
-            score: o.get("score").and_then(Value::as_f64).unwrap_or(0.0),
-        }))
-    };
-    let mut instances = Vec::new();
-    match v.get("instances").and_then(Value::as_array) {
-        Some(list) => {
-            for o in list {
-                instances.extend(instance(o, part.clone())?);
-            }
+/// The bridge's view of a daemon result (one instance: the daemon reports one pose).
+pub fn from_wire(r: &PoseResult) -> DaemonResult {
+    let (reason, instances) = match r.outcome {
+        Outcome::Pose { pose, score, .. } => {
+            let rm: [f64; 9] = pose.r.map(f64::from);
+            let t: [f64; 3] = pose.t.map(f64::from);
+            let inst = Instance {
+                part: r.part.as_ref().map(|p| p.to_string()),
+                pose: Pose::from_bop(&rm, &t),
+                score: score as f64,
+            };
+            (None, vec![inst])
         }
-        None => instances.extend(instance(v, part)?),
-    }
-    Ok(DaemonResult {
-        seq,
-        status,
+        Outcome::Failed(f) => {
+            let name = serde_json::to_value(f)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned));
+            (name, Vec::new())
+        }
+    };
+    DaemonResult {
+        seq: r.seq,
+        status: r.outcome.status().to_owned(),
         reason,
         instances,
-    })
+    }
 }
 
 /// The daemon over its Unix socket.
@@ -210,7 +181,7 @@ impl Daemon for UnixDaemon {
             pending: VecDeque::new(),
             line: String::new(),
         };
-        c.request(json!({"cmd": "subscribe"})).await?;
+        c.request(Command::Subscribe).await?;
         Ok(c)
     }
 }
@@ -223,8 +194,8 @@ impl UnixConn {
         }
     }
 
-    /// Reads one JSON line; pushed results go to `pending` and are returned as `None`.
-    async fn read_line(&mut self) -> Result<Option<Value>, LinkError> {
+    /// Reads one line; pushed results go to `pending` and are returned as `None`.
+    async fn read_reply(&mut self) -> Result<Option<Reply>, LinkError> {
         self.line.clear();
         let n = self
             .reader
@@ -234,52 +205,46 @@ impl UnixConn {
         if n == 0 {
             return Err(LinkError::Closed);
         }
-        let v: Value = serde_json::from_str(&self.line)
-            .map_err(|e| LinkError::Protocol(format!("not JSON: {e}")))?;
-        if v.get("event").and_then(Value::as_str) == Some("result") {
-            let r = parse_result(v.get("result").unwrap_or(&Value::Null))?;
-            if self.pending.len() == PENDING_MAX {
-                self.pending.pop_front();
+        let m = Message::decode(self.line.as_bytes()).map_err(|e| LinkError::Protocol(e.0))?;
+        match m {
+            Message::Reply(r) => Ok(Some(r)),
+            Message::Event(Event::Result(r)) => {
+                if self.pending.len() == PENDING_MAX {
+                    self.pending.pop_front();
+                }
+                self.pending.push_back(from_wire(&r));
+                Ok(None)
             }
-            self.pending.push_back(r);
-            return Ok(None);
+            Message::Event(_) => Ok(None),
         }
-        if v.get("event").is_some() {
-            return Ok(None);
-        }
-        Ok(Some(v))
     }
 
-    /// Sends a request and waits for its reply (the `ok: true` object).
-    async fn request(&mut self, mut req: Value) -> Result<Value, LinkError> {
+    /// Sends a request and waits for its reply (a success reply, else `Refused`).
+    async fn request(&mut self, cmd: Command) -> Result<Reply, LinkError> {
         let id = self.next_id;
         self.next_id += 1;
-        req["v"] = json!(1);
-        req["id"] = json!(id);
-        let mut text = req.to_string();
-        text.push('\n');
+        let line = Request {
+            id: serde_json::json!(id),
+            cmd,
+        }
+        .to_line();
         let timeout = self.timeout;
         let work = async {
-            self.writer
-                .write_all(text.as_bytes())
-                .await
-                .map_err(|e| self.io(e))?;
+            self.writer.write_all(&line).await.map_err(|e| self.io(e))?;
             loop {
-                let Some(v) = self.read_line().await? else {
+                let Some(r) = self.read_reply().await? else {
                     continue;
                 };
-                if v.get("id").and_then(Value::as_u64) != Some(id) {
+                if r.id.as_u64() != Some(id) {
                     continue;
                 }
-                if v.get("ok").and_then(Value::as_bool) == Some(true) {
-                    return Ok(v);
-                }
-                let e = v.get("error").cloned().unwrap_or(Value::Null);
-                let s = |k: &str| e.get(k).and_then(Value::as_str).unwrap_or("").to_owned();
-                return Err(LinkError::Refused {
-                    code: s("code"),
-                    message: s("message"),
-                });
+                return match &r.body {
+                    Ok(_) => Ok(r),
+                    Err(e) => Err(LinkError::Refused {
+                        code: e.code.as_str().to_owned(),
+                        message: e.message.clone(),
+                    }),
+                };
             }
         };
         tokio::time::timeout(timeout, work)
@@ -288,30 +253,38 @@ impl UnixConn {
     }
 }
 
+fn decode(e: DecodeError) -> LinkError {
+    LinkError::Protocol(e.0)
+}
+
 impl DaemonConn for UnixConn {
     async fn status(&mut self) -> Result<Health, LinkError> {
-        let v = self.request(json!({"cmd": "status"})).await?;
-        let s = v.get("status");
-        let fault = s
-            .and_then(|s| s.get("fault"))
-            .and_then(Value::as_bool)
-            .ok_or_else(|| LinkError::Protocol("status without fault".into()))?;
-        let idle = s.and_then(|s| s.get("phase")).and_then(Value::as_str) == Some("idle");
-        Ok(Health { fault, idle })
+        let s = self
+            .request(Command::Status)
+            .await?
+            .status()
+            .map_err(decode)?;
+        Ok(Health {
+            fault: s.fault,
+            idle: s.phase == Phase::Idle,
+        })
     }
 
     async fn trigger(&mut self, t: &Trigger) -> Result<u64, LinkError> {
-        let mut req = json!({"cmd": "trigger"});
-        if let Some(p) = &t.part {
-            req["part"] = json!(p);
-        }
-        if let Some(b) = t.roi {
-            req["box"] = json!(b);
-        }
-        let v = self.request(req).await?;
-        v.get("seq")
-            .and_then(Value::as_u64)
-            .ok_or_else(|| LinkError::Protocol("trigger reply without seq".into()))
+        let request = TriggerRequest {
+            part: match &t.part {
+                Some(p) => Some(part_name(p).ok_or_else(|| {
+                    LinkError::Protocol(format!("part name `{p}` is empty or too long"))
+                })?),
+                None => None,
+            },
+            roi: t.roi.map(|b| b.map(|v| v as i32)),
+        };
+        let cmd = Command::Trigger {
+            request,
+            wait: false,
+        };
+        self.request(cmd).await?.seq().map_err(decode)
     }
 
     async fn result(&mut self, seq: u64) -> Result<DaemonResult, LinkError> {
@@ -319,7 +292,7 @@ impl DaemonConn for UnixConn {
             if let Some(i) = self.pending.iter().position(|r| r.seq == seq) {
                 return self.pending.remove(i).ok_or(LinkError::Closed);
             }
-            self.read_line().await?;
+            self.read_reply().await?;
         }
     }
 }

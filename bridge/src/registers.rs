@@ -126,6 +126,8 @@ pub enum Reason {
     DaemonUnreachable = 12,
     /// No result within `result-timeout-ms`.
     Timeout = 13,
+    /// The daemon died after numbering the trigger and before its result.
+    Interrupted = 14,
     /// A reason this bridge does not know.
     Other = 15,
 }
@@ -143,6 +145,7 @@ impl Reason {
             "shutting_down" => Reason::ShuttingDown,
             "pipeline_down" => Reason::PipelineDown,
             "overloaded" => Reason::Overloaded,
+            "interrupted" => Reason::Interrupted,
             _ => Reason::Other,
         }
     }

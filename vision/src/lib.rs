@@ -5,6 +5,7 @@
 //! - [`image`]: small owned image buffers (depth in mm, masks, grey and RGB).
 //! - [`mesh`]: triangle meshes, PLY/STL parsing from bytes, `models_info`.
 //! - [`parts`]: procedural textureless industrial parts (the project's own demo objects).
+//! - [`partgen`]: seeded random mechanical parts (plates, gears, shafts, brackets, housings, ...).
 //! - [`render`]: a CPU rasteriser: depth, mask, normals and shaded grey RGB.
 //! - [`preprocess`]: the crop-and-normalise rule shared with the Python trainer (docs/preprocessing.md).
 //! - [`pose`]: rotation and translation from a matched template and the measured depth.
@@ -16,6 +17,7 @@
 //! - [`noise`]: the structured-light depth sensor model used by scene synthesis.
 //! - [`matching`]: masked local cosine similarity of INT8 feature maps against a template set, top-k.
 //! - [`metrics`]: VSD and the other BOP pose-error functions.
+//! - [`overlay`]: drawing poses over frames (silhouette, contour, axes, boxes, text), plots, contact sheets.
 //!
 //! Nothing in this crate touches files, sockets, threads other than rayon's pool, or hardware.
 //! `unsafe` is denied everywhere except [`matching::simd`] (runtime-detected SIMD kernels).
@@ -27,6 +29,8 @@ pub mod matching;
 pub mod mesh;
 pub mod metrics;
 pub mod noise;
+pub mod overlay;
+pub mod partgen;
 pub mod parts;
 pub mod pose;
 pub mod preprocess;

@@ -8,11 +8,14 @@ pub mod client;
 pub mod estimate;
 pub mod eval;
 pub mod gt_results;
+pub mod inspect;
 pub mod oni;
 pub mod parts;
 pub mod stats;
 pub mod synth;
 pub mod train_data;
+pub mod train_sources;
+pub mod validate;
 
 /// dcspose: offline tools for the DCSPose pose estimator.
 #[derive(Debug, Parser)]
@@ -46,6 +49,10 @@ pub enum Command {
     Oni(oni::Args),
     /// Write a training-pair folder (queries from synthetic scenes, positive templates).
     TrainData(train_data::Args),
+    /// Check a dcsposed configuration file as the daemon's start does (exit 78 if invalid).
+    Validate(validate::Args),
+    /// Overlays of estimated poses on their frames, a contact sheet, score and cycle plots.
+    Inspect(inspect::Args),
     /// Calibrations: `dcspose calibrate hand-eye` writes the `[robot]` section.
     Calibrate(calibrate::Args),
 }
@@ -63,6 +70,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Client(a) => client::run(a),
         Command::Oni(a) => oni::run(a),
         Command::TrainData(a) => train_data::run(a),
+        Command::Validate(a) => validate::run(a),
+        Command::Inspect(a) => inspect::run(a),
         Command::Calibrate(a) => calibrate::run(a),
     }
 }
