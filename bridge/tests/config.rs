@@ -35,17 +35,33 @@ fn bad_values_are_reported_with_their_keys() {
     let Err(ConfigError::Invalid { issues, .. }) = BridgeConfig::load(&p) else {
         panic!("expected invalid");
     };
+    let got: Vec<(&str, Option<usize>, &str)> = issues
+        .iter()
+        .map(|i| (i.key.as_str(), i.line, i.message.as_str()))
+        .collect();
     let want = [
-        "modbus.allow[0]: `10.0.0.300` is not an IP address",
-        "modbus.allow[1]: `10.0.0.0/40`: prefix must be 0..=32",
-        "modbus.slots: 0 is out of range 1..=16",
-        "daemon.result-timeout-ms: 0 is out of range 1..=600000",
-        "parts[1]: `a` is listed twice",
+        (
+            "modbus.allow[0]",
+            Some(3),
+            "`10.0.0.300` is not an IP address",
+        ),
+        (
+            "modbus.allow[1]",
+            Some(3),
+            "`10.0.0.0/40`: prefix must be 0..=32",
+        ),
+        ("modbus.slots", Some(4), "0 is out of range 1..=16"),
+        (
+            "daemon.result-timeout-ms",
+            Some(6),
+            "0 is out of range 1..=600000",
+        ),
+        ("parts[1]", Some(1), "`a` is listed twice"),
     ];
-    assert_eq!(issues, want);
+    assert_eq!(got, want);
     std::fs::write(&p, "[modbus]\nalow = []\n").unwrap();
     let e = BridgeConfig::load(&p).unwrap_err().to_string();
-    assert!(e.contains("alow") && e.contains("line 2"), "{e}");
+    assert!(e.contains("alow") && e.contains("b.toml:2:"), "{e}");
     std::fs::write(&p, "[modbus]\n").unwrap();
     let e = BridgeConfig::load(&p).unwrap_err().to_string();
     assert!(e.contains("modbus.allow: empty"), "{e}");

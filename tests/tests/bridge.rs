@@ -12,7 +12,7 @@ use dcspose_bridge::link::UnixDaemon;
 use dcspose_bridge::registers::{self as reg, Registers, WordOrder};
 use dcspose_bridge::server::{Bridge, Timing};
 use dcspose_robot::{Cell, RobotConfig, RobotPoseConfig};
-use dcspose_tests::{call_blocking, pose_of, wait_idle_blocking, Fixture, Process, PART};
+use dcspose_tests::{connect_blocking, pose_of, wait_idle_blocking, Fixture, Process, PART};
 use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
@@ -130,8 +130,6 @@ fn modbus_trigger_result_heartbeat_and_daemon_restart() {
             })
             .await;
             let h = v.at(reg::HEARTBEAT);
-            // The daemon answers `busy` while it still signals the last result.
-            tokio::task::block_in_place(|| wait_idle_blocking(&socket));
             let b = fx.bbox;
             let (x, y, w, bh) = (b.x as u16, b.y as u16, b.w as u16, b.h as u16);
             ctx.write_multiple_registers(reg::CMD, &[1, 1, 1, x, y, w, bh])
@@ -142,16 +140,15 @@ fn modbus_trigger_result_heartbeat_and_daemon_restart() {
                 v.at(reg::DATA_READY) == 1
             })
             .await;
-            let last = call_blocking(&socket, r#"{"v":1,"cmd":"last"}"#);
-            assert_eq!(v.at(reg::STATUS), reg::Status::Ok as u16, "{v:?} {last}");
+            assert_eq!(v.at(reg::STATUS), reg::Status::Ok as u16, "{v:?}");
             assert_eq!(
                 (v.at(reg::ACK), v.at(reg::RESULT_CMD), v.at(reg::COUNT)),
                 (1, 1, 1)
             );
             // The socket's result for that sequence number, converted here.
             let seq = v.u32_at(reg::SEQ);
-            let reply = call_blocking(&socket, &format!(r#"{{"v":1,"cmd":"get","seq":{seq}}}"#));
-            let result = &reply["result"];
+            let got = tokio::task::block_in_place(|| connect_blocking(&socket).get(seq as u64));
+            let result = &serde_json::to_value(got.unwrap().expect("the result is kept")).unwrap();
             fx.assert_truth(result, "via Modbus");
             let cell = Cell::from_config(&robot()).unwrap();
             let base = cell

@@ -14,8 +14,8 @@ pub mod parts;
 pub mod stats;
 pub mod synth;
 pub mod train_data;
-pub mod validate;
 pub mod train_sources;
+pub mod validate;
 
 /// dcspose: offline tools for the DCSPose pose estimator.
 #[derive(Debug, Parser)]
