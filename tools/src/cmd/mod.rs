@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod bank;
+pub mod calibrate;
 pub mod client;
 pub mod estimate;
 pub mod eval;
@@ -13,6 +14,7 @@ pub mod parts;
 pub mod stats;
 pub mod synth;
 pub mod train_data;
+pub mod validate;
 
 /// dcspose: offline tools for the DCSPose pose estimator.
 #[derive(Debug, Parser)]
@@ -46,8 +48,12 @@ pub enum Command {
     Oni(oni::Args),
     /// Write a training-pair folder (queries from synthetic scenes, positive templates).
     TrainData(train_data::Args),
+    /// Check a dcsposed configuration file as the daemon's start does (exit 78 if invalid).
+    Validate(validate::Args),
     /// Overlays of estimated poses on their frames, a contact sheet, score and cycle plots.
     Inspect(inspect::Args),
+    /// Calibrations: `dcspose calibrate hand-eye` writes the `[robot]` section.
+    Calibrate(calibrate::Args),
 }
 
 /// Runs one parsed command line.
@@ -63,6 +69,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Client(a) => client::run(a),
         Command::Oni(a) => oni::run(a),
         Command::TrainData(a) => train_data::run(a),
+        Command::Validate(a) => validate::run(a),
         Command::Inspect(a) => inspect::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
     }
 }
