@@ -8,7 +8,7 @@
 #
 # Usage: packaging/build-deb.sh [--profile release|debug] [--out DIR] [--grid LEVELxINPLANE]
 #   --profile  which target/ folder the binaries come from (default release; build them
-#              first: cargo build --release -p dcspose-daemon -p dcspose-tools)
+#              first: cargo build --release -p dcspose-daemon -p dcspose-tools -p dcspose-bridge)
 #   --out      where the .deb goes (default out/deb)
 #   --grid     the demo bank's viewpoint grid (default 1x18: 2,556 templates; the install
 #              test uses 0x4, 128 templates, to stay fast)

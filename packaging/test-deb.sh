@@ -11,7 +11,7 @@
 #     paths re-rooted into the scratch root (file checks on, ORT_DYLIB_PATH unset);
 #  5. starts the installed dcsposed on that configuration (the packaged model, runtime,
 #     bank and recording) and triggers it once with the installed `dcspose client`.
-# Usage: packaging/test-deb.sh   (after cargo build -p dcspose-daemon -p dcspose-tools)
+# Usage: packaging/test-deb.sh   (after cargo build -p dcspose-daemon -p dcspose-tools -p dcspose-bridge)
 set -euo pipefail
 top=$(cd "$(dirname "$0")/.." && pwd)
 cd "$top"
@@ -47,6 +47,10 @@ done
 if grep -qs '^name = "dcspose-bridge"' ./*/Cargo.toml; then
     [ -x "$root/usr/bin/dcspose-bridge" ] || fail "the workspace has dcspose-bridge but the package does not"
 fi
+
+for b in "$root"/usr/bin/*; do
+    "$b" --help >/dev/null || fail "the installed $(basename "$b") does not run"
+done
 
 conf=$root/etc/dcspose/dcsposed.toml
 tmpfiles=$root/usr/lib/tmpfiles.d/dcspose.conf
