@@ -15,7 +15,8 @@
 #   SEED           pair-set seed, >= 100000 (test sets use seeds < 1000) (100000)
 #   EPOCHS         epochs to train (8); TRAIN_UNTIL: stop starting epochs after this
 #                  epoch time (seconds since 1970; unset: no limit)
-#   STEPS          steps per epoch (max_steps_per_epoch) (20); BATCH (16)
+#   STEPS          steps per epoch (max_steps_per_epoch) (20); BATCH (16); LR (1e-3)
+#   INIT_ONNX      warm start from this FP32 ONNX export (dcspose_train/warmstart.py)
 #   SKIP_DATA=1    reuse WORK/pairs; SKIP_TRAIN=1 only export/quantise/compare
 #   OUTDIR_OVERRIDE where the ONNX files go (default models/ or models/ablation/);
 #   CURVES         the training-curve PNG (default docs/img/training_curves[_MODEL].png)
@@ -37,6 +38,8 @@ SEED=${SEED:-100000}
 EPOCHS=${EPOCHS:-8}
 STEPS=${STEPS:-20}
 BATCH=${BATCH:-16}
+LR=${LR:-1e-3}
+INIT_ONNX=${INIT_ONNX:-}
 export PYTHONPATH=${TRAIN_PKG:-$ROOT/tools/train}
 RUN=$WORK/run
 mkdir -p "$WORK" "$RUN"
@@ -70,7 +73,8 @@ if [ "${SKIP_TRAIN:-0}" != 1 ]; then
 model = "$MODEL"
 batch_size = $BATCH
 epochs = $e
-lr = 1e-3
+lr = $LR
+init_onnx = "$INIT_ONNX"
 weight_decay = 1e-4
 temperature = 0.1
 seed = 0

@@ -14,6 +14,9 @@
 #   GEN        generated training parts (1000), seeds 100000..100000+GEN
 #   REPEAT     how often each T-LESS object is listed (20)
 #   JITTER     crop jitter (0.15)
+#   INIT       FP32 ONNX to warm-start from (models/edge.onnx, copied to WORK/init.onnx
+#              once, so that a later ship does not change it); INIT=none: from scratch
+#   LR         learning rate (3e-4 with a warm start, 1e-3 from scratch)
 #   SKIP_DATA=1 reuse WORK's pairs; every other variable is passed to train_edge.sh
 #   (EPOCHS, STEPS, BATCH, TRAIN_UNTIL, SKIP_TRAIN, MODEL)
 set -euo pipefail
@@ -43,6 +46,13 @@ if [ "${SKIP_DATA:-0}" != 1 ]; then
   "$PY" "$ROOT/scripts/edge_pairs.py" split "$WORK/pairs" "$WORK/train" "$WORK/val_main" --extra 150 --val-max 150
   "$PY" "$ROOT/scripts/edge_pairs.py" split "$WORK/valpairs" "$WORK/val_unused" "$WORK/val" --extra 300 --val-max 150
   rm -rf "$WORK/val_unused"
+fi
+INIT=${INIT:-$ROOT/models/edge.onnx}
+if [ "$INIT" = none ]; then
+  export INIT_ONNX= LR=${LR:-1e-3}
+else
+  [ -f "$WORK/init.onnx" ] || cp "$INIT" "$WORK/init.onnx"
+  export INIT_ONNX=$WORK/init.onnx LR=${LR:-3e-4}
 fi
 # Exports go to WORK/export until the checks of docs/results.md decide what ships.
 mkdir -p "$WORK/export"

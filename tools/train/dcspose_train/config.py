@@ -27,6 +27,7 @@ class Config:
     max_steps_per_epoch: int = 0  # 0: the whole epoch
     checkpoint_steps: int = 200  # also save mid-epoch every this many steps (0: only per epoch)
     val_threshold: float = 0.2  # occlusion threshold for validation retrieval (<0: none)
+    init_onnx: str = ""  # warm start from this FP32 ONNX export (warmstart.py; "" = from scratch)
 
     def validate(self, where: str = "config") -> "Config":
         """Raises UserError naming the bad key."""

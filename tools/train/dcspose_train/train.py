@@ -73,6 +73,8 @@ class Trainer:
         last = self.out / "last.pt"
         if last.exists() and not fresh:
             self._resume(last)
+        elif cfg.init_onnx:
+            self._warm_start(Path(cfg.init_onnx))
         (self.out / "config.json").write_text(json.dumps({"config": cfg.to_dict(), "data": str(data_dir), "crop_size": self.data.crop_size}, indent=1))
 
     def _resume(self, path: Path):
@@ -83,6 +85,20 @@ class Trainer:
         self.opt.load_state_dict(ck["optimizer"])
         self.epoch, self.step, self.best = ck["epoch"], ck["step"], ck.get("best", -1.0)
         tqdm.write(f"resumed from {path}: epoch {self.epoch}, step {self.step}")
+
+    def _warm_start(self, path: Path):
+        """Initialises the model from an FP32 ONNX export, BatchNorm statistics from 16
+        training queries and their 16 templates."""
+        from .warmstart import load_onnx_weights
+
+        if not path.exists():
+            raise UserError(f"init_onnx = {str(path)!r}: no such file")
+        d = self.data
+        qs = self.train_idx[:16]
+        items = [d.load("queries", d.queries[i]) for i in qs] + [d.load("templates", d.templates[d.positive[i]]) for i in qs]
+        rgb, depth, _ = to_tensors(items, self.device)
+        n = load_onnx_weights(self.model, path, (rgb, depth))
+        tqdm.write(f"warm start from {path}: {n} convolutions")
 
     def save(self, name: str):
         """Writes a checkpoint atomically (tmp file + rename)."""
