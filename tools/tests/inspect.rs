@@ -276,3 +276,23 @@ fn bad_paths_and_malformed_csv_are_named() {
         "{e}"
     );
 }
+
+#[test]
+fn a_capture_folder_draws_its_stored_result() {
+    let t = tempfile::tempdir().unwrap();
+    let scene = dataset(&t.path().join("ds"));
+    let out = t.path().join("inspect");
+    // No CSV: the scene's scene_gt.json is the estimate; meshes from ../../models.
+    let table = ok(&dcspose(
+        &["inspect", "results", "--last", "1", "--scene"],
+        &[&scene, Path::new("--out"), &out],
+    ));
+    assert!(out.join("overlays/000001_000001.png").is_file());
+    assert!(!out.join("overlays/000001_000000.png").exists(), "--last 1");
+    assert!(table.contains("SCENE 1 IM 1"), "{table}");
+    assert!(table.contains("2 results (ok 2)"), "{table}");
+    let not_a_scene = t.path().join("ds");
+    let o = dcspose(&["inspect", "results", "--scene"], &[&not_a_scene]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not a BOP scene folder"));
+}
