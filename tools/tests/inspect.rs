@@ -10,8 +10,10 @@ use std::process::{Command, Output};
 use dcspose_bop::images::{read_mask, read_rgb};
 use dcspose_bop::mesh_file::load_mesh;
 use dcspose_bop::scene::SceneDir;
-use dcspose_daemon::journal::encode;
-use dcspose_daemon::result::{part_name, Failure, Outcome, Pose, PoseResult, Source, Timings};
+use dcspose_daemon::journal::{encode, Journal};
+use dcspose_daemon::result::{
+    part_name, Failure, Outcome, Pose, PoseResult, Source, Timings, TriggerRequest,
+};
 use dcspose_vision::mesh::Units;
 use dcspose_vision::overlay::{draw_model, ModelStyle, ORIGIN};
 
@@ -191,6 +193,14 @@ fn journal_results_are_drawn_and_scored_against_the_scene() {
         40_000,
     ));
     bytes.extend([0u8; 160]); // a bad record is skipped
+                              // Trigger 2 was accepted, and the daemon stopped before its result.
+    let j2 = t.path().join("accepted.bin");
+    {
+        let (mut j, _) = Journal::open(&j2, 10, false).unwrap();
+        let req = TriggerRequest::default();
+        j.accept(2, 1_700_000_000_002, Source::Gpio, &req).unwrap();
+    }
+    bytes.extend(std::fs::read(&j2).unwrap());
     let journal = t.path().join("journal.bin");
     std::fs::write(&journal, &bytes).unwrap();
     let mesh = root.join(format!("models/obj_{:06}.ply", g.obj_id));
@@ -221,7 +231,8 @@ fn journal_results_are_drawn_and_scored_against_the_scene() {
     let num = |i: usize| cols[i].parse::<f64>().unwrap();
     assert!(num(5) < 0.05 && num(6) < 0.1 && num(7) < 0.01, "{good_row}");
     assert!(table.contains("not_found"), "{table}");
-    assert!(table.contains("2 results (failed 1, ok 1)"), "{table}");
+    assert!(table.contains("interrupted"), "{table}");
+    assert!(table.contains("3 results (failed 2, ok 1)"), "{table}");
     for f in ["seq_00000000.png", "seq_00000001.png"] {
         assert!(out.join("overlays").join(f).is_file(), "{f} missing");
     }

@@ -14,7 +14,7 @@ use dcspose_bop::images::{read_depth, read_rgb, write_rgb};
 use dcspose_bop::mesh_file::load_mesh;
 use dcspose_bop::results::read_results;
 use dcspose_bop::scene::{GtEntry, SceneDir};
-use dcspose_daemon::journal::{decode, old_path, RECORD_SIZE};
+use dcspose_daemon::journal::{decode_record, old_path, Record, RECORD_SIZE};
 use dcspose_daemon::result::{Outcome, PoseResult};
 use dcspose_vision::image::BBox;
 use dcspose_vision::mesh::Units;
@@ -524,10 +524,13 @@ fn gt_as_estimates(scene: &Path) -> anyhow::Result<Vec<dcspose_bop::results::Est
         .collect())
 }
 
-/// Reads every result of a journal (its `.old` generation first), read-only: records
-/// that do not decode as results (`journal::decode`) are skipped and counted.
+/// Reads every result of a journal (its `.old` generation first), read-only, with the
+/// daemon's `journal::decode_record`. A trigger with only its "accepted" record (the
+/// daemon stopped before its result) counts with the result that record stands for, as
+/// the daemon's own open does; records that do not decode are skipped and counted.
 fn read_journal(path: &Path) -> anyhow::Result<(Vec<PoseResult>, usize)> {
     let mut out = Vec::new();
+    let mut accepted = Vec::new();
     let mut bad = 0;
     let mut found = false;
     for p in [old_path(path), path.to_path_buf()] {
@@ -537,8 +540,9 @@ fn read_journal(path: &Path) -> anyhow::Result<(Vec<PoseResult>, usize)> {
         found = true;
         let bytes = std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
         for chunk in bytes.chunks(RECORD_SIZE) {
-            match decode(chunk) {
-                Some(r) => out.push(r),
+            match decode_record(chunk) {
+                Some(Record::Result(r)) => out.push(r),
+                Some(Record::Accepted(a)) => accepted.push(a),
                 None => bad += 1,
             }
         }
@@ -546,6 +550,8 @@ fn read_journal(path: &Path) -> anyhow::Result<(Vec<PoseResult>, usize)> {
     if !found {
         bail!("journal {}: no such file", path.display());
     }
+    let done: std::collections::BTreeSet<u64> = out.iter().map(|r| r.seq).collect();
+    out.extend(accepted.into_iter().filter(|a| !done.contains(&a.seq)));
     out.sort_by_key(|r| r.seq);
     out.dedup_by_key(|r| r.seq);
     Ok((out, bad))
@@ -556,7 +562,7 @@ fn journal_shots(j: &JournalArgs) -> anyhow::Result<(Vec<Shot>, Meshes, Option<f
     let (results, bad) = read_journal(&j.journal)?;
     if bad > 0 {
         eprintln!(
-            "journal {}: {bad} record(s) skipped (no result: torn, bad checksum, or not a result record)",
+            "journal {}: {bad} record(s) skipped (torn or bad checksum)",
             j.journal.display()
         );
     }
