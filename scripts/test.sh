@@ -33,10 +33,14 @@ cargo test --workspace --locked
 
 step "shipped configs (dcsposed --check-config)"
 target/debug/dcsposed --check-config config/dcsposed.example.toml --no-file-checks
+target/debug/dcspose validate -c config/dcsposed.example.toml --no-file-checks
 target/debug/dcspose-bridge check --no-robot -c bridge/bridge.example.toml
 
 step "systemd files (systemd/verify.sh: verify, security score, sysusers, tmpfiles)"
 systemd/verify.sh target/debug/dcsposed
+
+step "Debian package (packaging/test-deb.sh: build, install into a scratch root, check-config, one trigger)"
+packaging/test-deb.sh
 
 step "BOP layout of a synthesised dataset (tools/bop/check_layout.py)"
 tmp=$(mktemp -d)
