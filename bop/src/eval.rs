@@ -135,6 +135,21 @@ pub struct ObjectReport {
     pub trans_err_mm: Stats,
 }
 
+/// One estimate's score and headline correctness.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ScoredEstimate {
+    /// Scene.
+    pub scene_id: u32,
+    /// Image.
+    pub im_id: u32,
+    /// Object.
+    pub obj_id: u32,
+    /// Its score.
+    pub score: f64,
+    /// Matched to a valid instance with VSD below the headline threshold.
+    pub correct: bool,
+}
+
 /// Mean scores over a group of objects.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GroupReport {
@@ -177,6 +192,11 @@ pub struct EvalReport {
     pub estimates_ignored: usize,
     /// Per object, ascending ids.
     pub objects: Vec<ObjectReport>,
+    /// Every estimate read, in file order, with whether it was matched to a ground-truth
+    /// instance under the headline VSD setting (estimates beyond a target's `inst_count`,
+    /// or for no target, are not matched): for accept-threshold and precision-recall
+    /// analyses of the score.
+    pub scored: Vec<ScoredEstimate>,
     /// Mean over objects of the headline VSD recall.
     pub mean_vsd_recall: f64,
     /// Headline VSD recall over all instances.
@@ -333,13 +353,15 @@ pub fn evaluate(
     let (targets, targets_from_file) = read_targets(root, &cfg.split_dir, cfg.visib_min)?;
 
     // Estimates by (scene, image, object).
-    let mut by_key: BTreeMap<(u32, u32, u32), Vec<&Estimate>> = BTreeMap::new();
-    for e in estimates {
+    let mut by_key: BTreeMap<(u32, u32, u32), Vec<usize>> = BTreeMap::new();
+    for (i, e) in estimates.iter().enumerate() {
         by_key
             .entry((e.scene_id, e.im_id, e.obj_id))
             .or_default()
-            .push(e);
+            .push(i);
     }
+    // Whether each estimate was matched under the headline VSD setting.
+    let mut matched = vec![false; estimates.len()];
     // Targets by scene, then image.
     let mut by_scene: BTreeMap<u32, BTreeMap<u32, Vec<&TestTarget>>> = BTreeMap::new();
     for t in &targets {
@@ -424,12 +446,13 @@ pub fn evaluate(
                 let ests = by_key
                     .get(&(scene_id, im_id, obj_id))
                     .map_or(&[][..], |v| v.as_slice());
-                let scores_all: Vec<f64> = ests.iter().map(|e| e.score).collect();
-                let kept: Vec<&Estimate> =
+                let scores_all: Vec<f64> = ests.iter().map(|&i| estimates[i].score).collect();
+                let kept_idx: Vec<usize> =
                     matching::top_by_score(&scores_all, target.inst_count as usize)
                         .into_iter()
                         .map(|i| ests[i])
                         .collect();
+                let kept: Vec<&Estimate> = kept_idx.iter().map(|&i| &estimates[i]).collect();
                 acc.estimates += kept.len();
                 used += kept.len();
                 if kept.is_empty() {
@@ -498,7 +521,21 @@ pub fn evaluate(
                         .filter(|x| x.is_some())
                         .count()
                 };
-                acc.vsd_correct += count(&|p| p.vsd[0], cfg.vsd_threshold);
+                let headline: Vec<Vec<f64>> = errs
+                    .iter()
+                    .map(|row| {
+                        row.iter()
+                            .map(|p| p.as_ref().map_or(f64::INFINITY, |p| p.vsd[0]))
+                            .collect()
+                    })
+                    .collect();
+                for m in matching::match_greedy(&scores, &headline, &valid, cfg.vsd_threshold, n)
+                    .into_iter()
+                    .flatten()
+                {
+                    matched[kept_idx[m]] = true;
+                    acc.vsd_correct += 1;
+                }
                 for (ti, _) in metrics::BOP19_VSD_TAUS_REL.iter().enumerate() {
                     for (hi, &th) in metrics::BOP19_THRESHOLDS.iter().enumerate() {
                         acc.vsd_grid[ti * metrics::BOP19_THRESHOLDS.len() + hi] +=
@@ -590,6 +627,17 @@ pub fn evaluate(
         estimates_read: estimates.len(),
         estimates_used: used,
         estimates_ignored: estimates.len() - used,
+        scored: estimates
+            .iter()
+            .zip(&matched)
+            .map(|(e, &c)| ScoredEstimate {
+                scene_id: e.scene_id,
+                im_id: e.im_id,
+                obj_id: e.obj_id,
+                score: e.score,
+                correct: c,
+            })
+            .collect(),
         mean_vsd_recall: mean(&|o| o.vsd_recall),
         instance_vsd_recall: recall(correct, instances),
         mean_ar_vsd: mean(&|o| o.ar_vsd),

@@ -332,3 +332,33 @@ fn missing_depth_names_the_file() {
         .to_string();
     assert!(err.contains("000001.png"), "{err}");
 }
+
+/// The per-estimate records behind accept-threshold and precision-recall analyses: an
+/// estimate is correct only when it is among its target's top `inst_count` by score and
+/// greedily matched; a second estimate of the same single instance is not.
+#[test]
+fn scored_records_flag_the_matched_estimates() {
+    let dir = TempDir::new("scored");
+    write_dataset(&dir.0, true);
+    let mut ests = gt_estimates(|_, _, p| p);
+    // Image 0, object 1 (one instance): a right duplicate scored higher, a wrong one lower.
+    let mut dup = ests[0].clone();
+    dup.score = 3.0;
+    let mut wrong = ests[0].clone();
+    wrong.pose.t.z += 60.0;
+    wrong.score = 0.2;
+    ests.push(dup);
+    ests.push(wrong);
+    let rep = run(&dir.0, &ests);
+    assert_eq!(rep.scored.len(), ests.len());
+    let flags: Vec<(f64, bool)> = rep.scored.iter().map(|s| (s.score, s.correct)).collect();
+    // ests[0] (score 1, beyond inst_count 1 once the duplicate outranks it): not matched;
+    // the duplicate (3.0) matched; the wrong one (0.2) not.
+    assert_eq!(flags[0], (1.0, false));
+    assert_eq!(flags[ests.len() - 2], (3.0, true));
+    assert_eq!(flags[ests.len() - 1], (0.2, false));
+    assert_eq!(rep.objects[0].vsd_recall, 1.0);
+    // Every other ground-truth estimate is matched, except the invisible instance's.
+    let matched = rep.scored.iter().filter(|s| s.correct).count();
+    assert_eq!(matched, 4);
+}

@@ -7,10 +7,13 @@
 //!   and the borrowed [`dcspose_vision::matching::TemplateSet`] the matcher runs over.
 //! - [`build`]: building a bank (render the grid's templates, extract, write).
 //! - [`pipeline`]: crop-match-pose end to end ([`pipeline::Estimator`]).
+//! - [`detect`]: every instance without a box: proposals, top-k hypotheses verified by
+//!   render-and-compare, suppression and ranking ([`pipeline::Estimator::detect`]).
 //!
 //! The matcher itself is pure and lives in `dcspose_vision::matching`.
 
 pub mod bank;
 pub mod build;
+pub mod detect;
 pub mod extractor;
 pub mod pipeline;

@@ -20,7 +20,7 @@ use dcspose_vision::geometry::{Intrinsics, Pose};
 use dcspose_vision::image::{BBox, DepthImage, MaskImage, RgbImage};
 use dcspose_vision::matching::{
     channel_major_to_cell_major, mask_words, match_all, quantize_cells, MatchError, MatchParams,
-    SearchPlan,
+    SearchPlan, TopK,
 };
 use dcspose_vision::mesh::Mesh;
 use dcspose_vision::pose::{
@@ -210,6 +210,28 @@ pub struct IcpOutcome {
     pub accepted: bool,
 }
 
+/// ICP from `pose`, kept only when it is sound: ICP either converges close to the template
+/// pose or slides away (onto a neighbour, or along a symmetric surface), so its result is
+/// kept only when it has enough pairs, moved less than its own initial rejection distance
+/// and turned less than [`ICP_MAX_TURN_DEG`]; otherwise `pose` is returned.
+pub(crate) fn guarded_icp(
+    mesh: &Mesh,
+    pose: &Pose,
+    depth: &DepthImage,
+    mask: Option<&MaskImage>,
+    k: &Intrinsics,
+    bbox: &BBox,
+    p: &IcpParams,
+) -> (Pose, IcpOutcome) {
+    let (refined, stats) = refine_icp(mesh, pose, depth, mask, k, bbox, p);
+    let moved = (refined.t - pose.t).length();
+    let turned = dcspose_vision::geometry::rotation_angle_deg(&refined.r, &pose.r);
+    let accepted =
+        stats.pairs >= p.min_pairs && moved <= p.max_distance_mm && turned <= ICP_MAX_TURN_DEG;
+    let out = if accepted { refined } else { *pose };
+    (out, IcpOutcome { stats, accepted })
+}
+
 /// One part: its bank, search plan and (optionally) mesh.
 #[derive(Debug)]
 struct Part {
@@ -321,6 +343,7 @@ pub struct Estimator {
     depth_scratch: Vec<f32>,
     cell_pixels: Vec<u8>,
     c2f_scratch: Vec<u32>,
+    pub(crate) detect: crate::detect::DetectScratch,
 }
 
 impl Estimator {
@@ -341,6 +364,7 @@ impl Estimator {
             depth_scratch: Vec::with_capacity(px),
             cell_pixels: vec![0; px],
             c2f_scratch: Vec::new(),
+            detect: crate::detect::DetectScratch::default(),
             extractor,
             parts: BTreeMap::new(),
             segment_params: segment,
@@ -434,6 +458,28 @@ impl Estimator {
         mask: Option<&MaskImage>,
         opts: &EstimateOptions,
     ) -> Result<Estimate, EstimateError> {
+        let mut seg_mask = std::mem::replace(&mut self.seg_mask, MaskImage::new(0, 0));
+        let r = self.estimate_with(&mut seg_mask, rgb, depth, k, obj_id, bbox, mask, opts);
+        self.seg_mask = seg_mask;
+        r
+    }
+
+    /// [`Estimator::estimate`] with the segmentation mask buffer taken out of `self`.
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "one frame's inputs, flat as the daemon passes them"
+    )]
+    fn estimate_with(
+        &mut self,
+        seg_mask: &mut MaskImage,
+        rgb: &RgbImage,
+        depth: &DepthImage,
+        k: &Intrinsics,
+        obj_id: u32,
+        bbox: Option<BBox>,
+        mask: Option<&MaskImage>,
+        opts: &EstimateOptions,
+    ) -> Result<Estimate, EstimateError> {
         let t_start = Instant::now();
         let mut tm = StageTimings::default();
         if !self.parts.contains_key(&obj_id) {
@@ -456,10 +502,10 @@ impl Estimator {
             Some(b) => (b, mask),
             None => {
                 let (w, h) = (depth.width, depth.height);
-                if (self.seg_mask.width, self.seg_mask.height) != (w, h) {
+                if (seg_mask.width, seg_mask.height) != (w, h) {
                     // A new frame size: the only allocation after construction.
                     self.segmenter = None;
-                    self.seg_mask = MaskImage::new(w, h);
+                    *seg_mask = MaskImage::new(w, h);
                 }
                 let (params, background) = (&self.segment_params, &self.background);
                 let segmenter = self.segmenter.get_or_insert_with(|| {
@@ -469,14 +515,95 @@ impl Estimator {
                 if segmenter.roi_box() != roi {
                     segmenter.set_roi(roi);
                 }
-                let seg = segmenter.segment(depth, k, &mut self.seg_mask)?;
-                (seg.bbox, Some(&self.seg_mask))
+                let seg = segmenter.segment(depth, k, seg_mask)?;
+                (seg.bbox, Some(&*seg_mask))
             }
         };
         tm.segment = t0.elapsed();
-        // 2. Crop and normalise.
+        // 2-3. Crop, normalise, extract.
+        let (t_pre, t_ext) = self.prepare_query(rgb, depth, bbox, mask, opts.variant)?;
+        tm.preprocess = t_pre;
+        tm.extract = t_ext;
+        // 4. Match.
         let t0 = Instant::now();
-        let mode = match opts.variant {
+        let top = self.search_part(obj_id, opts, TOP_K)?;
+        let mut best = top.best().ok_or(MatchError::Dims("empty bank".into()))?;
+        if let Some(t) = opts.forced_template {
+            best = self.score_template(obj_id, t, opts)?;
+        }
+        tm.matching = t0.elapsed();
+        // 5. Pose.
+        let t0 = Instant::now();
+        let (mut pose, measured, used_depth) =
+            self.template_pose(obj_id, best.template, bbox, k, mask.is_some(), opts);
+        tm.pose = t0.elapsed();
+        // 6. Refine.
+        let t0 = Instant::now();
+        let mut icp = None;
+        if let Refine::Icp(p) = opts.refine {
+            let part = self.part(obj_id)?;
+            let mesh = part.mesh.as_ref().ok_or(EstimateError::NoMesh(obj_id))?;
+            if measured.is_none() {
+                return Err(EstimateError::NoValidDepth {
+                    valid: self.depth_scratch.len(),
+                    min: opts.min_depth_px,
+                });
+            }
+            let (refined, outcome) = guarded_icp(mesh, &pose, depth, mask, k, &bbox, &p);
+            pose = refined;
+            icp = Some(outcome);
+        }
+        tm.refine = t0.elapsed();
+        tm.total = t_start.elapsed();
+        Ok(Estimate {
+            obj_id,
+            pose,
+            score: best.score,
+            template: best.template,
+            top: top
+                .as_slice()
+                .iter()
+                .map(|m| (m.template, m.score))
+                .collect(),
+            bbox,
+            used_depth,
+            icp,
+            timings: tm,
+        })
+    }
+
+    fn part(&self, obj_id: u32) -> Result<&Part, EstimateError> {
+        self.parts
+            .get(&obj_id)
+            .ok_or_else(|| EstimateError::UnknownPart {
+                obj_id,
+                loaded: self.part_ids(),
+            })
+    }
+
+    /// What the segmentation and the proposals measure the foreground against.
+    pub(crate) fn background(&self) -> &Background {
+        &self.background
+    }
+
+    /// The mesh of a loaded part, when it was loaded with one.
+    pub fn mesh(&self, obj_id: u32) -> Option<&Mesh> {
+        self.parts.get(&obj_id).and_then(|p| p.mesh.as_ref())
+    }
+
+    /// Crops `bbox` (and `mask`) of the frame, normalises it by `variant` and extracts the
+    /// query features (quantised, cell-major) into the estimator's query buffer; returns
+    /// the preprocess and extract times. Every part's search then uses that query.
+    pub(crate) fn prepare_query(
+        &mut self,
+        rgb: &RgbImage,
+        depth: &DepthImage,
+        bbox: BBox,
+        mask: Option<&MaskImage>,
+        variant: DepthVariant,
+    ) -> Result<(Duration, Duration), EstimateError> {
+        let t0 = Instant::now();
+        let mode = match variant {
             DepthVariant::Basic => DepthMode::Basic,
             DepthVariant::Masked => {
                 if mask.is_none() {
@@ -505,8 +632,7 @@ impl Estimator {
                 *o = d as f32;
             }
         }
-        tm.preprocess = t0.elapsed();
-        // 3. Extract and quantise.
+        let t_pre = t0.elapsed();
         let t0 = Instant::now();
         self.extractor
             .extract(&self.rgb_in, &self.depth_in, &mut self.features)?;
@@ -514,19 +640,29 @@ impl Estimator {
         let cells = sh.grid * sh.grid;
         channel_major_to_cell_major(&self.features, cells, sh.channels, &mut self.cell_major);
         quantize_cells(&self.cell_major, None, cells, sh.channels, &mut self.query)?;
-        tm.extract = t0.elapsed();
-        // 4. Match.
-        let t0 = Instant::now();
-        let part = self.parts.get(&obj_id).ok_or(EstimateError::UnknownPart {
-            obj_id,
-            loaded: Vec::new(),
-        })?;
+        Ok((t_pre, t0.elapsed()))
+    }
+
+    /// The best `k` templates of part `obj_id` for the prepared query.
+    pub(crate) fn search_part(
+        &mut self,
+        obj_id: u32,
+        opts: &EstimateOptions,
+        k: usize,
+    ) -> Result<TopK, EstimateError> {
+        let part = self
+            .parts
+            .get(&obj_id)
+            .ok_or_else(|| EstimateError::UnknownPart {
+                obj_id,
+                loaded: self.parts.keys().copied().collect(),
+            })?;
         let set = part.bank.templates()?;
         let params = MatchParams {
             occlusion_threshold: opts.occlusion_threshold,
         };
-        let top = match opts.search {
-            Search::Exact => match_all(&self.query, &set, &params, TOP_K)?,
+        Ok(match opts.search {
+            Search::Exact => match_all(&self.query, &set, &params, k)?,
             Search::CoarseToFine { k_coarse } => {
                 let plan = part.plan.as_ref().ok_or_else(|| {
                     let (level, steps) = part.grid.unwrap_or((0, 0));
@@ -542,45 +678,67 @@ impl Estimator {
                     k_coarse.clamp(1, 64),
                     &mut self.c2f_scratch,
                     &params,
-                    TOP_K,
+                    k,
                 )?
             }
-        };
-        let mut best = top.best().ok_or(MatchError::Dims("empty bank".into()))?;
-        if let Some(t) = opts.forced_template {
-            if t as usize >= set.len() {
-                return Err(MatchError::Candidate {
-                    index: t,
-                    count: set.len(),
-                }
-                .into());
+        })
+    }
+
+    /// The prepared query's similarity to template `t` of part `obj_id`.
+    fn score_template(
+        &self,
+        obj_id: u32,
+        t: u32,
+        opts: &EstimateOptions,
+    ) -> Result<dcspose_vision::matching::Match, EstimateError> {
+        let set = self.part(obj_id)?.bank.templates()?;
+        if t as usize >= set.len() {
+            return Err(MatchError::Candidate {
+                index: t,
+                count: set.len(),
             }
-            best = dcspose_vision::matching::Match {
-                template: t,
-                score: dcspose_vision::matching::score_template(
-                    &self.query,
-                    &set,
-                    t as usize,
-                    &params,
-                ),
-            };
+            .into());
         }
-        tm.matching = t0.elapsed();
-        // 5. Pose.
-        let t0 = Instant::now();
-        let tpl = template_geometry(&part.bank, best.template as usize);
-        let measured = if mask.is_some() {
+        let params = MatchParams {
+            occlusion_threshold: opts.occlusion_threshold,
+        };
+        Ok(dcspose_vision::matching::Match {
+            template: t,
+            score: dcspose_vision::matching::score_template(&self.query, &set, t as usize, &params),
+        })
+    }
+
+    /// The pose of the prepared query (box `bbox`, camera `k`) from template `template` of
+    /// part `obj_id`: rotation from the template, translation from the median measured
+    /// depth under the part mask (`has_mask`) or the template's cell mask, or from the
+    /// projective distance. Returns the pose, the measured median depth (if enough valid
+    /// pixels) and whether the translation used it.
+    pub(crate) fn template_pose(
+        &mut self,
+        obj_id: u32,
+        template: u32,
+        bbox: BBox,
+        k: &Intrinsics,
+        has_mask: bool,
+        opts: &EstimateOptions,
+    ) -> (Pose, Option<f64>, bool) {
+        let Some(part) = self.parts.get(&obj_id) else {
+            return (Pose::new(DMat3::IDENTITY, DVec3::ZERO), None, false);
+        };
+        let tpl = template_geometry(&part.bank, template as usize);
+        let measured = if has_mask {
             median_masked_depth(
                 &self.crop_mm,
                 &self.crops.mask.data,
                 opts.min_depth_px,
                 &mut self.depth_scratch,
             )
-        } else {
+        } else if let Ok(set) = part.bank.templates() {
             // No part mask: the matched template's cell mask, scaled to the crop.
-            let g = sh.grid;
+            let sh = self.extractor.shape();
+            let (g, cells) = (sh.grid, sh.grid * sh.grid);
             let n = self.crops.rgb.width as usize;
-            let tmask = set.mask(best.template as usize);
+            let tmask = set.mask(template as usize);
             debug_assert_eq!(tmask.len(), mask_words(cells));
             for (i, o) in self.cell_pixels.iter_mut().enumerate() {
                 let (x, y) = (i % n, i / n);
@@ -593,62 +751,21 @@ impl Estimator {
                 opts.min_depth_px,
                 &mut self.depth_scratch,
             )
+        } else {
+            None
         };
         let mode = if tpl.surface_depth > 0.0 {
             opts.translation
         } else {
             TranslationMode::ProjectiveDistance
         };
-        let used_depth = mode == TranslationMode::Depth && measured.is_some();
         let q = QueryGeometry {
             bbox,
             k: *k,
             measured_depth: measured,
         };
-        let mut pose = estimate_pose(&tpl, &q, mode);
-        tm.pose = t0.elapsed();
-        // 6. Refine.
-        let t0 = Instant::now();
-        let mut icp = None;
-        if let Refine::Icp(p) = opts.refine {
-            let mesh = part.mesh.as_ref().ok_or(EstimateError::NoMesh(obj_id))?;
-            if measured.is_none() {
-                return Err(EstimateError::NoValidDepth {
-                    valid: self.depth_scratch.len(),
-                    min: opts.min_depth_px,
-                });
-            }
-            let (refined, stats) = refine_icp(mesh, &pose, depth, mask, k, &bbox, &p);
-            // ICP either converges close to the template pose or slides away (onto a
-            // neighbour, or along a symmetric surface): keep its result only when it
-            // moved less than its own initial rejection distance and ICP_MAX_TURN_DEG.
-            let moved = (refined.t - pose.t).length();
-            let turned = dcspose_vision::geometry::rotation_angle_deg(&refined.r, &pose.r);
-            let accepted = stats.pairs >= p.min_pairs
-                && moved <= p.max_distance_mm
-                && turned <= ICP_MAX_TURN_DEG;
-            if accepted {
-                pose = refined;
-            }
-            icp = Some(IcpOutcome { stats, accepted });
-        }
-        tm.refine = t0.elapsed();
-        tm.total = t_start.elapsed();
-        Ok(Estimate {
-            obj_id,
-            pose,
-            score: best.score,
-            template: best.template,
-            top: top
-                .as_slice()
-                .iter()
-                .map(|m| (m.template, m.score))
-                .collect(),
-            bbox,
-            used_depth,
-            icp,
-            timings: tm,
-        })
+        let used_depth = mode == TranslationMode::Depth && measured.is_some();
+        (estimate_pose(&tpl, &q, mode), measured, used_depth)
     }
 }
 

@@ -10,6 +10,9 @@
 //! - [`pose`]: rotation and translation from a matched template and the measured depth.
 //! - [`refine`]: point-to-plane ICP refinement against the measured depth.
 //! - [`segment`]: locating the part from depth (ROI, reference or fitted plane, largest component).
+//! - [`proposals`]: instance proposals without a box (foreground, depth-edge and crease cuts, components).
+//! - [`verify`]: render-and-compare scoring of a pose hypothesis against the measured depth.
+//! - [`rank`]: one result per physical instance (overlap suppression) and ranking strategies.
 //! - [`template`]: rendering and preprocessing one template (bank builder, training data).
 //! - [`viewpoints`]: the template pose grid (icosphere views x in-plane rotations).
 //! - [`synth`]: composing synthetic scenes (objects on a table, clutter, light).
@@ -30,11 +33,14 @@ pub mod noise;
 pub mod parts;
 pub mod pose;
 pub mod preprocess;
+pub mod proposals;
+pub mod rank;
 pub mod refine;
 pub mod render;
 pub mod segment;
 pub mod synth;
 pub mod template;
+pub mod verify;
 pub mod viewpoints;
 
 pub use geometry::{Intrinsics, Pose};

@@ -147,6 +147,47 @@ impl Segmenter {
         k: &Intrinsics,
         mask: &mut MaskImage,
     ) -> Result<Segment, SegmentError> {
+        self.foreground(depth, k)?;
+        let (x0, y0, x1, y1) = self.roi();
+        let w = self.width as usize;
+        let (best_label, best_area) = self.largest_component(x0, y0, x1, y1);
+        if best_area < self.params.min_area_px {
+            return Err(SegmentError::NothingFound {
+                largest: best_area,
+                min: self.params.min_area_px,
+            });
+        }
+        mask.width = self.width;
+        mask.height = self.height;
+        mask.data.resize(w * self.height as usize, 0);
+        for (m, &l) in mask.data.iter_mut().zip(&self.labels) {
+            *m = u8::from(l == best_label);
+        }
+        let bbox = BBox::of_mask(mask).ok_or(SegmentError::NothingFound { largest: 0, min: 1 })?;
+        Ok(Segment {
+            bbox,
+            area: best_area,
+        })
+    }
+
+    /// The pixel rectangle `[x0, x1) x [y0, y1)` of the region of interest.
+    pub fn roi_rect(&self) -> (u32, u32, u32, u32) {
+        self.roi()
+    }
+
+    /// The settings in use.
+    pub fn params(&self) -> &SegmentParams {
+        &self.params
+    }
+
+    /// Computes the foreground of `depth` inside the ROI (pixels higher than
+    /// `min_height_mm` above the fitted plane or the reference, nearer than
+    /// `max_depth_mm`) and returns it, row-major over the whole frame (1 = foreground).
+    pub fn foreground(
+        &mut self,
+        depth: &DepthImage,
+        k: &Intrinsics,
+    ) -> Result<&[u8], SegmentError> {
         if (depth.width, depth.height) != (self.width, self.height) {
             return Err(SegmentError::SizeMismatch {
                 got: (depth.width, depth.height),
@@ -188,24 +229,7 @@ impl Segmenter {
                 }
             }
         }
-        let (best_label, best_area) = self.largest_component(x0, y0, x1, y1);
-        if best_area < self.params.min_area_px {
-            return Err(SegmentError::NothingFound {
-                largest: best_area,
-                min: self.params.min_area_px,
-            });
-        }
-        mask.width = self.width;
-        mask.height = self.height;
-        mask.data.resize(w * self.height as usize, 0);
-        for (m, &l) in mask.data.iter_mut().zip(&self.labels) {
-            *m = u8::from(l == best_label);
-        }
-        let bbox = BBox::of_mask(mask).ok_or(SegmentError::NothingFound { largest: 0, min: 1 })?;
-        Ok(Segment {
-            bbox,
-            area: best_area,
-        })
+        Ok(&self.fg)
     }
 
     /// Labels 4-connected foreground components; returns the largest's label and area.

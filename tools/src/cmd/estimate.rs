@@ -13,13 +13,16 @@ use dcspose_bop::mesh_file::load_mesh;
 use dcspose_bop::results::{write_results, Estimate as BopEstimate};
 use dcspose_bop::scene::{SceneDir, TestTarget};
 use dcspose_engine::bank::DepthVariant;
+use dcspose_engine::detect::{DetectOptions, DetectTimings};
 use dcspose_engine::pipeline::{EstimateOptions, Estimator, Refine, Search, StageTimings};
 use dcspose_vision::image::{BBox, MaskImage, RgbImage};
 use dcspose_vision::mesh::Units;
 use dcspose_vision::pose::{ray_rotation, TranslationMode};
+use dcspose_vision::proposals::ProposalParams;
 use dcspose_vision::refine::IcpParams;
 use dcspose_vision::render::render_depth;
 use dcspose_vision::segment::{Background, SegmentParams};
+use dcspose_vision::verify::VerifyParams;
 use dcspose_vision::viewpoints::TemplateGrid;
 use dcspose_vision::{Intrinsics, Mesh, Pose};
 
@@ -32,6 +35,9 @@ pub enum Boxes {
     Gt,
     /// Depth segmentation against the fitted support plane (one part per image).
     Segment,
+    /// Every instance of every object with a bank in `--banks`, per image: proposals,
+    /// verified top-k hypotheses, suppression (several rows per image and object).
+    Detect,
 }
 
 /// Bank search.
@@ -121,10 +127,36 @@ pub struct Args {
     /// Only the targets of these objects, e.g. `19-26,30`.
     #[arg(long)]
     pub obj_ids: Option<String>,
-    /// Stop after this many targets (for quick runs).
+    /// Stop after this many targets (for quick runs; with `--boxes detect`: images).
     #[arg(long)]
     pub limit: Option<usize>,
+    /// Verify the top-k templates by render-and-compare against the depth and keep the
+    /// best; the score becomes the verification score (always on with `--boxes detect`).
+    #[arg(long)]
+    pub verify: bool,
+    /// Templates verified per query and part.
+    #[arg(long, default_value_t = 5)]
+    pub top_k: usize,
+    /// Verification depth tolerance (mm).
+    #[arg(long, default_value_t = VerifyParams::default().tol_mm)]
+    pub verify_tol: f32,
+    /// Verification sampling step (px; the render is 1/step of the frame).
+    #[arg(long, default_value_t = VerifyParams::default().step)]
+    pub verify_step: u32,
+    /// The accept threshold the summary reports `ok` shares at (the daemon's default).
+    #[arg(long, default_value_t = DEFAULT_ACCEPT)]
+    pub accept: f32,
+    /// Meshes `obj_XXXXXX.ply` for verification, ICP and overlays (default: the
+    /// dataset's `models/`).
+    #[arg(long)]
+    pub models: Option<PathBuf>,
+    /// Proposal crease threshold (mm; `inf` turns the crease cut off).
+    #[arg(long, default_value_t = ProposalParams::default().concave_mm)]
+    pub crease_mm: f32,
 }
+
+/// The verification score at or above which a result is `ok` by default.
+pub const DEFAULT_ACCEPT: f32 = 0.6;
 
 /// Resolves `--split-dir`: a name (or relative path) under the dataset root when that
 /// exists, else the path as given.
@@ -222,13 +254,22 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let ids = super::synth::parse_ids(spec)?;
         targets.retain(|t| ids.contains(&t.obj_id));
     }
-    if let Some(l) = a.limit {
+    if let Some(l) = a.limit.filter(|_| a.boxes != Boxes::Detect) {
         targets.truncate(l);
     }
     let extractor = load_extractor(&a.model, &a.ort_lib, a.threads, !a.no_spin)?;
     let mut est = Estimator::new(extractor, SegmentParams::default(), Background::FittedPlane);
-    let need_mesh = a.refine == RefineArg::Icp || a.overlay.is_some();
-    let mut obj_ids: Vec<u32> = targets.iter().map(|t| t.obj_id).collect();
+    let detect = a.boxes == Boxes::Detect;
+    let need_mesh = a.refine == RefineArg::Icp || a.overlay.is_some() || a.verify || detect;
+    let mut obj_ids: Vec<u32> = if detect {
+        bank_ids(&a.banks)?
+    } else {
+        targets.iter().map(|t| t.obj_id).collect()
+    };
+    if let (true, Some(spec)) = (detect, &a.obj_ids) {
+        let ids = super::synth::parse_ids(spec)?;
+        obj_ids.retain(|id| ids.contains(id));
+    }
     obj_ids.sort_unstable();
     obj_ids.dedup();
     let missing: Vec<String> = obj_ids
@@ -247,7 +288,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut meshes: BTreeMap<u32, Mesh> = BTreeMap::new();
     for &id in &obj_ids {
         let mesh = if need_mesh {
-            let p = a.dataset.join("models").join(format!("obj_{id:06}.ply"));
+            let dir = a.models.clone().unwrap_or_else(|| a.dataset.join("models"));
+            let p = dir.join(format!("obj_{id:06}.ply"));
             let m = load_mesh(&p, Units::Millimetre)
                 .with_context(|| format!("loading model {}", p.display()))?;
             meshes.insert(id, m.clone());
@@ -284,6 +326,23 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         },
         ..EstimateOptions::default()
     };
+    let dopts = DetectOptions {
+        estimate: opts,
+        top_k: a.top_k,
+        verify: VerifyParams {
+            tol_mm: a.verify_tol,
+            step: a.verify_step,
+            ..VerifyParams::default()
+        },
+        proposals: ProposalParams {
+            concave_mm: a.crease_mm,
+            ..ProposalParams::default()
+        },
+        ..DetectOptions::default()
+    };
+    if detect {
+        return run_detect(&a, &split, &mut est, &meshes, &dopts);
+    }
     anyhow::ensure!(
         !a.oracle || a.boxes == Boxes::Gt,
         "--oracle needs --boxes gt (it reads the ground-truth poses)"
@@ -307,6 +366,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     let mut results = Vec::new();
     let mut timings: Vec<StageTimings> = Vec::new();
+    let mut vtimings: Vec<DetectTimings> = Vec::new();
     let mut failures: BTreeMap<String, usize> = BTreeMap::new();
     let mut scene_cache: BTreeMap<u32, SceneFiles> = BTreeMap::new();
     let start = Instant::now();
@@ -332,6 +392,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let k = cam.intrinsics(depth.width, depth.height);
         let t_image = Instant::now();
         let mut image_results = Vec::new();
+        let mut verified: Vec<BopEstimate> = Vec::new();
         for t in tgts {
             // Queries of this target: gt instances of the object, or one segmented part.
             let mut queries_here: Vec<(Option<BBox>, Option<MaskImage>, Option<u32>)> = Vec::new();
@@ -366,10 +427,31 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                         queries_here.push((Some(bbox), Some(mask), forced.flatten()));
                     }
                 }
-                Boxes::Segment => queries_here.push((None, None, None)),
+                Boxes::Segment | Boxes::Detect => queries_here.push((None, None, None)),
             }
             for (bbox, mask, forced) in &queries_here {
                 queries += 1;
+                if let (true, Some(b), Some(m)) = (a.verify, bbox, mask) {
+                    match est.estimate_verified(&rgb, &depth, &k, &[t.obj_id], *b, m, &dopts) {
+                        Ok(Some((inst, tm))) => {
+                            vtimings.push(tm);
+                            verified.push(BopEstimate {
+                                scene_id,
+                                im_id,
+                                obj_id: inst.obj_id,
+                                score: inst.score as f64,
+                                pose: inst.pose,
+                                time: 0.0,
+                            });
+                        }
+                        Ok(None) => *failures.entry("no hypothesis".into()).or_default() += 1,
+                        Err(err) => {
+                            *failures.entry(err.to_string()).or_default() += 1;
+                            eprintln!("scene {scene_id} image {im_id} obj {}: {err}", t.obj_id);
+                        }
+                    }
+                    continue;
+                }
                 let opts = EstimateOptions {
                     forced_template: *forced,
                     ..opts
@@ -403,6 +485,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             let p = d.join(format!("{scene_id:06}_{im_id:06}.png"));
             write_rgb(&p, &canvas)?;
         }
+        for mut v in verified {
+            v.time = image_time;
+            results.push(v);
+        }
         for e in image_results {
             results.push(BopEstimate {
                 scene_id,
@@ -431,6 +517,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     for (why, n) in &failures {
         println!("  failed {n}: {why}");
     }
+    print_detect_stages(&vtimings, "queries");
     if !timings.is_empty() {
         println!(
             "stage        median ms    p99 ms   ({} queries)",
@@ -445,6 +532,142 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             println!("  {:<10} {m:>9.2} {p:>9.2}", s.name);
         }
     }
+    Ok(())
+}
+
+/// The object ids of the banks `obj_XXXXXX.bank` in `dir`, ascending.
+fn bank_ids(dir: &Path) -> anyhow::Result<Vec<u32>> {
+    let mut ids = Vec::new();
+    for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
+        let name = e?.file_name().to_string_lossy().into_owned();
+        if let Some(id) = name
+            .strip_prefix("obj_")
+            .and_then(|n| n.strip_suffix(".bank"))
+            .and_then(|n| n.parse::<u32>().ok())
+        {
+            ids.push(id);
+        }
+    }
+    ids.sort_unstable();
+    anyhow::ensure!(!ids.is_empty(), "no obj_XXXXXX.bank in {}", dir.display());
+    Ok(ids)
+}
+
+type DetectStage = (&'static str, fn(&DetectTimings) -> Duration);
+const DETECT_STAGES: [DetectStage; 9] = [
+    ("propose", |t| t.propose),
+    ("preprocess", |t| t.preprocess),
+    ("extract", |t| t.extract),
+    ("match", |t| t.matching),
+    ("pose", |t| t.pose),
+    ("verify", |t| t.verify),
+    ("refine", |t| t.refine),
+    ("rank", |t| t.rank),
+    ("total", |t| t.total),
+];
+
+/// Prints the median and p99 of each detection stage over `tm`.
+fn print_detect_stages(tm: &[DetectTimings], what: &str) {
+    if tm.is_empty() {
+        return;
+    }
+    println!("stage        median ms    p99 ms   ({} {what})", tm.len());
+    for (name, get) in &DETECT_STAGES {
+        let mut v: Vec<f64> = tm.iter().map(|t| get(t).as_secs_f64() * 1e3).collect();
+        let (m, p) = median_p99_ms(&mut v);
+        println!("  {name:<10} {m:>9.2} {p:>9.2}");
+    }
+}
+
+/// `--boxes detect`: every image of the split (not only the targets' images), every
+/// loaded part; all instances written, with the verification score.
+fn run_detect(
+    a: &Args,
+    split: &Path,
+    est: &mut Estimator,
+    meshes: &BTreeMap<u32, Mesh>,
+    opts: &DetectOptions,
+) -> anyhow::Result<()> {
+    let mut scene_ids: Vec<u32> = Vec::new();
+    for e in std::fs::read_dir(split).with_context(|| format!("reading {}", split.display()))? {
+        let e = e?;
+        if let Ok(id) = e.file_name().to_string_lossy().parse::<u32>() {
+            if e.path().join("scene_camera.json").is_file() {
+                scene_ids.push(id);
+            }
+        }
+    }
+    scene_ids.sort_unstable();
+    if let Some(d) = &a.overlay {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    let start = Instant::now();
+    let (mut results, mut timings) = (Vec::new(), Vec::new());
+    let (mut images, mut ok_images, mut proposals) = (0usize, 0usize, Vec::new());
+    let mut failures: BTreeMap<String, usize> = BTreeMap::new();
+    'scenes: for scene_id in scene_ids {
+        let dir = SceneDir::new(split.join(format!("{scene_id:06}")));
+        let cams = dir.read_camera()?;
+        for (&im_id, cam) in &cams {
+            if a.limit.is_some_and(|l| images >= l) {
+                break 'scenes;
+            }
+            images += 1;
+            let rgb = read_rgb(&dir.rgb_existing(im_id))?;
+            let depth = read_depth(&dir.depth(im_id), cam.depth_scale)?;
+            let k = cam.intrinsics(depth.width, depth.height);
+            let t0 = Instant::now();
+            let det = match est.detect(&rgb, &depth, &k, None, &[], opts) {
+                Ok(d) => d,
+                Err(err) => {
+                    *failures.entry(err.to_string()).or_default() += 1;
+                    eprintln!("scene {scene_id} image {im_id}: {err}");
+                    continue;
+                }
+            };
+            let secs = t0.elapsed().as_secs_f64();
+            timings.push(det.timings);
+            proposals.push(det.proposals as f64);
+            ok_images += usize::from(det.instances.first().is_some_and(|i| i.score >= a.accept));
+            if let Some(d) = &a.overlay {
+                let mut canvas = rgb.clone();
+                for i in det.instances.iter().filter(|i| i.score >= a.accept) {
+                    if let Some(m) = meshes.get(&i.obj_id) {
+                        draw_contour(&mut canvas, m, &i.pose, &k);
+                    }
+                }
+                write_rgb(&d.join(format!("{scene_id:06}_{im_id:06}.png")), &canvas)?;
+            }
+            results.extend(det.instances.iter().map(|i| BopEstimate {
+                scene_id,
+                im_id,
+                obj_id: i.obj_id,
+                score: i.score as f64,
+                pose: i.pose,
+                time: secs,
+            }));
+        }
+    }
+    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    write_results(&a.out, &results)?;
+    let (pm, _) = median_p99_ms(&mut proposals);
+    println!(
+        "{} instances in {images} images written to {} in {:.1} s; median {pm} proposals per image",
+        results.len(),
+        a.out.display(),
+        start.elapsed().as_secs_f64()
+    );
+    println!(
+        "images whose best instance scores >= {} (ok): {ok_images} of {images} ({:.1} %)",
+        a.accept,
+        100.0 * ok_images as f64 / images.max(1) as f64
+    );
+    for (why, n) in &failures {
+        println!("  failed {n}: {why}");
+    }
+    print_detect_stages(&timings, "images");
     Ok(())
 }
 

@@ -17,7 +17,8 @@ use dcspose_bop::scene::{
 use dcspose_vision::mesh::Units;
 use dcspose_vision::noise::StructuredLight;
 use dcspose_vision::synth::gt_info::{gt_info, BOP_VISIB_DELTA_MM};
-use dcspose_vision::synth::{compose, render_frame, sample_camera, seeded_rng, Scene, SceneConfig};
+use dcspose_vision::synth::layouts::Layout;
+use dcspose_vision::synth::{render_frame, sample_camera, seeded_rng, Scene};
 use dcspose_vision::{Intrinsics, Mesh};
 use rayon::prelude::*;
 
@@ -30,8 +31,22 @@ pub const MIN_TARGET_VISIB: f64 = 0.1;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// A BOP `models` folder (`obj_XXXXXX.ply`, millimetres).
-    #[arg(long, conflicts_with_all = ["tless", "primitives"])]
+    #[arg(long, conflicts_with_all = ["tless", "primitives", "meshes"])]
     pub models: Option<PathBuf>,
+    /// Mesh files (STL/PLY, any units) given ids 1, 2, ... in this order (or
+    /// `--first-obj-id`), each scaled to `--extent-mm`, comma-separated.
+    #[arg(long, value_delimiter = ',', conflicts_with_all = ["tless", "primitives"])]
+    pub meshes: Vec<PathBuf>,
+    /// Largest bounding-box side (mm) each of `--meshes` is scaled to (their units vary).
+    #[arg(long, default_value_t = 100.0)]
+    pub extent_mm: f32,
+    /// The id of the first of `--meshes`.
+    #[arg(long, default_value_t = 1)]
+    pub first_obj_id: u32,
+    /// Scene layout: default (T-LESS-style clutter), tabletop, pile or empty
+    /// (docs/synthesis.md).
+    #[arg(long, default_value = "default")]
+    pub layout: Layout,
     /// The T-LESS STL folder (`obj_NN.stl`, millimetres).
     #[arg(long, conflicts_with = "primitives")]
     pub tless: Option<PathBuf>,
@@ -56,15 +71,15 @@ pub struct Args {
     /// Split folder name.
     #[arg(long, default_value = "test")]
     pub split: String,
-    /// Image width.
-    #[arg(long, default_value_t = 640)]
-    pub width: u32,
-    /// Image height.
-    #[arg(long, default_value_t = 480)]
-    pub height: u32,
-    /// Focal length (px, both axes).
-    #[arg(long, default_value_t = 570.0)]
-    pub focal: f64,
+    /// Image width (default: the layout's camera, 640 or 720).
+    #[arg(long)]
+    pub width: Option<u32>,
+    /// Image height (default: the layout's camera, 480 or 540).
+    #[arg(long)]
+    pub height: Option<u32>,
+    /// Focal length (px, both axes; default: the layout's camera, 570 or 1075).
+    #[arg(long)]
+    pub focal: Option<f64>,
     /// First scene id.
     #[arg(long, default_value_t = 1)]
     pub first_scene: u32,
@@ -120,11 +135,19 @@ fn load_models(a: &Args) -> anyhow::Result<Vec<(u32, Mesh)>> {
     let wanted = a.obj_ids.as_deref().map(parse_ids).transpose()?;
     let mut models = if a.primitives {
         dcspose_vision::synth::demo_models()
+    } else if !a.meshes.is_empty() {
+        let mut v = Vec::new();
+        for (i, path) in a.meshes.iter().enumerate() {
+            let mut m = load_mesh_file(path)?;
+            m.normalise_extent(a.extent_mm);
+            v.push((a.first_obj_id + i as u32, m));
+        }
+        v
     } else {
         let (dir, prefix, ext) = match (&a.models, &a.tless) {
             (Some(d), None) => (d, "obj_", ".ply"),
             (None, Some(d)) => (d, "obj_", ".stl"),
-            _ => bail!("give one of --models DIR, --tless DIR or --primitives"),
+            _ => bail!("give one of --models DIR, --tless DIR, --meshes FILES or --primitives"),
         };
         let files = list_models(dir, prefix, ext)?;
         if files.is_empty() {
@@ -196,6 +219,7 @@ struct Shared<'a> {
     meshes: &'a [&'a Mesh],
     ids: &'a [u32],
     k: Intrinsics,
+    layout: Layout,
 }
 
 fn render_image(
@@ -206,7 +230,7 @@ fn render_image(
     dir: &SceneDir,
 ) -> anyhow::Result<ImageResult> {
     let (meshes, ids, k) = (sh.meshes, sh.ids, &sh.k);
-    let cfg = SceneConfig::default();
+    let cfg = sh.layout.config();
     let mut rng = seeded_rng(sh.seed, scene_id as u64, im_id as u64);
     let cam = sample_camera(&cfg, &mut rng);
     let mut frame = render_frame(
@@ -255,20 +279,25 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let models = load_models(&a)?;
     let ids: Vec<u32> = models.iter().map(|(id, _)| *id).collect();
     let meshes: Vec<&Mesh> = models.iter().map(|(_, m)| m).collect();
+    let cam = a.layout.camera();
+    let (width, height) = (a.width.unwrap_or(cam.width), a.height.unwrap_or(cam.height));
+    let focal = a.focal.unwrap_or(cam.fx);
     let k = Intrinsics::new(
-        a.focal,
-        a.focal,
-        (a.width as f64 - 1.0) / 2.0,
-        (a.height as f64 - 1.0) / 2.0,
-        a.width,
-        a.height,
+        focal,
+        focal,
+        (width as f64 - 1.0) / 2.0,
+        (height as f64 - 1.0) / 2.0,
+        width,
+        height,
     );
     write_models(&a.out.join("models"), &models)?;
-    let cfg = SceneConfig::default();
     let scene_ids: Vec<u32> = (0..a.scenes).map(|s| a.first_scene + s).collect();
     let scenes: Vec<Scene> = scene_ids
         .iter()
-        .map(|&s| compose(&meshes, &cfg, &mut seeded_rng(a.seed, s as u64, u64::MAX)))
+        .map(|&s| {
+            a.layout
+                .compose(&meshes, &mut seeded_rng(a.seed, s as u64, u64::MAX))
+        })
         .collect();
     let split = a.out.join(&a.split);
     let dirs: Vec<SceneDir> = scene_ids
@@ -289,6 +318,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         meshes: &meshes,
         ids: &ids,
         k,
+        layout: a.layout,
     };
     let start = Instant::now();
     let results: Vec<ImageResult> = jobs

@@ -18,6 +18,7 @@
 
 pub mod appearance;
 pub mod gt_info;
+pub mod layouts;
 
 use crate::geometry::{look_at, Intrinsics, Pose};
 use crate::image::{DepthImage, Image, RgbImage};
@@ -277,6 +278,19 @@ pub fn compose<R: Rng + ?Sized>(models: &[&Mesh], cfg: &SceneConfig, rng: &mut R
             });
         }
     }
+    let r0 = cfg.place_radius_mm;
+    let distractors = place_distractors(rng, cfg, &mut taken, (r0 * 0.6, r0 * 2.2));
+    finish(objects, distractors, rng)
+}
+
+/// `cfg.distractors` random boxes and cylinders placed on the table at a distance from
+/// the centre in `ring` (mm), avoiding `taken` (to which their footprints are added).
+fn place_distractors<R: Rng + ?Sized>(
+    rng: &mut R,
+    cfg: &SceneConfig,
+    taken: &mut Vec<Footprint>,
+    ring: (f64, f64),
+) -> Vec<Distractor> {
     let n_dis = rng.random_range(cfg.distractors.0..=cfg.distractors.1.max(cfg.distractors.0));
     let mut distractors = Vec::new();
     for _ in 0..n_dis {
@@ -293,8 +307,7 @@ pub fn compose<R: Rng + ?Sized>(models: &[&Mesh], cfg: &SceneConfig, rng: &mut R
                 24,
             )
         };
-        let r0 = cfg.place_radius_mm;
-        if let Some((pose, foot)) = place(rng, &mesh, (r0 * 0.6, r0 * 2.2), &taken) {
+        if let Some((pose, foot)) = place(rng, &mesh, ring, taken) {
             taken.push(foot);
             distractors.push(Distractor {
                 mesh,
@@ -303,6 +316,16 @@ pub fn compose<R: Rng + ?Sized>(models: &[&Mesh], cfg: &SceneConfig, rng: &mut R
             });
         }
     }
+    distractors
+}
+
+/// Completes a scene around placed `objects` and `distractors`: table, floor and four
+/// walls with random textures, one light, a colour sensor (the RNG order of [`compose`]).
+fn finish<R: Rng + ?Sized>(
+    objects: Vec<Placed>,
+    distractors: Vec<Distractor>,
+    rng: &mut R,
+) -> Scene {
     // Background: table, floor, four walls.
     let half_t = DVec2::new(
         rng.random_range(450.0..900.0),

@@ -1,0 +1,347 @@
+//! Every instance of every configured part, without a box (docs/pose.md, "Detection"):
+//! [`Estimator::detect`] proposes instances in the ROI ([`Proposer`]), extracts one query
+//! per proposal, searches each part's bank for the top-k templates, turns each into a pose
+//! (template rotation, measured-depth translation), scores it by render-and-compare
+//! ([`Verifier`]), refines the best hypothesis (guarded ICP) and re-scores it, keeps one
+//! hypothesis per proposal, suppresses duplicates and ranks the survivors
+//! ([`dcspose_vision::rank`]). [`Estimator::estimate_verified`] does the same for one given
+//! box and mask (the ground-truth-box mode): the verification picks among the top-k and
+//! is the confidence.
+//!
+//! The result is a fixed-capacity list ([`MAX_INSTANCES`]); scratch buffers live in the
+//! estimator ([`DetectScratch`]) and are sized on the first frame of a size.
+
+use std::time::{Duration, Instant};
+
+use dcspose_vision::geometry::{Intrinsics, Pose};
+use dcspose_vision::image::{BBox, DepthImage, MaskImage, RgbImage};
+use dcspose_vision::proposals::{Proposal, ProposalParams, Proposer};
+use dcspose_vision::rank::{rank, suppress, Candidate, Strategy};
+use dcspose_vision::verify::{Verification, Verifier, VerifyParams};
+use glam::DVec3;
+
+use crate::pipeline::{guarded_icp, EstimateError, EstimateOptions, Estimator, Refine};
+
+/// The most instances one detection returns.
+pub const MAX_INSTANCES: usize = 32;
+
+/// Settings of a detection.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DetectOptions {
+    /// Variant, search, translation, refinement (as for one estimate).
+    pub estimate: EstimateOptions,
+    /// Templates verified per proposal and part.
+    pub top_k: usize,
+    /// Render-and-compare settings.
+    pub verify: VerifyParams,
+    /// Proposal settings (the ROI is the `roi` argument of [`Estimator::detect`]).
+    pub proposals: ProposalParams,
+    /// Hypotheses scoring below this are dropped (not even reported).
+    pub min_score: f32,
+    /// Suppression: boxes overlapping by more than this IoU are one instance...
+    pub nms_iou: f64,
+    /// ...and so are positions closer than this (mm).
+    pub nms_dist_mm: f64,
+    /// Order of the instances.
+    pub strategy: Strategy,
+    /// At most this many instances (clamped to [`MAX_INSTANCES`]).
+    pub max_instances: usize,
+}
+
+impl Default for DetectOptions {
+    fn default() -> Self {
+        Self {
+            estimate: EstimateOptions::default(),
+            top_k: 5,
+            verify: VerifyParams::default(),
+            proposals: ProposalParams::default(),
+            min_score: 0.05,
+            nms_iou: 0.5,
+            nms_dist_mm: 15.0,
+            strategy: Strategy::Score,
+            max_instances: MAX_INSTANCES,
+        }
+    }
+}
+
+/// One found instance.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Instance {
+    /// The part.
+    pub obj_id: u32,
+    /// Model-to-camera pose (mm).
+    pub pose: Pose,
+    /// The verification score (0..1): the result's confidence.
+    pub score: f32,
+    /// The matched template's similarity (mean cosine).
+    pub match_score: f32,
+    /// The template the pose came from.
+    pub template: u32,
+    /// The proposal's (or given) box.
+    pub bbox: BBox,
+    /// The verification's counts.
+    pub verification: Verification,
+    /// Whether the refined pose was kept.
+    pub refined: bool,
+}
+
+impl Candidate for Instance {
+    fn score(&self) -> f32 {
+        self.score
+    }
+    fn bbox(&self) -> BBox {
+        self.bbox
+    }
+    fn position(&self) -> DVec3 {
+        self.pose.t
+    }
+}
+
+/// Wall-clock time of each stage of a detection (summed over proposals).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DetectTimings {
+    /// Proposals (plane, edges, components).
+    pub propose: Duration,
+    /// Crops and normalisation.
+    pub preprocess: Duration,
+    /// ONNX runs.
+    pub extract: Duration,
+    /// Bank searches.
+    pub matching: Duration,
+    /// Template poses.
+    pub pose: Duration,
+    /// Render-and-compare.
+    pub verify: Duration,
+    /// ICP.
+    pub refine: Duration,
+    /// Suppression and ranking.
+    pub rank: Duration,
+    /// The whole call.
+    pub total: Duration,
+}
+
+/// The result of a detection.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Detection {
+    /// The instances, ranked by the strategy.
+    pub instances: heapless::Vec<Instance, MAX_INSTANCES>,
+    /// Proposals found.
+    pub proposals: usize,
+    /// Per-stage times.
+    pub timings: DetectTimings,
+}
+
+/// Detection scratch space owned by the [`Estimator`].
+#[derive(Debug, Default)]
+pub struct DetectScratch {
+    proposer: Option<Proposer>,
+    verifier: Option<Verifier>,
+    proposals: Vec<Proposal>,
+    mask: Option<MaskImage>,
+    found: Vec<Instance>,
+}
+
+impl Estimator {
+    /// Finds every instance of the parts `parts` (all loaded parts when empty) inside `roi`
+    /// (`None`: the whole frame) of one RGB-D frame. Every part needs its mesh.
+    pub fn detect(
+        &mut self,
+        rgb: &RgbImage,
+        depth: &DepthImage,
+        k: &Intrinsics,
+        roi: Option<BBox>,
+        parts: &[u32],
+        opts: &DetectOptions,
+    ) -> Result<Detection, EstimateError> {
+        let t_start = Instant::now();
+        let mut tm = DetectTimings::default();
+        self.check_parts(parts)?;
+        let (w, h) = (depth.width, depth.height);
+        let mut sc = std::mem::take(&mut self.detect);
+        let t0 = Instant::now();
+        let rebuild = sc
+            .proposer
+            .as_ref()
+            .is_none_or(|p| p.size() != (w, h) || p.params() != &opts.proposals);
+        if rebuild {
+            sc.proposer = Some(Proposer::new(
+                w,
+                h,
+                opts.proposals.clone(),
+                self.background().clone(),
+            ));
+        }
+        let proposer = sc.proposer.as_mut().expect("built above");
+        proposer.set_roi(roi);
+        let res = proposer.propose(depth, k, &mut sc.proposals);
+        tm.propose = t0.elapsed();
+        let mut mask = sc.mask.take().unwrap_or_else(|| MaskImage::new(w, h));
+        sc.found.clear();
+        let out = res.map_err(EstimateError::from).and_then(|()| {
+            let ids = self.ids_or_all(parts);
+            for p in &sc.proposals {
+                sc.proposer
+                    .as_ref()
+                    .expect("built above")
+                    .mask_into(p, &mut mask);
+                let v = sc
+                    .verifier
+                    .get_or_insert_with(|| Verifier::new(opts.verify));
+                v.params = opts.verify;
+                if let Some(inst) =
+                    self.hypothesise(v, rgb, depth, k, &ids, p.bbox, &mask, opts, &mut tm)?
+                {
+                    if inst.score >= opts.min_score {
+                        sc.found.push(inst);
+                    }
+                }
+            }
+            Ok(())
+        });
+        let n_props = sc.proposals.len();
+        let t0 = Instant::now();
+        suppress(&mut sc.found, opts.nms_iou, opts.nms_dist_mm);
+        rank(&mut sc.found, opts.strategy);
+        let mut instances = heapless::Vec::new();
+        for i in sc.found.iter().take(opts.max_instances.min(MAX_INSTANCES)) {
+            let _ = instances.push(*i);
+        }
+        tm.rank = t0.elapsed();
+        sc.mask = Some(mask);
+        self.detect = sc;
+        out?;
+        tm.total = t_start.elapsed();
+        Ok(Detection {
+            instances,
+            proposals: n_props,
+            timings: tm,
+        })
+    }
+
+    /// The best verified hypothesis of the parts `parts` (all when empty) for a given box
+    /// and mask (the part's visible pixels): the ground-truth-box mode of the verification.
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "one frame's inputs, flat as the daemon passes them"
+    )]
+    pub fn estimate_verified(
+        &mut self,
+        rgb: &RgbImage,
+        depth: &DepthImage,
+        k: &Intrinsics,
+        parts: &[u32],
+        bbox: BBox,
+        mask: &MaskImage,
+        opts: &DetectOptions,
+    ) -> Result<Option<(Instance, DetectTimings)>, EstimateError> {
+        let t_start = Instant::now();
+        self.check_parts(parts)?;
+        let mut tm = DetectTimings::default();
+        let mut sc = std::mem::take(&mut self.detect);
+        let v = sc
+            .verifier
+            .get_or_insert_with(|| Verifier::new(opts.verify));
+        v.params = opts.verify;
+        let ids = self.ids_or_all(parts);
+        let r = self.hypothesise(v, rgb, depth, k, &ids, bbox, mask, opts, &mut tm);
+        self.detect = sc;
+        tm.total = t_start.elapsed();
+        Ok(r?.map(|i| (i, tm)))
+    }
+
+    fn ids_or_all(&self, parts: &[u32]) -> Vec<u32> {
+        if parts.is_empty() {
+            self.part_ids()
+        } else {
+            parts.to_vec()
+        }
+    }
+
+    fn check_parts(&self, parts: &[u32]) -> Result<(), EstimateError> {
+        for id in self.ids_or_all(parts) {
+            if self.bank(id).is_none() {
+                return Err(EstimateError::UnknownPart {
+                    obj_id: id,
+                    loaded: self.part_ids(),
+                });
+            }
+            self.mesh(id).ok_or(EstimateError::NoMesh(id))?;
+        }
+        Ok(())
+    }
+
+    /// One proposal (box + mask): extract once, then per part the top-k templates, each
+    /// posed and verified; the best is refined and re-verified. Returns the best of all.
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "one proposal's inputs and the shared scratch"
+    )]
+    fn hypothesise(
+        &mut self,
+        verifier: &mut Verifier,
+        rgb: &RgbImage,
+        depth: &DepthImage,
+        k: &Intrinsics,
+        ids: &[u32],
+        bbox: BBox,
+        mask: &MaskImage,
+        opts: &DetectOptions,
+        tm: &mut DetectTimings,
+    ) -> Result<Option<Instance>, EstimateError> {
+        let eo = &opts.estimate;
+        let (tp, te) = self.prepare_query(rgb, depth, bbox, Some(mask), eo.variant)?;
+        tm.preprocess += tp;
+        tm.extract += te;
+        let mut best: Option<Instance> = None;
+        for &id in ids {
+            let t0 = Instant::now();
+            let top = self.search_part(id, eo, opts.top_k.clamp(1, 64))?;
+            tm.matching += t0.elapsed();
+            let mut part_best: Option<Instance> = None;
+            for m in top.as_slice() {
+                let t0 = Instant::now();
+                let (pose, _, _) = self.template_pose(id, m.template, bbox, k, true, eo);
+                tm.pose += t0.elapsed();
+                let t0 = Instant::now();
+                let mesh = self.mesh(id).ok_or(EstimateError::NoMesh(id))?;
+                let v = verifier.verify(mesh, &pose, depth, k, &bbox, Some(mask));
+                tm.verify += t0.elapsed();
+                if part_best.is_none_or(|b| v.score > b.score) {
+                    part_best = Some(Instance {
+                        obj_id: id,
+                        pose,
+                        score: v.score,
+                        match_score: m.score,
+                        template: m.template,
+                        bbox,
+                        verification: v,
+                        refined: false,
+                    });
+                }
+            }
+            let Some(mut pb) = part_best else { continue };
+            if let Refine::Icp(p) = eo.refine {
+                let t0 = Instant::now();
+                let mesh = self.mesh(id).ok_or(EstimateError::NoMesh(id))?;
+                let (refined, outcome) =
+                    guarded_icp(mesh, &pb.pose, depth, Some(mask), k, &bbox, &p);
+                tm.refine += t0.elapsed();
+                if outcome.accepted {
+                    let t0 = Instant::now();
+                    let v = verifier.verify(mesh, &refined, depth, k, &bbox, Some(mask));
+                    tm.verify += t0.elapsed();
+                    if v.score >= pb.score {
+                        pb.pose = refined;
+                        pb.score = v.score;
+                        pb.verification = v;
+                        pb.refined = true;
+                    }
+                }
+            }
+            if best.is_none_or(|b| pb.score > b.score) {
+                best = Some(pb);
+            }
+        }
+        Ok(best)
+    }
+}

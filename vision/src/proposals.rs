@@ -1,0 +1,438 @@
+//! Instance proposals without a box: every part-sized piece of foreground in the region
+//! of interest, with touching and stacked parts split apart (docs/pose.md, "Proposals").
+//!
+//! 1. Foreground: [`Segmenter::foreground`] (height above the RANSAC support plane, or
+//!    above a captured empty-scene reference).
+//! 2. Depth discontinuities: a foreground pixel whose 4-neighbour's measured depth differs
+//!    by more than `max(edge_abs_mm, edge_rel * z)` is an edge pixel; edges are taken out,
+//!    which cuts touching parts at different heights and parts lying on others; so is a
+//!    pixel in a concave crease (deeper than the mean of its neighbours `concave_step` px
+//!    away by more than `concave_mm`), where a part meets the part or table it rests on
+//!    without a depth step.
+//! 3. Connected components (4-connected) of what is left are the instance cores.
+//! 4. The edge pixels are given back to the neighbouring core of the nearest depth (at most
+//!    `grow_px` rounds), so that masks cover the parts' rims.
+//! 5. Components of at least `min_area_px` are proposals, largest first, at most
+//!    `max_proposals`.
+//!
+//! A [`Proposer`] owns every buffer (sized on construction for one frame size): proposing
+//! allocates nothing but the growth of its output list up to `max_proposals`.
+
+use crate::geometry::Intrinsics;
+use crate::image::{BBox, DepthImage, MaskImage};
+use crate::segment::{Background, SegmentError, SegmentParams, Segmenter};
+
+/// Proposal settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProposalParams {
+    /// Foreground (ROI, plane or reference, minimum height, minimum component area).
+    pub segment: SegmentParams,
+    /// A depth step larger than this (mm) between neighbours is an edge...
+    pub edge_abs_mm: f32,
+    /// ...or larger than this fraction of the depth.
+    pub edge_rel: f32,
+    /// A pixel deeper by more than this (mm) than the mean of its two neighbours
+    /// `concave_step` pixels away (along x or y) lies in a concave crease (where a part
+    /// meets the one it rests on) and is an edge too; `f32::INFINITY` turns this off.
+    pub concave_mm: f32,
+    /// The neighbour distance (px) of the crease test.
+    pub concave_step: usize,
+    /// Rounds of giving edge pixels back to their cores.
+    pub grow_px: usize,
+    /// Most proposals returned (the largest).
+    pub max_proposals: usize,
+}
+
+impl Default for ProposalParams {
+    fn default() -> Self {
+        Self {
+            segment: SegmentParams::default(),
+            edge_abs_mm: 6.0,
+            edge_rel: 0.012,
+            concave_mm: 2.0,
+            concave_step: 3,
+            grow_px: 3,
+            max_proposals: 24,
+        }
+    }
+}
+
+/// One proposed instance: a component of the label image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Proposal {
+    /// Its label in [`Proposer::labels`].
+    pub label: u32,
+    /// Its box (BOP rule: `w = x_max - x_min`).
+    pub bbox: BBox,
+    /// Its pixels.
+    pub area: usize,
+}
+
+/// Proposes instances; owns the buffers.
+#[derive(Debug)]
+pub struct Proposer {
+    params: ProposalParams,
+    seg: Segmenter,
+    width: u32,
+    height: u32,
+    core: Vec<u8>,
+    labels: Vec<u32>,
+    next: Vec<u32>,
+    stack: Vec<u32>,
+    comps: Vec<(u32, usize, [u32; 4])>,
+}
+
+impl Proposer {
+    /// A proposer for `width x height` frames.
+    pub fn new(width: u32, height: u32, params: ProposalParams, background: Background) -> Self {
+        let n = width as usize * height as usize;
+        Self {
+            seg: Segmenter::new(width, height, params.segment.clone(), background),
+            params,
+            width,
+            height,
+            core: vec![0; n],
+            labels: vec![0; n],
+            next: vec![0; n],
+            stack: Vec::with_capacity(n),
+            comps: Vec::with_capacity(1024),
+        }
+    }
+
+    /// The frame size it was built for.
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+
+    /// The settings it was built with.
+    pub fn params(&self) -> &ProposalParams {
+        &self.params
+    }
+
+    /// Sets the region of interest (`None`: the whole frame).
+    pub fn set_roi(&mut self, roi: Option<BBox>) {
+        self.seg.set_roi(roi);
+    }
+
+    /// The region of interest in use.
+    pub fn roi(&self) -> Option<BBox> {
+        self.seg.roi_box()
+    }
+
+    /// The label image of the last [`Proposer::propose`] (0 = no proposal).
+    pub fn labels(&self) -> &[u32] {
+        &self.labels
+    }
+
+    /// Writes the mask of proposal `p` into `mask` (resized to the frame).
+    pub fn mask_into(&self, p: &Proposal, mask: &mut MaskImage) {
+        mask.width = self.width;
+        mask.height = self.height;
+        mask.data.resize(self.labels.len(), 0);
+        for (m, &l) in mask.data.iter_mut().zip(&self.labels) {
+            *m = u8::from(l == p.label);
+        }
+    }
+
+    /// Proposes the instances of `depth` (mm) into `out` (cleared first), largest first.
+    /// An empty ROI gives no proposals; a frame without a support plane is an error.
+    pub fn propose(
+        &mut self,
+        depth: &DepthImage,
+        k: &Intrinsics,
+        out: &mut Vec<Proposal>,
+    ) -> Result<(), SegmentError> {
+        out.clear();
+        let (w, h) = (self.width as usize, self.height as usize);
+        let (x0, y0, x1, y1) = self.seg.roi_rect();
+        let fg = self.seg.foreground(depth, k)?;
+        let (x0, y0, x1, y1) = (x0 as usize, y0 as usize, x1 as usize, y1 as usize);
+        let d = &depth.data;
+        let (ea, er) = (self.params.edge_abs_mm, self.params.edge_rel);
+        let jump = |a: f32, b: f32| b > 0.0 && (a - b).abs() > ea.max(er * a);
+        let (cs, cm) = (self.params.concave_step.max(1), self.params.concave_mm);
+        let crease = |z: f32, a: f32, b: f32| a > 0.0 && b > 0.0 && z - 0.5 * (a + b) > cm;
+        // 2. Cores: foreground minus depth edges.
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                self.core[i] = 0;
+                if fg[i] == 0 {
+                    continue;
+                }
+                let z = d[i];
+                let edge = (x > x0 && jump(z, d[i - 1]))
+                    || (x + 1 < x1 && jump(z, d[i + 1]))
+                    || (y > y0 && jump(z, d[i - w]))
+                    || (y + 1 < y1 && jump(z, d[i + w]))
+                    || (x >= x0 + cs && x + cs < x1 && crease(z, d[i - cs], d[i + cs]))
+                    || (y >= y0 + cs && y + cs < y1 && crease(z, d[i - cs * w], d[i + cs * w]));
+                self.core[i] = if edge { 2 } else { 1 };
+            }
+        }
+        // 3. Components of the cores.
+        self.labels.iter_mut().for_each(|l| *l = 0);
+        self.comps.clear();
+        let mut label = 0u32;
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let s = y * w + x;
+                if self.core[s] != 1 || self.labels[s] != 0 {
+                    continue;
+                }
+                label += 1;
+                self.labels[s] = label;
+                self.stack.clear();
+                self.stack.push(s as u32);
+                while let Some(i) = self.stack.pop() {
+                    let i = i as usize;
+                    let (px, py) = (i % w, i / w);
+                    let (core, labels, stack) = (&self.core, &mut self.labels, &mut self.stack);
+                    let mut visit = |j: usize| {
+                        if core[j] == 1 && labels[j] == 0 {
+                            labels[j] = label;
+                            stack.push(j as u32);
+                        }
+                    };
+                    if px > x0 {
+                        visit(i - 1);
+                    }
+                    if px + 1 < x1 {
+                        visit(i + 1);
+                    }
+                    if py > y0 {
+                        visit(i - w);
+                    }
+                    if py + 1 < y1 {
+                        visit(i + w);
+                    }
+                }
+            }
+        }
+        // 4. Give edge pixels back to the neighbouring core of the nearest depth.
+        for _ in 0..self.params.grow_px {
+            self.next.copy_from_slice(&self.labels);
+            let mut changed = false;
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let i = y * w + x;
+                    if self.core[i] != 2 || self.labels[i] != 0 {
+                        continue;
+                    }
+                    let z = d[i];
+                    let mut best = (0u32, f32::INFINITY);
+                    let mut look = |j: usize| {
+                        let l = self.labels[j];
+                        let dz = (d[j] - z).abs();
+                        if l != 0 && dz < best.1 && dz <= ea.max(er * z) * 2.0 {
+                            best = (l, dz);
+                        }
+                    };
+                    if x > x0 {
+                        look(i - 1);
+                    }
+                    if x + 1 < x1 {
+                        look(i + 1);
+                    }
+                    if y > y0 {
+                        look(i - w);
+                    }
+                    if y + 1 < y1 {
+                        look(i + w);
+                    }
+                    if best.0 != 0 {
+                        self.next[i] = best.0;
+                        changed = true;
+                    }
+                }
+            }
+            std::mem::swap(&mut self.labels, &mut self.next);
+            if !changed {
+                break;
+            }
+        }
+        // 5. Areas and boxes, then the proposals.
+        self.comps
+            .resize(label as usize + 1, (0, 0, [u32::MAX, u32::MAX, 0, 0]));
+        for (c, e) in self.comps.iter_mut().enumerate() {
+            *e = (c as u32, 0, [u32::MAX, u32::MAX, 0, 0]);
+        }
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let l = self.labels[y * w + x] as usize;
+                if l == 0 {
+                    continue;
+                }
+                let c = &mut self.comps[l];
+                c.1 += 1;
+                let b = &mut c.2;
+                b[0] = b[0].min(x as u32);
+                b[1] = b[1].min(y as u32);
+                b[2] = b[2].max(x as u32);
+                b[3] = b[3].max(y as u32);
+            }
+        }
+        let min_area = self.params.segment.min_area_px;
+        self.comps.retain(|c| c.0 != 0 && c.1 >= min_area);
+        self.comps.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        self.comps.truncate(self.params.max_proposals);
+        // Labels of components that were dropped become 0.
+        let keep = &self.comps;
+        for l in self.labels.iter_mut() {
+            if *l != 0 && !keep.iter().any(|c| c.0 == *l) {
+                *l = 0;
+            }
+        }
+        out.extend(self.comps.iter().map(|&(label, area, b)| Proposal {
+            label,
+            area,
+            bbox: BBox {
+                x: b[0] as i32,
+                y: b[1] as i32,
+                w: (b[2] - b[0]) as i32,
+                h: (b[3] - b[1]) as i32,
+            },
+        }));
+        Ok(())
+    }
+}
+
+/// Intersection over union of two masks of the same size.
+pub fn mask_iou(a: &[u8], b: &[u8]) -> f64 {
+    let (mut inter, mut uni) = (0usize, 0usize);
+    for (&x, &y) in a.iter().zip(b) {
+        inter += usize::from(x != 0 && y != 0);
+        uni += usize::from(x != 0 || y != 0);
+    }
+    if uni == 0 {
+        0.0
+    } else {
+        inter as f64 / uni as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{look_at, Pose};
+    use crate::mesh::primitives::cuboid;
+    use crate::render::{render, Light, RenderObject};
+    use glam::{DMat3, DVec3, Vec3};
+
+    /// A table with two touching boxes of different heights (faces not coplanar: coplanar
+    /// touching faces leave no depth cue) and a flat plate with a small box lying on it,
+    /// seen from above at an angle.
+    fn scene() -> (DepthImage, Vec<MaskImage>, Intrinsics) {
+        let k = Intrinsics::primesense_vga();
+        let eye = DVec3::new(0.0, -350.0, 600.0);
+        let r = look_at(eye, DVec3::ZERO, DVec3::Z);
+        let cam = Pose::new(r, -(r * eye));
+        let at =
+            |x: f64, y: f64, z: f64| cam.compose(&Pose::new(DMat3::IDENTITY, DVec3::new(x, y, z)));
+        let table = cuboid(Vec3::new(1500.0, 1500.0, 10.0));
+        let tall = cuboid(Vec3::new(50.0, 50.0, 60.0));
+        let low = cuboid(Vec3::new(50.0, 50.0, 25.0));
+        let plate = cuboid(Vec3::new(90.0, 90.0, 15.0));
+        let top = cuboid(Vec3::new(40.0, 30.0, 20.0));
+        let objects = [
+            RenderObject {
+                mesh: &table,
+                pose: at(0.0, 0.0, -5.0),
+                albedo: 0.5,
+            },
+            RenderObject {
+                mesh: &tall,
+                pose: at(-60.0, 0.0, 30.0),
+                albedo: 0.8,
+            },
+            RenderObject {
+                mesh: &low,
+                pose: at(-10.0, 15.0, 12.5),
+                albedo: 0.8,
+            },
+            RenderObject {
+                mesh: &plate,
+                pose: at(90.0, 10.0, 7.5),
+                albedo: 0.8,
+            },
+            RenderObject {
+                mesh: &top,
+                pose: at(90.0, 10.0, 25.0),
+                albedo: 0.8,
+            },
+        ];
+        let out = render(&objects, &k, &Light::default());
+        let masks = (1..5).map(|i| out.mask_of(i)).collect();
+        (out.depth, masks, k)
+    }
+
+    #[test]
+    fn touching_and_stacked_parts_become_separate_proposals() {
+        let (depth, truth, k) = scene();
+        let mut p = Proposer::new(640, 480, ProposalParams::default(), Background::FittedPlane);
+        let mut out = Vec::new();
+        p.propose(&depth, &k, &mut out).unwrap();
+        let mut m = MaskImage::new(0, 0);
+        for (ti, t) in truth.iter().enumerate() {
+            let best = out
+                .iter()
+                .map(|q| {
+                    p.mask_into(q, &mut m);
+                    mask_iou(&m.data, &t.data)
+                })
+                .fold(0.0, f64::max);
+            assert!(
+                best > 0.7,
+                "part {ti}: best proposal IoU {best:.2} of {}",
+                out.len()
+            );
+        }
+        // Without the depth-edge and crease cuts, touching parts merge (one component for two parts).
+        let mut merged = Proposer::new(
+            640,
+            480,
+            ProposalParams {
+                edge_abs_mm: 1e6,
+                edge_rel: 1e6,
+                concave_mm: f32::INFINITY,
+                ..ProposalParams::default()
+            },
+            Background::FittedPlane,
+        );
+        merged.propose(&depth, &k, &mut out).unwrap();
+        assert_eq!(out.len(), 2, "{out:?}");
+    }
+
+    #[test]
+    fn an_empty_table_gives_no_proposals() {
+        let k = Intrinsics::primesense_vga();
+        let eye = DVec3::new(0.0, -350.0, 600.0);
+        let r = look_at(eye, DVec3::ZERO, DVec3::Z);
+        let cam = Pose::new(r, -(r * eye));
+        let table = cuboid(Vec3::new(1500.0, 1500.0, 10.0));
+        let pose = cam.compose(&Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, -5.0)));
+        let out = render(
+            &[RenderObject {
+                mesh: &table,
+                pose,
+                albedo: 0.5,
+            }],
+            &k,
+            &Light::default(),
+        );
+        let mut p = Proposer::new(640, 480, ProposalParams::default(), Background::FittedPlane);
+        let mut props = vec![Proposal {
+            label: 9,
+            bbox: BBox {
+                x: 0,
+                y: 0,
+                w: 1,
+                h: 1,
+            },
+            area: 1,
+        }];
+        p.propose(&out.depth, &k, &mut props).unwrap();
+        assert!(props.is_empty(), "{props:?}");
+        assert!(p.labels().iter().all(|&l| l == 0));
+    }
+}

@@ -1,0 +1,240 @@
+//! Render-and-compare verification of a pose hypothesis (docs/pose.md, "Verification"):
+//! the model's depth is rendered at the pose at low resolution in a window around the
+//! hypothesis' box and compared with the measured depth pixel by pixel.
+//!
+//! Per sampled pixel with a measured depth `m` and a rendered depth `r`:
+//! - *inlier*: `|r - m| <= tol_mm` (the model explains the measurement);
+//! - *in front*: `r < m - tol_mm` (model surface where the camera sees farther: the part
+//!   cannot be there);
+//! - *occluded*: `r > m + tol_mm` (something nearer hides it: neutral);
+//! - *unexplained*: a pixel of the proposal's mask (the measured foreground) that is no
+//!   inlier.
+//!
+//! `score = inliers / (inliers + in_front + unexplained)`, in 0..1: 1 when the rendered
+//! visible surface agrees with the measurement and accounts for the whole proposal.
+//! A [`Verifier`] owns the renderer and its buffers (no allocation once sized).
+
+use crate::geometry::{Intrinsics, Pose};
+use crate::image::{BBox, DepthImage, MaskImage};
+use crate::mesh::Mesh;
+use crate::render::{RenderObject, RenderOptions, Renderer};
+
+/// Verification settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VerifyParams {
+    /// Sample every `step`-th pixel in x and y (the render is `1/step` of the frame).
+    pub step: u32,
+    /// Depth agreement tolerance (mm).
+    pub tol_mm: f32,
+    /// The window is the box grown by this fraction of its larger side on every side.
+    pub margin: f32,
+}
+
+impl Default for VerifyParams {
+    fn default() -> Self {
+        Self {
+            step: 2,
+            tol_mm: 8.0,
+            margin: 0.25,
+        }
+    }
+}
+
+/// The counts and score of one verification.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Verification {
+    /// `inliers / (inliers + in_front + unexplained)`.
+    pub score: f32,
+    /// Sampled pixels where the model agrees with the measured depth.
+    pub inliers: u32,
+    /// Sampled pixels where the model lies in front of the measured surface.
+    pub in_front: u32,
+    /// Sampled pixels where the model is hidden behind nearer measured surface.
+    pub occluded: u32,
+    /// Sampled mask pixels with valid depth that the model does not explain.
+    pub unexplained: u32,
+    /// Sampled pixels the model covers.
+    pub rendered: u32,
+}
+
+/// Scores pose hypotheses against a frame's measured depth.
+#[derive(Debug)]
+pub struct Verifier {
+    /// Settings.
+    pub params: VerifyParams,
+    renderer: Renderer,
+    depth: DepthImage,
+}
+
+impl Verifier {
+    /// A verifier with `params`.
+    pub fn new(params: VerifyParams) -> Self {
+        Self {
+            params,
+            renderer: Renderer::with_options(RenderOptions {
+                shading: false,
+                ..RenderOptions::default()
+            }),
+            depth: DepthImage::new(0, 0),
+        }
+    }
+
+    /// Scores `mesh` at `pose` against `depth` (mm, seen by `k`) in a window around `bbox`;
+    /// `mask` (the proposal's or the part's visible pixels, frame-sized) defines the
+    /// foreground that the model must explain.
+    pub fn verify(
+        &mut self,
+        mesh: &Mesh,
+        pose: &Pose,
+        depth: &DepthImage,
+        k: &Intrinsics,
+        bbox: &BBox,
+        mask: Option<&MaskImage>,
+    ) -> Verification {
+        let p = self.params;
+        let s = p.step.max(1) as i32;
+        let grow = (p.margin * bbox.w.max(bbox.h) as f32).ceil() as i32 + s;
+        let x0 = (bbox.x - grow).max(0);
+        let y0 = (bbox.y - grow).max(0);
+        let x1 = (bbox.x + bbox.w + grow).min(k.width as i32 - 1);
+        let y1 = (bbox.y + bbox.h + grow).min(k.height as i32 - 1);
+        if x1 < x0 || y1 < y0 || depth.width != k.width || depth.height != k.height {
+            return Verification::default();
+        }
+        // Low-resolution pixel (u, v) samples frame pixel (x0 + s u, y0 + s v).
+        let (lw, lh) = ((x1 - x0) / s + 1, (y1 - y0) / s + 1);
+        let sf = s as f64;
+        let kl = Intrinsics::new(
+            k.fx / sf,
+            k.fy / sf,
+            (k.cx - x0 as f64) / sf,
+            (k.cy - y0 as f64) / sf,
+            lw as u32,
+            lh as u32,
+        );
+        self.renderer.render_depth_into(
+            &[RenderObject {
+                mesh,
+                pose: *pose,
+                albedo: 1.0,
+            }],
+            &kl,
+            &mut self.depth,
+        );
+        let mut v = Verification::default();
+        let fw = k.width as usize;
+        let tol = p.tol_mm;
+        for ly in 0..lh {
+            for lx in 0..lw {
+                let r = self.depth.data[(ly * lw + lx) as usize];
+                let i = (y0 + s * ly) as usize * fw + (x0 + s * lx) as usize;
+                let m = depth.data[i];
+                let in_mask = mask.is_some_and(|mk| mk.data[i] != 0);
+                let mut inlier = false;
+                if r > 0.0 {
+                    v.rendered += 1;
+                    if m > 0.0 {
+                        if (r - m).abs() <= tol {
+                            v.inliers += 1;
+                            inlier = true;
+                        } else if r < m - tol {
+                            v.in_front += 1;
+                        } else {
+                            v.occluded += 1;
+                        }
+                    }
+                }
+                if in_mask && m > 0.0 && !inlier {
+                    v.unexplained += 1;
+                }
+            }
+        }
+        let den = v.inliers + v.in_front + v.unexplained;
+        v.score = if den == 0 {
+            0.0
+        } else {
+            v.inliers as f32 / den as f32
+        };
+        v
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::look_at;
+    use crate::mesh::primitives::cuboid;
+    use crate::render::{render, Light};
+    use glam::{DMat3, DQuat, DVec3, Vec3};
+
+    fn frame() -> (Mesh, Pose, DepthImage, MaskImage, Intrinsics) {
+        let k = Intrinsics::primesense_vga();
+        let mesh = cuboid(Vec3::new(80.0, 50.0, 35.0));
+        let r = look_at(DVec3::new(300.0, -250.0, 400.0), DVec3::ZERO, DVec3::Z);
+        let pose = Pose::new(r, DVec3::new(20.0, -10.0, 650.0));
+        let wall = cuboid(Vec3::new(2000.0, 2000.0, 1.0));
+        let out = render(
+            &[
+                RenderObject {
+                    mesh: &mesh,
+                    pose,
+                    albedo: 1.0,
+                },
+                RenderObject {
+                    mesh: &wall,
+                    pose: Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 800.0)),
+                    albedo: 1.0,
+                },
+            ],
+            &k,
+            &Light::default(),
+        );
+        (mesh, pose, out.depth.clone(), out.mask_of(0), k)
+    }
+
+    #[test]
+    fn the_true_pose_scores_high_and_wrong_ones_low() {
+        let (mesh, truth, depth, mask, k) = frame();
+        let bbox = BBox::of_mask(&mask).unwrap();
+        let mut v = Verifier::new(VerifyParams::default());
+        let good = v.verify(&mesh, &truth, &depth, &k, &bbox, Some(&mask));
+        assert!(good.score > 0.97, "{good:?}");
+        // 30 degrees off: part of the model lies in front of the wall or misses the part.
+        let turn = DMat3::from_quat(DQuat::from_axis_angle(DVec3::Y, 30f64.to_radians()));
+        let turned = Pose::new(turn * truth.r, truth.t);
+        let bad = v.verify(&mesh, &turned, &depth, &k, &bbox, Some(&mask));
+        assert!(bad.score < 0.75, "{bad:?}");
+        // 40 mm nearer: everything in front of the measurement.
+        let near = Pose::new(truth.r, truth.t - DVec3::Z * 40.0);
+        let n = v.verify(&mesh, &near, &depth, &k, &bbox, Some(&mask));
+        assert!(n.score < 0.05 && n.in_front > n.inliers, "{n:?}");
+        // Pushed behind the wall: occluded, nothing explained.
+        let far = Pose::new(truth.r, truth.t + DVec3::Z * 300.0);
+        let f = v.verify(&mesh, &far, &depth, &k, &bbox, Some(&mask));
+        assert!(f.score < 0.05, "{f:?}");
+    }
+
+    #[test]
+    fn unexplained_foreground_lowers_the_score() {
+        let (mesh, truth, depth, mask, k) = frame();
+        let bbox = BBox::of_mask(&mask).unwrap();
+        // A mask twice as wide as the part: the right half is foreground the model lacks.
+        let mut wide = mask.clone();
+        for y in bbox.y..=bbox.y + bbox.h {
+            for x in bbox.x..=(bbox.x + 2 * bbox.w).min(639) {
+                wide.data[y as usize * 640 + x as usize] = 1;
+            }
+        }
+        let mut v = Verifier::new(VerifyParams::default());
+        let exact = v.verify(&mesh, &truth, &depth, &k, &bbox, Some(&mask));
+        let partial = v.verify(&mesh, &truth, &depth, &k, &bbox, Some(&wide));
+        assert!(
+            partial.unexplained > exact.unexplained + 100,
+            "{partial:?} vs {exact:?}"
+        );
+        assert!(
+            partial.score < exact.score - 0.2,
+            "{partial:?} vs {exact:?}"
+        );
+    }
+}
