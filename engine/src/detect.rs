@@ -52,7 +52,7 @@ impl Default for DetectOptions {
     fn default() -> Self {
         Self {
             estimate: EstimateOptions::default(),
-            top_k: 5,
+            top_k: 20,
             verify: VerifyParams::default(),
             proposals: ProposalParams::default(),
             min_score: 0.05,

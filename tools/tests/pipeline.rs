@@ -488,3 +488,88 @@ fn bank_build_then_estimate_gives_a_csv_that_eval_scores() {
     assert!(report.is_object(), "{text}");
     assert!(text.contains('5'), "{text}");
 }
+
+/// `Estimator::detect` with no box: two brackets (grid poses) in front of a dark backdrop
+/// plane are proposed, verified and returned as two instances at their true poses, with
+/// high verification scores, ranked nearest first on request; the backdrop alone gives
+/// no instance. The same verification in the ground-truth-box mode picks the true template.
+#[test]
+fn detect_finds_every_bracket_without_a_box() {
+    use dcspose_engine::detect::DetectOptions;
+    use dcspose_vision::rank::Strategy;
+    let Some(lib) = ort_library() else {
+        eprintln!("skipped: no ONNX Runtime library");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let bank = build_bank(dir.path(), &lib, LEVEL, INPLANE);
+    let mesh = part();
+    let mut est = estimator(&lib, &bank, Some(mesh.clone()), (LEVEL, INPLANE));
+    let grid = TemplateGrid::new(LEVEL, INPLANE).unwrap();
+    let k = Intrinsics::primesense_vga();
+    let tp = TemplateParams::default();
+    let backdrop = dcspose_vision::mesh::primitives::cuboid(glam::Vec3::new(3000.0, 3000.0, 2.0));
+    let wall = Pose::new(glam::DMat3::IDENTITY, DVec3::new(0.0, 0.0, 1000.0));
+    let truths: Vec<Pose> = [
+        (37, DVec3::new(-90.0, -20.0, 650.0)),
+        (100, DVec3::new(110.0, 40.0, 720.0)),
+    ]
+    .iter()
+    .map(|&(i, t)| Pose::new(ray_rotation(t) * grid.rotation(i), t))
+    .collect();
+    let scene = |with_parts: bool| {
+        let mut objs = vec![RenderObject {
+            mesh: &backdrop,
+            pose: wall,
+            albedo: 0.0,
+        }];
+        if with_parts {
+            objs.extend(truths.iter().map(|&pose| RenderObject {
+                mesh: &mesh,
+                pose,
+                albedo: tp.albedo,
+            }));
+        }
+        let out = render(&objs, &k, &tp.light);
+        let rgb = RgbImage {
+            width: k.width,
+            height: k.height,
+            data: out.grey.data.iter().map(|&g| [g, g, g]).collect(),
+        };
+        let m = out.mask_of(1);
+        (rgb, out.depth, m)
+    };
+    let (rgb, depth, mask0) = scene(true);
+    let opts = DetectOptions {
+        top_k: 5,
+        strategy: Strategy::Nearest,
+        ..DetectOptions::default()
+    };
+    let det = est.detect(&rgb, &depth, &k, None, &[], &opts).unwrap();
+    assert_eq!(det.instances.len(), 2, "{:?}", det.instances);
+    // Nearest first: the bracket at 650 mm.
+    for (inst, truth) in det.instances.iter().zip(&truths) {
+        assert_eq!(inst.obj_id, OBJ);
+        assert!(inst.score > 0.8, "{inst:?}");
+        let (dr, dt) = (
+            rotation_angle_deg(&inst.pose.r, &truth.r),
+            (inst.pose.t - truth.t).length(),
+        );
+        assert!(
+            dr < 1.0 && dt < 5.0,
+            "rotation {dr} deg, translation {dt} mm: {inst:?}"
+        );
+    }
+    // The ground-truth-box mode with the same verification.
+    let bbox = BBox::of_mask(&mask0).unwrap();
+    let (inst, _) = est
+        .estimate_verified(&rgb, &depth, &k, &[OBJ], bbox, &mask0, &opts)
+        .unwrap()
+        .unwrap();
+    assert_eq!(inst.template, 37);
+    assert!(inst.score > 0.8, "{inst:?}");
+    let (rgb, depth, _) = scene(false);
+    let det = est.detect(&rgb, &depth, &k, None, &[], &opts).unwrap();
+    assert!(det.instances.is_empty(), "{:?}", det.instances);
+    assert_eq!(det.proposals, 0);
+}

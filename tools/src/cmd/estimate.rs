@@ -18,7 +18,7 @@ use dcspose_engine::pipeline::{EstimateOptions, Estimator, Refine, Search, Stage
 use dcspose_vision::image::{BBox, MaskImage, RgbImage};
 use dcspose_vision::mesh::Units;
 use dcspose_vision::pose::{ray_rotation, TranslationMode};
-use dcspose_vision::proposals::ProposalParams;
+use dcspose_vision::proposals::{mask_iou, ProposalParams, Proposer};
 use dcspose_vision::refine::IcpParams;
 use dcspose_vision::render::render_depth;
 use dcspose_vision::segment::{Background, SegmentParams};
@@ -135,7 +135,7 @@ pub struct Args {
     #[arg(long)]
     pub verify: bool,
     /// Templates verified per query and part.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = DetectOptions::default().top_k)]
     pub top_k: usize,
     /// Verification depth tolerance (mm).
     #[arg(long, default_value_t = VerifyParams::default().tol_mm)]
@@ -150,13 +150,23 @@ pub struct Args {
     /// dataset's `models/`).
     #[arg(long)]
     pub models: Option<PathBuf>,
+    /// With `--boxes detect`: only propose, and report the proposal recall (IoU >= 0.5
+    /// with a ground-truth instance's `mask_visib`, instances with visib_fract >= 0.1).
+    #[arg(long)]
+    pub proposals_only: bool,
+    /// Proposal foreground: minimum height above the support plane (mm).
+    #[arg(long, default_value_t = ProposalParams::default().segment.min_height_mm)]
+    pub min_height_mm: f32,
+    /// Proposal depth-edge threshold, as a fraction of the depth.
+    #[arg(long, default_value_t = ProposalParams::default().edge_rel)]
+    pub edge_rel: f32,
     /// Proposal crease threshold (mm; `inf` turns the crease cut off).
     #[arg(long, default_value_t = ProposalParams::default().concave_mm)]
     pub crease_mm: f32,
 }
 
 /// The verification score at or above which a result is `ok` by default.
-pub const DEFAULT_ACCEPT: f32 = 0.6;
+pub const DEFAULT_ACCEPT: f32 = 0.7;
 
 /// Resolves `--split-dir`: a name (or relative path) under the dataset root when that
 /// exists, else the path as given.
@@ -261,7 +271,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut est = Estimator::new(extractor, SegmentParams::default(), Background::FittedPlane);
     let detect = a.boxes == Boxes::Detect;
     let need_mesh = a.refine == RefineArg::Icp || a.overlay.is_some() || a.verify || detect;
-    let mut obj_ids: Vec<u32> = if detect {
+    let mut obj_ids: Vec<u32> = if detect && a.proposals_only {
+        Vec::new()
+    } else if detect {
         bank_ids(&a.banks)?
     } else {
         targets.iter().map(|t| t.obj_id).collect()
@@ -336,6 +348,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         },
         proposals: ProposalParams {
             concave_mm: a.crease_mm,
+            edge_rel: a.edge_rel,
+            segment: SegmentParams {
+                min_height_mm: a.min_height_mm,
+                ..SegmentParams::default()
+            },
             ..ProposalParams::default()
         },
         ..DetectOptions::default()
@@ -605,9 +622,13 @@ fn run_detect(
     let (mut results, mut timings) = (Vec::new(), Vec::new());
     let (mut images, mut ok_images, mut proposals) = (0usize, 0usize, Vec::new());
     let mut failures: BTreeMap<String, usize> = BTreeMap::new();
+    let mut proposer: Option<Proposer> = None;
+    let (mut gt_valid, mut gt_found) = (0usize, 0usize);
+    let mut pmask = MaskImage::new(0, 0);
     'scenes: for scene_id in scene_ids {
         let dir = SceneDir::new(split.join(format!("{scene_id:06}")));
         let cams = dir.read_camera()?;
+        let infos = dir.read_gt_info()?;
         for (&im_id, cam) in &cams {
             if a.limit.is_some_and(|l| images >= l) {
                 break 'scenes;
@@ -616,6 +637,49 @@ fn run_detect(
             let rgb = read_rgb(&dir.rgb_existing(im_id))?;
             let depth = read_depth(&dir.depth(im_id), cam.depth_scale)?;
             let k = cam.intrinsics(depth.width, depth.height);
+            // Proposal recall against the ground truth's visible masks.
+            let p = proposer
+                .take()
+                .filter(|p| p.size() == (depth.width, depth.height))
+                .unwrap_or_else(|| {
+                    Proposer::new(
+                        depth.width,
+                        depth.height,
+                        opts.proposals.clone(),
+                        Background::FittedPlane,
+                    )
+                });
+            let p = proposer.insert(p);
+            let mut props = Vec::new();
+            if p.propose(&depth, &k, &mut props).is_ok() {
+                let masks: Vec<MaskImage> = props
+                    .iter()
+                    .map(|q| {
+                        p.mask_into(q, &mut pmask);
+                        pmask.clone()
+                    })
+                    .collect();
+                for (gi, info) in infos
+                    .get(&im_id)
+                    .map(Vec::as_slice)
+                    .unwrap_or(&[])
+                    .iter()
+                    .enumerate()
+                {
+                    if info.visib_fract < 0.1 {
+                        continue;
+                    }
+                    gt_valid += 1;
+                    let gt = read_mask(&dir.mask_visib(im_id, gi))?;
+                    if masks.iter().any(|m| mask_iou(&m.data, &gt.data) >= 0.5) {
+                        gt_found += 1;
+                    }
+                }
+                proposals.push(props.len() as f64);
+            }
+            if a.proposals_only {
+                continue;
+            }
             let t0 = Instant::now();
             let det = match est.detect(&rgb, &depth, &k, None, &[], opts) {
                 Ok(d) => d,
@@ -627,7 +691,6 @@ fn run_detect(
             };
             let secs = t0.elapsed().as_secs_f64();
             timings.push(det.timings);
-            proposals.push(det.proposals as f64);
             ok_images += usize::from(det.instances.first().is_some_and(|i| i.score >= a.accept));
             if let Some(d) = &a.overlay {
                 let mut canvas = rgb.clone();
@@ -663,6 +726,10 @@ fn run_detect(
         "images whose best instance scores >= {} (ok): {ok_images} of {images} ({:.1} %)",
         a.accept,
         100.0 * ok_images as f64 / images.max(1) as f64
+    );
+    println!(
+        "proposal recall (IoU >= 0.5 with mask_visib, visib >= 0.1): {gt_found} of {gt_valid} ({:.3})",
+        gt_found as f64 / gt_valid.max(1) as f64
     );
     for (why, n) in &failures {
         println!("  failed {n}: {why}");
