@@ -73,7 +73,7 @@ def main():
         ax.set_ylim(0, 1.01)
         ax.grid(alpha=0.3)
         ax.legend(loc="lower left")
-        ax.set_title("verification score as an accept threshold")
+        ax.set_title("result score as an accept threshold")
         fig.tight_layout()
         fig.savefig(a.plot)
         print(f"wrote {a.plot}")
