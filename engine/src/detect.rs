@@ -293,6 +293,8 @@ impl Estimator {
         tm.preprocess += tp;
         tm.extract += te;
         let mut best: Option<Instance> = None;
+        // The median depth under the mask is the same for every template.
+        let mut measured: Option<Option<f64>> = None;
         for &id in ids {
             let t0 = Instant::now();
             let top = self.search_part(id, eo, opts.top_k.clamp(1, 64))?;
@@ -300,7 +302,14 @@ impl Estimator {
             let mut part_best: Option<Instance> = None;
             for m in top.as_slice() {
                 let t0 = Instant::now();
-                let (pose, _, _) = self.template_pose(id, m.template, bbox, k, true, eo);
+                let pose = match measured {
+                    Some(d) => self.pose_with_depth(id, m.template, bbox, k, d, eo).0,
+                    None => {
+                        let (pose, d, _) = self.template_pose(id, m.template, bbox, k, true, eo);
+                        measured = Some(d);
+                        pose
+                    }
+                };
                 tm.pose += t0.elapsed();
                 let t0 = Instant::now();
                 let mesh = self.mesh(id).ok_or(EstimateError::NoMesh(id))?;

@@ -725,7 +725,6 @@ impl Estimator {
         let Some(part) = self.parts.get(&obj_id) else {
             return (Pose::new(DMat3::IDENTITY, DVec3::ZERO), None, false);
         };
-        let tpl = template_geometry(&part.bank, template as usize);
         let measured = if has_mask {
             median_masked_depth(
                 &self.crop_mm,
@@ -754,6 +753,26 @@ impl Estimator {
         } else {
             None
         };
+        let (pose, used_depth) = self.pose_with_depth(obj_id, template, bbox, k, measured, opts);
+        (pose, measured, used_depth)
+    }
+
+    /// [`Estimator::template_pose`] with the measured median depth already known (it does
+    /// not depend on the template when the part mask is known); returns the pose and
+    /// whether the translation used the depth.
+    pub(crate) fn pose_with_depth(
+        &self,
+        obj_id: u32,
+        template: u32,
+        bbox: BBox,
+        k: &Intrinsics,
+        measured: Option<f64>,
+        opts: &EstimateOptions,
+    ) -> (Pose, bool) {
+        let Some(part) = self.parts.get(&obj_id) else {
+            return (Pose::new(DMat3::IDENTITY, DVec3::ZERO), false);
+        };
+        let tpl = template_geometry(&part.bank, template as usize);
         let mode = if tpl.surface_depth > 0.0 {
             opts.translation
         } else {
@@ -765,7 +784,7 @@ impl Estimator {
             measured_depth: measured,
         };
         let used_depth = mode == TranslationMode::Depth && measured.is_some();
-        (estimate_pose(&tpl, &q, mode), measured, used_depth)
+        (estimate_pose(&tpl, &q, mode), used_depth)
     }
 }
 
