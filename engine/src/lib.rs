@@ -8,11 +8,14 @@
 //! - [`build`]: building a bank (render the grid's templates, extract, write).
 //! - [`pipeline`]: crop-match-pose end to end ([`pipeline::Estimator`]).
 //! - [`testing`]: the one ONNX Runtime gate of the tests ([`testing::ort_or_skip`]).
+//! - [`detect`]: every instance without a box: proposals, top-k hypotheses verified by
+//!   render-and-compare, suppression and ranking ([`pipeline::Estimator::detect`]).
 //!
 //! The matcher itself is pure and lives in `dcspose_vision::matching`.
 
 pub mod bank;
 pub mod build;
+pub mod detect;
 pub mod extractor;
 pub mod pipeline;
 pub mod testing;
