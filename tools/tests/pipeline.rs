@@ -462,7 +462,7 @@ fn bank_build_then_estimate_gives_a_csv_that_eval_scores() {
     let png = overlay.join("000001_000000.png");
     let img = dcspose_bop::images::read_rgb(&png).unwrap();
     assert!(
-        img.data.contains(&[0, 255, 0]),
+        img.data.contains(&dcspose_vision::overlay::GREEN),
         "no contour in {}",
         png.display()
     );
