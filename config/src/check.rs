@@ -210,12 +210,17 @@ impl Config {
             } else {
                 used.insert(line.offset, key);
             }
-            c.range(
-                &format!("gpio.outputs.{name}.pulse-ms"),
-                line.pulse_ms,
-                0,
-                10_000,
-            );
+            let key = format!("gpio.outputs.{name}.pulse-ms");
+            if matches!(name, "busy" | "fault") && line.pulse_ms != 0 {
+                // Busy and fault are levels (high while a trigger runs / while the daemon
+                // cannot work); a width there would do nothing, so it is refused.
+                c.issue(
+                    &key,
+                    format!("{name} is a level, not a pulse: pulse-ms applies to ok and ng only"),
+                );
+            } else {
+                c.range(&key, line.pulse_ms, 0, 10_000);
+            }
         }
     }
 

@@ -249,3 +249,30 @@ fn ort_dylib_path_overrides_the_configured_library() {
         "an empty variable does not override"
     );
 }
+
+#[test]
+fn a_pulse_width_on_busy_or_fault_is_refused() {
+    let err = load_file(&invalid("pulse-on-level.toml"))
+        .unwrap()
+        .validate(NO_FILES)
+        .unwrap_err();
+    let keys: Vec<(&str, Option<usize>)> = err
+        .issues()
+        .iter()
+        .filter(|i| i.key.starts_with("gpio."))
+        .map(|i| (i.key.as_str(), i.line))
+        .collect();
+    // Only busy and fault: the ok and ng widths are fine.
+    assert_eq!(
+        keys,
+        [
+            ("gpio.outputs.busy.pulse-ms", Some(3)),
+            ("gpio.outputs.fault.pulse-ms", Some(6))
+        ],
+        "{err}"
+    );
+    assert!(
+        err.to_string().contains("applies to ok and ng only"),
+        "{err}"
+    );
+}
