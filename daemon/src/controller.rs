@@ -21,7 +21,9 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio_util::sync::CancellationToken;
 
-use crate::io::{Line, OutputLines};
+use dcspose_hal::gpio::pulse::{PulseWidths, Pulser};
+use dcspose_hal::{Signal, SignalOutputs};
+
 use crate::journal::Journal;
 use crate::machine::{Job, Machine, Phase, TriggerAction};
 use crate::pipeline::{EstimatorInfo, WorkerEvent, WorkerHandle, WorkerJob};
@@ -37,6 +39,9 @@ pub struct TriggerMsg {
     pub request: TriggerRequest,
     /// Gets the sequence number once accepted (socket triggers).
     pub reply: Option<oneshot::Sender<u64>>,
+    /// When the trigger happened, Unix milliseconds, if it is known better than by its
+    /// handling (a GPIO edge's time); otherwise the controller stamps it on arrival.
+    pub time_ms: Option<u64>,
 }
 
 pub use dcspose_protocol::Counters;
@@ -128,7 +133,8 @@ impl Shared {
     }
 }
 
-fn unix_ms() -> u64 {
+/// Now, Unix milliseconds.
+pub fn unix_ms() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_millis() as u64)
@@ -141,27 +147,61 @@ const DEFERRED: usize = 64;
 /// At most one busy WARN per this interval; the others are counted into the next.
 const BUSY_WARN_EVERY: Duration = Duration::from_secs(1);
 
+/// A rate limit for one repeated WARN: at most one per `every`, carrying the count of
+/// the occurrences it stood for (so a 30 Hz busy stream logs one line a second).
+#[derive(Debug)]
+struct WarnLimit {
+    every: Duration,
+    last: Option<Instant>,
+    unwarned: u64,
+}
+
+impl WarnLimit {
+    fn new(every: Duration) -> Self {
+        Self {
+            every,
+            last: None,
+            unwarned: 0,
+        }
+    }
+
+    /// One more occurrence at `now`: `Some(n)` if a WARN is due now, standing for the
+    /// `n` occurrences since the last one (this one included).
+    fn on_reject(&mut self, now: Instant) -> Option<u64> {
+        self.unwarned += 1;
+        if self
+            .last
+            .is_some_and(|t| now.saturating_duration_since(t) < self.every)
+        {
+            return None;
+        }
+        self.last = Some(now);
+        Some(std::mem::take(&mut self.unwarned))
+    }
+}
+
 /// The controller.
-pub struct Controller<L: OutputLines> {
+pub struct Controller<O: SignalOutputs> {
     machine: Machine,
     shared: Arc<Shared>,
     worker: WorkerHandle,
-    lines: L,
+    /// The lines, with the ok / ng pulse timing (hal's `Pulser`, timed from `origin`).
+    lines: Pulser<O>,
+    origin: tokio::time::Instant,
     settings: PipelineSettings,
     fault: bool,
     /// Busy rejections waiting for the lower numbers before them.
     deferred: VecDeque<PoseResult>,
-    /// When the last busy WARN went out, and how many rejections since.
-    busy_warned: Option<Instant>,
-    busy_unwarned: u64,
+    /// Rate limit of the busy WARN.
+    busy_warn: WarnLimit,
 }
 
-impl<L: OutputLines> Controller<L> {
+impl<O: SignalOutputs> Controller<O> {
     /// A controller numbering from the journal's next sequence number.
     pub fn new(
         shared: Arc<Shared>,
         worker: WorkerHandle,
-        lines: L,
+        lines: O,
         settings: PipelineSettings,
     ) -> Self {
         let next = shared.journal.lock().map(|j| j.next_seq()).unwrap_or(0);
@@ -169,18 +209,39 @@ impl<L: OutputLines> Controller<L> {
             machine: Machine::new(next, settings.queue_depth),
             shared,
             worker,
-            lines,
+            lines: Pulser::new(
+                lines,
+                PulseWidths {
+                    ok: settings.pulse,
+                    ng: settings.pulse,
+                    ..PulseWidths::default()
+                },
+            ),
+            origin: tokio::time::Instant::now(),
             settings,
             fault: false,
             deferred: VecDeque::with_capacity(DEFERRED),
-            busy_warned: None,
-            busy_unwarned: 0,
+            busy_warn: WarnLimit::new(BUSY_WARN_EVERY),
         }
     }
 
-    fn set(&mut self, line: Line, active: bool) {
+    fn set(&mut self, line: Signal, active: bool) {
         if let Err(e) = self.lines.set(line, active) {
-            tracing::error!("gpio {line:?} -> {active}: {e}");
+            tracing::error!("gpio {line} -> {active}: {e}");
+        }
+    }
+
+    /// The pulse clock: time since the controller was made (tokio's, so paused test
+    /// time moves it too).
+    fn now(&self) -> Duration {
+        tokio::time::Instant::now() - self.origin
+    }
+
+    /// Asserts a result line; it is released after the pulse width (zero: held).
+    fn pulse(&mut self, line: Signal) {
+        let now = self.now();
+        if let Err(e) = self.lines.pulse(line, now) {
+            tracing::error!("gpio {line} pulse: {e}");
         }
     }
 
@@ -191,27 +252,31 @@ impl<L: OutputLines> Controller<L> {
         mut events: mpsc::Receiver<WorkerEvent>,
         cancel: CancellationToken,
     ) {
-        for line in Line::ALL {
+        for line in Signal::ALL {
             self.set(line, false);
         }
         let pulse = tokio::time::sleep(Duration::ZERO);
         tokio::pin!(pulse);
-        let mut pulsing = false;
         loop {
+            // The next release of an ok / ng pulse, if one is pending.
+            let release = self.lines.next_deadline();
+            if let Some(at) = release {
+                let at = self.origin + at;
+                if pulse.deadline() != at {
+                    pulse.as_mut().reset(at);
+                }
+            }
             tokio::select! {
                 biased;
                 () = cancel.cancelled() => break,
                 Some(ev) = events.recv() => {
-                    // A zero pulse width holds the line until the next result.
-                    if self.on_worker(ev) && !self.settings.pulse.is_zero() {
-                        pulse.as_mut().reset(tokio::time::Instant::now() + self.settings.pulse);
-                        pulsing = true;
-                    }
+                    self.on_worker(ev);
                 }
-                () = &mut pulse, if pulsing => {
-                    pulsing = false;
-                    self.set(Line::Ok, false);
-                    self.set(Line::Ng, false);
+                () = &mut pulse, if release.is_some() => {
+                    let now = self.now();
+                    if let Err(e) = self.lines.service(now) {
+                        tracing::error!("gpio pulse release: {e}");
+                    }
                 }
                 Some(msg) = inbox.recv() => self.on_trigger(msg),
             }
@@ -220,7 +285,7 @@ impl<L: OutputLines> Controller<L> {
     }
 
     fn on_trigger(&mut self, msg: TriggerMsg) {
-        let time_ms = unix_ms();
+        let time_ms = msg.time_ms.unwrap_or_else(unix_ms);
         let request = msg.request.clone();
         let action = self
             .machine
@@ -243,7 +308,7 @@ impl<L: OutputLines> Controller<L> {
         self.shared.status.send_modify(|s| s.counters.triggers += 1);
         match action {
             TriggerAction::Start(job) => {
-                self.set(Line::Busy, true);
+                self.set(Signal::Busy, true);
                 self.start(job);
             }
             TriggerAction::Queued(seq) => tracing::debug!(seq, "trigger queued (busy)"),
@@ -264,16 +329,9 @@ impl<L: OutputLines> Controller<L> {
 
     /// One WARN per [`BUSY_WARN_EVERY`] at most, with the count since the last one.
     fn warn_busy(&mut self, seq: u64) {
-        self.busy_unwarned += 1;
-        let now = Instant::now();
-        if self
-            .busy_warned
-            .is_some_and(|t| now.duration_since(t) < BUSY_WARN_EVERY)
-        {
+        let Some(n) = self.busy_warn.on_reject(Instant::now()) else {
             return;
-        }
-        let n = std::mem::take(&mut self.busy_unwarned);
-        self.busy_warned = Some(now);
+        };
         match self.settings.queue_depth {
             0 => tracing::warn!(
                 seq,
@@ -320,7 +378,7 @@ impl<L: OutputLines> Controller<L> {
                 }
                 if self.fault {
                     self.fault = false;
-                    self.set(Line::Fault, false);
+                    self.set(Signal::Fault, false);
                 }
                 self.update_status();
                 false
@@ -368,16 +426,16 @@ impl<L: OutputLines> Controller<L> {
             Err(f) => (job.request.part.clone(), Outcome::Failed(f)),
         };
         let (line, other) = match outcome {
-            Outcome::Pose { accepted: true, .. } => (Line::Ok, Line::Ng),
+            Outcome::Pose { accepted: true, .. } => (Signal::Ok, Signal::Ng),
             Outcome::Failed(Failure::Camera | Failure::Estimator | Failure::PipelineDown) => {
                 self.fault = true;
-                self.set(Line::Fault, true);
-                (Line::Ng, Line::Ok)
+                self.set(Signal::Fault, true);
+                (Signal::Ng, Signal::Ok)
             }
-            _ => (Line::Ng, Line::Ok),
+            _ => (Signal::Ng, Signal::Ok),
         };
         self.set(other, false);
-        self.set(line, true);
+        self.pulse(line);
         let r = PoseResult {
             seq,
             time_ms: job.time_ms,
@@ -394,7 +452,7 @@ impl<L: OutputLines> Controller<L> {
                 self.publish_in_order(r);
                 match next {
                     Some(next) => self.start(next),
-                    None => self.set(Line::Busy, false),
+                    None => self.set(Signal::Busy, false),
                 }
             }
             Err(e) => {
@@ -510,9 +568,30 @@ impl<L: OutputLines> Controller<L> {
         for r in left {
             self.publish(r);
         }
-        for line in Line::ALL {
+        for line in Signal::ALL {
             self.set(line, false);
         }
         self.update_status();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_busy_warn_goes_out_once_per_interval_with_the_count() {
+        let mut w = WarnLimit::new(BUSY_WARN_EVERY);
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        // The first rejection warns at once.
+        assert_eq!(w.on_reject(at(0)), Some(1));
+        // A 30 Hz stream for the rest of the second: silent.
+        let quiet: Vec<_> = (1..30).map(|i| w.on_reject(at(i * 33))).collect();
+        assert!(quiet.iter().all(Option::is_none), "{quiet:?}");
+        // One second after the first WARN: one WARN for the 29 silent ones and this one.
+        assert_eq!(w.on_reject(at(1000)), Some(30));
+        assert_eq!(w.on_reject(at(1500)), None);
+        assert_eq!(w.on_reject(at(2100)), Some(2));
     }
 }

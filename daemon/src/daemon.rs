@@ -11,8 +11,10 @@ use anyhow::Context;
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 
-use crate::controller::{Controller, Shared, TriggerMsg};
-use crate::io::{OutputLines, TriggerInput};
+use crate::controller::{unix_ms, Controller, Shared, TriggerMsg};
+use dcspose_hal::gpio::EdgeEvent;
+use dcspose_hal::{Clock, SignalOutputs, TriggerInput};
+
 use crate::journal::Journal;
 use crate::notify::Watchdog;
 use crate::pipeline::{
@@ -21,16 +23,19 @@ use crate::pipeline::{
 use crate::result::{Source, TriggerRequest};
 use crate::settings::Settings;
 
-/// The hardware (or its fakes) and the estimator the daemon runs with.
-pub struct Hardware<S: FrameSource, L: OutputLines, T: TriggerInput> {
+/// The hardware (or its fakes) and the estimator the daemon runs with: hal's GPIO traits
+/// (a cdev backend, or hal's simulator in tests and `backend = "sim"`).
+pub struct Hardware<S: FrameSource, O, T, C> {
     /// The camera.
     pub camera: S,
     /// Builds the estimator (start-up and reload).
     pub factory: EstimatorFactory<S::Frame>,
     /// The output lines.
-    pub lines: L,
+    pub lines: O,
     /// The trigger input.
     pub trigger: T,
+    /// The clock the trigger input stamps its events with (`EdgeEvent::timestamp`).
+    pub clock: C,
 }
 
 /// A running daemon core.
@@ -48,11 +53,17 @@ pub struct Running {
 
 /// Starts the core: journal, estimator thread, socket, controller, trigger thread. When it
 /// returns, the model and banks are loaded and the socket listens (time for `READY=1`).
-pub async fn start<S: FrameSource, L: OutputLines, T: TriggerInput>(
+pub async fn start<S, O, T, C>(
     settings: &Settings,
-    hw: Hardware<S, L, T>,
+    hw: Hardware<S, O, T, C>,
     watchdog: Watchdog,
-) -> anyhow::Result<Running> {
+) -> anyhow::Result<Running>
+where
+    S: FrameSource,
+    O: SignalOutputs + Send + 'static,
+    T: TriggerInput + Send + 'static,
+    C: Clock,
+{
     let (journal, rec) = Journal::open(
         &settings.journal.path,
         settings.journal.capacity,
@@ -99,7 +110,8 @@ pub async fn start<S: FrameSource, L: OutputLines, T: TriggerInput>(
         cancel.clone(),
         tracker.clone(),
     ));
-    let trigger_thread = spawn_trigger_thread(hw.trigger, shared.clone(), cancel.clone())?;
+    let trigger_thread =
+        spawn_trigger_thread(hw.trigger, hw.clock, shared.clone(), cancel.clone())?;
     Ok(Running {
         shared,
         cancel,
@@ -111,8 +123,26 @@ pub async fn start<S: FrameSource, L: OutputLines, T: TriggerInput>(
     })
 }
 
-fn spawn_trigger_thread<T: TriggerInput>(
+/// The edge's age when it is handled: by the kernel's `CLOCK_MONOTONIC` timestamp where
+/// the backend has one (`mono_now`: that clock now), else by the backend's own stamp
+/// (`clock_now`: the backend's clock now). A stamp in the future counts as age zero.
+pub fn edge_age(ev: &EdgeEvent, clock_now: Duration, mono_now: Option<Duration>) -> Duration {
+    match (ev.kernel_timestamp, mono_now) {
+        (Some(k), Some(now)) => now.saturating_sub(k),
+        _ => clock_now.saturating_sub(ev.timestamp),
+    }
+}
+
+/// `CLOCK_MONOTONIC` now (the clock of the kernel's GPIO event timestamps).
+fn kernel_monotonic() -> Option<Duration> {
+    use nix::time::{clock_gettime, ClockId};
+    let ts = clock_gettime(ClockId::CLOCK_MONOTONIC).ok()?;
+    Some(Duration::new(ts.tv_sec() as u64, ts.tv_nsec() as u32))
+}
+
+fn spawn_trigger_thread<T: TriggerInput + Send + 'static, C: Clock>(
     mut trigger: T,
+    clock: C,
     shared: Arc<Shared>,
     cancel: CancellationToken,
 ) -> std::io::Result<JoinHandle<()>> {
@@ -120,18 +150,23 @@ fn spawn_trigger_thread<T: TriggerInput>(
         .name("dcspose-trigger".into())
         .spawn(move || {
             while !cancel.is_cancelled() {
-                match trigger.wait(Duration::from_millis(50)) {
-                    Ok(true) => {
+                match trigger.wait_event(Duration::from_millis(50)) {
+                    Ok(Some(ev)) => {
+                        // The result's time is the edge's, converted to wall-clock here
+                        // (not when the controller gets to it).
+                        let age = edge_age(&ev, clock.now(), kernel_monotonic());
+                        let age_ms = age.as_millis().min(u64::MAX as u128) as u64;
                         let msg = TriggerMsg {
                             source: Source::Gpio,
                             request: TriggerRequest::default(),
                             reply: None,
+                            time_ms: Some(unix_ms().saturating_sub(age_ms)),
                         };
                         if !shared.trigger(msg) {
                             tracing::error!("gpio trigger dropped: controller inbox full");
                         }
                     }
-                    Ok(false) => {}
+                    Ok(None) => {}
                     Err(e) => {
                         tracing::error!("gpio trigger input: {e}");
                         std::thread::sleep(Duration::from_millis(500));

@@ -5,9 +5,10 @@
 //! - [`machine`]: the pure trigger state machine and busy policy.
 //! - [`journal`]: the bounded on-disk results journal and in-memory history.
 //! - [`pipeline`]: the estimator thread and the [`pipeline::Estimator`] /
-//!   [`pipeline::FrameSource`] seams; [`engine`]: the crop-match-pose engine behind
-//!   them; [`fake`]: stand-ins for both.
-//! - [`io`]: the GPIO line traits and simulated lines; [`hw`]: adapters from `dcspose-hal`.
+//!   [`pipeline::FrameSource`] seams (a hal camera through [`pipeline::HalCamera`]);
+//!   [`engine`]: the crop-match-pose engine behind them; [`fake`]: stand-ins for both.
+//! - GPIO: hal's `TriggerInput` / `SignalOutputs` (cdev, or hal's simulator) and hal's
+//!   `Pulser` for the ok / ng pulses; the daemon has no line traits of its own.
 //! - [`controller`]: the task that runs the machine and publishes results.
 //! - [`server`]: the PLC socket; its wire types are `dcspose-protocol`'s.
 //! - [`notify`]: systemd notification and watchdog.
@@ -21,8 +22,6 @@ pub mod controller;
 pub mod daemon;
 pub mod engine;
 pub mod fake;
-pub mod hw;
-pub mod io;
 pub mod journal;
 pub mod machine;
 pub mod notify;

@@ -3,14 +3,17 @@
 //! time, and pings the systemd watchdog from its loop. The async side talks to it over a
 //! bounded channel and never blocks on it.
 //!
-//! The traits here are the daemon's own seams: [`FrameSource`] (adapted from the `hal`
-//! camera) and [`Estimator`] (the crop-match-pose engine; a fake in [`crate::fake`]).
+//! The traits here are the daemon's own seams: [`FrameSource`] (a `hal` camera through
+//! [`HalCamera`], or the fake camera) and [`Estimator`] (the crop-match-pose engine; a
+//! fake in [`crate::fake`]).
 
 use std::sync::mpsc::{self, RecvTimeoutError, SyncSender};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use tokio::sync::{mpsc as tmpsc, oneshot};
+
+use dcspose_hal::{Camera, RgbdFrame};
 
 use crate::notify::Watchdog;
 use crate::result::{Estimate, Failure, PartName, Timings, TriggerRequest};
@@ -23,6 +26,27 @@ pub trait FrameSource: Send + 'static {
     fn alloc_frame(&self) -> Self::Frame;
     /// Waits for the next frame and writes it into `frame`, without allocating.
     fn grab_into(&mut self, frame: &mut Self::Frame) -> Result<(), Failure>;
+}
+
+/// A hal camera as the pipeline's frame source: frames are [`RgbdFrame`]s allocated once
+/// from the camera's format; a grab error is logged with its detail and becomes
+/// [`Failure::Camera`].
+#[derive(Debug)]
+pub struct HalCamera<C>(pub C);
+
+impl<C: Camera + Send + 'static> FrameSource for HalCamera<C> {
+    type Frame = RgbdFrame;
+
+    fn alloc_frame(&self) -> RgbdFrame {
+        RgbdFrame::for_format(&self.0.format())
+    }
+
+    fn grab_into(&mut self, frame: &mut RgbdFrame) -> Result<(), Failure> {
+        self.0.grab_into(frame).map_err(|e| {
+            tracing::error!("camera: {e}");
+            Failure::Camera
+        })
+    }
 }
 
 /// The pose pipeline: frame (and optional part and box) in, pose or failure out.

@@ -463,6 +463,7 @@ impl Connection {
             source: Source::Socket,
             request,
             reply: Some(tx),
+            time_ms: None,
         }) {
             return protocol::reply_err(id, ErrorCode::Overloaded, "trigger inbox full; try again");
         }

@@ -81,7 +81,7 @@ async fn one_cycle(
     rx: &mut tokio::sync::broadcast::Receiver<dcspose_daemon::result::PoseResult>,
     seq: u64,
 ) {
-    h.gpio.send(()).unwrap();
+    h.gpio.trigger();
     let r = tokio::time::timeout(common::HANG, rx.recv())
         .await
         .expect("result in time")

@@ -10,6 +10,7 @@ use dcspose_daemon::controller::{Shared, TriggerMsg};
 use dcspose_daemon::journal::{self, Journal, JournalError, RECORD_SIZE};
 use dcspose_daemon::pipeline::EstimatorInfo;
 use dcspose_daemon::result::{Failure, PoseResult, Source, TriggerRequest};
+use dcspose_hal::Signal;
 use dcspose_protocol::Command;
 use serde_json::Value;
 
@@ -231,6 +232,7 @@ fn defect09_dropped_triggers_counts_gpio_edges_only() {
         source,
         request: TriggerRequest::default(),
         reply: None,
+        time_ms: None,
     };
     for _ in 0..dcspose_protocol::TRIGGER_INBOX {
         assert!(shared.trigger(msg(Source::Socket)));
@@ -284,8 +286,8 @@ async fn defect10_back_to_back_triggers_are_not_busy_during_the_pulse() {
     // The last pulse is still on (200 ms) while the machine is already idle.
     let st = c.call_cmd(Command::Status).await;
     assert_eq!(st["status"]["phase"], "idle", "{st}");
-    assert!(h.lines.is_active(dcspose_daemon::io::Line::Ok));
-    assert!(!h.lines.is_active(dcspose_daemon::io::Line::Busy));
+    assert!(h.active(Signal::Ok));
+    assert!(!h.active(Signal::Busy));
     h.running.stop().await;
 }
 
@@ -303,10 +305,9 @@ async fn pulse_ms_zero_holds_the_result_level() {
         assert_eq!(r["result"]["status"], "ok", "{r}");
     }
     tokio::time::sleep(Duration::from_millis(150)).await;
-    use dcspose_daemon::io::Line;
-    assert!(h.lines.is_active(Line::Ok), "held, not pulsed");
+    assert!(h.active(Signal::Ok), "held, not pulsed");
     assert_eq!(
-        h.lines.activations(Line::Ok),
+        h.activations(Signal::Ok),
         1,
         "two ok results: one held level"
     );
@@ -314,7 +315,7 @@ async fn pulse_ms_zero_holds_the_result_level() {
         .call(r#"{"v":1,"cmd":"trigger","part":"nope","wait":true}"#)
         .await;
     assert_eq!(r["result"]["status"], "failed", "{r}");
-    assert!(h.lines.is_active(Line::Ng) && !h.lines.is_active(Line::Ok));
+    assert!(h.active(Signal::Ng) && !h.active(Signal::Ok));
     h.running.stop().await;
 }
 
@@ -355,4 +356,30 @@ fn config_keys_reach_the_settings() {
     }
     let s = dcspose_daemon::settings::Settings::from_config(&c);
     assert_eq!(s.pipeline.pulse, Duration::ZERO, "0 is a held level");
+}
+
+/// The GPIO edge's time is the result's `time_ms`: an edge handled 3 s after it happened
+/// (by the simulator's clock) reports the edge's wall-clock time, not the handling's.
+#[tokio::test]
+async fn a_gpio_result_carries_the_edge_time_not_the_handling_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let h = start(&settings(dir.path()), Duration::ZERO).await;
+    let mut sub = Client::connect(&h.socket).await;
+    sub.call(r#"{"v":1,"cmd":"subscribe"}"#).await;
+    let before = dcspose_daemon::controller::unix_ms();
+    // The line rose at 7 s; the trigger thread sees it at 10 s (the debounce confirms it
+    // only when polled then).
+    h.clock.set(Duration::from_secs(10));
+    h.gpio.set_input_at(true, Duration::from_secs(7));
+    let ev = sub.recv().await;
+    let after = dcspose_daemon::controller::unix_ms();
+    assert_eq!(ev["result"]["source"], "gpio", "{ev}");
+    let t = ev["result"]["time_ms"].as_u64().unwrap();
+    assert!(
+        before - 3000 <= t && t <= after - 3000,
+        "time_ms {t}: want the edge's time, in [{}, {}]",
+        before - 3000,
+        after - 3000
+    );
+    h.running.stop().await;
 }

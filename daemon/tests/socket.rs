@@ -6,7 +6,7 @@ mod common;
 use std::time::Duration;
 
 use common::{settings, start, start_with, Client};
-use dcspose_daemon::io::Line;
+use dcspose_hal::Signal;
 use serde_json::{json, Value};
 
 #[tokio::test]
@@ -114,10 +114,10 @@ async fn trigger_wait_last_get_parts_and_failures() {
     // GPIO: one ok pulse, one ng pulse; busy is down again. (The second trigger may have
     // arrived during the first one's pulse, queued, so busy rose once or twice.)
     wait_idle(&mut c).await;
-    assert_eq!(h.lines.activations(Line::Ok), 1);
-    assert_eq!(h.lines.activations(Line::Ng), 1);
-    assert!((1..=2).contains(&h.lines.activations(Line::Busy)));
-    assert!(!h.lines.is_active(Line::Busy) && !h.lines.is_active(Line::Fault));
+    assert_eq!(h.activations(Signal::Ok), 1);
+    assert_eq!(h.activations(Signal::Ng), 1);
+    assert!((1..=2).contains(&h.activations(Signal::Busy)));
+    assert!(!h.active(Signal::Busy) && !h.active(Signal::Fault));
     h.running.stop().await;
 }
 
@@ -184,7 +184,7 @@ async fn gpio_triggers_get_results_too() {
     let h = start(&settings(dir.path()), Duration::ZERO).await;
     let mut sub = Client::connect(&h.socket).await;
     sub.call(r#"{"v":1,"cmd":"subscribe"}"#).await;
-    h.gpio.send(()).unwrap();
+    h.gpio.trigger();
     let ev = sub.recv().await;
     assert_eq!(ev["result"]["source"], "gpio");
     assert_eq!(ev["result"]["seq"], 0);

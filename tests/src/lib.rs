@@ -19,7 +19,6 @@ use dcspose_bop::mesh_file::write_ply;
 use dcspose_bop::scene::{write_json, CameraEntry, GtEntry, SceneCamera, SceneGt};
 use dcspose_daemon::daemon::{self, Hardware, Running};
 use dcspose_daemon::engine::EngineEstimator;
-use dcspose_daemon::hw::{HalOutputs, HalTrigger};
 use dcspose_daemon::notify::Watchdog;
 use dcspose_daemon::pipeline::FrameSource;
 use dcspose_daemon::result::Failure;
@@ -333,8 +332,9 @@ pub async fn start<S: FrameSource<Frame = RgbdFrame>>(
     let hw = Hardware {
         camera,
         factory: Box::new(move || Ok(Box::new(EngineEstimator::load(&factory_cfg)?) as _)),
-        lines: HalOutputs(outs),
-        trigger: HalTrigger(trig),
+        lines: outs,
+        trigger: trig,
+        clock: MonotonicClock,
     };
     let running = daemon::start(settings, hw, Watchdog::disabled())
         .await

@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use dcspose_daemon::hw::HalCamera;
+use dcspose_daemon::pipeline::HalCamera;
 use dcspose_hal::Signal;
 use dcspose_tests::{
     connect_blocking, pose_of, start, wait_idle_blocking, Client, Fixture, Gated, Process, PART,

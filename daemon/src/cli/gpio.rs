@@ -11,9 +11,6 @@ use dcspose_hal::gpio::sim::{SimGpio, SimHandle, SimOutputs, SimSettings, SimTri
 use dcspose_hal::gpio::{EdgeDetect, TriggerSettings};
 use dcspose_hal::MonotonicClock;
 
-use crate::hw::{HalOutputs, HalTrigger};
-use crate::io::{NoTrigger, SimLines};
-
 /// The GPIO lines the daemon drives and reads, and for the simulated backend the handle
 /// that `SIGUSR1` drives (one simulated trigger edge per signal).
 pub struct Gpio<L, T> {
@@ -42,10 +39,11 @@ fn outputs_active_low(o: &OutputsConfig) -> [bool; 4] {
     [&o.busy, &o.ok, &o.ng, &o.fault].map(|l| l.as_ref().is_some_and(|l| l.active_low))
 }
 
+/// hal's simulated lines on the process's monotonic clock.
+pub type SimLines = Gpio<SimOutputs<MonotonicClock>, SimTrigger<MonotonicClock>>;
+
 /// Simulated lines (`[gpio] backend = "sim"`): triggers come from `SIGUSR1` and the socket.
-pub fn sim_gpio(
-    g: &GpioConfig,
-) -> Gpio<HalOutputs<SimOutputs<MonotonicClock>>, HalTrigger<SimTrigger<MonotonicClock>>> {
+pub fn sim_gpio(g: &GpioConfig) -> SimLines {
     let settings = SimSettings {
         trigger: trigger_settings(&g.trigger),
         outputs_active_low: outputs_active_low(&g.outputs),
@@ -53,8 +51,8 @@ pub fn sim_gpio(
     let (trigger, outputs, handle) = SimGpio::open(MonotonicClock, settings);
     tracing::info!("gpio: simulated lines (SIGUSR1 = one trigger edge)");
     Gpio {
-        lines: HalOutputs(outputs),
-        trigger: HalTrigger(trigger),
+        lines: outputs,
+        trigger,
         sim: Some(handle),
     }
 }
@@ -63,12 +61,8 @@ pub fn sim_gpio(
 #[cfg(feature = "gpio-cdev")]
 pub fn cdev_gpio(
     g: &GpioConfig,
-) -> anyhow::Result<
-    Gpio<
-        HalOutputs<dcspose_hal::gpio::cdev::CdevOutputs>,
-        HalTrigger<dcspose_hal::gpio::cdev::CdevTrigger>,
-    >,
-> {
+) -> anyhow::Result<Gpio<dcspose_hal::gpio::cdev::CdevOutputs, dcspose_hal::gpio::cdev::CdevTrigger>>
+{
     use dcspose_hal::gpio::cdev::{CdevOutputs, CdevTrigger, OutputLines};
     let o = &g.outputs;
     let lines = OutputLines {
@@ -91,8 +85,8 @@ pub fn cdev_gpio(
         g.trigger.offset
     );
     Ok(Gpio {
-        lines: HalOutputs(outputs),
-        trigger: HalTrigger(trigger),
+        lines: outputs,
+        trigger,
         sim: None,
     })
 }
@@ -100,15 +94,17 @@ pub fn cdev_gpio(
 /// Without the `gpio-cdev` feature the character device cannot be opened (validation
 /// refuses such a config before this is reached).
 #[cfg(not(feature = "gpio-cdev"))]
-pub fn cdev_gpio(_: &GpioConfig) -> anyhow::Result<Gpio<SimLines, NoTrigger>> {
+pub fn cdev_gpio(_: &GpioConfig) -> anyhow::Result<SimLines> {
     anyhow::bail!("[gpio] backend \"cdev\": this dcsposed was built without the gpio-cdev feature")
 }
 
-/// The fake estimator runs without GPIO (socket triggers only).
-pub fn no_gpio() -> Gpio<SimLines, NoTrigger> {
+/// The fake estimator runs without GPIO (socket triggers only): hal's simulated lines
+/// with nothing driving the input.
+pub fn no_gpio() -> SimLines {
+    let (trigger, lines, _handle) = SimGpio::open(MonotonicClock, SimSettings::default());
     Gpio {
-        lines: SimLines::new(),
-        trigger: NoTrigger,
+        lines,
+        trigger,
         sim: None,
     }
 }

@@ -29,8 +29,8 @@ pub use args::Args;
 use config::ConfigSource;
 
 use crate::engine::EngineEstimator;
-use crate::hw::HalCamera;
 use crate::pipeline::EstimatorFactory;
+use crate::pipeline::HalCamera;
 use crate::settings::Settings;
 
 /// sysexits `EX_CONFIG`.

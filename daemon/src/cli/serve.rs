@@ -13,11 +13,10 @@ use super::config::ConfigSource;
 use super::gpio::{no_gpio, Gpio};
 use crate::daemon::{self, Hardware};
 use crate::fake::{FakeCamera, FakeEstimator, FrameCounter};
-use crate::hw::HalCamera;
-use crate::io::{OutputLines, TriggerInput};
 use crate::notify::{self, Watchdog};
-use crate::pipeline::{EstimatorFactory, FrameSource};
+use crate::pipeline::{EstimatorFactory, FrameSource, HalCamera};
 use crate::settings::Settings;
+use dcspose_hal::{MonotonicClock, SignalOutputs, TriggerInput};
 
 /// The fake estimator's part names: the config's parts, or one `fake_part`.
 fn part_names(c: &dcspose_config::Config) -> Vec<String> {
@@ -61,13 +60,18 @@ pub async fn serve_fake(
 }
 
 /// Starts the core and runs the signal loop until `SIGTERM` or `SIGINT`.
-pub async fn serve_with<S: FrameSource, L: OutputLines, T: TriggerInput>(
+pub async fn serve_with<S, O, T>(
     settings: Settings,
     camera: S,
     factory: EstimatorFactory<S::Frame>,
     source: Arc<ConfigSource>,
-    gpio: Gpio<L, T>,
-) -> anyhow::Result<()> {
+    gpio: Gpio<O, T>,
+) -> anyhow::Result<()>
+where
+    S: FrameSource,
+    O: SignalOutputs + Send + 'static,
+    T: TriggerInput + Send + 'static,
+{
     let mut term = signal(SignalKind::terminate())?;
     let mut int = signal(SignalKind::interrupt())?;
     let mut hup = signal(SignalKind::hangup())?;
@@ -78,6 +82,8 @@ pub async fn serve_with<S: FrameSource, L: OutputLines, T: TriggerInput>(
         factory,
         lines: gpio.lines,
         trigger: gpio.trigger,
+        // Every backend here stamps its events on the process's monotonic clock.
+        clock: MonotonicClock,
     };
     notify::status("loading model and banks");
     let running = daemon::start(&settings, hw, Watchdog::from_env()).await?;

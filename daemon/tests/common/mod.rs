@@ -1,20 +1,20 @@
 //! Test harness: starts the daemon core in a temp dir with the fake camera and estimator,
-//! simulated GPIO lines and trigger, and gives a small line-oriented async socket client
+//! hal's simulated GPIO lines (on a manual clock, so tests can age an edge), and gives a small line-oriented async socket client
 //! (the daemon runs on the test's runtime): it writes raw lines or `dcspose-protocol`
 //! requests, and checks every line it reads is a protocol v1 message.
 #![allow(dead_code, missing_docs)]
 
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::SyncSender;
 use std::time::Duration;
 
 use dcspose_daemon::daemon::{self, Hardware, Running};
 use dcspose_daemon::fake::FakeFrame;
 use dcspose_daemon::fake::{FakeCamera, FakeEstimator};
-use dcspose_daemon::io::{SimLines, SimTrigger};
 use dcspose_daemon::notify::Watchdog;
 use dcspose_daemon::pipeline::EstimatorFactory;
 use dcspose_daemon::settings::Settings;
+use dcspose_hal::gpio::sim::{SimGpio, SimHandle, SimSettings};
+use dcspose_hal::{ManualClock, Signal};
 use serde_json::Value;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::unix::{OwnedReadHalf, OwnedWriteHalf};
@@ -23,8 +23,26 @@ use tokio::net::UnixStream;
 pub struct Harness {
     pub running: Running,
     pub socket: PathBuf,
-    pub gpio: SyncSender<()>,
-    pub lines: SimLines,
+    /// Drives the trigger input and reads the outputs back.
+    pub gpio: SimHandle<ManualClock>,
+    /// The clock the simulated trigger stamps its edges with.
+    pub clock: ManualClock,
+}
+
+impl Harness {
+    /// Whether `signal` is active now.
+    pub fn active(&self, signal: Signal) -> bool {
+        self.gpio.output(signal)
+    }
+
+    /// How many times `signal` went active.
+    pub fn activations(&self, signal: Signal) -> usize {
+        self.gpio
+            .log()
+            .iter()
+            .filter(|t| t.signal == signal && t.active)
+            .count()
+    }
 }
 
 pub fn settings(dir: &Path) -> Settings {
@@ -43,13 +61,14 @@ pub fn fake_factory(delay: Duration) -> EstimatorFactory<FakeFrame> {
 }
 
 pub async fn start_with(s: &Settings, factory: EstimatorFactory<FakeFrame>) -> Harness {
-    let (gpio, rx) = std::sync::mpsc::sync_channel(16);
-    let lines = SimLines::new();
+    let clock = ManualClock::new();
+    let (trigger, lines, gpio) = SimGpio::open(clock.clone(), SimSettings::default());
     let hw = Hardware {
         camera: FakeCamera::default(),
         factory,
-        lines: lines.clone(),
-        trigger: SimTrigger(rx),
+        lines,
+        trigger,
+        clock: clock.clone(),
     };
     let running = daemon::start(s, hw, Watchdog::disabled())
         .await
@@ -58,7 +77,7 @@ pub async fn start_with(s: &Settings, factory: EstimatorFactory<FakeFrame>) -> H
         running,
         socket: s.socket.path.clone(),
         gpio,
-        lines,
+        clock,
     }
 }
 
