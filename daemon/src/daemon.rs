@@ -13,23 +13,21 @@ use tokio_util::task::TaskTracker;
 
 use crate::controller::{unix_ms, Controller, Shared, TriggerMsg};
 use dcspose_hal::gpio::EdgeEvent;
-use dcspose_hal::{Clock, SignalOutputs, TriggerInput};
+use dcspose_hal::{Camera, Clock, RgbdFrame, SignalOutputs, TriggerInput};
 
 use crate::journal::Journal;
 use crate::notify::Watchdog;
-use crate::pipeline::{
-    EstimatorFactory, EstimatorInfo, FrameSource, Worker, WorkerHandle, WorkerThread,
-};
+use crate::pipeline::{EstimatorFactory, EstimatorInfo, Worker, WorkerHandle, WorkerThread};
 use crate::result::{Source, TriggerRequest};
 use crate::settings::Settings;
 
 /// The hardware (or its fakes) and the estimator the daemon runs with: hal's GPIO traits
 /// (a cdev backend, or hal's simulator in tests and `backend = "sim"`).
-pub struct Hardware<S: FrameSource, O, T, C> {
-    /// The camera.
-    pub camera: S,
+pub struct Hardware<K, O, T, C> {
+    /// The camera (a `hal::Camera`).
+    pub camera: K,
     /// Builds the estimator (start-up and reload).
-    pub factory: EstimatorFactory<S::Frame>,
+    pub factory: EstimatorFactory<RgbdFrame>,
     /// The output lines.
     pub lines: O,
     /// The trigger input.
@@ -53,13 +51,13 @@ pub struct Running {
 
 /// Starts the core: journal, estimator thread, socket, controller, trigger thread. When it
 /// returns, the model and banks are loaded and the socket listens (time for `READY=1`).
-pub async fn start<S, O, T, C>(
+pub async fn start<K, O, T, C>(
     settings: &Settings,
-    hw: Hardware<S, O, T, C>,
+    hw: Hardware<K, O, T, C>,
     watchdog: Watchdog,
 ) -> anyhow::Result<Running>
 where
-    S: FrameSource,
+    K: Camera + Send + 'static,
     O: SignalOutputs + Send + 'static,
     T: TriggerInput + Send + 'static,
     C: Clock,

@@ -5,19 +5,15 @@
 
 use std::time::Duration;
 
-use crate::pipeline::{Estimator, FrameSource};
+use dcspose_hal::camera::{self, Camera, FrameFormat};
+use dcspose_hal::RgbdFrame;
+use dcspose_vision::geometry::Intrinsics;
+
+use crate::pipeline::Estimator;
 use crate::result::{part_name, Estimate, Failure, PartName, Pose, TriggerRequest};
 
-/// A frame from [`FakeCamera`]: a counter and a buffer of the size of a VGA depth image.
-#[derive(Debug)]
-pub struct FakeFrame {
-    /// Frames grabbed so far, this one included.
-    pub counter: u64,
-    /// Pixel buffer, overwritten on every grab.
-    pub data: Vec<u16>,
-}
-
-/// A camera that "grabs" by writing its counter into the buffer.
+/// A hal camera that "grabs" by numbering the frame (`seq`) and filling its depth with
+/// the count; frames are VGA (the PrimeSense intrinsics).
 #[derive(Debug, Default)]
 pub struct FakeCamera {
     counter: u64,
@@ -25,23 +21,36 @@ pub struct FakeCamera {
     pub fail: bool,
 }
 
-impl FrameSource for FakeCamera {
-    type Frame = FakeFrame;
+/// The fake camera's only error: it is "unplugged" ([`FakeCamera::fail`]).
+#[derive(Debug, thiserror::Error)]
+#[error("fake camera: unplugged")]
+pub struct Unplugged;
 
-    fn alloc_frame(&self) -> FakeFrame {
-        FakeFrame {
-            counter: 0,
-            data: vec![0; 640 * 480],
+impl camera::Error for Unplugged {
+    fn kind(&self) -> camera::ErrorKind {
+        camera::ErrorKind::Disconnected
+    }
+}
+
+impl camera::ErrorType for FakeCamera {
+    type Error = Unplugged;
+}
+
+impl Camera for FakeCamera {
+    fn format(&self) -> FrameFormat {
+        FrameFormat {
+            intrinsics: Intrinsics::primesense_vga(),
+            depth_scale: 1.0,
         }
     }
 
-    fn grab_into(&mut self, frame: &mut FakeFrame) -> Result<(), Failure> {
+    fn grab_into(&mut self, frame: &mut RgbdFrame) -> Result<(), Unplugged> {
         if self.fail {
-            return Err(Failure::Camera);
+            return Err(Unplugged);
         }
+        frame.seq = self.counter;
         self.counter += 1;
-        frame.counter = self.counter;
-        frame.data.fill(self.counter as u16);
+        frame.depth.data.fill(Default::default());
         Ok(())
     }
 }
@@ -72,12 +81,6 @@ impl FakeEstimator {
 pub trait FrameCounter: Send + 'static {
     /// Frames delivered so far, this one included.
     fn frame_counter(&self) -> u64;
-}
-
-impl FrameCounter for FakeFrame {
-    fn frame_counter(&self) -> u64 {
-        self.counter
-    }
 }
 
 impl FrameCounter for dcspose_hal::RgbdFrame {

@@ -4,9 +4,9 @@
 //! - [`result`]: the result every trigger gets (the wire's types, from `dcspose-protocol`).
 //! - [`machine`]: the pure trigger state machine and busy policy.
 //! - [`journal`]: the bounded on-disk results journal and in-memory history.
-//! - [`pipeline`]: the estimator thread and the [`pipeline::Estimator`] /
-//!   [`pipeline::FrameSource`] seams (a hal camera through [`pipeline::HalCamera`]);
-//!   [`engine`]: the crop-match-pose engine behind them; [`fake`]: stand-ins for both.
+//! - [`pipeline`]: the estimator thread (a `hal::Camera`, hal's `FramePool`) and the
+//!   [`pipeline::Estimator`] seam; [`engine`]: the crop-match-pose engine behind it;
+//!   [`fake`]: a fake hal camera and estimator.
 //! - GPIO: hal's `TriggerInput` / `SignalOutputs` (cdev, or hal's simulator) and hal's
 //!   `Pulser` for the ok / ng pulses; the daemon has no line traits of its own.
 //! - [`controller`]: the task that runs the machine and publishes results.

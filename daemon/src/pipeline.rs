@@ -3,9 +3,10 @@
 //! time, and pings the systemd watchdog from its loop. The async side talks to it over a
 //! bounded channel and never blocks on it.
 //!
-//! The traits here are the daemon's own seams: [`FrameSource`] (a `hal` camera through
-//! [`HalCamera`], or the fake camera) and [`Estimator`] (the crop-match-pose engine; a
-//! fake in [`crate::fake`]).
+//! The camera is a [`hal::Camera`](dcspose_hal::Camera) (a real backend, the replay, or
+//! [`crate::fake::FakeCamera`]) grabbing into frames of a hal [`FramePool`] allocated at
+//! start-up; [`Estimator`] is the daemon's seam for the crop-match-pose engine (a fake in
+//! [`crate::fake`]).
 
 use std::sync::mpsc::{self, RecvTimeoutError, SyncSender};
 use std::thread::JoinHandle;
@@ -13,41 +14,10 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::{mpsc as tmpsc, oneshot};
 
-use dcspose_hal::{Camera, RgbdFrame};
+use dcspose_hal::{Camera, FramePool, RgbdFrame};
 
 use crate::notify::Watchdog;
 use crate::result::{Estimate, Failure, PartName, Timings, TriggerRequest};
-
-/// A camera as the pipeline sees it: fills a caller-owned frame buffer.
-pub trait FrameSource: Send + 'static {
-    /// The frame type (buffers allocated once, at start-up).
-    type Frame: Send + 'static;
-    /// Allocates one frame buffer (start-up only).
-    fn alloc_frame(&self) -> Self::Frame;
-    /// Waits for the next frame and writes it into `frame`, without allocating.
-    fn grab_into(&mut self, frame: &mut Self::Frame) -> Result<(), Failure>;
-}
-
-/// A hal camera as the pipeline's frame source: frames are [`RgbdFrame`]s allocated once
-/// from the camera's format; a grab error is logged with its detail and becomes
-/// [`Failure::Camera`].
-#[derive(Debug)]
-pub struct HalCamera<C>(pub C);
-
-impl<C: Camera + Send + 'static> FrameSource for HalCamera<C> {
-    type Frame = RgbdFrame;
-
-    fn alloc_frame(&self) -> RgbdFrame {
-        RgbdFrame::for_format(&self.0.format())
-    }
-
-    fn grab_into(&mut self, frame: &mut RgbdFrame) -> Result<(), Failure> {
-        self.0.grab_into(frame).map_err(|e| {
-            tracing::error!("camera: {e}");
-            Failure::Camera
-        })
-    }
-}
 
 /// The pose pipeline: frame (and optional part and box) in, pose or failure out.
 pub trait Estimator<F>: Send + 'static {
@@ -135,16 +105,16 @@ fn micros(d: Duration) -> u32 {
 impl Worker {
     /// Builds the estimator with `factory` (on the calling thread: start-up errors come back
     /// here), allocates `pool` frame buffers, and starts the thread. Events go to `events`.
-    pub fn start<S: FrameSource>(
-        mut camera: S,
-        mut factory: EstimatorFactory<S::Frame>,
+    pub fn start<C: Camera + Send + 'static>(
+        mut camera: C,
+        mut factory: EstimatorFactory<RgbdFrame>,
         pool: usize,
         events: tmpsc::Sender<WorkerEvent>,
         watchdog: Watchdog,
     ) -> anyhow::Result<(WorkerHandle, WorkerThread, EstimatorInfo)> {
         let mut estimator = factory()?;
         let first = info(estimator.as_ref());
-        let mut frames: Vec<S::Frame> = (0..pool.max(1)).map(|_| camera.alloc_frame()).collect();
+        let frames = FramePool::new(pool.max(1), &camera.format());
         // Capacity 2: one job (the state machine runs one at a time) plus a reload.
         let (tx, rx) = mpsc::sync_channel::<Cmd>(2);
         let mut watchdog = watchdog;
@@ -161,20 +131,27 @@ impl Worker {
                     };
                     match cmd {
                         Cmd::Run(job) => {
-                            // Round-robin over the pool: the frame is reused, never reallocated.
-                            frames.rotate_left(1);
-                            let frame = &mut frames[0];
                             let t0 = Instant::now();
                             let mut timings = Timings {
                                 queued_us: micros(t0 - job.accepted),
                                 ..Timings::default()
                             };
-                            let grabbed = camera.grab_into(frame);
+                            // A frame of the pool: reused, never reallocated (one job at a
+                            // time, so one is always free).
+                            let mut frame = frames.try_take();
+                            let grabbed = match frame.as_deref_mut() {
+                                Some(f) => camera.grab_into(f).map_err(|e| {
+                                    tracing::error!("camera: {e}");
+                                    Failure::Camera
+                                }),
+                                None => Err(Failure::PipelineDown),
+                            };
                             let t1 = Instant::now();
                             timings.capture_us = micros(t1 - t0);
-                            let result = match grabbed {
-                                Err(f) => Err(f),
-                                Ok(()) => {
+                            let result = match (grabbed, frame.as_deref()) {
+                                (Err(f), _) => Err(f),
+                                (Ok(()), None) => Err(Failure::PipelineDown),
+                                (Ok(()), Some(frame)) => {
                                     if events
                                         .blocking_send(WorkerEvent::Captured(job.seq))
                                         .is_err()

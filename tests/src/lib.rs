@@ -20,9 +20,8 @@ use dcspose_bop::scene::{write_json, CameraEntry, GtEntry, SceneCamera, SceneGt}
 use dcspose_daemon::daemon::{self, Hardware, Running};
 use dcspose_daemon::engine::EngineEstimator;
 use dcspose_daemon::notify::Watchdog;
-use dcspose_daemon::pipeline::FrameSource;
-use dcspose_daemon::result::Failure;
 use dcspose_daemon::settings::Settings;
+use dcspose_hal::camera::{self, Camera, FrameFormat};
 use dcspose_hal::gpio::sim::{SimGpio, SimHandle, SimSettings};
 use dcspose_hal::{MonotonicClock, RgbdFrame};
 use dcspose_vision::geometry::rotation_angle_deg;
@@ -287,27 +286,58 @@ impl GateHandle {
     }
 }
 
-impl<S: FrameSource> FrameSource for Gated<S> {
-    type Frame = S::Frame;
+/// A [`Gated`] camera's error: the gate stayed shut for [`HANG`], or the camera's own.
+#[derive(Debug)]
+pub enum GateError<E> {
+    /// Nobody let the grab through.
+    Shut,
+    /// The camera behind the gate failed.
+    Camera(E),
+}
 
-    fn alloc_frame(&self) -> S::Frame {
-        self.inner.alloc_frame()
+impl<E: std::fmt::Display> std::fmt::Display for GateError<E> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            GateError::Shut => f.write_str("gated camera: the gate stayed shut"),
+            GateError::Camera(e) => e.fmt(f),
+        }
+    }
+}
+
+impl<E: std::error::Error> std::error::Error for GateError<E> {}
+
+impl<E: camera::Error> camera::Error for GateError<E> {
+    fn kind(&self) -> camera::ErrorKind {
+        match self {
+            GateError::Shut => camera::ErrorKind::Timeout,
+            GateError::Camera(e) => e.kind(),
+        }
+    }
+}
+
+impl<S: Camera> camera::ErrorType for Gated<S> {
+    type Error = GateError<S::Error>;
+}
+
+impl<S: Camera> Camera for Gated<S> {
+    fn format(&self) -> FrameFormat {
+        self.inner.format()
     }
 
-    fn grab_into(&mut self, frame: &mut S::Frame) -> Result<(), Failure> {
+    fn grab_into(&mut self, frame: &mut RgbdFrame) -> Result<(), Self::Error> {
         let (lock, cv) = &*self.gate;
         let permits = lock.lock().unwrap();
         let (mut permits, timeout) = cv
             .wait_timeout_while(permits, HANG, |p| *p == Some(0))
             .unwrap();
         if timeout.timed_out() {
-            return Err(Failure::Camera);
+            return Err(GateError::Shut);
         }
         if let Some(n) = permits.as_mut() {
             *n -= 1;
         }
         drop(permits);
-        self.inner.grab_into(frame)
+        self.inner.grab_into(frame).map_err(GateError::Camera)
     }
 }
 
@@ -322,7 +352,7 @@ pub struct Harness {
 }
 
 /// Starts the daemon core on `camera` with the engine of `cfg` and hal's simulated GPIO.
-pub async fn start<S: FrameSource<Frame = RgbdFrame>>(
+pub async fn start<S: Camera + Send + 'static>(
     settings: &Settings,
     camera: S,
     cfg: &dcspose_config::Config,

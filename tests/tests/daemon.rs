@@ -6,7 +6,6 @@
 
 use std::time::Duration;
 
-use dcspose_daemon::pipeline::HalCamera;
 use dcspose_hal::Signal;
 use dcspose_tests::{
     connect_blocking, pose_of, start, wait_idle_blocking, Client, Fixture, Gated, Process, PART,
@@ -30,7 +29,7 @@ async fn eventually(what: &str, mut cond: impl FnMut() -> bool) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn gpio_and_socket_triggers_give_the_recorded_pose_on_both_outputs() {
     let Some(fx) = Fixture::new("") else { return };
-    let h = start(&fx.settings(), HalCamera(fx.replay()), &fx.config).await;
+    let h = start(&fx.settings(), fx.replay(), &fx.config).await;
     let mut c = Client::subscriber(&h.socket).await;
 
     h.gpio.trigger();
@@ -81,7 +80,7 @@ async fn a_trigger_while_busy_is_queued_once_then_rejected() {
     let Some(fx) = Fixture::new(extra) else {
         return;
     };
-    let (camera, gate) = Gated::new(HalCamera(fx.replay()));
+    let (camera, gate) = Gated::new(fx.replay());
     let h = start(&fx.settings(), camera, &fx.config).await;
     let mut sub = Client::subscriber(&h.socket).await;
     let mut c = Client::connect(&h.socket).await;
@@ -152,7 +151,7 @@ async fn a_trigger_while_busy_is_queued_once_then_rejected() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_requests_get_errors_while_another_client_keeps_getting_results() {
     let Some(fx) = Fixture::new("") else { return };
-    let h = start(&fx.settings(), HalCamera(fx.replay()), &fx.config).await;
+    let h = start(&fx.settings(), fx.replay(), &fx.config).await;
     let mut sub = Client::subscriber(&h.socket).await;
     let mut bad = Client::connect(&h.socket).await;
     // A trigger is running while the bad client misbehaves.
@@ -224,7 +223,7 @@ async fn a_camera_drop_out_gives_fault_results_and_recovers() {
         max: Duration::ZERO,
     };
     let camera = AnyCamera::open_reconnecting(spec, backoff).unwrap();
-    let h = start(&fx.settings(), HalCamera(camera), &fx.config).await;
+    let h = start(&fx.settings(), camera, &fx.config).await;
     let mut c = Client::subscriber(&h.socket).await;
     let mut statuses = Vec::new();
     let mut saw_fault_line = false;
@@ -280,7 +279,7 @@ async fn a_parts_roi_selects_the_smaller_of_two_blobs() {
     let Some(plain) = Fixture::with_distractor(&|_| String::new(), "") else {
         return;
     };
-    let h = start(&plain.settings(), HalCamera(plain.replay()), &plain.config).await;
+    let h = start(&plain.settings(), plain.replay(), &plain.config).await;
     let mut c = Client::subscriber(&h.socket).await;
     let res = c.trigger(1).await;
     let dt = (pose_of(&res).t - plain.truth.t).length();
@@ -292,7 +291,7 @@ async fn a_parts_roi_selects_the_smaller_of_two_blobs() {
 
     for (pad, extra) in [(40, ""), (0, "[pipeline.segmentation]\nmethod = \"roi\"\n")] {
         let fx = Fixture::with_distractor(&|b| roi(b, pad), extra).unwrap();
-        let h = start(&fx.settings(), HalCamera(fx.replay()), &fx.config).await;
+        let h = start(&fx.settings(), fx.replay(), &fx.config).await;
         let mut c = Client::subscriber(&h.socket).await;
         let res = c.trigger(2).await;
         fx.assert_truth(&res, &format!("with the part's roi ({extra:?})"));

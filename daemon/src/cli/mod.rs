@@ -30,7 +30,6 @@ use config::ConfigSource;
 
 use crate::engine::EngineEstimator;
 use crate::pipeline::EstimatorFactory;
-use crate::pipeline::HalCamera;
 use crate::settings::Settings;
 
 /// sysexits `EX_CONFIG`.
@@ -115,7 +114,7 @@ fn run(args: Args) -> Result<(), Fail> {
             .block_on(serve::serve_fake(settings, source, args.fake_delay_ms))
             .map_err(Fail::Other);
     }
-    let camera = HalCamera(camera::open_camera(&config).map_err(Fail::Config)?);
+    let camera = camera::open_camera(&config).map_err(Fail::Config)?;
     // The engine is built from the current config: the one read at start, and after a
     // SIGHUP the one that reload read.
     let from = source.clone();

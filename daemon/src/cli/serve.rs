@@ -14,9 +14,9 @@ use super::gpio::{no_gpio, Gpio};
 use crate::daemon::{self, Hardware};
 use crate::fake::{FakeCamera, FakeEstimator, FrameCounter};
 use crate::notify::{self, Watchdog};
-use crate::pipeline::{EstimatorFactory, FrameSource, HalCamera};
+use crate::pipeline::EstimatorFactory;
 use crate::settings::Settings;
-use dcspose_hal::{MonotonicClock, SignalOutputs, TriggerInput};
+use dcspose_hal::{Camera, MonotonicClock, RgbdFrame, SignalOutputs, TriggerInput};
 
 /// The fake estimator's part names: the config's parts, or one `fake_part`.
 fn part_names(c: &dcspose_config::Config) -> Vec<String> {
@@ -47,7 +47,7 @@ pub async fn serve_fake(
     let config = source.current();
     match (config.camera.backend, &config.camera.path) {
         (dcspose_config::CameraBackend::Replay, Some(_)) => {
-            let camera = HalCamera(open_replay(&config)?);
+            let camera = open_replay(&config)?;
             let factory = fake_factory(source.clone(), delay_ms);
             serve_with(settings, camera, factory, source, no_gpio()).await
         }
@@ -60,15 +60,15 @@ pub async fn serve_fake(
 }
 
 /// Starts the core and runs the signal loop until `SIGTERM` or `SIGINT`.
-pub async fn serve_with<S, O, T>(
+pub async fn serve_with<K, O, T>(
     settings: Settings,
-    camera: S,
-    factory: EstimatorFactory<S::Frame>,
+    camera: K,
+    factory: EstimatorFactory<RgbdFrame>,
     source: Arc<ConfigSource>,
     gpio: Gpio<O, T>,
 ) -> anyhow::Result<()>
 where
-    S: FrameSource,
+    K: Camera + Send + 'static,
     O: SignalOutputs + Send + 'static,
     T: TriggerInput + Send + 'static,
 {

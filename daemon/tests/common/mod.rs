@@ -8,13 +8,12 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use dcspose_daemon::daemon::{self, Hardware, Running};
-use dcspose_daemon::fake::FakeFrame;
 use dcspose_daemon::fake::{FakeCamera, FakeEstimator};
 use dcspose_daemon::notify::Watchdog;
 use dcspose_daemon::pipeline::EstimatorFactory;
 use dcspose_daemon::settings::Settings;
 use dcspose_hal::gpio::sim::{SimGpio, SimHandle, SimSettings};
-use dcspose_hal::{ManualClock, Signal};
+use dcspose_hal::{ManualClock, RgbdFrame, Signal};
 use serde_json::Value;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::unix::{OwnedReadHalf, OwnedWriteHalf};
@@ -56,11 +55,11 @@ pub fn settings(dir: &Path) -> Settings {
     s
 }
 
-pub fn fake_factory(delay: Duration) -> EstimatorFactory<FakeFrame> {
+pub fn fake_factory(delay: Duration) -> EstimatorFactory<RgbdFrame> {
     Box::new(move || Ok(Box::new(FakeEstimator::new(&["obj_05", "obj_06"], delay, 0.9)) as _))
 }
 
-pub async fn start_with(s: &Settings, factory: EstimatorFactory<FakeFrame>) -> Harness {
+pub async fn start_with(s: &Settings, factory: EstimatorFactory<RgbdFrame>) -> Harness {
     let clock = ManualClock::new();
     let (trigger, lines, gpio) = SimGpio::open(clock.clone(), SimSettings::default());
     let hw = Hardware {
