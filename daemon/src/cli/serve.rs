@@ -13,11 +13,10 @@ use super::config::ConfigSource;
 use super::gpio::{no_gpio, Gpio};
 use crate::daemon::{self, Hardware};
 use crate::fake::{FakeCamera, FakeEstimator, FrameCounter};
-use crate::hw::HalCamera;
-use crate::io::{OutputLines, TriggerInput};
 use crate::notify::{self, Watchdog};
-use crate::pipeline::{EstimatorFactory, FrameSource};
+use crate::pipeline::EstimatorFactory;
 use crate::settings::Settings;
+use dcspose_hal::{Camera, MonotonicClock, RgbdFrame, SignalOutputs, TriggerInput};
 
 /// The fake estimator's part names: the config's parts, or one `fake_part`.
 fn part_names(c: &dcspose_config::Config) -> Vec<String> {
@@ -48,7 +47,7 @@ pub async fn serve_fake(
     let config = source.current();
     match (config.camera.backend, &config.camera.path) {
         (dcspose_config::CameraBackend::Replay, Some(_)) => {
-            let camera = HalCamera(open_replay(&config)?);
+            let camera = open_replay(&config)?;
             let factory = fake_factory(source.clone(), delay_ms);
             serve_with(settings, camera, factory, source, no_gpio()).await
         }
@@ -61,13 +60,18 @@ pub async fn serve_fake(
 }
 
 /// Starts the core and runs the signal loop until `SIGTERM` or `SIGINT`.
-pub async fn serve_with<S: FrameSource, L: OutputLines, T: TriggerInput>(
+pub async fn serve_with<K, O, T>(
     settings: Settings,
-    camera: S,
-    factory: EstimatorFactory<S::Frame>,
+    camera: K,
+    factory: EstimatorFactory<RgbdFrame>,
     source: Arc<ConfigSource>,
-    gpio: Gpio<L, T>,
-) -> anyhow::Result<()> {
+    gpio: Gpio<O, T>,
+) -> anyhow::Result<()>
+where
+    K: Camera + Send + 'static,
+    O: SignalOutputs + Send + 'static,
+    T: TriggerInput + Send + 'static,
+{
     let mut term = signal(SignalKind::terminate())?;
     let mut int = signal(SignalKind::interrupt())?;
     let mut hup = signal(SignalKind::hangup())?;
@@ -78,6 +82,8 @@ pub async fn serve_with<S: FrameSource, L: OutputLines, T: TriggerInput>(
         factory,
         lines: gpio.lines,
         trigger: gpio.trigger,
+        // Every backend here stamps its events on the process's monotonic clock.
+        clock: MonotonicClock,
     };
     notify::status("loading model and banks");
     let running = daemon::start(&settings, hw, Watchdog::from_env()).await?;
