@@ -207,3 +207,82 @@ fn unseen_objects_and_test_seeds_are_refused() {
     assert!(String::from_utf8_lossy(&st.stderr).contains("masked or basic"));
     assert!(!out.join("dataset.json").exists());
 }
+
+/// `--generate` with `--style random` and `--crop-jitter`: per-image cameras of the
+/// training set (never the cross-renderer camera), query boxes that differ from the true
+/// ones by at most the jitter, generated ids, and the generator's test seeds refused.
+#[test]
+fn generated_parts_random_style_and_jittered_crops() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("pairs");
+    let st = dcspose(&[
+        "train-data",
+        "--generate",
+        "4",
+        "--gen-seed",
+        "100000",
+        "--style",
+        "random",
+        "--crop-jitter",
+        "0.15",
+        "--out",
+        out.to_str().unwrap(),
+        "--scenes",
+        "2",
+        "--images-per-scene",
+        "1",
+        "--crop",
+        "64",
+        "--seed",
+        "100003",
+    ]);
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let meta = read(&out.join("dataset.json"));
+    assert_eq!(meta["style"], "random");
+    let qs = read(&out.join("queries.json"));
+    let qs = qs.as_array().unwrap();
+    assert!(!qs.is_empty());
+    let mut moved = 0;
+    for q in qs {
+        let id = q["obj_id"].as_u64().unwrap();
+        assert!((10_000..10_004).contains(&id), "{id}");
+        let cam = q["camera"].as_array().unwrap();
+        let wh = (cam[4].as_u64().unwrap(), cam[5].as_u64().unwrap());
+        assert!(wh == (640, 480) || wh == (720, 540), "{wh:?}");
+        let b: Vec<f64> = q["bbox"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let j: Vec<f64> = q["bbox_query"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let (cx, cxj) = (b[0] + b[2] / 2.0, j[0] + j[2] / 2.0);
+        assert!((cx - cxj).abs() <= 0.15 * b[2] + 1.0, "{b:?} {j:?}");
+        moved += usize::from(b != j);
+    }
+    assert!(
+        moved * 2 >= qs.len(),
+        "most boxes are jittered: {moved} of {}",
+        qs.len()
+    );
+    let bad = dcspose(&[
+        "train-data",
+        "--generate",
+        "2",
+        "--gen-seed",
+        "900",
+        "--out",
+        tmp.path().join("x").to_str().unwrap(),
+    ]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--gen-seed 900"));
+}
