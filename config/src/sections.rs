@@ -379,8 +379,8 @@ pub enum SegmentationMethod {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SearchMethod {
-    /// Coarse-to-fine where the part's bank is a grid of level 1 or more (it has a coarser
-    /// level to start from), otherwise every template.
+    /// Every template, for now: coarse-to-fine loses recall on new shapes (docs/results.md);
+    /// `auto` will choose it again where it keeps exact search's recall.
     #[default]
     Auto,
     /// Every template.

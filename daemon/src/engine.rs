@@ -174,13 +174,11 @@ pub(crate) fn search_for(
         k_coarse: config.pipeline.k_coarse as usize,
     };
     let has_plan = grid.and_then(|(l, s)| plan_for(l, s)).is_some();
-    // Auto: coarse-to-fine only on the paper's full grid (level 2 and finer); from level 0
-    // to level 1 it lost 4 points of VSD recall (docs/results.md), and a level-1 bank is
-    // small enough for the exact search.
-    let auto_c2f = has_plan && grid.is_some_and(|(l, _)| l >= 2);
+    // Auto is the exact search on every bank: coarse-to-fine lost 4 points of VSD recall
+    // from level 0 to level 1 and 6.3 points on an independent full-bank set (issue 13);
+    // `auto` may choose it again once it keeps recall within 1 point (docs/results.md).
     Ok(match config.pipeline.search {
         SearchMethod::Exact => Search::Exact,
-        SearchMethod::Auto if auto_c2f => c2f,
         SearchMethod::Auto => Search::Exact,
         SearchMethod::CoarseToFine if has_plan => c2f,
         SearchMethod::CoarseToFine => {
@@ -342,7 +340,10 @@ mod tests {
     fn search_follows_the_config_and_the_banks_grid() {
         let c2f = Search::CoarseToFine { k_coarse: 5 };
         let auto = config(SearchMethod::Auto);
-        assert_eq!(search_for(&auto, "a", Some((2, 36))).unwrap(), c2f);
+        assert_eq!(
+            search_for(&auto, "a", Some((2, 36))).unwrap(),
+            Search::Exact
+        );
         assert_eq!(search_for(&auto, "a", Some((1, 4))).unwrap(), Search::Exact);
         assert_eq!(search_for(&auto, "a", Some((0, 6))).unwrap(), Search::Exact);
         assert_eq!(search_for(&auto, "a", None).unwrap(), Search::Exact);
