@@ -2,11 +2,12 @@
 //! [`Estimator::detect`] proposes instances in the ROI ([`Proposer`]), extracts one query
 //! per proposal, searches each part's bank for the top-k templates, turns each into a pose
 //! (template rotation, measured-depth translation), scores it by render-and-compare
-//! ([`Verifier`]), refines the best hypothesis (guarded ICP) and re-scores it, keeps one
-//! hypothesis per proposal, suppresses duplicates and ranks the survivors
-//! ([`dcspose_vision::rank`]). [`Estimator::estimate_verified`] does the same for one given
-//! box and mask (the ground-truth-box mode): the verification picks among the top-k and
-//! is the confidence.
+//! ([`Verifier`]; a quarter-resolution pass over every hypothesis, then the best
+//! `fine_k` again at full resolution), refines each part's best (guarded ICP) and
+//! re-scores it, keeps one hypothesis per proposal, suppresses duplicates and ranks the
+//! survivors ([`dcspose_vision::rank`]). [`Estimator::estimate_verified`] does the same
+//! for one given box and mask (the ground-truth-box mode): the verification picks among
+//! the top-k and is the confidence.
 //!
 //! The result is a fixed-capacity list ([`MAX_INSTANCES`]); scratch buffers live in the
 //! estimator ([`DetectScratch`]) and are sized on the first frame of a size.
@@ -32,6 +33,14 @@ pub struct DetectOptions {
     pub estimate: EstimateOptions,
     /// Templates verified per proposal and part.
     pub top_k: usize,
+    /// Two-stage verification: every hypothesis is first scored at twice the sampling
+    /// step (a quarter of the pixels), and only the best `fine_k` of a proposal (over all
+    /// parts) are scored again at the full step and refined; 0 scores every hypothesis at
+    /// the full step.
+    pub fine_k: usize,
+    /// At most this many hypotheses per proposal over all parts, the best by match score
+    /// (each part's top-k searched first); 0: every part's top-k.
+    pub max_hypotheses: usize,
     /// Render-and-compare settings.
     pub verify: VerifyParams,
     /// Proposal settings (the ROI is the `roi` argument of [`Estimator::detect`]).
@@ -53,6 +62,8 @@ impl Default for DetectOptions {
         Self {
             estimate: EstimateOptions::default(),
             top_k: 20,
+            fine_k: 4,
+            max_hypotheses: 40,
             verify: VerifyParams::default(),
             proposals: ProposalParams::default(),
             min_score: 0.05,
@@ -139,6 +150,7 @@ pub struct DetectScratch {
     proposals: Vec<Proposal>,
     mask: Option<MaskImage>,
     found: Vec<Instance>,
+    hypotheses: Vec<Instance>,
 }
 
 impl Estimator {
@@ -188,8 +200,9 @@ impl Estimator {
                     .verifier
                     .get_or_insert_with(|| Verifier::new(opts.verify));
                 v.params = opts.verify;
+                let hyp = &mut sc.hypotheses;
                 if let Some(inst) =
-                    self.hypothesise(v, rgb, depth, k, &ids, p.bbox, &mask, opts, &mut tm)?
+                    self.hypothesise(v, hyp, rgb, depth, k, &ids, p.bbox, &mask, opts, &mut tm)?
                 {
                     if inst.score >= opts.min_score {
                         sc.found.push(inst);
@@ -243,7 +256,8 @@ impl Estimator {
             .get_or_insert_with(|| Verifier::new(opts.verify));
         v.params = opts.verify;
         let ids = self.ids_or_all(parts);
-        let r = self.hypothesise(v, rgb, depth, k, &ids, bbox, mask, opts, &mut tm);
+        let hyp = &mut sc.hypotheses;
+        let r = self.hypothesise(v, hyp, rgb, depth, k, &ids, bbox, mask, opts, &mut tm);
         self.detect = sc;
         tm.total = t_start.elapsed();
         Ok(r?.map(|i| (i, tm)))
@@ -271,7 +285,9 @@ impl Estimator {
     }
 
     /// One proposal (box + mask): extract once, then per part the top-k templates, each
-    /// posed and verified; the best is refined and re-verified. Returns the best of all.
+    /// posed and verified (at twice the step when `fine_k > 0`); the best `fine_k` of all
+    /// parts are verified again at the full step, the best of each part among them is
+    /// refined and re-verified. Returns the best of all.
     #[expect(
         clippy::too_many_arguments,
         reason = "one proposal's inputs and the shared scratch"
@@ -279,6 +295,7 @@ impl Estimator {
     fn hypothesise(
         &mut self,
         verifier: &mut Verifier,
+        hyp: &mut Vec<Instance>,
         rgb: &RgbImage,
         depth: &DepthImage,
         k: &Intrinsics,
@@ -292,46 +309,81 @@ impl Estimator {
         let (tp, te) = self.prepare_query(rgb, depth, bbox, Some(mask), eo.variant)?;
         tm.preprocess += tp;
         tm.extract += te;
-        let mut best: Option<Instance> = None;
+        let fine = opts.verify;
+        let two_stage = opts.fine_k > 0;
+        let coarse = VerifyParams {
+            step: fine.step.max(1) * if two_stage { 2 } else { 1 },
+            ..fine
+        };
+        hyp.clear();
         // The median depth under the mask is the same for every template.
         let mut measured: Option<Option<f64>> = None;
+        verifier.params = coarse;
+        // Every part's top-k by match score, then the best `max_hypotheses` of them all.
+        let mut matched: Vec<(u32, u32, f32)> = Vec::with_capacity(ids.len() * opts.top_k);
         for &id in ids {
             let t0 = Instant::now();
             let top = self.search_part(id, eo, opts.top_k.clamp(1, 64))?;
             tm.matching += t0.elapsed();
-            let mut part_best: Option<Instance> = None;
-            for m in top.as_slice() {
-                let t0 = Instant::now();
-                let pose = match measured {
-                    Some(d) => self.pose_with_depth(id, m.template, bbox, k, d, eo).0,
-                    None => {
-                        let (pose, d, _) = self.template_pose(id, m.template, bbox, k, true, eo);
-                        measured = Some(d);
-                        pose
-                    }
-                };
-                tm.pose += t0.elapsed();
-                let t0 = Instant::now();
-                let mesh = self.mesh(id).ok_or(EstimateError::NoMesh(id))?;
-                let v = verifier.verify(mesh, &pose, depth, k, &bbox, Some(mask));
-                tm.verify += t0.elapsed();
-                if part_best.is_none_or(|b| v.score > b.score) {
-                    part_best = Some(Instance {
-                        obj_id: id,
-                        pose,
-                        score: v.score,
-                        match_score: m.score,
-                        template: m.template,
-                        bbox,
-                        verification: v,
-                        refined: false,
-                    });
+            matched.extend(top.as_slice().iter().map(|m| (id, m.template, m.score)));
+        }
+        if opts.max_hypotheses > 0 && matched.len() > opts.max_hypotheses {
+            matched.sort_by(|a, b| b.2.total_cmp(&a.2));
+            matched.truncate(opts.max_hypotheses);
+        }
+        for &(id, template, match_score) in &matched {
+            let t0 = Instant::now();
+            let pose = match measured {
+                Some(d) => self.pose_with_depth(id, template, bbox, k, d, eo).0,
+                None => {
+                    let (pose, d, _) = self.template_pose(id, template, bbox, k, true, eo);
+                    measured = Some(d);
+                    pose
                 }
+            };
+            tm.pose += t0.elapsed();
+            let t0 = Instant::now();
+            let mesh = self.mesh(id).ok_or(EstimateError::NoMesh(id))?;
+            let v = verifier.verify(mesh, &pose, depth, k, &bbox, Some(mask));
+            tm.verify += t0.elapsed();
+            hyp.push(Instance {
+                obj_id: id,
+                pose,
+                score: v.score,
+                match_score,
+                template,
+                bbox,
+                verification: v,
+                refined: false,
+            });
+        }
+        verifier.params = fine;
+        // Best first; among equal scores the earlier (better matched) hypothesis.
+        hyp.sort_by(|a, b| b.score.total_cmp(&a.score));
+        if two_stage {
+            hyp.truncate(opts.fine_k);
+            for h in hyp.iter_mut() {
+                let mesh = self.mesh(h.obj_id).ok_or(EstimateError::NoMesh(h.obj_id))?;
+                let t0 = Instant::now();
+                let v = verifier.verify(mesh, &h.pose, depth, k, &bbox, Some(mask));
+                tm.verify += t0.elapsed();
+                h.score = v.score;
+                h.verification = v;
             }
-            let Some(mut pb) = part_best else { continue };
+            hyp.sort_by(|a, b| b.score.total_cmp(&a.score));
+        }
+        let mut best: Option<Instance> = None;
+        for (i, h) in hyp.iter().enumerate() {
+            // Only each part's best hypothesis is refined.
+            if hyp[..i].iter().any(|e| e.obj_id == h.obj_id) {
+                continue;
+            }
+            let mut pb = *h;
             if let Refine::Icp(p) = eo.refine {
                 let t0 = Instant::now();
-                let mesh = self.mesh(id).ok_or(EstimateError::NoMesh(id))?;
+                let mesh = self
+                    .mesh(pb.obj_id)
+                    .ok_or(EstimateError::NoMesh(pb.obj_id))?;
                 let (refined, outcome) =
                     guarded_icp(mesh, &pb.pose, depth, Some(mask), k, &bbox, &p);
                 tm.refine += t0.elapsed();

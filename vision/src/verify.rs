@@ -10,8 +10,17 @@
 //! - *unexplained*: a pixel of the proposal's mask (the measured foreground) that is no
 //!   inlier.
 //!
-//! `score = inliers / (inliers + in_front + unexplained)`, in 0..1: 1 when the rendered
-//! visible surface agrees with the measurement and accounts for the whole proposal.
+//! `depth score = inliers / (inliers + in_front + unexplained)`, in 0..1: 1 when the
+//! rendered visible surface agrees with the measurement and accounts for the whole
+//! proposal.
+//!
+//! The outline: a visible rendered pixel on the model's silhouette (an inlier with a
+//! 4-neighbour the model does not cover) is *edge-supported* when the measurement steps
+//! away there too (that neighbour's measured depth is farther by more than
+//! `edge_jump_mm`, or missing, as depth cameras lose returns at edges), else
+//! *edge-unsupported*: the measured surface runs on smoothly past the model's outline, as
+//! when a part is fitted into a tray floor or into the wrong part.
+//! `score = depth score x (1 - edge_weight x unsupported / (supported + unsupported))`.
 //! A [`Verifier`] owns the renderer and its buffers (no allocation once sized).
 
 use crate::geometry::{Intrinsics, Pose};
@@ -28,6 +37,11 @@ pub struct VerifyParams {
     pub tol_mm: f32,
     /// The window is the box grown by this fraction of its larger side on every side.
     pub margin: f32,
+    /// A silhouette pixel is edge-supported when the measured depth steps farther by more
+    /// than this (mm) across the outline.
+    pub edge_jump_mm: f32,
+    /// Weight of the outline term (0: the depth score alone).
+    pub edge_weight: f32,
 }
 
 impl Default for VerifyParams {
@@ -36,6 +50,8 @@ impl Default for VerifyParams {
             step: 2,
             tol_mm: 8.0,
             margin: 0.25,
+            edge_jump_mm: 10.0,
+            edge_weight: 0.0,
         }
     }
 }
@@ -55,6 +71,10 @@ pub struct Verification {
     pub unexplained: u32,
     /// Sampled pixels the model covers.
     pub rendered: u32,
+    /// Visible silhouette pixels where the measured depth steps away too.
+    pub edge_supported: u32,
+    /// Visible silhouette pixels where the measured surface runs on.
+    pub edge_unsupported: u32,
 }
 
 /// Scores pose hypotheses against a frame's measured depth.
@@ -149,13 +169,77 @@ impl Verifier {
                 }
             }
         }
+        if p.edge_weight > 0.0 {
+            self.outline(depth, x0, y0, s, lw, lh, fw, &mut v);
+        }
         let den = v.inliers + v.in_front + v.unexplained;
-        v.score = if den == 0 {
+        let depth_score = if den == 0 {
             0.0
         } else {
             v.inliers as f32 / den as f32
         };
+        let edges = v.edge_supported + v.edge_unsupported;
+        let unsupported = if edges == 0 {
+            0.0
+        } else {
+            v.edge_unsupported as f32 / edges as f32
+        };
+        v.score = depth_score * (1.0 - p.edge_weight.clamp(0.0, 1.0) * unsupported);
         v
+    }
+
+    /// Counts the outline's supported and unsupported pixels of the render in
+    /// `self.depth` (low-resolution window at `(x0, y0)`, step `s`, `lw` x `lh`).
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "the window's geometry, as verify computed it"
+    )]
+    fn outline(
+        &self,
+        depth: &DepthImage,
+        x0: i32,
+        y0: i32,
+        s: i32,
+        lw: i32,
+        lh: i32,
+        fw: usize,
+        v: &mut Verification,
+    ) {
+        let (tol, jump) = (self.params.tol_mm, self.params.edge_jump_mm);
+        let measured =
+            |lx: i32, ly: i32| depth.data[(y0 + s * ly) as usize * fw + (x0 + s * lx) as usize];
+        for ly in 0..lh {
+            for lx in 0..lw {
+                let r = self.depth.data[(ly * lw + lx) as usize];
+                let m = measured(lx, ly);
+                if r <= 0.0 || m <= 0.0 || (r - m).abs() > tol {
+                    continue;
+                }
+                let mut outside = 0;
+                let mut steps = 0;
+                for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+                    let (nx, ny) = (lx + dx, ly + dy);
+                    if nx < 0 || ny < 0 || nx >= lw || ny >= lh {
+                        continue;
+                    }
+                    if self.depth.data[(ny * lw + nx) as usize] > 0.0 {
+                        continue;
+                    }
+                    outside += 1;
+                    let n = measured(nx, ny);
+                    if n <= 0.0 || n > m + jump {
+                        steps += 1;
+                    }
+                }
+                if outside > 0 {
+                    if steps > 0 {
+                        v.edge_supported += 1;
+                    } else {
+                        v.edge_unsupported += 1;
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -236,5 +320,48 @@ mod tests {
             partial.score < exact.score - 0.2,
             "{partial:?} vs {exact:?}"
         );
+    }
+
+    #[test]
+    fn an_outline_inside_a_smooth_surface_is_unsupported() {
+        let (mesh, truth, depth, _mask, k) = frame();
+        let params = VerifyParams {
+            edge_weight: 1.0,
+            ..VerifyParams::default()
+        };
+        let mut v = Verifier::new(params);
+        let bbox_of = |v: &mut Verifier, m: &Mesh, pose: &Pose| {
+            let r = crate::render::render(
+                &[RenderObject {
+                    mesh: m,
+                    pose: *pose,
+                    albedo: 1.0,
+                }],
+                &k,
+                &crate::render::Light::default(),
+            );
+            let b = BBox::of_mask(&r.mask_of(0)).unwrap();
+            v.verify(m, pose, &depth, &k, &b, None)
+        };
+        // The true pose: its outline is the measured depth's outline.
+        let good = bbox_of(&mut v, &mesh, &truth);
+        assert!(
+            good.edge_supported > 4 * good.edge_unsupported && good.score > 0.8,
+            "{good:?}"
+        );
+        // A thin plate lying flush on the wall: every pixel agrees in depth, but the
+        // wall runs on past the plate's outline.
+        let plate = cuboid(Vec3::new(80.0, 50.0, 2.0));
+        let flush = Pose::new(DMat3::IDENTITY, DVec3::new(-150.0, 100.0, 798.0));
+        let bad = bbox_of(&mut v, &plate, &flush);
+        assert!(bad.inliers > 100 && bad.in_front == 0, "{bad:?}");
+        assert!(
+            bad.edge_unsupported > 4 * bad.edge_supported && bad.score < 0.3,
+            "{bad:?}"
+        );
+        // Without the outline term the depth alone cannot tell.
+        v.params.edge_weight = 0.0;
+        let blind = bbox_of(&mut v, &plate, &flush);
+        assert!(blind.score > 0.9, "{blind:?}");
     }
 }

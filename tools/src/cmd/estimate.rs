@@ -137,9 +137,20 @@ pub struct Args {
     /// Templates verified per query and part.
     #[arg(long, default_value_t = DetectOptions::default().top_k)]
     pub top_k: usize,
+    /// Hypotheses per query verified again at the full step (the first pass samples at
+    /// twice the step); 0: every hypothesis at the full step.
+    #[arg(long, default_value_t = DetectOptions::default().fine_k)]
+    pub fine_k: usize,
+    /// At most this many hypotheses per query over all parts, the best by match score
+    /// (0: every part's top-k).
+    #[arg(long, default_value_t = DetectOptions::default().max_hypotheses)]
+    pub max_hypotheses: usize,
     /// Verification depth tolerance (mm).
     #[arg(long, default_value_t = VerifyParams::default().tol_mm)]
     pub verify_tol: f32,
+    /// Weight of the verification's outline term (0..1; 0: depth agreement alone).
+    #[arg(long, default_value_t = VerifyParams::default().edge_weight)]
+    pub verify_edge_weight: f32,
     /// Verification sampling step (px; the render is 1/step of the frame).
     #[arg(long, default_value_t = VerifyParams::default().step)]
     pub verify_step: u32,
@@ -316,9 +327,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let dopts = DetectOptions {
         estimate: opts,
         top_k: a.top_k,
+        fine_k: a.fine_k,
+        max_hypotheses: a.max_hypotheses,
         verify: VerifyParams {
             tol_mm: a.verify_tol,
             step: a.verify_step,
+            edge_weight: a.verify_edge_weight,
             ..VerifyParams::default()
         },
         proposals: ProposalParams {
