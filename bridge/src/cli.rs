@@ -7,10 +7,12 @@ use crate::convert::Converter;
 use crate::link::UnixDaemon;
 use crate::registers::Registers;
 use crate::server::{Bridge, Timing};
+use crate::status::StatusPage;
 use anyhow::Context;
 use clap::Parser;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::atomic::AtomicU32;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;
@@ -41,8 +43,9 @@ enum Cmd {
         #[arg(long)]
         no_robot: bool,
     },
-    /// Print the systemd `RestrictAddressFamilies=` and `IPAddressAllow=` lines matching
-    /// a config's `modbus.bind` and `modbus.allow`.
+    /// Print the systemd `RestrictAddressFamilies=`, `IPAddressAllow=` and
+    /// `SocketBind*=` lines matching a config's Modbus and status listeners and their
+    /// allow-lists.
     UnitAddresses {
         /// The bridge config.
         #[arg(short, long)]
@@ -109,20 +112,45 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
         Cmd::UnitAddresses { config } => {
-            let c = BridgeConfig::load(&config)?;
-            let inet = if c.modbus.bind.is_ipv4() {
-                "AF_INET"
-            } else {
-                "AF_INET6"
-            };
-            println!("RestrictAddressFamilies={inet} AF_UNIX");
-            let nets: Vec<String> = c.allow().iter().map(|n| n.systemd()).collect();
-            println!("IPAddressAllow={}", nets.join(" "));
+            print!("{}", unit_addresses(&BridgeConfig::load(&config)?));
             Ok(())
         }
         Cmd::Serve { config } => serve(&config),
         Cmd::Bench { addr, count, part } => runtime()?.block_on(bench(addr, count, part)),
     }
+}
+
+/// The unit's address lines for a config: the families of the Modbus and status
+/// listeners, both allow-lists, and the ports they may bind.
+pub fn unit_addresses(c: &BridgeConfig) -> String {
+    let mut binds = vec![std::net::SocketAddr::new(c.modbus.bind, c.modbus.port)];
+    let mut nets = c.allow();
+    if let Some(at) = c.status.listen {
+        binds.push(at);
+        nets.extend(c.status.nets());
+    }
+    let mut families = Vec::new();
+    for b in &binds {
+        let f = if b.is_ipv4() { "AF_INET" } else { "AF_INET6" };
+        if !families.contains(&f) {
+            families.push(f);
+        }
+    }
+    let mut allow: Vec<String> = Vec::new();
+    for n in nets.iter().map(|n| n.systemd()) {
+        if !allow.contains(&n) {
+            allow.push(n);
+        }
+    }
+    let mut out = format!(
+        "RestrictAddressFamilies={} AF_UNIX\nIPAddressAllow={}\nSocketBindDeny=any\n",
+        families.join(" "),
+        allow.join(" ")
+    );
+    for b in &binds {
+        out.push_str(&format!("SocketBindAllow=tcp:{}\n", b.port()));
+    }
+    out
 }
 
 fn serve(path: &std::path::Path) -> anyhow::Result<()> {
@@ -139,7 +167,21 @@ fn serve(path: &std::path::Path) -> anyhow::Result<()> {
         let listener = tokio::net::TcpListener::bind(addr)
             .await
             .with_context(|| format!("cannot listen on {addr}"))?;
+        let addr = listener.local_addr().unwrap_or(addr);
         tracing::info!(%addr, allow = ?c.modbus.allow, "serving Modbus/TCP");
+        let regs = Arc::new(Mutex::new(Registers::new(
+            c.modbus.slots,
+            c.modbus.word_order,
+        )));
+        let modbus_clients = Arc::new(AtomicU32::new(0));
+        let page = match c.status.listen {
+            Some(at) => Some(
+                tokio::net::TcpListener::bind(at)
+                    .await
+                    .with_context(|| format!("status.listen: cannot listen on {at}"))?,
+            ),
+            None => None,
+        };
         let stop = CancellationToken::new();
         let s = stop.clone();
         tokio::spawn(async move {
@@ -153,18 +195,26 @@ fn serve(path: &std::path::Path) -> anyhow::Result<()> {
             }
             s.cancel();
         });
-        let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
         let d = &c.daemon;
+        let page = page.map(|listener| {
+            let at = listener.local_addr().ok();
+            tracing::info!(addr = ?at, allow = ?c.status.allow, "serving the status page");
+            let page = StatusPage {
+                config: c.status.clone(),
+                daemon: (d.socket.clone(), Duration::from_millis(d.reply_timeout_ms)),
+                regs: regs.clone(),
+                modbus_clients: modbus_clients.clone(),
+            };
+            tokio::spawn(page.run(listener, stop.clone()))
+        });
+        let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
         let bridge = Bridge {
             daemon: UnixDaemon {
                 path: d.socket.clone(),
                 reply_timeout: Duration::from_millis(d.reply_timeout_ms),
             },
             converter,
-            regs: Arc::new(Mutex::new(Registers::new(
-                c.modbus.slots,
-                c.modbus.word_order,
-            ))),
+            regs,
             allow: c.allow(),
             max_clients: c.modbus.max_clients,
             timing: Timing {
@@ -174,7 +224,11 @@ fn serve(path: &std::path::Path) -> anyhow::Result<()> {
                 heartbeat: Duration::from_secs(1),
             },
         };
-        bridge.run(listener, stop).await.context("Modbus server")
+        let served = bridge.run_counted(listener, stop, modbus_clients).await;
+        if let Some(p) = page {
+            let _ = p.await;
+        }
+        served.context("Modbus server")
     })
 }
 

@@ -1,6 +1,7 @@
 //! Owns the bridge's TOML config (`/etc/dcspose/bridge.toml`, docs/modbus.md
 //! "Configuration"): the Modbus listener and its allow-list, the daemon's socket, the
-//! register options, the part numbering, and where the `[robot]` section is read from.
+//! register options, the part numbering, where the `[robot]` section is read from, and
+//! the status page's `[status]` (its keys: [`crate::status::StatusConfig`]).
 //! Parsing refuses unknown keys; [`BridgeConfig::check`] reports every bad value. Errors
 //! are the config crate's [`ConfigError`] (file, key, line), as for the daemon's config.
 
@@ -89,6 +90,8 @@ pub struct BridgeConfig {
     /// A TOML file with the `[robot]` section (the daemon's `dcsposed.toml`, or the file
     /// `dcspose calibrate hand-eye` wrote); absent: poses stay in the camera frame.
     pub robot_config: Option<PathBuf>,
+    /// The read-only status page (docs/status-page.md); off unless `listen` is set.
+    pub status: crate::status::StatusConfig,
 }
 
 /// An allow-list entry: an address and a prefix length.
@@ -159,6 +162,11 @@ impl BridgeConfig {
                 *r = dir.join(&*r);
             }
         }
+        if let (Some(r), Some(dir)) = (&mut c.status.captures, path.parent()) {
+            if r.is_relative() {
+                *r = dir.join(&*r);
+            }
+        }
         invalid(path, &text, c.check())?;
         Ok(c)
     }
@@ -219,6 +227,7 @@ impl BridgeConfig {
                 ));
             }
         }
+        out.extend(self.status.check());
         out
     }
 }

@@ -11,6 +11,7 @@
 //! - [`server`]: the running bridge: Modbus service, allow-list, link task, heartbeat.
 //! - [`config`]: the bridge's TOML config.
 //! - [`client`]: the PLC side as code (read, wait, latency bench), for bench and tests.
+//! - [`status`]: the read-only status page (HTTP, off unless `[status]` sets `listen`).
 //! - [`cli`]: the `dcspose-bridge` command line (serve, bench, unit addresses).
 
 #![forbid(unsafe_code)]
@@ -22,3 +23,4 @@ pub mod convert;
 pub mod link;
 pub mod registers;
 pub mod server;
+pub mod status;

@@ -161,6 +161,18 @@ pub struct Bridge<D: Daemon> {
 impl<D: Daemon> Bridge<D> {
     /// Serves `listener` until `stop` is cancelled.
     pub async fn run(self, listener: TcpListener, stop: CancellationToken) -> io::Result<()> {
+        self.run_counted(listener, stop, Arc::new(AtomicU32::new(0)))
+            .await
+    }
+
+    /// As [`Bridge::run`], counting open Modbus connections in `open` (the status page
+    /// shows it).
+    pub async fn run_counted(
+        self,
+        listener: TcpListener,
+        stop: CancellationToken,
+        open: Arc<AtomicU32>,
+    ) -> io::Result<()> {
         let (tx, rx) = mpsc::channel::<Command>(1);
         let regs = self.regs.clone();
         let heartbeat = tokio::spawn(beat(regs.clone(), self.timing.heartbeat, stop.clone()));
@@ -173,7 +185,6 @@ impl<D: Daemon> Bridge<D> {
             stop.clone(),
         ));
         let server = tokio_modbus::server::tcp::Server::new(listener);
-        let open = Arc::new(AtomicU32::new(0));
         let (allow, max) = (self.allow, self.max_clients);
         let on_connected = |stream: TcpStream, peer: SocketAddr| {
             let service = Service {
