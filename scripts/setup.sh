@@ -9,8 +9,9 @@ want_train=0
 [ "${1:-}" = "--train" ] && want_train=1
 
 # libopenni2-dev, libclang-dev: the openni2/v4l features; systemd: systemd-analyze for
-# systemd/verify.sh (scripts/test.sh).
-apt_pkgs=(libopenni2-dev libclang-dev pkg-config systemd)
+# systemd/verify.sh (scripts/test.sh); chromium-headless-shell: the headless browser of
+# the status page's test (tests/tests/status_page.rs).
+apt_pkgs=(libopenni2-dev libclang-dev pkg-config systemd chromium-headless-shell)
 missing=()
 for p in "${apt_pkgs[@]}"; do
   dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
@@ -20,7 +21,7 @@ if [ ${#missing[@]} -gt 0 ]; then
     echo "setup: installing ${missing[*]}"
     apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
   else
-    echo "setup: note: ${missing[*]} missing (needed for the openni2/v4l features and systemd/verify.sh); install them as root" >&2
+    echo "setup: note: ${missing[*]} missing (needed for the openni2/v4l features, systemd/verify.sh and the status page's browser test); install them as root" >&2
   fi
 fi
 

@@ -5,8 +5,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/env.sh
-# The end-to-end tests in tests/ fail (instead of skipping) without ONNX Runtime.
+# The end-to-end tests in tests/ fail (instead of skipping) without ONNX Runtime, and the
+# status page's test without a headless Chromium (scripts/setup.sh installs it).
 export DCSPOSE_REQUIRE_ORT=1
+export DCSPOSE_REQUIRE_BROWSER=1
 
 step() { printf '\n== %s\n' "$*"; }
 

@@ -197,8 +197,10 @@ fn serve(path: &std::path::Path) -> anyhow::Result<()> {
         });
         let d = &c.daemon;
         let page = page.map(|listener| {
-            let at = listener.local_addr().ok();
-            tracing::info!(addr = ?at, allow = ?c.status.allow, "serving the status page");
+            let at = listener
+                .local_addr()
+                .map_or_else(|e| e.to_string(), |a| a.to_string());
+            tracing::info!(addr = %at, allow = ?c.status.allow, "serving the status page");
             let page = StatusPage {
                 config: c.status.clone(),
                 daemon: (d.socket.clone(), Duration::from_millis(d.reply_timeout_ms)),

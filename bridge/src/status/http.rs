@@ -362,6 +362,38 @@ mod tests {
         assert_eq!(head_end(b"GET / HTTP/1.1\r\nHost: a\r\n"), None);
     }
 
+    /// Sends `request` from `from` and returns everything the server wrote back.
+    async fn exchange(at: std::net::SocketAddr, from: &str, request: &[u8]) -> Vec<u8> {
+        let sock = tokio::net::TcpSocket::new_v4().unwrap();
+        sock.bind(format!("{from}:0").parse().unwrap()).unwrap();
+        let mut s = sock.connect(at).await.unwrap();
+        let _ = s.write_all(request).await;
+        let mut out = Vec::new();
+        let _ = s.read_to_end(&mut out).await;
+        out
+    }
+
+    #[tokio::test]
+    async fn the_server_keeps_its_allow_list_and_bounds_the_head() {
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let at = listener.local_addr().unwrap();
+        let stop = CancellationToken::new();
+        let allow = vec![Net::parse("127.0.0.2").unwrap()];
+        let task = tokio::spawn(serve(listener, allow, Arc::new(site(None)), stop.clone()));
+        let get = b"GET /status.json HTTP/1.1\r\nHost: x\r\n\r\n";
+        let refused = exchange(at, "127.0.0.1", get).await;
+        assert!(refused.is_empty(), "closed without a reply: {refused:?}");
+        let ok = String::from_utf8(exchange(at, "127.0.0.2", get).await).unwrap();
+        assert!(ok.starts_with("HTTP/1.1 200 OK\r\n"), "{ok}");
+        assert!(ok.contains("Content-Type: application/json\r\n"), "{ok}");
+        let mut big = b"GET / HTTP/1.1\r\nX: ".to_vec();
+        big.resize(MAX_HEAD + 1, b'a'); // all read before the reply: no reset
+        let e = String::from_utf8(exchange(at, "127.0.0.2", &big).await).unwrap();
+        assert!(e.starts_with("HTTP/1.1 431 "), "{e}");
+        stop.cancel();
+        task.await.unwrap();
+    }
+
     fn site(captures: Option<PathBuf>) -> Site {
         Site {
             view: View::new(10),

@@ -156,7 +156,9 @@ dl{display:grid;grid-template-columns:auto auto;gap:1px 12px;margin:0}dt{color:#
 table{border-collapse:collapse;background:#fff;margin-bottom:12px}\
 th,td{border:1px solid #ccd;padding:3px 8px;text-align:right;white-space:nowrap}\
 th{background:#e8eaf0}td.txt{text-align:left}td img{height:60px;display:block}\
-.hists{display:flex;flex-wrap:wrap;gap:10px}.hist{background:#fff;border:1px solid #ccd;border-radius:6px}\
+.hists{display:flex;flex-wrap:wrap;gap:10px;align-items:flex-start}\
+.col{display:flex;flex-direction:column;gap:10px}figure{margin:0;background:#fff;border:1px solid #ccd;border-radius:6px;padding:6px}\
+figure img{width:400px;display:block}figcaption{font-size:12px;color:#445;margin-top:4px}.hist{background:#fff;border:1px solid #ccd;border-radius:6px}\
 .hist .bar{fill:#3a6ea5}.hist .axis{stroke:#667}.hist .l{font-size:11px;fill:#445}.hist .t{font-size:12px;font-weight:600}\
 footer{color:#667;font-size:12px}";
 
@@ -253,10 +255,21 @@ pub fn page(s: &Snapshot) -> String {
     let (cycle, score) = s.histograms();
     let _ = write!(
         o,
-        "<section class=\"hists\">{}{}</section>",
+        "<section class=\"hists\"><div class=\"col\">{}{}</div>",
         cycle.svg("hist-cycle", "Cycle time", "ms"),
         score.svg("hist-score", "Score", ""),
     );
+    if let Some(r) = s.listed().find(|r| r.overlay) {
+        let _ = write!(
+            o,
+            "<figure id=\"latest-overlay\"><a href=\"/overlay/{0}.png\">\
+             <img src=\"/overlay/{0}.png\" alt=\"overlay of result {0}\"></a>\
+             <figcaption>Newest capture: result {0} ({1})</figcaption></figure>",
+            r.result.seq,
+            r.result.outcome.status(),
+        );
+    }
+    o.push_str("</section>");
     o.push_str(
         "<footer>Read only. Poses: camera frame, mm; rotation as ZYX angles in degrees \
          (R = Rz Ry Rx). Also as <a href=\"/status.json\">/status.json</a>.</footer></body></html>",
@@ -436,11 +449,14 @@ mod tests {
             "{html}"
         );
         assert!(html.contains("<img src=\"/overlay/2.png\""));
+        let shown = html.matches("<img src=\"/overlay/2.png\"").count();
+        assert_eq!(shown, 2, "in its row and as the newest capture");
         assert_eq!(
             html.matches("<img").count(),
-            1,
+            2,
             "only result 2 has an overlay"
         );
+        assert!(html.contains("Newest capture: result 2 (ok)"));
         assert!(html.contains("<meta http-equiv=\"refresh\" content=\"2\">"));
         assert!(html.contains("id=\"hist-cycle\"") && html.contains("id=\"hist-score\""));
         assert!(!html.contains("<script"), "no script");
