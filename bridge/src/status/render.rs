@@ -236,18 +236,23 @@ pub fn page(s: &Snapshot) -> String {
             &st.clients.to_string(),
         );
         o.push_str("</dl></div><div class=\"card\"><h2>Counters</h2><dl>");
-        let c = &st.counters;
-        for (id, name, v) in [
-            ("n-triggers", "Triggers", c.triggers),
-            ("n-ok", "ok", c.ok),
-            ("n-ng", "ng", c.ng),
-            ("n-failed", "failed", c.failed),
-            ("n-busy", "busy", c.busy),
-            ("n-journal-errors", "Journal errors", c.journal_errors),
-            ("n-dropped", "Dropped triggers", st.dropped_triggers),
-        ] {
-            item(&mut o, id, name, &v.to_string());
+        // Every counter the protocol has: the result counts first, then the others by
+        // name (counters added to the protocol appear by themselves).
+        if let Ok(Value::Object(m)) = serde_json::to_value(st.counters) {
+            let first = ["triggers", "ok", "ng", "failed", "busy"];
+            let mut keys: Vec<&String> = m.keys().collect();
+            keys.sort_by_key(|k| (first.iter().position(|f| f == k).unwrap_or(first.len()), *k));
+            for k in keys {
+                item(
+                    &mut o,
+                    &format!("n-{k}"),
+                    &k.replace('_', " "),
+                    &m[k].to_string(),
+                );
+            }
         }
+        let dropped = st.dropped_triggers.to_string();
+        item(&mut o, "n-dropped_triggers", "dropped triggers", &dropped);
         o.push_str("</dl></div>");
     }
     o.push_str("</section>");
@@ -440,6 +445,20 @@ mod tests {
         assert!(!html.contains("<b>nut"), "a part name is never markup");
         assert!(html.contains("fake &amp; &lt;small&gt;"), "{html}");
         assert!(html.contains("unknown_part"));
+        let counters = [
+            "n-triggers",
+            "n-ok",
+            "n-ng",
+            "n-failed",
+            "n-busy",
+            "n-journal_errors",
+        ];
+        let at: Vec<usize> = counters
+            .iter()
+            .map(|c| html.find(&format!("<dd id=\"{c}\">")).unwrap())
+            .collect();
+        assert!(at.windows(2).all(|w| w[0] < w[1]), "counter order {at:?}");
+        assert!(html.contains("<dt>journal errors</dt><dd id=\"n-journal_errors\">0</dd>"));
         let two = html.find("<td class=\"seq\">2</td>").unwrap();
         let one = html.find("<td class=\"seq\">1</td>").unwrap();
         assert!(two < one, "newest first");

@@ -101,16 +101,20 @@ impl View {
         s.polled_ms = Some(now_ms());
     }
 
-    /// Numbers of the newest `rows` results that have no overlay yet.
-    fn without_overlay(&self, rows: usize) -> Vec<u64> {
+    /// Numbers of the newest `rows` results.
+    fn newest(&self, rows: usize) -> Vec<u64> {
         let s = self.lock();
-        let rows = s.results.iter().rev().take(rows);
-        rows.filter(|r| !r.overlay).map(|r| r.result.seq).collect()
+        s.results
+            .iter()
+            .rev()
+            .take(rows)
+            .map(|r| r.result.seq)
+            .collect()
     }
 
-    fn mark_overlay(&self, seq: u64) {
+    fn set_overlay(&self, seq: u64, present: bool) {
         if let Some(r) = self.lock().results.iter_mut().find(|r| r.result.seq == seq) {
-            r.overlay = true;
+            r.overlay = present;
         }
     }
 }
@@ -288,14 +292,13 @@ impl Watcher {
         Ok(out)
     }
 
-    /// Captures are written off the trigger path, perhaps after the result: the
-    /// listed rows without an overlay are looked for again at every poll.
+    /// Captures are written off the trigger path, perhaps after the result, and the
+    /// oldest are removed by the daemon's limits: the listed rows' overlays are looked
+    /// for again at every poll.
     fn look_for_overlays(&self, view: &View) {
         let Some(dir) = &self.captures else { return };
-        for seq in view.without_overlay(self.rows) {
-            if find_overlay(dir, seq).is_some() {
-                view.mark_overlay(seq);
-            }
+        for seq in view.newest(self.rows) {
+            view.set_overlay(seq, find_overlay(dir, seq).is_some());
         }
     }
 }
