@@ -381,6 +381,10 @@ mod tests {
         let allow = vec![Net::parse("127.0.0.2").unwrap()];
         let task = tokio::spawn(serve(listener, allow, Arc::new(site(None)), stop.clone()));
         let get = b"GET /status.json HTTP/1.1\r\nHost: x\r\n\r\n";
+        // A client that connects and says nothing holds up no one.
+        let silent = tokio::net::TcpSocket::new_v4().unwrap();
+        silent.bind("127.0.0.2:0".parse().unwrap()).unwrap();
+        let _silent = silent.connect(at).await.unwrap();
         let refused = exchange(at, "127.0.0.1", get).await;
         assert!(refused.is_empty(), "closed without a reply: {refused:?}");
         let ok = String::from_utf8(exchange(at, "127.0.0.2", get).await).unwrap();
