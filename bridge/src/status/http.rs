@@ -68,9 +68,16 @@ impl Response {
         } else {
             ""
         };
+        // A result's overlay never changes (numbers are not reused): browsers keep it
+        // across the page's reloads instead of fetching it every few seconds.
+        let cache = if self.code == 200 && self.content_type == "image/png" {
+            "private, max-age=600"
+        } else {
+            "no-store"
+        };
         let mut out = format!(
             "HTTP/1.1 {} {}\r\nContent-Type: {}\r\nContent-Length: {}\r\n{allow}\
-             Cache-Control: no-store\r\nX-Content-Type-Options: nosniff\r\n\
+             Cache-Control: {cache}\r\nX-Content-Type-Options: nosniff\r\n\
              X-Frame-Options: DENY\r\nContent-Security-Policy: default-src 'none'; \
              style-src 'unsafe-inline'; img-src 'self'\r\nConnection: close\r\n\r\n",
             self.code,
@@ -437,6 +444,13 @@ mod tests {
         let found = s.respond(b"GET /overlay/4.png HTTP/1.1\r\n\r\n").await;
         assert_eq!((found.code, found.content_type), (200, "image/png"));
         assert_eq!(found.body, b"\x89PNG fake");
+        let wire = String::from_utf8_lossy(&found.to_bytes()).into_owned();
+        assert!(
+            wire.contains("Cache-Control: private, max-age=600\r\n"),
+            "{wire}"
+        );
+        let wire = String::from_utf8_lossy(&missing.to_bytes()).into_owned();
+        assert!(wire.contains("Cache-Control: no-store\r\n"), "{wire}");
         let none = site(None)
             .respond(b"GET /overlay/4.png HTTP/1.1\r\n\r\n")
             .await;
