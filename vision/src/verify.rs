@@ -51,7 +51,7 @@ impl Default for VerifyParams {
             tol_mm: 8.0,
             margin: 0.25,
             edge_jump_mm: 10.0,
-            edge_weight: 0.0,
+            edge_weight: 0.3,
         }
     }
 }

@@ -177,7 +177,7 @@ pub struct Args {
 }
 
 /// The verification score at or above which a result is `ok` by default.
-pub const DEFAULT_ACCEPT: f32 = 0.7;
+pub const DEFAULT_ACCEPT: f32 = 0.6;
 
 /// Resolves `--split-dir`: a name (or relative path) under the dataset root when that
 /// exists, else the path as given.
