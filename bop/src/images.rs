@@ -57,18 +57,52 @@ pub fn read_depth(path: &Path, depth_scale: f64) -> Result<DepthImage> {
     })
 }
 
-/// Writes depth (mm) as a 16-bit PNG with `value = round(mm / depth_scale)`, saturating
-/// at 65535; `0` stays "no measurement".
-pub fn write_depth(path: &Path, depth: &DepthImage, depth_scale: f64) -> Result<()> {
+/// Depth (mm) as 16-bit values `round(mm / depth_scale)`, saturating at 65535; `0` stays
+/// "no measurement". `path` names the file in errors.
+fn depth_buffer(
+    path: &Path,
+    depth: &DepthImage,
+    depth_scale: f64,
+) -> Result<ImageBuffer<Luma<u16>, Vec<u16>>> {
     let data: Vec<u16> = depth
         .data
         .iter()
         .map(|&mm| (mm as f64 / depth_scale).round().clamp(0.0, 65535.0) as u16)
         .collect();
-    let buf = ImageBuffer::<Luma<u16>, _>::from_raw(depth.width, depth.height, data).ok_or_else(
-        || BopError::invalid(path, "depth buffer size does not match its dimensions"),
-    )?;
-    save(path, &buf)
+    ImageBuffer::<Luma<u16>, _>::from_raw(depth.width, depth.height, data)
+        .ok_or_else(|| BopError::invalid(path, "depth buffer size does not match its dimensions"))
+}
+
+/// Writes depth (mm) as a 16-bit PNG with `value = round(mm / depth_scale)`, saturating
+/// at 65535; `0` stays "no measurement".
+pub fn write_depth(path: &Path, depth: &DepthImage, depth_scale: f64) -> Result<()> {
+    save(path, &depth_buffer(path, depth, depth_scale)?)
+}
+
+/// The PNG file [`write_depth`] writes, in memory (for writers that do their own file
+/// I/O; `path` names the file in errors).
+pub fn encode_depth_png(path: &Path, depth: &DepthImage, depth_scale: f64) -> Result<Vec<u8>> {
+    png_bytes(path, &depth_buffer(path, depth, depth_scale)?)
+}
+
+/// The PNG file [`write_rgb`] writes for a `.png` path, in memory.
+pub fn encode_rgb_png(path: &Path, rgb: &RgbImage) -> Result<Vec<u8>> {
+    png_bytes(path, &rgb_buffer(path, rgb)?)
+}
+
+fn png_bytes<P, C>(path: &Path, buf: &ImageBuffer<P, C>) -> Result<Vec<u8>>
+where
+    P: image::Pixel + image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+    C: std::ops::Deref<Target = [P::Subpixel]>,
+{
+    let mut out = std::io::Cursor::new(Vec::new());
+    buf.write_to(&mut out, image::ImageFormat::Png)
+        .map_err(|e| BopError::Image {
+            path: path.into(),
+            source: e,
+        })?;
+    Ok(out.into_inner())
 }
 
 /// Reads a colour image (PNG or JPEG) as RGB.
@@ -89,10 +123,13 @@ pub fn read_rgb(path: &Path) -> Result<RgbImage> {
 
 /// Writes an RGB image (format from the extension).
 pub fn write_rgb(path: &Path, rgb: &RgbImage) -> Result<()> {
+    save(path, &rgb_buffer(path, rgb)?)
+}
+
+fn rgb_buffer(path: &Path, rgb: &RgbImage) -> Result<ImageBuffer<Rgb<u8>, Vec<u8>>> {
     let raw: Vec<u8> = rgb.data.iter().flatten().copied().collect();
-    let buf = ImageBuffer::<Rgb<u8>, _>::from_raw(rgb.width, rgb.height, raw)
-        .ok_or_else(|| BopError::invalid(path, "RGB buffer size does not match its dimensions"))?;
-    save(path, &buf)
+    ImageBuffer::<Rgb<u8>, _>::from_raw(rgb.width, rgb.height, raw)
+        .ok_or_else(|| BopError::invalid(path, "RGB buffer size does not match its dimensions"))
 }
 
 /// Reads an 8-bit grey image (converting colour if needed).
@@ -159,6 +196,31 @@ mod tests {
         write_grey(&grey, &GreyImage::new(2, 2)).unwrap();
         let err = read_depth(&grey, 0.1).unwrap_err().to_string();
         assert!(err.contains("g.png") && err.contains("16-bit"), "{err}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn encoded_pngs_are_the_files_the_writers_write() {
+        let dir = std::env::temp_dir().join(format!("dcspose-img-enc-{}", std::process::id()));
+        let depth = DepthImage {
+            width: 2,
+            height: 2,
+            data: vec![0.0, 500.0, 812.3, 65535.0 * 0.1 + 9.0],
+        };
+        let mut rgb = RgbImage::new(2, 2);
+        rgb.data[3] = [10, 20, 30];
+        let (dp, rp) = (dir.join("d.png"), dir.join("c.png"));
+        write_depth(&dp, &depth, 0.1).unwrap();
+        write_rgb(&rp, &rgb).unwrap();
+        assert_eq!(
+            std::fs::read(&dp).unwrap(),
+            encode_depth_png(&dp, &depth, 0.1).unwrap()
+        );
+        assert_eq!(
+            std::fs::read(&rp).unwrap(),
+            encode_rgb_png(&rp, &rgb).unwrap()
+        );
+        assert_eq!(read_rgb(&rp).unwrap(), rgb);
         std::fs::remove_dir_all(&dir).ok();
     }
 }

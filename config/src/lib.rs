@@ -4,6 +4,7 @@
 //! - [`sections`]: the schema: one struct per table, kebab-case keys, unknown keys
 //!   refused, defaults from hand-written `Default`s.
 //! - [`check`]: validation after parsing (files exist, line offsets distinct, ranges).
+//! - [`capture`]: the `[capture]` section (failure captures).
 //! - [`robot`]: the `[robot]` section (hand-eye transform, angle convention, grasps).
 //! - [`locate`]: finding the line of a key path in the source, for error messages.
 //! - [`error`]: [`ConfigError`] and [`Issue`], naming file, key and line.
@@ -18,12 +19,14 @@
 //! report every invalid value at once.
 //! See docs/config.md for every key.
 
+pub mod capture;
 pub mod check;
 pub mod error;
 pub mod locate;
 pub mod robot;
 pub mod sections;
 
+pub use capture::CaptureConfig;
 pub use check::CheckOptions;
 pub use error::{ConfigError, Issue};
 pub use sections::*;
@@ -213,5 +216,6 @@ impl Config {
             }
         }
         resolve(base, &mut self.journal.path);
+        resolve(base, &mut self.capture.dir);
     }
 }

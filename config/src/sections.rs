@@ -30,6 +30,8 @@ pub struct Config {
     pub logging: LoggingConfig,
     /// The robot cell: hand-eye transform, angle convention, grasps (docs/robot.md).
     pub robot: Option<crate::robot::RobotConfig>,
+    /// Frames of failed (and some good) triggers kept as BOP scene folders.
+    pub capture: crate::capture::CaptureConfig,
 }
 
 /// Which camera backend.

@@ -61,11 +61,52 @@ fn daemon_issues(c: &Config, opts: CheckOptions) -> Vec<Issue> {
         }
     }
     backends(c, &mut out);
+    capture(c, opts, &mut out);
     if opts.check_files {
         banks(c, &mut out);
         socket_ids(c, &mut out);
     }
     out
+}
+
+/// `[capture]`: the limits' ranges; when enabled, a `dir` the daemon can create.
+fn capture(c: &Config, opts: CheckOptions, out: &mut Vec<Issue>) {
+    let k = &c.capture;
+    let mut range = |key: &str, v: u64, lo: u64, hi: u64| {
+        if !(lo..=hi).contains(&v) {
+            out.push(Issue::new(key, format!("{v} is out of range {lo}..={hi}")));
+        }
+    };
+    range("capture.max-count", k.max_count as u64, 1, 1_000_000);
+    range("capture.max-bytes", k.max_bytes, 1 << 20, 1 << 50);
+    range("capture.every-ok", k.every_ok as u64, 0, 1_000_000);
+    if !k.enabled {
+        return;
+    }
+    if k.dir.as_os_str().is_empty() {
+        out.push(Issue::new("capture.dir", "must name a folder"));
+        return;
+    }
+    if !opts.check_files {
+        return;
+    }
+    if k.dir.exists() {
+        if !k.dir.is_dir() {
+            out.push(Issue::new(
+                "capture.dir",
+                format!("{} exists and is not a folder", k.dir.display()),
+            ));
+        }
+    } else if let Some(parent) = k.dir.parent().filter(|p| !p.is_dir()) {
+        out.push(Issue::new(
+            "capture.dir",
+            format!(
+                "folder {} does not exist (the daemon creates {}, not its parents)",
+                parent.display(),
+                k.dir.display()
+            ),
+        ));
+    }
 }
 
 /// Backends this build was compiled without.

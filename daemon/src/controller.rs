@@ -24,6 +24,7 @@ use tokio_util::sync::CancellationToken;
 use dcspose_hal::gpio::pulse::{PulseWidths, Pulser};
 use dcspose_hal::{Signal, SignalOutputs};
 
+use crate::capture::Capturer;
 use crate::journal::Journal;
 use crate::machine::{Job, Machine, Phase, TriggerAction};
 use crate::pipeline::{EstimatorInfo, WorkerEvent, WorkerHandle, WorkerJob};
@@ -150,14 +151,14 @@ const BUSY_WARN_EVERY: Duration = Duration::from_secs(1);
 /// A rate limit for one repeated WARN: at most one per `every`, carrying the count of
 /// the occurrences it stood for (so a 30 Hz busy stream logs one line a second).
 #[derive(Debug)]
-struct WarnLimit {
+pub(crate) struct WarnLimit {
     every: Duration,
     last: Option<Instant>,
     unwarned: u64,
 }
 
 impl WarnLimit {
-    fn new(every: Duration) -> Self {
+    pub(crate) fn new(every: Duration) -> Self {
         Self {
             every,
             last: None,
@@ -167,7 +168,7 @@ impl WarnLimit {
 
     /// One more occurrence at `now`: `Some(n)` if a WARN is due now, standing for the
     /// `n` occurrences since the last one (this one included).
-    fn on_reject(&mut self, now: Instant) -> Option<u64> {
+    pub(crate) fn on_reject(&mut self, now: Instant) -> Option<u64> {
         self.unwarned += 1;
         if self
             .last
@@ -194,6 +195,8 @@ pub struct Controller<O: SignalOutputs> {
     deferred: VecDeque<PoseResult>,
     /// Rate limit of the busy WARN.
     busy_warn: WarnLimit,
+    /// Hands the frames of failed (and some good) results to the capture writer.
+    capture: Capturer,
 }
 
 impl<O: SignalOutputs> Controller<O> {
@@ -222,7 +225,14 @@ impl<O: SignalOutputs> Controller<O> {
             fault: false,
             deferred: VecDeque::with_capacity(DEFERRED),
             busy_warn: WarnLimit::new(BUSY_WARN_EVERY),
+            capture: Capturer::disabled(),
         }
+    }
+
+    /// Captures results' frames through `capture` (docs/captures.md).
+    pub fn with_capture(mut self, capture: Capturer) -> Self {
+        self.capture = capture;
+        self
     }
 
     fn set(&mut self, line: Signal, active: bool) {
@@ -365,7 +375,7 @@ impl<O: SignalOutputs> Controller<O> {
         };
         if let Err(f) = self.worker.submit(wj) {
             tracing::error!(seq = job.seq, "estimator thread is gone");
-            self.finish(job.seq, Err(f), Default::default());
+            self.finish(job.seq, Err(f), Default::default(), None);
         }
     }
 
@@ -387,8 +397,9 @@ impl<O: SignalOutputs> Controller<O> {
                 seq,
                 result,
                 timings,
+                frame,
             } => {
-                let r = self.finish(seq, result, timings);
+                let r = self.finish(seq, result, timings, frame);
                 self.update_status();
                 r
             }
@@ -402,6 +413,7 @@ impl<O: SignalOutputs> Controller<O> {
         seq: u64,
         result: Result<crate::result::Estimate, Failure>,
         mut timings: crate::result::Timings,
+        frame: Option<dcspose_hal::PooledFrame>,
     ) -> bool {
         let job = match self.machine.on_finished(seq) {
             Ok(j) => j,
@@ -445,6 +457,8 @@ impl<O: SignalOutputs> Controller<O> {
             outcome,
             timings,
         };
+        // The capture gets the result as published (a copy: no allocation).
+        let kept = frame.map(|f| (r.clone(), f));
         match self.machine.on_signalled(seq) {
             Ok(next) => {
                 // Published after the machine moved on, so that busy rejections behind
@@ -459,6 +473,10 @@ impl<O: SignalOutputs> Controller<O> {
                 tracing::error!("{e}");
                 self.publish_in_order(r);
             }
+        }
+        // After the result is out, never before: the writer thread takes it from here.
+        if let Some((r, f)) = kept {
+            self.capture.offer(&r, Some(f));
         }
         true
     }

@@ -1,6 +1,6 @@
 //! Owns start-up and shutdown of the daemon core: opening the journal, starting the
 //! estimator thread, binding the socket, spawning the controller, the server and the
-//! trigger thread, and stopping them all (CancellationToken + TaskTracker). Used by the
+//! trigger thread and the capture writer, and stopping them all (CancellationToken + TaskTracker). Used by the
 //! binary and by the integration tests, which pass fakes for the hardware.
 
 use std::sync::Arc;
@@ -15,7 +15,12 @@ use crate::controller::{unix_ms, Controller, Shared, TriggerMsg};
 use dcspose_hal::gpio::EdgeEvent;
 use dcspose_hal::{Camera, Clock, RgbdFrame, SignalOutputs, TriggerInput};
 
+use crate::capture::store::{FsStore, Store};
+use crate::capture::{self, CaptureThread};
 use crate::journal::Journal;
+
+/// On stop, how long the capture writer may take for the captures queued.
+const CAPTURE_GRACE: Duration = Duration::from_secs(3);
 use crate::notify::Watchdog;
 use crate::pipeline::{EstimatorFactory, EstimatorInfo, Worker, WorkerHandle, WorkerThread};
 use crate::result::{Source, TriggerRequest};
@@ -46,15 +51,33 @@ pub struct Running {
     worker: Option<WorkerHandle>,
     worker_thread: WorkerThread,
     trigger_thread: Option<JoinHandle<()>>,
+    capture_thread: CaptureThread,
     grace: Duration,
 }
 
-/// Starts the core: journal, estimator thread, socket, controller, trigger thread. When it
-/// returns, the model and banks are loaded and the socket listens (time for `READY=1`).
+/// Starts the core: journal, estimator thread, socket, controller, trigger thread, and
+/// the capture writer on the real filesystem. When it returns, the model and banks are
+/// loaded and the socket listens (time for `READY=1`).
 pub async fn start<K, O, T, C>(
     settings: &Settings,
     hw: Hardware<K, O, T, C>,
     watchdog: Watchdog,
+) -> anyhow::Result<Running>
+where
+    K: Camera + Send + 'static,
+    O: SignalOutputs + Send + 'static,
+    T: TriggerInput + Send + 'static,
+    C: Clock,
+{
+    start_with_store(settings, hw, watchdog, Box::new(FsStore)).await
+}
+
+/// As [`start`], with the captures written through `store` (tests inject write errors).
+pub async fn start_with_store<K, O, T, C>(
+    settings: &Settings,
+    hw: Hardware<K, O, T, C>,
+    watchdog: Watchdog,
+    store: Box<dyn Store>,
 ) -> anyhow::Result<Running>
 where
     K: Camera + Send + 'static,
@@ -83,7 +106,7 @@ where
     let (worker, worker_thread, info) = Worker::start(
         hw.camera,
         hw.factory,
-        settings.pipeline.frame_pool,
+        settings.pipeline.frame_pool + settings.capture.reserved_frames(),
         events_tx,
         watchdog,
     )
@@ -94,12 +117,18 @@ where
     tracing::info!("listening on {}", settings.socket.path.display());
     let cancel = CancellationToken::new();
     let tracker = TaskTracker::new();
+    let (capturer, capture_thread) = capture::start(&settings.capture, shared.clone(), store)
+        .context("starting the capture writer")?;
+    if settings.capture.enabled {
+        tracing::info!("captures: {}", settings.capture.dir.display());
+    }
     let controller = Controller::new(
         shared.clone(),
         worker.clone(),
         hw.lines,
         settings.pipeline.clone(),
-    );
+    )
+    .with_capture(capturer);
     tracker.spawn(controller.run(inbox, events_rx, cancel.clone()));
     tracker.spawn(crate::server::serve(
         listener,
@@ -117,6 +146,7 @@ where
         worker: Some(worker),
         worker_thread,
         trigger_thread: Some(trigger_thread),
+        capture_thread,
         grace: settings.pipeline.shutdown_grace,
     })
 }
@@ -200,5 +230,8 @@ impl Running {
         if let Some(t) = self.trigger_thread.take() {
             let _ = t.join();
         }
+        // The controller (the writer's only sender) is gone: the writer finishes what is
+        // queued and ends.
+        self.capture_thread.join(CAPTURE_GRACE);
     }
 }

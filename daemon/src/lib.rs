@@ -9,6 +9,7 @@
 //!   [`fake`]: a fake hal camera and estimator.
 //! - GPIO: hal's `TriggerInput` / `SignalOutputs` (cdev, or hal's simulator) and hal's
 //!   `Pulser` for the ok / ng pulses; the daemon has no line traits of its own.
+//! - [`capture`]: failure captures (BOP scene folders) written off the trigger path.
 //! - [`controller`]: the task that runs the machine and publishes results.
 //! - [`server`]: the PLC socket; its wire types are `dcspose-protocol`'s.
 //! - [`notify`]: systemd notification and watchdog.
@@ -16,6 +17,7 @@
 //! - [`check`]: the one validation of a config (`--check-config`, start, `SIGHUP`,
 //!   `dcspose validate`).
 
+pub mod capture;
 pub mod check;
 pub mod cli;
 pub mod controller;

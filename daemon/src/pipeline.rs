@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::{mpsc as tmpsc, oneshot};
 
-use dcspose_hal::{Camera, FramePool, RgbdFrame};
+use dcspose_hal::{Camera, FramePool, PooledFrame, RgbdFrame};
 
 use crate::notify::Watchdog;
 use crate::result::{Estimate, Failure, PartName, Timings, TriggerRequest};
@@ -60,6 +60,10 @@ enum Cmd {
 
 /// What the worker reports to the controller.
 #[derive(Debug)]
+#[expect(
+    clippy::large_enum_variant,
+    reason = "events travel in a preallocated channel; boxing would allocate per trigger"
+)]
 pub enum WorkerEvent {
     /// A frame was grabbed for `seq`.
     Captured(u64),
@@ -71,6 +75,8 @@ pub enum WorkerEvent {
         result: Result<Estimate, Failure>,
         /// Timings (total is filled in by the controller).
         timings: Timings,
+        /// The frame it was estimated on (none when the grab failed).
+        frame: Option<PooledFrame>,
     },
 }
 
@@ -148,6 +154,7 @@ impl Worker {
                             };
                             let t1 = Instant::now();
                             timings.capture_us = micros(t1 - t0);
+                            let grabbed_ok = grabbed.is_ok();
                             let result = match (grabbed, frame.as_deref()) {
                                 (Err(f), _) => Err(f),
                                 (Ok(()), None) => Err(Failure::PipelineDown),
@@ -167,6 +174,9 @@ impl Worker {
                                 seq: job.seq,
                                 result,
                                 timings,
+                                // The frame goes with the result (a capture may keep
+                                // it); dropping it returns it to the pool.
+                                frame: if grabbed_ok { frame } else { None },
                             };
                             if events.blocking_send(ev).is_err() {
                                 break;
@@ -220,15 +230,20 @@ impl WorkerThread {
     /// first, or it ends only if it failed).
     pub fn join(&mut self, grace: Duration) {
         if let Some(t) = self.thread.take() {
-            let deadline = Instant::now() + grace;
-            while !t.is_finished() && Instant::now() < deadline {
-                std::thread::sleep(Duration::from_millis(5));
-            }
-            if t.is_finished() {
-                let _ = t.join();
-            } else {
-                tracing::warn!("estimator thread still busy after {grace:?}; leaving it");
-            }
+            join_within(t, grace, "estimator thread");
         }
+    }
+}
+
+/// Joins `t` if it ends within `grace`; else leaves it (a WARN names `what`).
+pub(crate) fn join_within(t: JoinHandle<()>, grace: Duration, what: &str) {
+    let deadline = Instant::now() + grace;
+    while !t.is_finished() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    if t.is_finished() {
+        let _ = t.join();
+    } else {
+        tracing::warn!("{what} still busy after {grace:?}; leaving it");
     }
 }

@@ -112,6 +112,7 @@ impl Settings {
                 capacity: c.journal.capacity.max(2) as usize,
                 fsync: JOURNAL_FSYNC,
             },
+            capture: crate::capture::CaptureSettings::from_config(c),
         }
     }
 }
@@ -125,6 +126,8 @@ pub struct Settings {
     pub pipeline: PipelineSettings,
     /// The journal.
     pub journal: JournalSettings,
+    /// Failure captures.
+    pub capture: crate::capture::CaptureSettings,
 }
 
 impl Default for Settings {

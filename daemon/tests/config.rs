@@ -235,3 +235,34 @@ fn logging_level_timestamps_and_the_environment_override() {
     let (warn, err) = run("level = \"warn\"", Some("error"));
     assert!(warn.is_none(), "DCSPOSE_LOG overrides the level: {err}");
 }
+
+/// `[capture]` (docs/captures.md): limits out of range, a `dir` that is a file, a `dir`
+/// whose parent does not exist are config errors (78) for the check and the start; a
+/// `dir` that does not exist yet under an existing folder is fine (the daemon makes it).
+#[test]
+fn capture_limits_and_dir_are_checked() {
+    let f = Fixture::new(1);
+    let part = "name = \"a\"\nobj-id = 1";
+    let d = f.dir.path().display().to_string();
+    let c = f.config(part, "[capture]\nmax-count = 0");
+    refused_by_both(&f, &c, "capture.max-count", "out of range");
+    let c = f.config(part, "[capture]\nmax-bytes = 1000");
+    refused_by_both(&f, &c, "capture.max-bytes", "out of range");
+    std::fs::write(f.path("afile"), b"x").unwrap();
+    let c = f.config(
+        part,
+        &format!("[capture]\nenabled = true\ndir = \"{d}/afile\""),
+    );
+    refused_by_both(&f, &c, "capture.dir", "is not a folder");
+    let c = f.config(
+        part,
+        &format!("[capture]\nenabled = true\ndir = \"{d}/no/caps\""),
+    );
+    refused_by_both(&f, &c, "capture.dir", "does not exist");
+    let c = f.config(
+        part,
+        &format!("[capture]\nenabled = true\ndir = \"{d}/caps\"\nevery-ok = 10"),
+    );
+    let out = f.check(&c);
+    assert!(out.status.success(), "{}", stderr(&out));
+}

@@ -32,6 +32,19 @@ pub struct Counters {
     pub busy: u64,
     /// Journal writes that failed (the result was still published).
     pub journal_errors: u64,
+    /// Captures written (docs/captures.md).
+    #[serde(default)]
+    pub captures_written: u64,
+    /// Captures not written: the capture queue was full, or one capture alone is over
+    /// `capture.max-bytes`.
+    #[serde(default)]
+    pub captures_skipped: u64,
+    /// Captures that failed to write (disk full, permissions); the result was published.
+    #[serde(default)]
+    pub capture_errors: u64,
+    /// Old captures deleted to stay within `capture.max-count` and `capture.max-bytes`.
+    #[serde(default)]
+    pub captures_removed: u64,
 }
 
 /// The `status` reply's object.

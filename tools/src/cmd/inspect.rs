@@ -16,13 +16,12 @@ use dcspose_bop::results::read_results;
 use dcspose_bop::scene::{GtEntry, SceneDir};
 use dcspose_daemon::journal::{decode_record, old_path, Record, RECORD_SIZE};
 use dcspose_daemon::result::{Outcome, PoseResult};
-use dcspose_vision::image::BBox;
 use dcspose_vision::mesh::Units;
 use dcspose_vision::metrics::{rotation_error_deg, translation_error_mm, vsd};
 use dcspose_vision::metrics::{VSD_DELTA_MM, VSD_TAU_MM, VSD_THRESHOLD};
-use dcspose_vision::overlay::font::draw_label;
 use dcspose_vision::overlay::plot::{histogram_plot, series_plot};
-use dcspose_vision::overlay::{self, contact_sheet, draw_axes, draw_model, draw_rect, ModelStyle};
+use dcspose_vision::overlay::result::{draw_estimate, draw_title};
+use dcspose_vision::overlay::{self, contact_sheet, draw_rect};
 use dcspose_vision::{Intrinsics, Mesh, Pose};
 
 use super::estimate::median_p99_ms;
@@ -254,52 +253,20 @@ impl Frame {
 /// The overlay of one shot.
 fn draw_shot(shot: &Shot, frame: &Frame, meshes: &Meshes) -> dcspose_vision::RgbImage {
     let mut img = frame.rgb.clone();
-    let scale = if img.width >= 960 { 2 } else { 1 };
     if let Some(roi) = shot.roi {
         draw_rect(&mut img, roi, overlay::CYAN, 1);
     }
     for it in &shot.items {
-        let style = ModelStyle {
-            colour: it.status.colour(),
-            ..ModelStyle::default()
-        };
-        let Some(mesh) = meshes.get(&it.obj_id) else {
-            continue;
-        };
-        let mask = draw_model(&mut img, mesh, &it.pose, &frame.k, &style);
-        let axis_mm = mesh
-            .bounds()
-            .map_or(30.0, |(lo, hi)| (hi - lo).length() as f64 * 0.35);
-        if let Some(b) = BBox::of_mask(&mask) {
-            draw_rect(&mut img, b.to_array(), style.colour, 1);
-            if let Some(s) = it.score {
-                let h = 8 * scale as i32 + 2 * scale as i32;
-                draw_label(
-                    &mut img,
-                    b.x,
-                    (b.y - h).max(0),
-                    &format!("{s:.3}"),
-                    scale,
-                    overlay::BLACK,
-                    style.colour,
-                );
-            }
+        if let Some(mesh) = meshes.get(&it.obj_id) {
+            let c = it.status.colour();
+            draw_estimate(&mut img, mesh, &it.pose, &frame.k, c, it.score);
         }
-        draw_axes(&mut img, &it.pose, &frame.k, axis_mm, scale + 1);
     }
     let text = match &shot.cycle_ms {
         Some(ms) => format!("{}  {}  {ms:.0} MS", shot.title, shot.status.text()),
         None => format!("{}  {}", shot.title, shot.status.text()),
     };
-    draw_label(
-        &mut img,
-        0,
-        0,
-        &text,
-        scale + 1,
-        shot.status.colour(),
-        overlay::BLACK,
-    );
+    draw_title(&mut img, &text, shot.status.colour());
     img
 }
 

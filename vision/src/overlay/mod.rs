@@ -8,6 +8,7 @@
 
 pub mod font;
 pub mod plot;
+pub mod result;
 
 use crate::geometry::{Intrinsics, Pose};
 use crate::image::{MaskImage, RgbImage};

@@ -1,0 +1,517 @@
+//! Owns the capture writer (runs on its own thread, `dcspose-capture`): the index of the
+//! captures on disk (every scene folder under `[capture] dir`, read at start), writing one
+//! capture (rgb, depth and overlay PNGs, then `estimates.csv`, `captures.jsonl` and
+//! `scene_camera.json` rewritten, in that order, each atomically), and the limits: after
+//! each capture the oldest ones (lowest scene id, then image id) are removed until at
+//! most `max-count` captures and `max-bytes` bytes remain.
+//!
+//! The index in memory is the truth: a metadata file that could not be rewritten (full
+//! disk) is rewritten from it at the next change. `scene_camera.json` is written last, so
+//! what it lists has its images (the replay camera reads it first).
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use dcspose_bop::images::{encode_depth_png, encode_rgb_png};
+use dcspose_bop::results::{format_results, parse_results, Estimate};
+use dcspose_bop::scene::{CameraEntry, SceneCamera};
+use dcspose_hal::RgbdFrame;
+use dcspose_vision::overlay::result::{draw_estimate, draw_title};
+use dcspose_vision::overlay::{self, draw_axes, draw_rect};
+use dcspose_vision::{Mesh, Pose, RgbImage};
+
+use super::store::Store;
+use super::{CaptureJob, CaptureSettings, WARN_EVERY};
+use crate::controller::{Shared, WarnLimit};
+use crate::result::{short_float, Outcome, PoseResult};
+
+/// Bytes counted for an image's entry in `scene_camera.json`.
+const CAMERA_ENTRY_BYTES: u64 = 200;
+
+/// Why one capture was not written.
+#[derive(Debug, thiserror::Error)]
+pub enum CaptureError {
+    /// A file could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// An image could not be encoded.
+    #[error(transparent)]
+    Encode(#[from] dcspose_bop::BopError),
+    /// The capture alone is over `max-bytes`.
+    #[error("capture of {bytes} bytes is over capture.max-bytes = {max}")]
+    TooBig {
+        /// Its size.
+        bytes: u64,
+        /// The limit.
+        max: u64,
+    },
+    /// A sequence number above BOP's 32-bit image ids.
+    #[error("sequence number {0} is above the largest BOP image id")]
+    SeqTooLarge(u64),
+}
+
+/// One capture in the index.
+#[derive(Clone, Debug)]
+struct Entry {
+    camera: CameraEntry,
+    estimates: Vec<Estimate>,
+    line: String,
+    bytes: u64,
+}
+
+/// One scene folder.
+#[derive(Debug, Default)]
+struct Scene {
+    entries: BTreeMap<u32, Entry>,
+    /// Its folders exist.
+    made: bool,
+}
+
+/// The writer (one per daemon start: it writes scene folder `current`).
+pub struct Writer {
+    settings: CaptureSettings,
+    store: Box<dyn Store>,
+    shared: Arc<Shared>,
+    scenes: BTreeMap<u32, Scene>,
+    current: u32,
+    count: usize,
+    bytes: u64,
+    meshes: HashMap<String, Option<Mesh>>,
+    warn: WarnLimit,
+}
+
+/// The files of image `im_id` of a scene folder.
+fn image_files(root: &Path, im_id: u32) -> [PathBuf; 3] {
+    let name = format!("{im_id:06}.png");
+    ["rgb", "depth", "overlay"].map(|d| root.join(d).join(&name))
+}
+
+impl Writer {
+    /// A writer over `store`; call [`Writer::open`] (on its thread) before capturing.
+    pub fn new(settings: CaptureSettings, store: Box<dyn Store>, shared: Arc<Shared>) -> Self {
+        Self {
+            settings,
+            store,
+            shared,
+            scenes: BTreeMap::new(),
+            current: 1,
+            count: 0,
+            bytes: 0,
+            meshes: HashMap::new(),
+            warn: WarnLimit::new(WARN_EVERY),
+        }
+    }
+
+    fn root(&self, scene: u32) -> PathBuf {
+        self.settings.dir.join(format!("{scene:06}"))
+    }
+
+    /// Captures kept and their bytes.
+    pub fn usage(&self) -> (usize, u64) {
+        (self.count, self.bytes)
+    }
+
+    /// Reads the scene folders already under the capture folder, picks the next scene
+    /// id for this start, and applies the limits (they may have been lowered).
+    pub fn open(&mut self) {
+        let dir = self.settings.dir.clone();
+        let mut ids = Vec::new();
+        match std::fs::read_dir(&dir) {
+            Ok(rd) => {
+                for e in rd.flatten() {
+                    let name = e.file_name();
+                    let Some(name) = name.to_str() else { continue };
+                    if name.len() >= 6 && name.bytes().all(|b| b.is_ascii_digit()) {
+                        if let (Ok(id), true) = (name.parse::<u32>(), e.path().is_dir()) {
+                            ids.push(id);
+                        }
+                    }
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => self.warn_error(&format!("capture folder {}: {e}", dir.display())),
+        }
+        ids.sort_unstable();
+        self.current = ids.last().map_or(1, |l| l.saturating_add(1));
+        for id in ids {
+            let root = self.root(id);
+            match read_scene(&root) {
+                Ok(Some(scene)) => {
+                    self.count += scene.entries.len();
+                    self.bytes += scene.entries.values().map(|e| e.bytes).sum::<u64>();
+                    self.scenes.insert(id, scene);
+                }
+                Ok(None) => {}
+                Err(e) => tracing::warn!("captures: {e}; leaving {} alone", root.display()),
+            }
+        }
+        tracing::info!(
+            "captures: {} kept ({} bytes) in {}; this start writes scene {:06}",
+            self.count,
+            self.bytes,
+            dir.display(),
+            self.current
+        );
+        self.enforce();
+    }
+
+    fn count(&self, f: impl FnOnce(&mut dcspose_protocol::Counters)) {
+        self.shared.status.send_modify(|s| f(&mut s.counters));
+    }
+
+    fn warn_error(&mut self, what: &str) {
+        if let Some(n) = self.warn.on_reject(Instant::now()) {
+            tracing::warn!(failed = n, "capture not written: {what}");
+        }
+    }
+
+    /// Writes one capture (counted as written, skipped or failed), then applies the
+    /// limits.
+    pub fn capture(&mut self, job: CaptureJob) {
+        let seq = job.result.seq;
+        match self.write(job) {
+            Ok(()) => self.count(|c| c.captures_written += 1),
+            Err(e @ CaptureError::TooBig { .. }) => {
+                self.count(|c| c.captures_skipped += 1);
+                self.warn_error(&format!("seq {seq}: {e}"));
+            }
+            Err(e) => {
+                self.count(|c| c.capture_errors += 1);
+                self.warn_error(&format!("seq {seq}: {e}"));
+            }
+        }
+        self.enforce();
+    }
+
+    fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CaptureError + '_ {
+        move |source| CaptureError::Io {
+            path: path.into(),
+            source,
+        }
+    }
+
+    fn write(&mut self, job: CaptureJob) -> Result<(), CaptureError> {
+        let CaptureJob { result: r, frame } = job;
+        let im_id = u32::try_from(r.seq).map_err(|_| CaptureError::SeqTooLarge(r.seq))?;
+        let (scene, root) = (self.current, self.root(self.current));
+        let files = image_files(&root, im_id);
+        let scale = match frame.depth_scale {
+            s if s.is_finite() && s > 0.0 => s,
+            _ => 1.0,
+        };
+        let overlay_img = self.overlay(&r, &frame);
+        let pngs = [
+            encode_rgb_png(&files[0], &frame.rgb)?,
+            encode_depth_png(&files[1], &frame.depth, scale)?,
+            encode_rgb_png(&files[2], &overlay_img)?,
+        ];
+        let camera = CameraEntry {
+            cam_k: frame.intrinsics.to_cam_k(),
+            depth_scale: scale,
+            cam_r_w2c: None,
+            cam_t_w2c: None,
+        };
+        // The frame goes back to the pool before the disk is touched.
+        drop(frame);
+        let part = self.part(&r);
+        let estimates = match (r.outcome, &part) {
+            (Outcome::Pose { pose, score, .. }, Some((obj_id, _))) => vec![Estimate {
+                scene_id: scene,
+                im_id,
+                obj_id: *obj_id,
+                score: short_float(score),
+                pose: Pose::from_bop(&pose.r.map(f64::from), &pose.t.map(f64::from)),
+                time: r.timings.total_us as f64 / 1e6,
+            }],
+            _ => Vec::new(),
+        };
+        let line = jsonl_line(&r, scene, im_id, part.as_ref());
+        let csv: u64 = format_results(&estimates).len() as u64 - HEADER_LEN;
+        let bytes = pngs.iter().map(|p| p.len() as u64).sum::<u64>()
+            + line.len() as u64
+            + 1
+            + csv
+            + CAMERA_ENTRY_BYTES;
+        if bytes > self.settings.max_bytes {
+            return Err(CaptureError::TooBig {
+                bytes,
+                max: self.settings.max_bytes,
+            });
+        }
+        if !self.scenes.get(&scene).is_some_and(|s| s.made) {
+            for d in ["rgb", "depth", "overlay"] {
+                let p = root.join(d);
+                self.store.create_dir_all(&p).map_err(Self::io(&p))?;
+            }
+            self.scenes.entry(scene).or_default().made = true;
+        }
+        for (i, (path, png)) in files.iter().zip(&pngs).enumerate() {
+            if let Err(e) = self.store.write(path, png) {
+                for p in &files[..i] {
+                    let _ = self.store.remove_file(p);
+                }
+                return Err(Self::io(path)(e));
+            }
+        }
+        let entry = Entry {
+            camera,
+            estimates,
+            line,
+            bytes,
+        };
+        self.scenes
+            .entry(scene)
+            .or_default()
+            .entries
+            .insert(im_id, entry);
+        if let Err(e) = self.write_meta(scene) {
+            // Undo: the index without it, the files without it (best effort: a file
+            // not rewritten now is at the next change).
+            if let Some(s) = self.scenes.get_mut(&scene) {
+                s.entries.remove(&im_id);
+            }
+            let _ = self.write_meta(scene);
+            for p in &files {
+                let _ = self.store.remove_file(p);
+            }
+            return Err(e);
+        }
+        self.count += 1;
+        self.bytes += bytes;
+        Ok(())
+    }
+
+    /// The part's object id and mesh path, if the part is configured.
+    fn part(&self, r: &PoseResult) -> Option<(u32, Option<PathBuf>)> {
+        let name = r.part.as_deref()?;
+        let p = self.settings.parts.iter().find(|p| p.name == name)?;
+        Some((p.obj_id, p.mesh.clone()))
+    }
+
+    /// The part's mesh, loaded once (a mesh that does not load is WARNed once).
+    fn mesh(&mut self, name: &str) -> Option<&Mesh> {
+        if !self.meshes.contains_key(name) {
+            let path = self
+                .settings
+                .parts
+                .iter()
+                .find(|p| p.name == name)
+                .and_then(|p| p.mesh.clone());
+            let mesh = path.and_then(|p| {
+                dcspose_bop::mesh_file::load_mesh(&p, dcspose_vision::mesh::Units::Millimetre)
+                    .map_err(|e| tracing::warn!("captures: overlay without the model: {e}"))
+                    .ok()
+            });
+            self.meshes.insert(name.to_string(), mesh);
+        }
+        self.meshes.get(name).and_then(Option::as_ref)
+    }
+
+    /// The overlay of `r` over its frame (as `dcspose inspect` draws it).
+    fn overlay(&mut self, r: &PoseResult, frame: &RgbdFrame) -> RgbImage {
+        let mut img = frame.rgb.clone();
+        let k = frame.intrinsics;
+        if let Some(roi) = r.roi {
+            draw_rect(&mut img, roi, overlay::CYAN, 1);
+        }
+        let status = r.outcome.status();
+        let colour = match status {
+            "ok" => overlay::GREEN,
+            "ng" => overlay::AMBER,
+            _ => overlay::RED,
+        };
+        let part = r.part.as_deref().unwrap_or("-");
+        let text = match r.outcome {
+            Outcome::Pose { pose, score, .. } => {
+                let p = Pose::from_bop(&pose.r.map(f64::from), &pose.t.map(f64::from));
+                let score = Some(short_float(score));
+                match self.mesh(part) {
+                    Some(m) => draw_estimate(&mut img, m, &p, &k, colour, score),
+                    None => {
+                        draw_axes(&mut img, &p, &k, 30.0, 2);
+                    }
+                }
+                format!("#{} {part}  {}", r.seq, status.to_uppercase())
+            }
+            Outcome::Failed(f) => {
+                let reason = serde_json::to_value(f)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_string))
+                    .unwrap_or_default();
+                format!("#{} {part}  FAILED: {reason}", r.seq)
+            }
+        };
+        draw_title(&mut img, &text, colour);
+        img
+    }
+
+    /// Rewrites the metadata files of `scene` from the index (estimates.csv,
+    /// captures.jsonl, then scene_camera.json); an empty scene folder is removed.
+    fn write_meta(&mut self, scene: u32) -> Result<(), CaptureError> {
+        let root = self.root(scene);
+        let Some(s) = self.scenes.get(&scene) else {
+            return Ok(());
+        };
+        if s.entries.is_empty() {
+            self.scenes.remove(&scene);
+            return self.store.remove_dir_all(&root).map_err(Self::io(&root));
+        }
+        let estimates: Vec<Estimate> = s
+            .entries
+            .values()
+            .flat_map(|e| e.estimates.iter().cloned())
+            .collect();
+        let mut lines = String::new();
+        for e in s.entries.values() {
+            lines.push_str(&e.line);
+            lines.push('\n');
+        }
+        let cams: SceneCamera = s
+            .entries
+            .iter()
+            .map(|(&id, e)| (id, e.camera.clone()))
+            .collect();
+        let cams = serde_json::to_string_pretty(&cams).unwrap_or_default() + "\n";
+        for (name, text) in [
+            ("estimates.csv", format_results(&estimates)),
+            ("captures.jsonl", lines),
+            ("scene_camera.json", cams),
+        ] {
+            let p = root.join(name);
+            self.store
+                .write(&p, text.as_bytes())
+                .map_err(Self::io(&p))?;
+        }
+        Ok(())
+    }
+
+    /// Removes the oldest captures until the limits hold.
+    fn enforce(&mut self) {
+        let (max_count, max_bytes) = (self.settings.max_count, self.settings.max_bytes);
+        let mut dirty = BTreeSet::new();
+        let mut gone = Vec::new();
+        while self.count > max_count || self.bytes > max_bytes {
+            let Some((&scene, s)) = self.scenes.iter_mut().find(|(_, s)| !s.entries.is_empty())
+            else {
+                break;
+            };
+            let Some((im_id, e)) = s.entries.pop_first() else {
+                break;
+            };
+            self.count -= 1;
+            self.bytes = self.bytes.saturating_sub(e.bytes);
+            dirty.insert(scene);
+            gone.push((scene, im_id));
+        }
+        if gone.is_empty() {
+            return;
+        }
+        // Metadata first (nothing lists a removed image), then the images.
+        for scene in dirty {
+            if let Err(e) = self.write_meta(scene) {
+                self.count(|c| c.capture_errors += 1);
+                self.warn_error(&format!("removing old captures: {e}"));
+            }
+        }
+        for &(scene, im_id) in &gone {
+            for p in image_files(&self.root(scene), im_id) {
+                let _ = self.store.remove_file(&p);
+            }
+        }
+        let n = gone.len() as u64;
+        self.count(|c| c.captures_removed += n);
+    }
+}
+
+/// The length of the CSV header line (with its newline).
+const HEADER_LEN: u64 = dcspose_bop::results::HEADER.len() as u64 + 1;
+
+/// The `captures.jsonl` line of `r` (no newline).
+fn jsonl_line(
+    r: &PoseResult,
+    scene: u32,
+    im_id: u32,
+    part: Option<&(u32, Option<PathBuf>)>,
+) -> String {
+    let (score, reason) = match r.outcome {
+        Outcome::Pose { score, .. } => (Some(short_float(score)), None),
+        Outcome::Failed(f) => (None, Some(f)),
+    };
+    let v = serde_json::json!({
+        "seq": r.seq,
+        "time_ms": r.time_ms,
+        "source": r.source,
+        "part": r.part.as_deref(),
+        "status": r.outcome.status(),
+        "reason": reason,
+        "score": score,
+        "scene_id": scene,
+        "im_id": im_id,
+        "obj_id": part.map(|p| p.0),
+        "mesh": part.and_then(|p| p.1.as_ref()),
+        "overlay": format!("overlay/{im_id:06}.png"),
+        "result": r,
+    });
+    v.to_string()
+}
+
+/// Reads a scene folder of an earlier start: `None` if it has no `scene_camera.json`
+/// (not a capture scene: left alone).
+fn read_scene(root: &Path) -> Result<Option<Scene>, String> {
+    let cam_path = root.join("scene_camera.json");
+    if !cam_path.is_file() {
+        return Ok(None);
+    }
+    let cams: SceneCamera = dcspose_bop::scene::read_json(&cam_path).map_err(|e| e.to_string())?;
+    let csv_path = root.join("estimates.csv");
+    let mut estimates: BTreeMap<u32, Vec<Estimate>> = BTreeMap::new();
+    if let Ok(text) = std::fs::read_to_string(&csv_path) {
+        for e in parse_results(&text, &csv_path).map_err(|e| e.to_string())? {
+            estimates.entry(e.im_id).or_default().push(e);
+        }
+    }
+    let mut lines: BTreeMap<u32, String> = BTreeMap::new();
+    if let Ok(text) = std::fs::read_to_string(root.join("captures.jsonl")) {
+        for l in text.lines() {
+            let im_id = serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .and_then(|v| v.get("im_id").and_then(serde_json::Value::as_u64));
+            if let Some(id) = im_id.and_then(|i| u32::try_from(i).ok()) {
+                lines.insert(id, l.to_string());
+            }
+        }
+    }
+    let mut scene = Scene {
+        entries: BTreeMap::new(),
+        made: true,
+    };
+    for (im_id, camera) in cams {
+        let files: u64 = image_files(root, im_id)
+            .iter()
+            .filter_map(|p| std::fs::metadata(p).ok())
+            .map(|m| m.len())
+            .sum();
+        let est = estimates.remove(&im_id).unwrap_or_default();
+        let line = lines.remove(&im_id).unwrap_or_default();
+        let csv = format_results(&est).len() as u64 - HEADER_LEN;
+        let bytes = files + line.len() as u64 + 1 + csv + CAMERA_ENTRY_BYTES;
+        scene.entries.insert(
+            im_id,
+            Entry {
+                camera,
+                estimates: est,
+                line,
+                bytes,
+            },
+        );
+    }
+    Ok(Some(scene))
+}
