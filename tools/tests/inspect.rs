@@ -307,3 +307,120 @@ fn a_capture_folder_draws_its_stored_result() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("not a BOP scene folder"));
 }
+
+/// A capture folder as the daemon's capture writer (`dcspose_daemon::capture::writer`)
+/// writes it: two results on the dataset's frames, a `failed` one on image 0 and an `ng`
+/// pose (the ground truth's, score 0.3) on image 1. `inspect results --scene` reads its
+/// estimates.csv and captures.jsonl without `--results` or `--models` (the mesh comes from
+/// the capture), draws both with the daemon's statuses, and scores the pose against a
+/// scene_gt.json put beside it (a capture turned regression set).
+#[test]
+fn a_daemon_capture_folder_is_inspected_as_it_is() {
+    use dcspose_daemon::capture::store::FsStore;
+    use dcspose_daemon::capture::writer::Writer;
+    use dcspose_daemon::capture::{CaptureJob, CapturePart, CaptureSettings};
+    use dcspose_hal::{FrameFormat, FramePool};
+
+    let t = tempfile::tempdir().unwrap();
+    let root = t.path().join("ds");
+    let scene = dataset(&root);
+    let dir = SceneDir::new(&scene);
+    let gt = dir.read_gt().unwrap();
+    let cams = dir.read_camera().unwrap();
+    let g = &gt[&1][0];
+    let mesh = root.join(format!("models/obj_{:06}.ply", g.obj_id));
+    let caps = t.path().join("caps");
+    let settings = CaptureSettings {
+        enabled: true,
+        dir: caps.clone(),
+        max_count: 10,
+        max_bytes: 1 << 30,
+        every_ok: 0,
+        parts: vec![CapturePart {
+            name: "part".into(),
+            obj_id: g.obj_id,
+            mesh: Some(mesh),
+        }],
+    };
+    let mut w = Writer::new(settings, Box::new(FsStore), Box::new(|_| {}));
+    w.open();
+    for im_id in [0u32, 1] {
+        let rgb = read_rgb(&dir.rgb(im_id)).unwrap();
+        let k = cams[&im_id].intrinsics(rgb.width, rgb.height);
+        let depth =
+            dcspose_bop::images::read_depth(&dir.depth(im_id), cams[&im_id].depth_scale).unwrap();
+        let format = FrameFormat {
+            intrinsics: k,
+            depth_scale: cams[&im_id].depth_scale,
+        };
+        let pool = FramePool::new(1, &format);
+        let mut frame = pool.try_take().unwrap();
+        frame.rgb = rgb;
+        frame.depth = depth;
+        let pose = g.pose();
+        let outcome = if im_id == 0 {
+            Outcome::Failed(Failure::NotFound)
+        } else {
+            Outcome::Pose {
+                pose: Pose {
+                    r: pose.r_row_major().map(|x| x as f32),
+                    t: pose.t_array().map(|x| x as f32),
+                },
+                score: 0.3,
+                accepted: false,
+            }
+        };
+        let result = PoseResult {
+            seq: im_id as u64,
+            time_ms: 1_700_000_000_000,
+            source: Source::Gpio,
+            part: part_name("part"),
+            roi: None,
+            outcome,
+            timings: Timings {
+                total_us: 40_000,
+                ..Timings::default()
+            },
+        };
+        w.capture(CaptureJob { result, frame });
+    }
+    assert_eq!(w.usage().0, 2);
+    let cap = caps.join("000001");
+    std::fs::copy(scene.join("scene_gt.json"), cap.join("scene_gt.json")).unwrap();
+    let out = t.path().join("inspect");
+    let table = ok(&dcspose(
+        &["inspect", "results", "--scene"],
+        &[&cap, Path::new("--out"), &out],
+    ));
+    assert!(out.join("overlays/000001_000000.png").is_file(), "{table}");
+    assert!(out.join("overlays/000001_000001.png").is_file(), "{table}");
+    let row0 = table
+        .lines()
+        .find(|l| l.starts_with("#0 part"))
+        .expect(&table);
+    assert!(row0.contains("FAILED: not_found"), "{row0}");
+    let row1 = table
+        .lines()
+        .find(|l| l.starts_with("#1 part"))
+        .expect(&table);
+    // ng (the daemon's status, not --min-score's), at the true pose: no error.
+    assert!(row1.contains(" ng ") && row1.contains("0.300"), "{row1}");
+    assert!(row1.contains(" 0.00 ") && row1.contains("0.000"), "{row1}");
+    assert!(table.contains("2 results (failed 1, ng 1)"), "{table}");
+    // The daemon's own overlay paints the part (the ground-truth mask) on image 1.
+    let frame = read_rgb(&dir.rgb(1)).unwrap();
+    let ov = read_rgb(&cap.join("overlay/000001.png")).unwrap();
+    let m = read_mask(&dir.mask(1, 0)).unwrap();
+    let (inside, painted) = m
+        .data
+        .iter()
+        .zip(frame.data.iter().zip(&ov.data))
+        .filter(|(v, _)| **v != 0)
+        .fold((0, 0), |(n, p), (_, (a, b))| {
+            (n + 1, p + usize::from(a != b))
+        });
+    assert!(
+        painted as f64 > 0.9 * inside as f64,
+        "{painted} of {inside}"
+    );
+}

@@ -208,7 +208,8 @@ pub fn start(
         return Ok((Capturer::disabled(), CaptureThread { thread: None }));
     }
     let (tx, rx) = mpsc::sync_channel::<CaptureJob>(QUEUE);
-    let mut writer = writer::Writer::new(settings.clone(), store, shared.clone());
+    let sink = writer::status_sink(shared.clone());
+    let mut writer = writer::Writer::new(settings.clone(), store, sink);
     let thread = std::thread::Builder::new()
         .name("dcspose-capture".into())
         .spawn(move || {

@@ -75,11 +75,42 @@ struct Scene {
     made: bool,
 }
 
+/// What the writer counts (the daemon adds them to `status`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Counted {
+    /// A capture was written.
+    Written,
+    /// A capture was skipped (over `max-bytes` alone).
+    Skipped,
+    /// A write failed.
+    Error,
+    /// This many old captures were removed.
+    Removed(u64),
+}
+
+/// Where the writer's counts go.
+pub type CountSink = Box<dyn FnMut(Counted) + Send>;
+
+/// The sink that adds counts to the daemon's `status` counters.
+pub fn status_sink(shared: Arc<Shared>) -> CountSink {
+    Box::new(move |c| {
+        shared.status.send_modify(|s| {
+            let k = &mut s.counters;
+            match c {
+                Counted::Written => k.captures_written += 1,
+                Counted::Skipped => k.captures_skipped += 1,
+                Counted::Error => k.capture_errors += 1,
+                Counted::Removed(n) => k.captures_removed += n,
+            }
+        })
+    })
+}
+
 /// The writer (one per daemon start: it writes scene folder `current`).
 pub struct Writer {
     settings: CaptureSettings,
     store: Box<dyn Store>,
-    shared: Arc<Shared>,
+    sink: CountSink,
     scenes: BTreeMap<u32, Scene>,
     current: u32,
     count: usize,
@@ -96,11 +127,11 @@ fn image_files(root: &Path, im_id: u32) -> [PathBuf; 3] {
 
 impl Writer {
     /// A writer over `store`; call [`Writer::open`] (on its thread) before capturing.
-    pub fn new(settings: CaptureSettings, store: Box<dyn Store>, shared: Arc<Shared>) -> Self {
+    pub fn new(settings: CaptureSettings, store: Box<dyn Store>, sink: CountSink) -> Self {
         Self {
             settings,
             store,
-            shared,
+            sink,
             scenes: BTreeMap::new(),
             current: 1,
             count: 0,
@@ -163,8 +194,8 @@ impl Writer {
         self.enforce();
     }
 
-    fn count(&self, f: impl FnOnce(&mut dcspose_protocol::Counters)) {
-        self.shared.status.send_modify(|s| f(&mut s.counters));
+    fn count(&mut self, c: Counted) {
+        (self.sink)(c);
     }
 
     fn warn_error(&mut self, what: &str) {
@@ -178,13 +209,13 @@ impl Writer {
     pub fn capture(&mut self, job: CaptureJob) {
         let seq = job.result.seq;
         match self.write(job) {
-            Ok(()) => self.count(|c| c.captures_written += 1),
+            Ok(()) => self.count(Counted::Written),
             Err(e @ CaptureError::TooBig { .. }) => {
-                self.count(|c| c.captures_skipped += 1);
+                self.count(Counted::Skipped);
                 self.warn_error(&format!("seq {seq}: {e}"));
             }
             Err(e) => {
-                self.count(|c| c.capture_errors += 1);
+                self.count(Counted::Error);
                 self.warn_error(&format!("seq {seq}: {e}"));
             }
         }
@@ -417,7 +448,7 @@ impl Writer {
         // Metadata first (nothing lists a removed image), then the images.
         for scene in dirty {
             if let Err(e) = self.write_meta(scene) {
-                self.count(|c| c.capture_errors += 1);
+                self.count(Counted::Error);
                 self.warn_error(&format!("removing old captures: {e}"));
             }
         }
@@ -427,7 +458,7 @@ impl Writer {
             }
         }
         let n = gone.len() as u64;
-        self.count(|c| c.captures_removed += n);
+        self.count(Counted::Removed(n));
     }
 }
 

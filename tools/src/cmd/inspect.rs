@@ -1,5 +1,5 @@
 //! `dcspose inspect`: pictures of what the cell saw. For BOP results CSV over a dataset
-//! or one scene folder (a capture), or for the daemon's journal (read-only), it writes PNG
+//! or one scene folder (a daemon capture folder: its estimates.csv and captures.jsonl), or for the daemon's journal (read-only), it writes PNG
 //! overlays of each estimated pose over its RGB frame (shaded silhouette and contour,
 //! axes, box, score and status), a contact sheet of the last N, plots of the score
 //! distribution and the cycle times, and prints each pose's error against the frame's
@@ -63,7 +63,9 @@ pub struct ResultsArgs {
     #[arg(long, conflicts_with = "scene", required_unless_present = "scene")]
     pub dataset: Option<PathBuf>,
     /// One scene folder instead (a capture: scene_camera.json, rgb/, depth/); its
-    /// results CSV is `--results`, else its scene_gt.json is drawn as the estimate.
+    /// results CSV is `--results`, else its estimates.csv (a daemon capture folder, with
+    /// captures.jsonl: the daemon's statuses, failures and meshes), else its
+    /// scene_gt.json drawn as the estimate.
     #[arg(long)]
     pub scene: Option<PathBuf>,
     /// The results CSV (scene_id,im_id,obj_id,score,R,t,time).
@@ -405,8 +407,16 @@ fn results_shots(r: &ResultsArgs) -> anyhow::Result<(Vec<Shot>, Meshes, Option<f
     };
     let estimates = match (&r.results, &r.scene) {
         (Some(p), _) => read_results(p)?,
+        (None, Some(scene)) if scene.join("estimates.csv").is_file() => {
+            read_results(&scene.join("estimates.csv"))?
+        }
         (None, Some(scene)) => gt_as_estimates(scene)?,
         (None, None) => bail!("give --results"),
+    };
+    // A daemon's capture folder: its own statuses, failures and meshes.
+    let captures = match &r.scene {
+        Some(scene) => read_captures(scene)?,
+        None => BTreeMap::new(),
     };
     let scene_of = |scene_id: u32| -> PathBuf {
         match (&split, &r.scene) {
@@ -420,13 +430,26 @@ fn results_shots(r: &ResultsArgs) -> anyhow::Result<(Vec<Shot>, Meshes, Option<f
     let mut by_image: BTreeMap<(u32, u32), Vec<Item>> = BTreeMap::new();
     let mut times: BTreeMap<(u32, u32), f64> = BTreeMap::new();
     for e in &estimates {
+        let cap = captures.get(&e.im_id);
         if let std::collections::btree_map::Entry::Vacant(v) = meshes.entry(Some(e.obj_id)) {
-            v.insert(mesh_at(&models.join(format!("obj_{:06}.ply", e.obj_id)))?);
+            match (cap.map(|c| c.mesh.clone()), &r.models) {
+                (Some(Some(m)), None) => {
+                    v.insert(mesh_at(&m)?);
+                }
+                (Some(None), None) => eprintln!(
+                    "object {}: the capture names no mesh (none in the daemon's config): \
+                     drawn without the model (give --models)",
+                    e.obj_id
+                ),
+                _ => {
+                    v.insert(mesh_at(&models.join(format!("obj_{:06}.ply", e.obj_id)))?);
+                }
+            }
         }
-        let status = if e.score >= r.min_score {
-            Status::Ok
-        } else {
-            Status::Ng
+        let status = match cap.map(|c| c.status.clone()) {
+            Some(s) => s,
+            None if e.score >= r.min_score => Status::Ok,
+            None => Status::Ng,
         };
         by_image
             .entry((e.scene_id, e.im_id))
@@ -441,6 +464,16 @@ fn results_shots(r: &ResultsArgs) -> anyhow::Result<(Vec<Shot>, Meshes, Option<f
             times.insert((e.scene_id, e.im_id), e.time * 1e3);
         }
     }
+    // Captures without an estimate (failures) are pictures too.
+    let scene_id = estimates.first().map_or(0, |e| e.scene_id);
+    for (&im_id, c) in &captures {
+        if !by_image.keys().any(|&(_, i)| i == im_id) {
+            by_image.insert((c.scene_id.unwrap_or(scene_id), im_id), Vec::new());
+        }
+        if let Some(ms) = c.total_ms {
+            times.insert((c.scene_id.unwrap_or(scene_id), im_id), ms);
+        }
+    }
     let mut shots = Vec::new();
     for ((scene_id, im_id), items) in by_image {
         let scene = scene_of(scene_id);
@@ -450,22 +483,97 @@ fn results_shots(r: &ResultsArgs) -> anyhow::Result<(Vec<Shot>, Meshes, Option<f
                 scene.display()
             );
         }
-        let status = if items.iter().any(|i| i.status == Status::Ok) {
-            Status::Ok
-        } else {
-            Status::Ng
+        let cap = captures.get(&im_id);
+        let status = match cap {
+            Some(c) => c.status.clone(),
+            None if items.iter().any(|i| i.status == Status::Ok) => Status::Ok,
+            None => Status::Ng,
+        };
+        let title = match cap {
+            Some(c) => format!("#{} {}", c.seq, c.part.as_deref().unwrap_or("-")),
+            None => format!("SCENE {scene_id} IM {im_id}"),
         };
         shots.push(Shot {
-            title: format!("SCENE {scene_id} IM {im_id}"),
+            title,
             stem: format!("{scene_id:06}_{im_id:06}"),
             frame: Some(FrameRef { scene, im_id }),
-            roi: None,
+            roi: cap.and_then(|c| c.roi),
             status,
             items,
             cycle_ms: times.get(&(scene_id, im_id)).copied(),
         });
     }
     Ok((shots, meshes, Some(r.min_score)))
+}
+
+/// One line of a daemon capture folder's `captures.jsonl` (docs/captures.md).
+struct CaptureLine {
+    seq: u64,
+    scene_id: Option<u32>,
+    part: Option<String>,
+    status: Status,
+    roi: Option<[i32; 4]>,
+    mesh: Option<PathBuf>,
+    total_ms: Option<f64>,
+}
+
+/// The `captures.jsonl` of a scene folder by image id (empty when it has none).
+fn read_captures(scene: &Path) -> anyhow::Result<BTreeMap<u32, CaptureLine>> {
+    let path = scene.join("captures.jsonl");
+    let mut out = BTreeMap::new();
+    if !path.is_file() {
+        return Ok(out);
+    }
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    for (n, line) in text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+    {
+        let v: serde_json::Value = serde_json::from_str(line)
+            .with_context(|| format!("{} line {}: not JSON", path.display(), n + 1))?;
+        let field = |k: &str| v.get(k).filter(|x| !x.is_null());
+        let (Some(seq), Some(im_id)) = (
+            field("seq").and_then(|x| x.as_u64()),
+            field("im_id")
+                .and_then(|x| x.as_u64())
+                .and_then(|x| u32::try_from(x).ok()),
+        ) else {
+            bail!("{} line {}: no seq or im_id", path.display(), n + 1);
+        };
+        let status = match field("status").and_then(|x| x.as_str()) {
+            Some("ok") => Status::Ok,
+            Some("ng") => Status::Ng,
+            Some(other) => {
+                let reason = field("reason").and_then(|x| x.as_str()).unwrap_or(other);
+                Status::Failed(reason.to_string())
+            }
+            None => bail!("{} line {}: no status", path.display(), n + 1),
+        };
+        let result = field("result");
+        let roi = result
+            .and_then(|r| r.get("box"))
+            .and_then(|b| serde_json::from_value::<[i32; 4]>(b.clone()).ok());
+        let total_ms = result
+            .and_then(|r| r.pointer("/timings_us/total"))
+            .and_then(|t| t.as_f64())
+            .filter(|t| *t > 0.0)
+            .map(|t| t / 1e3);
+        out.insert(
+            im_id,
+            CaptureLine {
+                seq,
+                scene_id: field("scene_id").and_then(|x| x.as_u64()).map(|x| x as u32),
+                part: field("part").and_then(|x| x.as_str()).map(str::to_string),
+                status,
+                roi,
+                mesh: field("mesh").and_then(|x| x.as_str()).map(PathBuf::from),
+                total_ms,
+            },
+        );
+    }
+    Ok(out)
 }
 
 /// A capture's scene_gt.json as BOP estimates (score 1, no time).
