@@ -81,8 +81,10 @@ if [ "$(id -u)" = 0 ]; then
     systemd-sysusers --root="$root" dcspose.conf >/dev/null 2>&1
     systemd-tmpfiles --root="$root" --create dcspose.conf
     uid=$(awk -F: '$1 == "dcspose" { print $3 }' "$root/etc/passwd")
-    got=$(stat -c '%u %a' "$root/var/lib/dcspose")
-    [ "$got" = "$uid 750" ] || { echo "verify.sh: /var/lib/dcspose is '$got', want '$uid 750'" >&2; exit 1; }
+    for d in /var/lib/dcspose /var/lib/dcspose/captures; do
+        got=$(stat -c '%u %a' "$root$d")
+        [ "$got" = "$uid 750" ] || { echo "verify.sh: $d is '$got', want '$uid 750'" >&2; exit 1; }
+    done
     echo "systemd-tmpfiles --create: dcspose.tmpfiles.conf OK"
 else
     echo "systemd-tmpfiles check skipped (needs root to chown)"

@@ -46,6 +46,12 @@ fn example_sets_every_default_it_does_not_change() {
     assert_eq!(example.pipeline, d.pipeline);
     assert_eq!(example.logging, d.logging);
     assert_eq!(example.camera.pool_frames, d.camera.pool_frames);
+    // Captures are on in the example (off by default), with the default limits.
+    let capture = dcspose_config::CaptureConfig {
+        enabled: true,
+        ..d.capture.clone()
+    };
+    assert_eq!(example.capture, capture);
 }
 
 #[test]

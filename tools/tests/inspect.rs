@@ -370,18 +370,20 @@ fn a_daemon_capture_folder_is_inspected_as_it_is() {
                 accepted: false,
             }
         };
-        let result = PoseResult {
-            seq: im_id as u64,
-            time_ms: 1_700_000_000_000,
-            source: Source::Gpio,
+        // Built from `failed` so that fields the result gains later keep their defaults.
+        let req = TriggerRequest {
             part: part_name("part"),
-            roi: None,
-            outcome,
-            timings: Timings {
-                total_us: 40_000,
-                ..Timings::default()
-            },
+            ..TriggerRequest::default()
         };
+        let mut result = PoseResult::failed(
+            im_id as u64,
+            1_700_000_000_000,
+            Source::Gpio,
+            &req,
+            Failure::NotFound,
+        );
+        result.outcome = outcome;
+        result.timings.total_us = 40_000;
         w.capture(CaptureJob { result, frame });
     }
     assert_eq!(w.usage().0, 2);

@@ -204,11 +204,13 @@ impl Writer {
         }
     }
 
-    /// Writes one capture (counted as written, skipped or failed), then applies the
-    /// limits.
+    /// Writes one capture and applies the limits, then counts it as written, skipped or
+    /// failed (after the removals it caused: a reader that sees the count sees them).
     pub fn capture(&mut self, job: CaptureJob) {
         let seq = job.result.seq;
-        match self.write(job) {
+        let r = self.write(job);
+        self.enforce();
+        match r {
             Ok(()) => self.count(Counted::Written),
             Err(e @ CaptureError::TooBig { .. }) => {
                 self.count(Counted::Skipped);
@@ -219,7 +221,6 @@ impl Writer {
                 self.warn_error(&format!("seq {seq}: {e}"));
             }
         }
-        self.enforce();
     }
 
     fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CaptureError + '_ {

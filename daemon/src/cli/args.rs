@@ -21,7 +21,8 @@ pub struct Args {
     /// Socket path (overrides the configuration).
     #[arg(long, value_name = "PATH")]
     pub socket: Option<PathBuf>,
-    /// State directory for the journal (overrides the configuration).
+    /// State directory for the journal and the captures (`DIR/journal.bin`,
+    /// `DIR/captures`; overrides the configuration).
     #[arg(long, value_name = "DIR")]
     pub state_dir: Option<PathBuf>,
     /// Run with the fake camera and estimator (tests and integration trials; no model).

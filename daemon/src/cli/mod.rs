@@ -86,6 +86,7 @@ fn settings(args: &Args, config: &dcspose_config::Config) -> Settings {
     }
     if let Some(d) = &args.state_dir {
         s.journal.path = d.join("journal.bin");
+        s.capture.dir = d.join("captures");
     }
     s
 }
