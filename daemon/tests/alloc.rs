@@ -1,6 +1,7 @@
 //! Counts heap allocations on the trigger-to-result path, after a warm-up:
 //! - the daemon core (GPIO trigger edge -> controller -> estimator thread -> journal ->
-//!   result broadcast -> GPIO lines) with the fake camera and estimator;
+//!   result broadcast -> GPIO lines) with the fake camera and estimator, with failure
+//!   captures off and on;
 //! - the real engine's estimate (`EngineEstimator`: box check, bank check, crop, input
 //!   planes, ONNX Runtime, quantisation, matching, pose), on the tiny fixture model and a
 //!   bank built here, for a trigger with a box and one without (depth segmentation).
@@ -102,12 +103,27 @@ fn trigger_to_result_path_allocates_nothing_after_warm_up() {
         .enable_all()
         .build()
         .unwrap()
-        .block_on(core_path());
+        .block_on(core_path(false));
 }
 
-async fn core_path() {
+/// With failure captures on (docs/captures.md), the path of `ok` results (not captured:
+/// `every-ok = 0`) allocates nothing either: the frame travels with the result and goes
+/// back to the pool. (A captured frame's writing allocates, on the writer's thread.)
+#[test]
+fn with_captures_on_the_ok_path_allocates_nothing_after_warm_up() {
+    let _one = serial();
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(core_path(true));
+}
+
+async fn core_path(captures: bool) {
     let dir = tempfile::tempdir().unwrap();
     let mut s = common::settings(dir.path());
+    s.capture.enabled = captures;
+    s.capture.dir = dir.path().join("captures");
     s.journal.capacity = 64; // 32 per file: journal generations turn over while counting
     s.pipeline.pulse = Duration::from_millis(1);
     let h = common::start(&s, Duration::ZERO).await;
