@@ -10,7 +10,8 @@
 #  4. runs the installed `dcsposed --check-config` on the installed configuration with its
 #     paths re-rooted into the scratch root (file checks on, ORT_DYLIB_PATH unset);
 #  5. starts the installed dcsposed on that configuration (the packaged model, runtime,
-#     bank and recording) and triggers it once with the installed `dcspose client`.
+#     bank and recording) and triggers it once with the installed `dcspose client`, then
+#     once for an unknown part, whose failure the configuration's [capture] keeps.
 # Usage: packaging/test-deb.sh   (after cargo build -p dcspose-daemon -p dcspose-tools -p dcspose-bridge)
 set -euo pipefail
 top=$(cd "$(dirname "$0")/.." && pwd)
@@ -97,6 +98,19 @@ case $reply in
     *'"status":"ok"'*|*'"status":"ng"'*|*'"status":"failed"'*) ;;
     *) fail "no result from the installed daemon" ;;
 esac
+# A part the daemon does not know: `failed` (unknown_part) on a grabbed frame, which the
+# installed configuration's [capture] keeps (docs/captures.md).
+reply=$("$root/usr/bin/dcspose" client --socket "$sock" --timeout 60 trigger --part no-such-part)
+case $reply in *'"unknown_part"'*) ;; *) fail "an unknown part gave $reply" ;; esac
+seq=$(echo "$reply" | sed -n 's/.*"seq":\([0-9]*\).*/\1/p' | head -n 1)
+caps=$root/var/lib/dcspose/captures/000001
+for _ in $(seq 100); do
+    grep -qs "\"seq\":$seq," "$caps/captures.jsonl" && break
+    sleep 0.1
+done
+grep -qs "\"seq\":$seq," "$caps/captures.jsonl" || fail "no capture of seq $seq in $caps"
+[ -f "$caps/overlay/$(printf %06d "$seq").png" ] || fail "no overlay of seq $seq in $caps"
+echo "installed daemon, a failed trigger: captured in $caps"
 kill "$pid"
 wait "$pid" 2>/dev/null || true
 pid=
