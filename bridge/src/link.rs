@@ -279,6 +279,7 @@ impl DaemonConn for UnixConn {
                 None => None,
             },
             roi: t.roi.map(|b| b.map(|v| v as i32)),
+            flange: None,
         };
         let cmd = Command::Trigger {
             request,

@@ -443,6 +443,7 @@ impl<O: SignalOutputs> Controller<O> {
             part,
             roi: job.request.roi,
             outcome,
+            robot: None,
             timings,
         };
         match self.machine.on_signalled(seq) {

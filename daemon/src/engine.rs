@@ -310,7 +310,10 @@ mod tests {
             }),
             search: Search::Exact,
         };
-        let req = |roi| TriggerRequest { part: None, roi };
+        let req = |roi| TriggerRequest {
+            roi,
+            ..Default::default()
+        };
         for b in [
             [i32::MAX, 0, 1, 1],
             [0, i32::MAX, 1, 1],

@@ -516,6 +516,8 @@ pub fn decode_record(b: &[u8]) -> Option<Record> {
         part,
         roi,
         outcome,
+        // Base poses are not journalled (docs/daemon.md "Journal").
+        robot: None,
         timings,
     };
     Some(if b[5] == ACCEPTED {
@@ -562,6 +564,7 @@ mod tests {
                 None
             },
             outcome,
+            robot: None,
             timings: Timings {
                 queued_us: 1,
                 capture_us: 2,

@@ -523,6 +523,7 @@ impl Connection {
             clients: self.shared.clients.load(Ordering::Relaxed) as u64,
             estimator: info.describe.clone(),
             parts: info.parts.clone(),
+            robot: None,
         }
     }
 }

@@ -163,11 +163,9 @@ fn the_real_engine_estimates_without_allocating_after_warm_up() {
     let boxed = TriggerRequest {
         part: Some(part_name("part5").unwrap()),
         roi: Some(engine_fixture::BLOCK),
+        ..Default::default()
     };
-    let segmented = TriggerRequest {
-        part: None,
-        roi: None,
-    };
+    let segmented = TriggerRequest::default();
     for req in [&boxed, &segmented] {
         // Warm-up: the segmenter's buffers, ONNX Runtime's first run, thread-locals.
         for _ in 0..3 {

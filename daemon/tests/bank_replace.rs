@@ -18,8 +18,8 @@ fn a_bank_rewritten_under_the_estimator_fails_triggers_instead_of_crashing() {
     };
     let frame = engine_fixture::frame();
     let req = TriggerRequest {
-        part: None,
         roi: Some(engine_fixture::BLOCK),
+        ..Default::default()
     };
     let before = est.estimate(&frame, &req).expect("an estimate");
     let bytes = std::fs::read(&bank).unwrap();

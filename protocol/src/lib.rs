@@ -6,6 +6,8 @@
 //! - [`request`]: requests: parsing a line (daemon), writing one (clients).
 //! - [`reply`]: error codes; reply, error and event lines; reading any line back.
 //! - [`result`]: the result object every trigger ends in, both ways.
+//! - [`robot`]: its robot-frame parts (base pose, grasps, `base_error`), the trigger's
+//!   `flange`, and the cell as `status` reports it.
 //! - [`status`]: the `status` object, its phase and counters.
 //! - [`client`]: a blocking Unix-socket client with timeouts.
 //!
@@ -16,12 +18,14 @@ pub mod client;
 pub mod reply;
 pub mod request;
 pub mod result;
+pub mod robot;
 pub mod status;
 
 pub use client::{Client, ClientError};
 pub use reply::{ErrorCode, Event, Message, Reply, WireError};
 pub use request::{parse, Command, ParseError, Request};
 pub use result::{Failure, Outcome, PoseResult, Source, TriggerRequest};
+pub use robot::{BaseError, BasePose, Flange, GraspPose, RobotFrame, RobotInfo, MAX_GRASPS};
 pub use status::{Counters, Phase, StatusReport};
 
 /// The protocol version this crate speaks.

@@ -8,6 +8,7 @@ use serde_json::{json, Map, Value};
 
 use crate::reply::ErrorCode;
 use crate::result::{part_name, RoiBox, TriggerRequest, PART_NAME_MAX};
+use crate::robot::Flange;
 use crate::VERSION;
 
 /// A parsed request.
@@ -145,6 +146,10 @@ fn parse_trigger(obj: &Map<String, Value>, id: &Value) -> Result<Command, ParseE
             )
         })?),
     };
+    let flange = match obj.get("flange") {
+        None | Some(Value::Null) => None,
+        Some(v) => Some(Flange::from_json(v).map_err(|m| bad(id, ErrorCode::BadRequest, m))?),
+    };
     let wait = match obj.get("wait") {
         None | Some(Value::Null) => false,
         Some(Value::Bool(b)) => *b,
@@ -157,7 +162,7 @@ fn parse_trigger(obj: &Map<String, Value>, id: &Value) -> Result<Command, ParseE
         }
     };
     Ok(Command::Trigger {
-        request: TriggerRequest { part, roi },
+        request: TriggerRequest { part, roi, flange },
         wait,
     })
 }
@@ -203,6 +208,9 @@ impl Request {
             Command::Trigger { request, wait } => {
                 m.insert("part".into(), json!(request.part.as_deref()));
                 m.insert("box".into(), json!(request.roi));
+                if let Some(f) = &request.flange {
+                    m.insert("flange".into(), f.to_json());
+                }
                 m.insert("wait".into(), json!(wait));
             }
             _ => {}
@@ -244,6 +252,19 @@ mod tests {
         assert!(wait);
         assert_eq!(request.part.unwrap().as_str(), "obj_05");
         assert_eq!(request.roi, Some([1, 2, 30, 40]));
+        assert_eq!(request.flange, None);
+        let r = parse(
+            br#"{"v":1,"cmd":"trigger","flange":{"position":[500,0,300],"orientation":[0,180,0]}}"#,
+        )
+        .unwrap();
+        let Command::Trigger { request, .. } = r.cmd else {
+            panic!("{r:?}")
+        };
+        let f = request.flange.expect("flange");
+        assert_eq!(
+            (f.position, f.orientation()),
+            ([500.0, 0.0, 300.0], &[0.0, 180.0, 0.0][..])
+        );
         for (c, want) in [
             ("status", Command::Status),
             ("last", Command::Last),
@@ -277,6 +298,9 @@ mod tests {
         assert!(err(r#"{"v":1,"cmd":"trigger","box":[1,2,3]}"#)
             .message
             .contains("box"));
+        let e = err(r#"{"v":1,"id":3,"cmd":"trigger","flange":{"position":[1,2,3]}}"#);
+        assert_eq!((e.code, e.id.clone()), (ErrorCode::BadRequest, json!(3)));
+        assert!(e.message.contains("flange"), "{}", e.message);
         let long = format!(r#"{{"v":1,"cmd":"trigger","part":"{}"}}"#, "p".repeat(40));
         assert!(err(&long).message.contains("part"));
     }
@@ -294,6 +318,7 @@ mod tests {
                 request: TriggerRequest {
                     part: part_name("obj_05"),
                     roi: Some([-3, 2, 30, 40]),
+                    flange: Flange::new([400.0, -0.5, 1e3], &[1.0, 0.0, 0.0, 0.0]),
                 },
                 wait: true,
             },

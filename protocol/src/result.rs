@@ -8,6 +8,8 @@
 use serde::ser::SerializeMap;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
+use crate::robot::{BaseError, BasePose, Flange, GraspPose, RobotFrame, MAX_GRASPS};
+
 /// Longest part name, in bytes.
 pub const PART_NAME_MAX: usize = 32;
 
@@ -61,6 +63,9 @@ pub struct TriggerRequest {
     pub part: Option<PartName>,
     /// Where to look, in pixels; `None`: the estimator locates the part itself.
     pub roi: Option<RoiBox>,
+    /// The robot's flange pose at the trigger (eye-in-hand cells need it for a base
+    /// pose); `None` from GPIO and from triggers without one.
+    pub flange: Option<Flange>,
 }
 
 /// Why a trigger produced no pose.
@@ -114,7 +119,7 @@ impl Failure {
 }
 
 /// A pose estimate: `X_c = R X_m + t`, R row-major, t in millimetres.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Pose {
     /// Rotation, row-major.
     #[serde(rename = "R", serialize_with = "short_floats")]
@@ -196,6 +201,10 @@ pub struct PoseResult {
     pub roi: Option<RoiBox>,
     /// Pose or failure.
     pub outcome: Outcome,
+    /// On a pose, with a `[robot]` section: the pose in the robot base frame and the
+    /// grasps, or why there is none. `None` without a `[robot]` section, on failures, and
+    /// for results read back from the journal (base poses are not journalled).
+    pub robot: Option<RobotFrame>,
     /// Timings.
     pub timings: Timings,
 }
@@ -216,13 +225,15 @@ impl PoseResult {
             part: req.part.clone(),
             roi: req.roi,
             outcome: Outcome::Failed(f),
+            robot: None,
             timings: Timings::default(),
         }
     }
 }
 
 /// JSON form (docs/protocol.md "Result object"): `seq, time_ms, source, part, box,
-/// status, reason, pose {R, t}, score, timings_us`.
+/// status, reason, pose {R, t}, score`, on a pose with a `[robot]` section `base,
+/// grasps, base_error` (docs/protocol.md "Robot frame"), then `timings_us`.
 impl Serialize for PoseResult {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         let mut m = s.serialize_map(None)?;
@@ -237,6 +248,19 @@ impl Serialize for PoseResult {
                 m.serialize_entry("reason", &None::<Failure>)?;
                 m.serialize_entry("pose", &pose)?;
                 m.serialize_entry("score", &short_float(score))?;
+                match &self.robot {
+                    None => {}
+                    Some(RobotFrame::Located { base, grasps }) => {
+                        m.serialize_entry("base", base)?;
+                        m.serialize_entry("grasps", grasps.as_slice())?;
+                        m.serialize_entry("base_error", &None::<BaseError>)?;
+                    }
+                    Some(RobotFrame::Unavailable(e)) => {
+                        m.serialize_entry("base", &None::<BasePose>)?;
+                        m.serialize_entry("grasps", &[] as &[GraspPose])?;
+                        m.serialize_entry("base_error", e)?;
+                    }
+                }
             }
             Outcome::Failed(f) => {
                 m.serialize_entry("reason", &f)?;
@@ -262,6 +286,12 @@ struct WireResult {
     reason: Option<Failure>,
     pose: Option<Pose>,
     score: Option<f32>,
+    #[serde(default)]
+    base: Option<BasePose>,
+    #[serde(default)]
+    grasps: Option<Vec<GraspPose>>,
+    #[serde(default)]
+    base_error: Option<BaseError>,
     #[serde(rename = "timings_us")]
     timings: Timings,
 }
@@ -290,6 +320,33 @@ impl<'de> Deserialize<'de> for PoseResult {
                 )))
             }
         };
+        let robot = match (w.base, w.grasps, w.base_error) {
+            (None, None, None) => None,
+            (Some(base), grasps, None) if matches!(outcome, Outcome::Pose { .. }) => {
+                let grasps = grasps.unwrap_or_default();
+                if grasps.len() > MAX_GRASPS {
+                    return Err(D::Error::custom(format!(
+                        "result {}: {} grasps; at most {MAX_GRASPS}",
+                        w.seq,
+                        grasps.len()
+                    )));
+                }
+                Some(RobotFrame::Located {
+                    base,
+                    grasps: grasps.into_iter().collect(),
+                })
+            }
+            (None, g, Some(e)) if g.as_ref().is_none_or(|g| g.is_empty()) => {
+                Some(RobotFrame::Unavailable(e))
+            }
+            _ => {
+                return Err(D::Error::custom(format!(
+                    "result {}: base, grasps and base_error do not agree (a base pose needs \
+                     a pose and no base_error; base_error no base and no grasps)",
+                    w.seq
+                )))
+            }
+        };
         Ok(Self {
             seq: w.seq,
             time_ms: w.time_ms,
@@ -297,6 +354,7 @@ impl<'de> Deserialize<'de> for PoseResult {
             part,
             roi: w.roi,
             outcome,
+            robot,
             timings: w.timings,
         })
     }
@@ -326,6 +384,7 @@ mod tests {
         let req = TriggerRequest {
             part: part_name("a"),
             roi: Some([1, 2, 3, 4]),
+            ..Default::default()
         };
         let r = PoseResult::failed(7, 99, Source::Socket, &req, Failure::Busy);
         let v = serde_json::to_value(&r).unwrap();
@@ -355,7 +414,7 @@ mod tests {
     fn json_round_trips_and_inconsistent_results_are_refused() {
         let req = TriggerRequest {
             part: part_name("obj_05"),
-            roi: None,
+            ..Default::default()
         };
         let mut r = PoseResult::failed(3, 99, Source::Gpio, &req, Failure::Camera);
         let back: PoseResult = serde_json::from_value(serde_json::to_value(&r).unwrap()).unwrap();
@@ -374,5 +433,61 @@ mod tests {
         bad["status"] = "failed".into();
         let e = serde_json::from_value::<PoseResult>(bad).unwrap_err();
         assert!(e.to_string().contains("status"), "{e}");
+    }
+
+    #[test]
+    fn robot_fields_appear_on_poses_only_and_round_trip() {
+        use crate::robot::Numbers;
+        let req = TriggerRequest::default();
+        let mut r = PoseResult::failed(4, 1, Source::Socket, &req, Failure::NotFound);
+        // A failed result has no robot fields, whatever is set.
+        r.robot = Some(RobotFrame::Unavailable(BaseError::NoFlange));
+        let v = serde_json::to_value(&r).unwrap();
+        assert!(
+            v.get("base").is_none() && v.get("base_error").is_none(),
+            "{v}"
+        );
+        r.outcome = Outcome::Pose {
+            pose: Pose::default(),
+            score: 0.9,
+            accepted: true,
+        };
+        let v = serde_json::to_value(&r).unwrap();
+        assert_eq!(v["base_error"], "no_flange");
+        assert!(v["base"].is_null());
+        assert_eq!(v["grasps"], serde_json::json!([]));
+        assert_eq!(serde_json::from_value::<PoseResult>(v).unwrap(), r);
+        let grasp = GraspPose {
+            id: 1,
+            robot: Numbers::new([1.0, 2.0, 3.0], &[10.0, 20.0, 30.0]),
+            approach: [0.0, 0.0, -1.0],
+            ..GraspPose::default()
+        };
+        r.robot = Some(RobotFrame::Located {
+            base: BasePose {
+                pose: Pose::default(),
+                robot: Numbers::new([4.0, 5.0, 6.0], &[1.0, 2.0, 3.0]),
+            },
+            grasps: [grasp].into_iter().collect(),
+        });
+        let v = serde_json::to_value(&r).unwrap();
+        assert!(v["base_error"].is_null());
+        assert_eq!(v["base"]["position"], serde_json::json!([4.0, 5.0, 6.0]));
+        assert_eq!(v["grasps"][0]["id"], 1);
+        assert_eq!(serde_json::from_value::<PoseResult>(v.clone()).unwrap(), r);
+        // Without the new fields (an older daemon, or the journal): no robot frame.
+        let mut old = v.clone();
+        for k in ["base", "grasps", "base_error"] {
+            old.as_object_mut().unwrap().remove(k);
+        }
+        assert_eq!(
+            serde_json::from_value::<PoseResult>(old).unwrap().robot,
+            None
+        );
+        // Contradictions are refused.
+        let mut both = v;
+        both["base_error"] = "no_flange".into();
+        let e = serde_json::from_value::<PoseResult>(both).unwrap_err();
+        assert!(e.to_string().contains("base_error"), "{e}");
     }
 }

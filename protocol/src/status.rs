@@ -65,4 +65,8 @@ pub struct StatusReport {
     pub estimator: String,
     /// The loaded parts.
     pub parts: Vec<String>,
+    /// The robot cell (`[robot]`): mode, convention and units of the results' base
+    /// poses and of a trigger's `flange`; absent (`null`) without one.
+    #[serde(default)]
+    pub robot: Option<crate::robot::RobotInfo>,
 }

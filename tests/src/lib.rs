@@ -459,7 +459,7 @@ impl Client {
     pub async fn trigger(&mut self, id: u32) -> Value {
         let request = dcspose_protocol::TriggerRequest {
             part: dcspose_protocol::result::part_name(PART),
-            roi: None,
+            ..Default::default()
         };
         let cmd = dcspose_protocol::Command::Trigger {
             request,

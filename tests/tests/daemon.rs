@@ -334,7 +334,7 @@ fn a_restart_after_a_kill_keeps_the_journal() {
     let sock = dir.join("dcsposed.sock");
     let trig = || dcspose_protocol::TriggerRequest {
         part: dcspose_protocol::result::part_name(PART),
-        roi: None,
+        ..Default::default()
     };
     let p = Process::spawn(&fx.config_path, dir, &dir.join("first.log"));
     let mut before = Vec::new();

@@ -162,6 +162,7 @@ fn journal_record(seq: u64, outcome: Outcome, total_us: u32) -> [u8; 160] {
         part: part_name("part"),
         roi: None,
         outcome,
+        robot: None,
         timings: Timings {
             total_us,
             ..Timings::default()

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use dcspose_protocol::result::{part_name, PART_NAME_MAX};
-use dcspose_protocol::{Client, Command, Failure, Message, Outcome, TriggerRequest};
+use dcspose_protocol::{Client, Command, Failure, Flange, Message, Outcome, TriggerRequest};
 
 /// Arguments of `dcspose client`.
 #[derive(Debug, clap::Args)]
@@ -43,6 +43,10 @@ pub enum Request {
         /// Region of interest in pixels: x,y,w,h.
         #[arg(long = "box", value_name = "X,Y,W,H")]
         roi: Option<String>,
+        /// The robot's flange pose (eye-in-hand cells), in the robot's units and
+        /// convention: x,y,z then 3 orientation numbers (4 for a quaternion).
+        #[arg(long, value_name = "X,Y,Z,O1,O2,O3[,O4]", allow_hyphen_values = true)]
+        flange: Option<String>,
         /// Return at once with the sequence number instead of waiting for the result.
         #[arg(long)]
         no_wait: bool,
@@ -113,7 +117,26 @@ fn parse_box(s: &str) -> anyhow::Result<[i32; 4]> {
     }
 }
 
-fn trigger_request(part: &Option<String>, roi: &Option<String>) -> anyhow::Result<TriggerRequest> {
+fn parse_flange(s: &str) -> anyhow::Result<Flange> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--flange {s:?}: expected numbers x,y,z,o1,o2,o3[,o4]"))?;
+    let pose = match v.as_slice() {
+        [x, y, z, o @ ..] => Flange::new([*x, *y, *z], o),
+        _ => None,
+    };
+    pose.with_context(|| {
+        format!("--flange {s:?}: expected x,y,z and 3 or 4 orientation numbers, all finite")
+    })
+}
+
+fn trigger_request(
+    part: &Option<String>,
+    roi: &Option<String>,
+    flange: Option<&str>,
+) -> anyhow::Result<TriggerRequest> {
     let part = match part {
         None => None,
         Some(p) => Some(
@@ -121,7 +144,8 @@ fn trigger_request(part: &Option<String>, roi: &Option<String>) -> anyhow::Resul
         ),
     };
     let roi = roi.as_deref().map(parse_box).transpose()?;
-    Ok(TriggerRequest { part, roi })
+    let flange = flange.map(parse_flange).transpose()?;
+    Ok(TriggerRequest { part, roi, flange })
 }
 
 fn command(r: &Request) -> anyhow::Result<Command> {
@@ -132,11 +156,16 @@ fn command(r: &Request) -> anyhow::Result<Command> {
         Request::Subscribe => Command::Subscribe,
         Request::Get { seq } => Command::Get(*seq),
         Request::Bench { part, roi, .. } => Command::Trigger {
-            request: trigger_request(part, roi)?,
+            request: trigger_request(part, roi, None)?,
             wait: true,
         },
-        Request::Trigger { part, roi, no_wait } => Command::Trigger {
-            request: trigger_request(part, roi)?,
+        Request::Trigger {
+            part,
+            roi,
+            flange,
+            no_wait,
+        } => Command::Trigger {
+            request: trigger_request(part, roi, flange.as_deref())?,
             wait: !no_wait,
         },
         Request::Fuzz { .. } | Request::Load { .. } => Command::Status,
@@ -262,6 +291,7 @@ mod tests {
         let r = Request::Trigger {
             part: Some("obj_05".into()),
             roi: Some("1,2,3,4".into()),
+            flange: None,
             no_wait: false,
         };
         let cmd = command(&r).unwrap();
@@ -273,8 +303,36 @@ mod tests {
         let long = Request::Trigger {
             part: Some("p".repeat(40)),
             roi: None,
+            flange: None,
             no_wait: true,
         };
         assert!(command(&long).unwrap_err().to_string().contains("--part"));
+        let with_flange = Request::Trigger {
+            part: None,
+            roi: None,
+            flange: Some("500,-20.5,300,0,180,-90".into()),
+            no_wait: true,
+        };
+        let cmd = command(&with_flange).unwrap();
+        let line = dcspose_protocol::Request { id: 2.into(), cmd }.to_json();
+        assert_eq!(
+            line["flange"],
+            serde_json::json!({"position": [500.0, -20.5, 300.0], "orientation": [0.0, 180.0, -90.0]})
+        );
+        for bad in [
+            "1,2,3,4,5",
+            "1,2,3,4,5,6,7,8",
+            "1,2,x,4,5,6",
+            "1,2,3,inf,5,6",
+        ] {
+            let r = Request::Trigger {
+                part: None,
+                roi: None,
+                flange: Some(bad.into()),
+                no_wait: true,
+            };
+            let e = command(&r).unwrap_err().to_string();
+            assert!(e.contains("--flange"), "{bad}: {e}");
+        }
     }
 }
