@@ -34,7 +34,7 @@ cargo test --workspace --locked
 step "shipped configs (dcsposed --check-config)"
 target/debug/dcsposed --check-config config/dcsposed.example.toml --no-file-checks
 target/debug/dcspose validate -c config/dcsposed.example.toml --no-file-checks
-target/debug/dcspose-bridge check --no-robot -c bridge/bridge.example.toml
+target/debug/dcspose-bridge check -c bridge/bridge.example.toml
 
 step "systemd files (systemd/verify.sh: verify, security score, sysusers, tmpfiles)"
 systemd/verify.sh target/debug/dcsposed

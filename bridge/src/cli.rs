@@ -2,7 +2,7 @@
 //! config), `unit-addresses` (the systemd `IPAddressAllow=` lines for a config), and
 //! `bench` (trigger-to-data-ready latency through a real Modbus client).
 
-use crate::config::{load_robot, BridgeConfig, DEFAULT_PATH};
+use crate::config::{BridgeConfig, DEFAULT_PATH};
 use crate::convert::Converter;
 use crate::link::UnixDaemon;
 use crate::registers::Registers;
@@ -31,15 +31,11 @@ enum Cmd {
         #[arg(short, long, default_value = DEFAULT_PATH)]
         config: PathBuf,
     },
-    /// Validate a config (and the `[robot]` section it names), print nothing on success.
+    /// Validate a config, print nothing on success.
     Check {
         /// The bridge config.
         #[arg(short, long)]
         config: PathBuf,
-        /// Do not read the `robot-config` file (for example configs, whose paths belong
-        /// to the target machine).
-        #[arg(long)]
-        no_robot: bool,
     },
     /// Print the systemd `RestrictAddressFamilies=` and `IPAddressAllow=` lines matching
     /// a config's `modbus.bind` and `modbus.allow`.
@@ -91,23 +87,13 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 /// The config and the converter it describes.
 pub fn load(path: &std::path::Path) -> anyhow::Result<(BridgeConfig, Converter)> {
     let c = BridgeConfig::load(path)?;
-    let robot = match &c.robot_config {
-        Some(p) => load_robot(p, &c.parts)?,
-        None => None,
-    };
-    let conv = Converter::new(c.parts.clone(), robot.as_ref()).context("the [robot] section")?;
+    let conv = Converter::new(c.parts.clone());
     Ok((c, conv))
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.cmd {
-        Cmd::Check { config, no_robot } => {
-            if no_robot {
-                BridgeConfig::load(&config).map(|_| ()).map_err(Into::into)
-            } else {
-                load(&config).map(|_| ())
-            }
-        }
+        Cmd::Check { config } => load(&config).map(|_| ()),
         Cmd::UnitAddresses { config } => {
             let c = BridgeConfig::load(&config)?;
             let inet = if c.modbus.bind.is_ipv4() {

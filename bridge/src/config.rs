@@ -1,11 +1,11 @@
 //! Owns the bridge's TOML config (`/etc/dcspose/bridge.toml`, docs/modbus.md
 //! "Configuration"): the Modbus listener and its allow-list, the daemon's socket, the
-//! register options, the part numbering, and where the `[robot]` section is read from.
+//! register options and the part numbering. The robot frame is the daemon's (its
+//! `[robot]` section): the bridge has no transform of its own.
 //! Parsing refuses unknown keys; [`BridgeConfig::check`] reports every bad value. Errors
 //! are the config crate's [`ConfigError`] (file, key, line), as for the daemon's config.
 
 use crate::registers::{WordOrder, MAX_SLOTS};
-use dcspose_config::robot::RobotConfig;
 use serde::{Deserialize, Serialize};
 use std::net::IpAddr;
 use std::path::{Path, PathBuf};
@@ -86,9 +86,10 @@ pub struct BridgeConfig {
     pub daemon: DaemonConfig,
     /// Part numbers: part number n (1-based) is the n-th name; 0 means any part.
     pub parts: Vec<String>,
-    /// A TOML file with the `[robot]` section (the daemon's `dcsposed.toml`, or the file
-    /// `dcspose calibrate hand-eye` wrote); absent: poses stay in the camera frame.
-    pub robot_config: Option<PathBuf>,
+    /// Removed (the daemon gives base poses and grasps from its own `[robot]` section):
+    /// a config that still has it is refused with a message saying so.
+    #[serde(skip_serializing)]
+    pub robot_config: Option<toml::Value>,
 }
 
 /// An allow-list entry: an address and a prefix length.
@@ -150,15 +151,10 @@ impl Net {
 }
 
 impl BridgeConfig {
-    /// Reads, parses and checks `path` (relative `robot-config` is taken from its folder).
+    /// Reads, parses and checks `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = read(path)?;
-        let mut c: BridgeConfig = parse(&text, path)?;
-        if let (Some(r), Some(dir)) = (&mut c.robot_config, path.parent()) {
-            if r.is_relative() {
-                *r = dir.join(&*r);
-            }
-        }
+        let c: BridgeConfig = parse(&text, path)?;
         invalid(path, &text, c.check())?;
         Ok(c)
     }
@@ -175,6 +171,13 @@ impl BridgeConfig {
     /// Every problem (empty when the config is usable).
     pub fn check(&self) -> Vec<Issue> {
         let mut out = Vec::new();
+        if self.robot_config.is_some() {
+            out.push(Issue::new(
+                "robot-config",
+                "removed: the daemon now gives base-frame poses and grasps from its own \
+                 [robot] section (docs/modbus.md); delete this line",
+            ));
+        }
         let m = &self.modbus;
         if m.allow.is_empty() {
             out.push(Issue::new(
@@ -255,20 +258,4 @@ fn invalid(path: &Path, text: &str, mut issues: Vec<Issue>) -> Result<(), Config
         path: path.into(),
         issues,
     })
-}
-
-/// Reads the `[robot]` section from a TOML file (other tables are ignored); validated
-/// against the bridge's part names.
-pub fn load_robot(path: &Path, parts: &[String]) -> Result<Option<RobotConfig>, ConfigError> {
-    #[derive(Deserialize)]
-    struct OnlyRobot {
-        robot: Option<RobotConfig>,
-    }
-    let text = read(path)?;
-    let c: OnlyRobot = parse(&text, path)?;
-    if let Some(r) = &c.robot {
-        let named: Vec<&str> = parts.iter().map(String::as_str).collect();
-        invalid(path, &text, r.check(&named))?;
-    }
-    Ok(c.robot)
 }

@@ -1,52 +1,34 @@
 //! Owns the translation between register contents and daemon requests and results: a
-//! PLC command becomes a daemon trigger (part number to name, box, flange pose), and a
-//! daemon result becomes the registers' slots, with poses in the robot base frame, in
-//! the robot's convention and units, and the grasp chosen for symmetric parts
-//! (dcspose-robot does the geometry).
+//! PLC command becomes a daemon trigger (part number to name, box, and the flange pose
+//! registers as the trigger's `flange`), and a daemon result becomes the registers'
+//! slots. The base-frame pose and the grasps are the daemon's own (its `[robot]`
+//! section; docs/robot.md): the bridge copies them, so registers and socket agree by
+//! construction. Without a `[robot]` section the slots carry the camera-frame pose as
+//! ZYX degrees and millimetres.
 
 use crate::link::{DaemonResult, Trigger};
 use crate::registers::{Command, Published, Reason, Slot, Status};
-use dcspose_robot::{Cell, Pose, RobotConfig};
+use dcspose_protocol::{BaseError, Flange, RobotFrame, RobotInfo};
+use dcspose_robot::convention::{from_mm, orientation_of};
+use dcspose_robot::{AngleUnit, Convention, LengthUnit};
 
-/// The bridge's view of the cell: part numbering and, if configured, the robot.
-#[derive(Clone, Debug)]
+/// The bridge's view of the cell: the part numbering.
+#[derive(Clone, Debug, Default)]
 pub struct Converter {
     /// Part number n is `parts[n - 1]`.
     pub parts: Vec<String>,
-    /// The robot cell; `None`: poses stay in the camera frame.
-    pub cell: Option<Cell>,
-    /// Used for the numbers when there is no cell (ZYX degrees, mm).
-    plain: Cell,
-}
-
-/// A command ready for the daemon.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Prepared {
-    /// The daemon trigger.
-    pub trigger: Trigger,
-    /// `base_from_camera` for this command (`None`: no robot cell).
-    pub base_from_camera: Option<Pose>,
 }
 
 impl Converter {
-    /// From the part list and an optional `[robot]` section.
-    pub fn new(
-        parts: Vec<String>,
-        robot: Option<&RobotConfig>,
-    ) -> Result<Self, dcspose_robot::RobotError> {
-        let cell = robot.map(Cell::from_config).transpose()?;
-        let plain = Cell::from_config(&RobotConfig {
-            transform: dcspose_robot::RobotPoseConfig {
-                position: [0.0; 3],
-                orientation: vec![0.0; 3],
-            },
-            ..RobotConfig::default()
-        })?;
-        Ok(Self { parts, cell, plain })
+    /// From the part list.
+    pub fn new(parts: Vec<String>) -> Self {
+        Self { parts }
     }
 
-    /// The daemon trigger for a command, or the reason it is answered at once.
-    pub fn prepare(&self, cmd: &Command) -> Result<Prepared, Reason> {
+    /// The daemon trigger for a command, or the reason it is answered at once. `robot`
+    /// is the daemon's cell as its last `status` said: it tells how many orientation
+    /// numbers of the flange registers count (without one the flange is not sent).
+    pub fn prepare(&self, cmd: &Command, robot: Option<&RobotInfo>) -> Result<Trigger, Reason> {
         let part = match cmd.part {
             0 => None,
             n => Some(
@@ -61,83 +43,84 @@ impl Converter {
                 return Err(Reason::BadBox);
             }
         }
-        let base_from_camera = match &self.cell {
-            None => None,
-            Some(cell) => {
-                let flange = match &cmd.flange {
-                    Some(f) => {
-                        let n = cell.convention.len();
-                        let pos = [f[0] as f64, f[1] as f64, f[2] as f64];
-                        let o: Vec<f64> = f[3..3 + n].iter().map(|v| *v as f64).collect();
-                        Some(cell.from_robot(pos, &o).map_err(|_| Reason::NoFlangePose)?)
-                    }
-                    None => None,
-                };
-                Some(
-                    cell.base_from_camera(flange.as_ref())
-                        .map_err(|_| Reason::NoFlangePose)?,
-                )
+        let flange = match (&cmd.flange, robot) {
+            (Some(f), Some(info)) => {
+                let n = (info.orientation_numbers as usize).clamp(3, 4);
+                let pos = [f[0], f[1], f[2]].map(f64::from);
+                let o: [f64; 4] = [f[3], f[4], f[5], f[6]].map(f64::from);
+                Some(Flange::new(pos, &o[..n]).ok_or(Reason::BadFlangePose)?)
             }
+            _ => None,
         };
-        Ok(Prepared {
-            trigger: Trigger {
-                part,
-                roi: cmd.roi.map(|b| b.map(u32::from)),
-            },
-            base_from_camera,
+        Ok(Trigger {
+            part,
+            roi: cmd.roi.map(|b| b.map(u32::from)),
+            flange,
         })
     }
 
-    /// The registers' view of a daemon result.
-    pub fn publish(&self, r: &DaemonResult, base_from_camera: Option<&Pose>) -> Published {
+    /// The registers' view of a daemon result: each slot the first grasp's tool pose
+    /// (grasp number = its id) or, without grasps, the object's base pose; a result
+    /// whose base pose the daemon could not give fails (`no_flange`, `bad_flange`), so
+    /// the PLC never reads a camera-frame pose as a base-frame one.
+    pub fn publish(&self, r: &DaemonResult) -> Published {
         let status = match r.status.as_str() {
             "ok" => Status::Ok,
             "ng" => Status::Ng,
             _ => Status::Failed,
         };
-        let reason = (status == Status::Failed)
+        let mut reason = (status == Status::Failed)
             .then(|| Reason::from_daemon(r.reason.as_deref().unwrap_or("")));
-        let numbers = self.cell.as_ref().unwrap_or(&self.plain);
-        let slots = r
-            .instances
-            .iter()
-            .map(|inst| {
-                let mut pose = match base_from_camera {
-                    Some(b) => b.compose(&inst.pose),
-                    None => inst.pose,
-                };
-                let mut grasp = 0;
-                if let (Some(cell), Some(part), Some(_)) =
-                    (&self.cell, &inst.part, base_from_camera)
-                {
-                    if let Some(g) = cell.choose_grasp(part, &pose) {
-                        pose = g.base_from_tool;
-                        grasp = g.grasp as u16 + 1;
+        let mut base_frame = false;
+        let mut slots = Vec::with_capacity(r.instances.len());
+        for inst in &r.instances {
+            let (pose, grasp) = match &inst.robot {
+                None => (camera_numbers(&inst.pose), 0),
+                Some(RobotFrame::Located { base, grasps }) => {
+                    base_frame = true;
+                    match grasps.first() {
+                        Some(g) => (g.robot.slot(), g.id),
+                        None => (base.robot.slot(), 0),
                     }
                 }
-                let p = numbers.to_robot(&pose);
-                let mut v = [0f32; 7];
-                for (d, s) in v.iter_mut().zip(p.position.iter().chain(&p.orientation)) {
-                    *d = *s as f32;
+                Some(RobotFrame::Unavailable(e)) => {
+                    reason = Some(match e {
+                        BaseError::NoFlange => Reason::NoFlangePose,
+                        BaseError::BadFlange => Reason::BadFlangePose,
+                    });
+                    slots.clear();
+                    break;
                 }
-                Slot {
-                    pose: v,
-                    score: inst.score as f32,
-                    part: inst
-                        .part
-                        .as_ref()
-                        .and_then(|n| self.parts.iter().position(|p| p == n))
-                        .map_or(0, |i| i as u16 + 1),
-                    grasp,
-                }
-            })
-            .collect();
+            };
+            slots.push(Slot {
+                pose,
+                score: inst.score as f32,
+                part: inst
+                    .part
+                    .as_ref()
+                    .and_then(|n| self.parts.iter().position(|p| p == n))
+                    .map_or(0, |i| i as u16 + 1),
+                grasp,
+            });
+        }
+        let status = if reason.is_some() {
+            Status::Failed
+        } else {
+            status
+        };
         Published {
             seq: r.seq as u32,
             status: Some(status),
             reason,
-            base_frame: base_from_camera.is_some(),
+            base_frame: base_frame && !slots.is_empty(),
             slots,
         }
     }
+}
+
+/// A camera-frame pose as slot numbers: mm and ZYX degrees (docs/modbus.md).
+pub fn camera_numbers(p: &dcspose_robot::Pose) -> [f32; 7] {
+    let t = from_mm(p.t, LengthUnit::Mm);
+    let o = orientation_of(&p.r, Convention::Zyx, AngleUnit::Deg);
+    [t[0], t[1], t[2], o[0], o[1], o[2], 0.0].map(|v| v as f32)
 }

@@ -4,8 +4,8 @@
 //! # Layout
 //! - [`registers`]: the register map and its state machine (pure): reads, writes, the
 //!   command counter's edge, acknowledge, data-ready, heartbeat, state and fault.
-//! - [`convert`]: commands to daemon triggers, daemon results to register slots (base
-//!   frame, robot convention, grasps), through dcspose-robot.
+//! - [`convert`]: commands to daemon triggers (with the flange registers as `flange`),
+//!   daemon results to register slots (the daemon's base pose and grasps).
 //! - [`link`]: the [`link::Daemon`] trait and its implementation over the daemon's
 //!   socket protocol.
 //! - [`server`]: the running bridge: Modbus service, allow-list, link task, heartbeat.

@@ -8,7 +8,8 @@
 use dcspose_protocol::reply::DecodeError;
 use dcspose_protocol::result::part_name;
 use dcspose_protocol::{
-    Command, Event, Message, Outcome, Phase, PoseResult, Reply, Request, TriggerRequest,
+    Command, Event, Flange, Message, Outcome, Phase, PoseResult, Reply, Request, RobotFrame,
+    RobotInfo, TriggerRequest,
 };
 use dcspose_robot::Pose;
 use std::collections::VecDeque;
@@ -50,12 +51,15 @@ pub enum LinkError {
 }
 
 /// The daemon's health, from `status`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Health {
     /// The daemon reports a fault.
     pub fault: bool,
     /// The daemon's phase is `idle` (it would take a trigger now).
     pub idle: bool,
+    /// The daemon's robot cell (convention and units of base poses and of the flange),
+    /// `None` when it has no `[robot]` section.
+    pub robot: Option<RobotInfo>,
 }
 
 /// What one trigger asks for.
@@ -65,6 +69,8 @@ pub struct Trigger {
     pub part: Option<String>,
     /// `[x, y, w, h]` pixels, if given.
     pub roi: Option<[u32; 4]>,
+    /// The robot's flange pose, in the daemon's robot numbers, if given.
+    pub flange: Option<Flange>,
 }
 
 /// One found instance.
@@ -76,6 +82,9 @@ pub struct Instance {
     pub pose: Pose,
     /// Match score.
     pub score: f64,
+    /// The daemon's base pose and grasps, or why there are none (`None`: the daemon has
+    /// no `[robot]` section).
+    pub robot: Option<RobotFrame>,
 }
 
 /// A result as the bridge needs it.
@@ -109,7 +118,8 @@ pub trait DaemonConn: Send + 'static {
     fn result(&mut self, seq: u64) -> impl Future<Output = Result<DaemonResult, LinkError>> + Send;
 }
 
-/// The bridge's view of a daemon result (one instance: the daemon reports one pose).
+/// The bridge's view of a daemon result (one instance: the daemon reports one pose, with
+/// its robot frame as the daemon computed it).
 pub fn from_wire(r: &PoseResult) -> DaemonResult {
     let (reason, instances) = match r.outcome {
         Outcome::Pose { pose, score, .. } => {
@@ -119,6 +129,7 @@ pub fn from_wire(r: &PoseResult) -> DaemonResult {
                 part: r.part.as_ref().map(|p| p.to_string()),
                 pose: Pose::from_bop(&rm, &t),
                 score: score as f64,
+                robot: r.robot.clone(),
             };
             (None, vec![inst])
         }
@@ -267,6 +278,7 @@ impl DaemonConn for UnixConn {
         Ok(Health {
             fault: s.fault,
             idle: s.phase == Phase::Idle,
+            robot: s.robot,
         })
     }
 
@@ -279,7 +291,7 @@ impl DaemonConn for UnixConn {
                 None => None,
             },
             roi: t.roi.map(|b| b.map(|v| v as i32)),
-            flange: None,
+            flange: t.flange,
         };
         let cmd = Command::Trigger {
             request,

@@ -130,6 +130,9 @@ pub enum Reason {
     Interrupted = 14,
     /// A reason this bridge does not know.
     Other = 15,
+    /// The flange pose registers do not fit the daemon's convention (not finite, or a
+    /// quaternion not of unit length).
+    BadFlangePose = 16,
 }
 
 impl Reason {

@@ -7,7 +7,7 @@
 
 use crate::config::Net;
 use crate::convert::Converter;
-use crate::link::{Daemon, DaemonConn, LinkError};
+use crate::link::{Daemon, DaemonConn, Health, LinkError};
 use crate::registers::{self, Command, Fault, Reason, Registers};
 use std::future::{ready, Ready};
 use std::io;
@@ -250,17 +250,23 @@ async fn link<D: Daemon>(
                 continue;
             }
         };
-        match conn.status().await {
-            Ok(h) => health(&regs, h.fault),
+        let robot = match conn.status().await {
+            Ok(h) => health(&regs, h),
             Err(e) => {
                 tracing::warn!("daemon status failed: {e}");
                 lock(&regs).set_fault(Fault::DaemonUnreachable);
                 continue;
             }
-        }
+        };
         tracing::info!("connected to the daemon");
         pause = Duration::from_millis(100);
-        let err = serve_link(&mut conn, &conv, &regs, &mut rx, timing, &stop).await;
+        let mut link = Link {
+            conv: &conv,
+            regs: &regs,
+            robot,
+            timing,
+        };
+        let err = link.serve(&mut conn, &mut rx, &stop).await;
         match err {
             None => return,
             Some(e) => {
@@ -271,95 +277,105 @@ async fn link<D: Daemon>(
     }
 }
 
-fn health(regs: &Shared, fault: bool) {
-    lock(regs).set_fault(if fault {
+/// Shows the daemon's health; returns its robot cell.
+fn health(regs: &Shared, h: Health) -> Option<dcspose_protocol::RobotInfo> {
+    lock(regs).set_fault(if h.fault {
         Fault::DaemonFault
     } else {
         Fault::None
     });
+    h.robot
 }
 
-/// Serves one connection; `None` when stopped, else the error that ended it.
-async fn serve_link<C: DaemonConn>(
-    conn: &mut C,
-    conv: &Converter,
-    regs: &Shared,
-    rx: &mut mpsc::Receiver<Command>,
+/// One connection's state: the converter, the registers, and the daemon's robot cell
+/// as its last `status` said (it tells the flange's count of orientation numbers).
+struct Link<'a> {
+    conv: &'a Converter,
+    regs: &'a Shared,
+    robot: Option<dcspose_protocol::RobotInfo>,
     timing: Timing,
-    stop: &CancellationToken,
-) -> Option<LinkError> {
-    let mut poll = tokio::time::interval(timing.status_interval);
-    poll.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    loop {
-        tokio::select! {
-            _ = stop.cancelled() => return None,
-            _ = poll.tick() => match conn.status().await {
-                Ok(h) => health(regs, h.fault),
-                Err(e) => return Some(e),
-            },
-            cmd = rx.recv() => {
-                let cmd = cmd?;
-                if let Some(e) = run_command(conn, conv, regs, &cmd, timing).await {
-                    return Some(e);
+}
+
+impl Link<'_> {
+    /// Serves one connection; `None` when stopped, else the error that ended it.
+    async fn serve<C: DaemonConn>(
+        &mut self,
+        conn: &mut C,
+        rx: &mut mpsc::Receiver<Command>,
+        stop: &CancellationToken,
+    ) -> Option<LinkError> {
+        let mut poll = tokio::time::interval(self.timing.status_interval);
+        poll.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            tokio::select! {
+                _ = stop.cancelled() => return None,
+                _ = poll.tick() => match conn.status().await {
+                    Ok(h) => self.robot = health(self.regs, h),
+                    Err(e) => return Some(e),
+                },
+                cmd = rx.recv() => {
+                    let cmd = cmd?;
+                    if let Some(e) = self.run_command(conn, &cmd).await {
+                        return Some(e);
+                    }
                 }
             }
         }
     }
-}
 
-/// One command to its result in the registers; a link error also fails the command.
-async fn run_command<C: DaemonConn>(
-    conn: &mut C,
-    conv: &Converter,
-    regs: &Shared,
-    cmd: &Command,
-    timing: Timing,
-) -> Option<LinkError> {
-    let finish = |p: &registers::Published| lock(regs).finish(cmd.counter, p);
-    let prepared = match conv.prepare(cmd) {
-        Ok(p) => p,
-        Err(reason) => {
-            finish(&registers::failed(reason));
-            return None;
-        }
-    };
-    let seq = match conn.trigger(&prepared.trigger).await {
-        Ok(s) => s,
-        Err(LinkError::Refused { code, .. }) => {
-            finish(&registers::failed(Reason::from_daemon(&code)));
-            return None;
-        }
-        Err(e) => {
-            finish(&registers::failed(Reason::DaemonUnreachable));
-            return Some(e);
-        }
-    };
-    lock(regs).acknowledge(cmd.counter);
-    match tokio::time::timeout(timing.result_timeout, conn.result(seq)).await {
-        Ok(Ok(r)) => {
-            lock(regs).publish(
-                cmd.counter,
-                &conv.publish(&r, prepared.base_from_camera.as_ref()),
-            );
-            // Busy until the daemon has signalled the result and takes triggers again.
-            let t0 = tokio::time::Instant::now();
-            let err = loop {
-                match conn.status().await {
-                    Ok(h) if h.idle || t0.elapsed() > timing.result_timeout => break None,
-                    Ok(_) => tokio::time::sleep(Duration::from_millis(2)).await,
-                    Err(e) => break Some(e),
-                }
-            };
-            lock(regs).release();
-            err
-        }
-        Ok(Err(e)) => {
-            finish(&registers::failed(Reason::DaemonUnreachable));
-            Some(e)
-        }
-        Err(_) => {
-            finish(&registers::failed(Reason::Timeout));
-            Some(LinkError::Timeout(timing.result_timeout))
+    /// One command to its result in the registers; a link error also fails the command.
+    async fn run_command<C: DaemonConn>(
+        &mut self,
+        conn: &mut C,
+        cmd: &Command,
+    ) -> Option<LinkError> {
+        let (regs, timing) = (self.regs, self.timing);
+        let finish = |p: &registers::Published| lock(regs).finish(cmd.counter, p);
+        let trigger = match self.conv.prepare(cmd, self.robot.as_ref()) {
+            Ok(t) => t,
+            Err(reason) => {
+                finish(&registers::failed(reason));
+                return None;
+            }
+        };
+        let seq = match conn.trigger(&trigger).await {
+            Ok(s) => s,
+            Err(LinkError::Refused { code, .. }) => {
+                finish(&registers::failed(Reason::from_daemon(&code)));
+                return None;
+            }
+            Err(e) => {
+                finish(&registers::failed(Reason::DaemonUnreachable));
+                return Some(e);
+            }
+        };
+        lock(regs).acknowledge(cmd.counter);
+        match tokio::time::timeout(timing.result_timeout, conn.result(seq)).await {
+            Ok(Ok(r)) => {
+                lock(regs).publish(cmd.counter, &self.conv.publish(&r));
+                // Busy until the daemon has signalled the result and takes triggers again.
+                let t0 = tokio::time::Instant::now();
+                let err = loop {
+                    match conn.status().await {
+                        Ok(h) if h.idle || t0.elapsed() > timing.result_timeout => {
+                            self.robot = h.robot;
+                            break None;
+                        }
+                        Ok(_) => tokio::time::sleep(Duration::from_millis(2)).await,
+                        Err(e) => break Some(e),
+                    }
+                };
+                lock(regs).release();
+                err
+            }
+            Ok(Err(e)) => {
+                finish(&registers::failed(Reason::DaemonUnreachable));
+                Some(e)
+            }
+            Err(_) => {
+                finish(&registers::failed(Reason::Timeout));
+                Some(LinkError::Timeout(timing.result_timeout))
+            }
         }
     }
 }

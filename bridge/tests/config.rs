@@ -1,8 +1,9 @@
 //! The bridge config: the shipped example parses and validates, its defaults match the
 //! documented ones, bad values are all reported with their keys, the allow-list
-//! matches addresses and networks, and a `[robot]` section is read from another file.
+//! matches addresses and networks, and the removed `robot-config` key says where the
+//! robot frame comes from now.
 
-use dcspose_bridge::config::{load_robot, BridgeConfig, ConfigError, Net};
+use dcspose_bridge::config::{BridgeConfig, ConfigError, Net};
 use std::path::PathBuf;
 
 fn example() -> PathBuf {
@@ -83,18 +84,24 @@ fn allow_list_entries_match_addresses_and_networks() {
 }
 
 #[test]
-fn the_robot_section_is_read_from_its_file_and_checked() {
+fn the_removed_robot_config_key_names_the_daemons_robot_section() {
     let dir = tempfile::tempdir().unwrap();
-    let p = dir.path().join("dcsposed.toml");
-    let text = "[camera]\nbackend = \"replay\"\n\n[robot]\nmode = \"eye-in-hand\"\n\
-                transform = { position = [0.0, 0.0, 50.0], orientation = [0.0, 0.0, 0.0] }\n\n\
-                [[robot.grasps]]\npart = \"bracket\"\nposition = [0.0, 0.0, 5.0]\napproach = [0.0, 0.0, -1.0]\n";
+    let p = dir.path().join("b.toml");
+    let text = "parts = [\"nut\"]\nrobot-config = \"/etc/dcspose/dcsposed.toml\"\n\
+                [modbus]\nallow = [\"127.0.0.1\"]\n";
     std::fs::write(&p, text).unwrap();
-    let r = load_robot(&p, &["bracket".into()]).unwrap().unwrap();
-    assert_eq!(r.grasps.len(), 1);
-    let e = load_robot(&p, &["nut".into()]).unwrap_err().to_string();
-    assert!(
-        e.contains("robot.grasps[0].part: `bracket` is not a [[parts]] name"),
-        "{e}"
+    let e = BridgeConfig::load(&p).unwrap_err();
+    let issues = e.issues();
+    assert_eq!(issues.len(), 1, "{e}");
+    assert_eq!(
+        (issues[0].key.as_str(), issues[0].line),
+        ("robot-config", Some(2))
     );
+    assert!(issues[0].message.contains("[robot]"), "{e}");
+    std::fs::write(
+        &p,
+        text.replace("robot-config = \"/etc/dcspose/dcsposed.toml\"\n", ""),
+    )
+    .unwrap();
+    BridgeConfig::load(&p).unwrap();
 }

@@ -1,11 +1,14 @@
 //! Commands to daemon triggers and daemon results to slots: part numbers, boxes, the
-//! eye-in-hand flange pose from the registers, and a symmetric part's grasp in the slot.
+//! flange pose registers as the trigger's `flange` (counted by the daemon's convention),
+//! and the daemon's own base pose and grasps copied into the slot.
 
-use dcspose_bridge::convert::Converter;
+use dcspose_bridge::convert::{camera_numbers, Converter};
 use dcspose_bridge::link::{DaemonResult, Instance, Trigger};
 use dcspose_bridge::registers::{Command, Reason, Status};
-use dcspose_config::robot::{GraspConfig, HandEyeMode, SymmetryConfig};
-use dcspose_robot::{angle_deg, distance_mm, Pose, RobotConfig, RobotPoseConfig};
+use dcspose_protocol::result::Pose as WirePose;
+use dcspose_protocol::robot::Numbers;
+use dcspose_protocol::{BaseError, BasePose, Flange, GraspPose, RobotFrame, RobotInfo};
+use dcspose_robot::Pose;
 use glam::{DMat3, DVec3};
 
 fn cmd(part: u16, roi: Option<[u16; 4]>, flange: Option<[f32; 7]>) -> Command {
@@ -17,122 +20,132 @@ fn cmd(part: u16, roi: Option<[u16; 4]>, flange: Option<[f32; 7]>) -> Command {
     }
 }
 
-fn eye_in_hand() -> RobotConfig {
-    RobotConfig {
-        mode: HandEyeMode::EyeInHand,
-        // Camera 100 mm along the flange's z, same orientation.
-        transform: RobotPoseConfig {
-            position: [0.0, 0.0, 100.0],
-            orientation: vec![0.0, 0.0, 0.0],
-        },
-        grasps: vec![GraspConfig {
-            part: "nut".into(),
-            name: "top".into(),
-            priority: 0,
-            position: [0.0, 0.0, 5.0],
-            approach: [0.0, 0.0, 1.0],
-            closing: [1.0, 0.0, 0.0],
-        }],
-        symmetries: vec![SymmetryConfig {
-            part: "nut".into(),
-            axis: [0.0, 0.0, 1.0],
-            point: [0.0; 3],
-            fold: 6,
-        }],
-        ..RobotConfig::default()
+fn info(convention: &str, n: u8) -> RobotInfo {
+    RobotInfo {
+        mode: "eye-in-hand".into(),
+        convention: convention.into(),
+        length_unit: "mm".into(),
+        angle_unit: "deg".into(),
+        orientation_numbers: n,
     }
+}
+
+fn conv() -> Converter {
+    Converter::new(vec!["bolt".into(), "nut".into()])
 }
 
 #[test]
 fn part_numbers_boxes_and_the_flange_pose() {
-    let c = Converter::new(vec!["bolt".into(), "nut".into()], Some(&eye_in_hand())).unwrap();
+    let c = conv();
+    let zyx = info("zyx", 3);
     let flange = [500.0, 0.0, 400.0, 0.0, 0.0, 180.0, 0.0];
-    let p = c
-        .prepare(&cmd(2, Some([1, 2, 3, 4]), Some(flange)))
+    let t = c
+        .prepare(&cmd(2, Some([1, 2, 3, 4]), Some(flange)), Some(&zyx))
         .unwrap();
     assert_eq!(
-        p.trigger,
+        t,
         Trigger {
             part: Some("nut".into()),
-            roi: Some([1, 2, 3, 4])
+            roi: Some([1, 2, 3, 4]),
+            flange: Flange::new([500.0, 0.0, 400.0], &[0.0, 0.0, 180.0]),
         }
     );
-    // Flange Rx(180) at (500, 0, 400); the camera 100 mm along its z: 100 mm lower.
-    let b = p.base_from_camera.unwrap();
-    assert!(
-        distance_mm(
-            &b,
-            &Pose::new(DMat3::IDENTITY, DVec3::new(500.0, 0.0, 300.0))
-        ) < 1e-4
-    );
-    assert!(
-        angle_deg(
-            &b,
-            &Pose::new(DMat3::from_rotation_x(std::f64::consts::PI), DVec3::ZERO)
-        ) < 1e-4
-    );
-    assert_eq!(c.prepare(&cmd(0, None, None)), Err(Reason::NoFlangePose));
+    // A quaternion cell takes all four orientation registers.
+    let q = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
+    let t = c
+        .prepare(&cmd(0, None, Some(q)), Some(&info("quaternion", 4)))
+        .unwrap();
+    assert_eq!(t.flange.unwrap().orientation(), &[1.0, 0.0, 0.0, 0.0]);
+    // A daemon without [robot] gets no flange (it would ignore it).
     assert_eq!(
-        c.prepare(&cmd(3, None, Some(flange))),
+        c.prepare(&cmd(0, None, Some(flange)), None).unwrap().flange,
+        None
+    );
+    assert_eq!(
+        c.prepare(&cmd(3, None, Some(flange)), Some(&zyx)),
         Err(Reason::BadPartNumber)
     );
     assert_eq!(
-        c.prepare(&cmd(0, Some([1, 2, 0, 4]), Some(flange))),
+        c.prepare(&cmd(0, Some([1, 2, 0, 4]), Some(flange)), Some(&zyx)),
         Err(Reason::BadBox)
     );
     let nan = [f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
     assert_eq!(
-        c.prepare(&cmd(0, None, Some(nan))),
-        Err(Reason::NoFlangePose)
-    );
-    // Without a [robot] section the pose stays in the camera frame.
-    let plain = Converter::new(vec![], None).unwrap();
-    assert_eq!(
-        plain.prepare(&cmd(0, None, None)).unwrap().base_from_camera,
-        None
+        c.prepare(&cmd(0, None, Some(nan)), Some(&zyx)),
+        Err(Reason::BadFlangePose)
     );
 }
 
-#[test]
-fn a_symmetric_parts_slot_carries_the_grasp_closest_to_the_reference() {
-    let c = Converter::new(vec!["bolt".into(), "nut".into()], Some(&eye_in_hand())).unwrap();
-    let flange = [500.0, 0.0, 400.0, 0.0, 0.0, 180.0, 0.0];
-    let p = c.prepare(&cmd(2, None, Some(flange))).unwrap();
-    // The nut 300 mm in front of the camera, turned 50 degrees about its axis.
-    let cam_obj = Pose::new(
-        DMat3::from_rotation_z(50f64.to_radians()),
-        DVec3::new(0.0, 0.0, 300.0),
-    );
-    let r = DaemonResult {
+fn result(robot: Option<RobotFrame>) -> DaemonResult {
+    DaemonResult {
         seq: 9,
         status: "ok".into(),
         reason: None,
         instances: vec![Instance {
             part: Some("nut".into()),
-            pose: cam_obj,
+            pose: Pose::new(
+                DMat3::from_rotation_z(50f64.to_radians()),
+                DVec3::new(1.0, 2.0, 300.0),
+            ),
             score: 0.9,
+            robot,
         }],
+    }
+}
+
+#[test]
+fn slots_carry_the_daemons_grasp_or_base_pose_or_the_camera_pose() {
+    let c = conv();
+    let base = BasePose {
+        pose: WirePose::default(),
+        robot: Numbers::new([500.0, 10.0, 95.0], &[-10.0, 0.0, 180.0]),
     };
-    let out = c.publish(&r, p.base_from_camera.as_ref());
+    let grasp = GraspPose {
+        id: 2,
+        priority: 0,
+        symmetry: 5,
+        robot: Numbers::new([500.0, 10.0, 100.0], &[-10.0, 0.0, 180.0]),
+        approach: [0.0, 0.0, -1.0],
+    };
+    let located = |grasps: &[GraspPose]| RobotFrame::Located {
+        base,
+        grasps: grasps.iter().copied().collect(),
+    };
+    let out = c.publish(&result(Some(located(&[grasp]))));
     assert_eq!(
         (out.seq, out.status, out.base_frame),
         (9, Some(Status::Ok), true)
     );
     let s = out.slots[0];
-    assert_eq!((s.part, s.grasp), (2, 1));
-    // 6-fold: the wrist turns 50 - 60 = -10 degrees, not 50. Tool down is ZYX (A, 0, 180).
-    let [_, _, z, a, b, cc, _] = s.pose;
-    assert!((z - (300.0 - 300.0 - 5.0)).abs() < 1e-3, "{:?}", s.pose);
+    assert_eq!((s.part, s.grasp, s.score), (2, 2, 0.9));
+    assert_eq!(s.pose, [500.0, 10.0, 100.0, -10.0, 0.0, 180.0, 0.0]);
+    // No grasp: the object's base pose, grasp number 0.
+    let s = c.publish(&result(Some(located(&[])))).slots[0];
+    assert_eq!((s.grasp, s.pose), (0, base.robot.slot()));
+    // No [robot] on the daemon: the camera pose, mm and ZYX degrees, frame 0.
+    let out = c.publish(&result(None));
+    assert!(!out.base_frame);
+    let [x, y, z, a, b, cc, _] = out.slots[0].pose;
+    assert_eq!((x, y, z), (1.0, 2.0, 300.0));
     assert!(
-        b.abs() < 1e-3 && (cc.abs() - 180.0).abs() < 1e-3,
-        "{:?}",
-        s.pose
+        (a - 50.0).abs() < 1e-4 && b.abs() < 1e-4 && cc.abs() < 1e-4,
+        "{a} {b} {cc}"
     );
-    assert!(
-        a.abs() < 10.0 + 1e-3 && a.abs() > 10.0 - 1e-3,
-        "{:?}",
-        s.pose
+    assert_eq!(
+        out.slots[0].pose,
+        camera_numbers(&result(None).instances[0].pose)
     );
+    // No base pose: the command fails, with the daemon's reason, and no slot.
+    for (e, want) in [
+        (BaseError::NoFlange, Reason::NoFlangePose),
+        (BaseError::BadFlange, Reason::BadFlangePose),
+    ] {
+        let out = c.publish(&result(Some(RobotFrame::Unavailable(e))));
+        assert_eq!(
+            (out.status, out.reason, out.slots.len(), out.base_frame),
+            (Some(Status::Failed), Some(want), 0, false)
+        );
+    }
     // A failed result: no slots, the daemon's reason.
     let f = DaemonResult {
         seq: 10,
@@ -140,7 +153,7 @@ fn a_symmetric_parts_slot_carries_the_grasp_closest_to_the_reference() {
         reason: Some("not_found".into()),
         instances: vec![],
     };
-    let out = c.publish(&f, None);
+    let out = c.publish(&f);
     assert_eq!(
         (out.status, out.reason, out.slots.len()),
         (Some(Status::Failed), Some(Reason::NotFound), 0)

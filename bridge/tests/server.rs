@@ -1,6 +1,6 @@
 //! The bridge over real Modbus/TCP (tokio-modbus's client on loopback) against an
-//! in-process fake daemon behind the [`Daemon`] trait: a trigger through registers gives
-//! the fake's result in the base frame, the heartbeat moves, a daemon outage shows
+//! in-process fake daemon behind the [`Daemon`] trait: a trigger through registers (with
+//! the flange pose) gives the fake's base-frame grasp in the slot, the heartbeat moves, a daemon outage shows
 //! `fault` and recovers, bad requests get exception codes, and a client outside the
 //! allow-list is refused.
 
@@ -12,7 +12,9 @@ use dcspose_bridge::link::{
 };
 use dcspose_bridge::registers::{self as reg, Registers, WordOrder};
 use dcspose_bridge::server::{Bridge, Timing};
-use dcspose_robot::{Pose, RobotConfig, RobotPoseConfig};
+use dcspose_protocol::robot::Numbers;
+use dcspose_protocol::{BasePose, Flange, GraspPose, RobotFrame, RobotInfo};
+use dcspose_robot::Pose;
 use glam::{DMat3, DVec3};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -53,6 +55,13 @@ impl DaemonConn for FakeConn {
         Ok(Health {
             fault: false,
             idle: true,
+            robot: Some(RobotInfo {
+                mode: "eye-in-hand".into(),
+                convention: "zyx".into(),
+                length_unit: "mm".into(),
+                angle_unit: "deg".into(),
+                orientation_numbers: 3,
+            }),
         })
     }
     async fn trigger(&mut self, t: &Trigger) -> Result<u64, LinkError> {
@@ -69,19 +78,23 @@ impl DaemonConn for FakeConn {
                 part: Some("nut".into()),
                 pose: camera_pose(),
                 score: 0.75,
+                robot: Some(RobotFrame::Located {
+                    base: BasePose::default(),
+                    grasps: [grasp()].into_iter().collect(),
+                }),
             }],
         })
     }
 }
 
-/// Camera 1 m above the base looking down (eye-to-hand), KUKA ZYX degrees, mm.
-fn robot() -> RobotConfig {
-    RobotConfig {
-        transform: RobotPoseConfig {
-            position: [100.0, 200.0, 1000.0],
-            orientation: vec![0.0, 0.0, 180.0],
-        },
-        ..RobotConfig::default()
+/// The fake daemon's grasp (its robot frame is the daemon's: the bridge copies it).
+fn grasp() -> GraspPose {
+    GraspPose {
+        id: 1,
+        priority: 0,
+        symmetry: 0,
+        robot: Numbers::new([150.0, 200.0, 400.0], &[-17.19, 0.0, 180.0]),
+        approach: [0.0, 0.0, -1.0],
     }
 }
 
@@ -99,7 +112,7 @@ async fn start(order: WordOrder, allow: &str) -> Running {
     let parts = vec!["bolt".to_string(), "nut".to_string()];
     let bridge = Bridge {
         daemon: fake.clone(),
-        converter: Converter::new(parts, Some(&robot())).unwrap(),
+        converter: Converter::new(parts),
         regs: Arc::new(Mutex::new(Registers::new(2, order))),
         allow: vec![Net::parse(allow).unwrap()],
         max_clients: 2,
@@ -128,7 +141,7 @@ async fn wait_for(
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn trigger_through_registers_gives_the_base_frame_pose() {
+async fn trigger_through_registers_gives_the_daemons_base_frame_grasp() {
     for order in [WordOrder::HighFirst, WordOrder::LowFirst] {
         let r = start(order, "127.0.0.1").await;
         let mut ctx = tcp::connect(r.addr).await.unwrap();
@@ -136,8 +149,16 @@ async fn trigger_through_registers_gives_the_base_frame_pose() {
             v.at(reg::STATE) == reg::State::Idle as u16
         })
         .await;
-        // Part 2 ("nut") in a box, then the counter.
-        ctx.write_multiple_registers(reg::PART, &[2, 1, 10, 20, 30, 40])
+        // Part 2 ("nut") in a box and the flange pose, then the counter.
+        ctx.write_multiple_registers(reg::PART, &[2, 1, 10, 20, 30, 40, 1])
+            .await
+            .unwrap()
+            .unwrap();
+        let flange: Vec<u16> = [500.0f32, -1.5, 300.0, 0.0, 90.0, 180.0, 0.0]
+            .iter()
+            .flat_map(|v| order.split(v.to_bits()))
+            .collect();
+        ctx.write_multiple_registers(reg::FLANGE, &flange)
             .await
             .unwrap()
             .unwrap();
@@ -157,19 +178,18 @@ async fn trigger_through_registers_gives_the_base_frame_pose() {
         assert_eq!(v.u32_at(reg::SEQ), 1);
         assert_eq!(v.at(reg::SLOTS + reg::SLOT_PART), 2);
         assert_eq!(v.f32_at(reg::SLOTS + reg::SLOT_SCORE), 0.75);
-        // base = Rx(180) at (100, 200, 1000): camera (50, 0, 600) is base (150, 200, 400);
-        // the rotation Rx(180) Rz(0.3 rad) is ZYX (A, B, C) = (-17.19, 0, 180).
-        let want = [150.0, 200.0, 400.0, -0.3f32.to_degrees(), 0.0, 180.0];
-        for (i, w) in want.iter().enumerate() {
-            let got = v.pose_value(0, i as u16);
-            assert!((got.abs() - w.abs()).abs() < 1e-3, "{i}: {got} vs {w}");
+        // The daemon's grasp, number for number.
+        assert_eq!(v.at(reg::SLOTS + reg::SLOT_GRASP), 1);
+        for (i, w) in grasp().robot.slot().iter().enumerate() {
+            assert_eq!(v.pose_value(0, i as u16), *w, "{i}");
         }
         let t = r.fake.triggers.lock().unwrap().clone();
         assert_eq!(
             t,
             vec![Trigger {
                 part: Some("nut".into()),
-                roi: Some([10, 20, 30, 40])
+                roi: Some([10, 20, 30, 40]),
+                flange: Flange::new([500.0, -1.5, 300.0], &[0.0, 90.0, 180.0]),
             }]
         );
         // Part number 9 is not in the list: answered at once, nothing sent to the daemon.

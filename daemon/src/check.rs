@@ -60,12 +60,32 @@ fn daemon_issues(c: &Config, opts: CheckOptions) -> Vec<Issue> {
             ));
         }
     }
+    robot(c, &mut out);
     backends(c, &mut out);
     if opts.check_files {
         banks(c, &mut out);
         socket_ids(c, &mut out);
     }
     out
+}
+
+/// A `[robot]` section the config crate finds sound but the cell cannot be built from
+/// (symmetry generators whose products exceed the set's limit).
+fn robot(c: &Config, out: &mut Vec<Issue>) {
+    let Some(r) = &c.robot else { return };
+    let names: Vec<&str> = c.parts.iter().map(|p| p.name.as_str()).collect();
+    if !r.check(&names).is_empty() {
+        return; // the config crate reports those
+    }
+    if let Err(e) = dcspose_robot::Cell::from_config(r) {
+        use dcspose_robot::RobotError as E;
+        let key = match e {
+            E::BadSymmetry(_) | E::TooManySymmetries { .. } => "robot.symmetries",
+            E::BadGrasp(_) => "robot.grasps",
+            _ => "robot.transform",
+        };
+        out.push(Issue::new(key, e.to_string()));
+    }
 }
 
 /// Backends this build was compiled without.
@@ -206,6 +226,46 @@ mod tests {
         // 32 bytes is fine.
         let ok = text.replace(&long, &"x".repeat(32));
         assert!(issues(&ok, false).iter().all(|i| i.key != "parts[0].name"));
+    }
+
+    #[test]
+    fn robot_sections_are_checked_with_the_rest_and_name_their_keys() {
+        let base =
+            "[camera]\npath = \".\"\n[[parts]]\nname = \"a\"\nobj-id = 1\nbank = \"b.bank\"\n";
+        let good = format!(
+            "{base}[robot]\nmode = \"eye-in-hand\"\ntransform = {{ position = [0, 0, 50], \
+             orientation = [0, 0, 0] }}\n[[robot.grasps]]\npart = \"a\"\nposition = [0, 0, 5]\n\
+             approach = [0, 0, -1]\n"
+        );
+        assert!(
+            issues(&good, false).is_empty(),
+            "{:?}",
+            issues(&good, false)
+        );
+        // The config crate's checks: a wrong count of numbers, a grasp of another part.
+        let bad = good
+            .replace("orientation = [0, 0, 0]", "orientation = [0, 0]")
+            .replace("part = \"a\"\nposition", "part = \"zz\"\nposition");
+        let got = issues(&bad, false);
+        let keys: Vec<&str> = got.iter().map(|i| i.key.as_str()).collect();
+        assert!(keys.contains(&"robot.transform.orientation"), "{got:?}");
+        assert!(keys.contains(&"robot.grasps[0].part"), "{got:?}");
+        assert_eq!(
+            got.iter()
+                .find(|i| i.key == "robot.transform.orientation")
+                .unwrap()
+                .line,
+            Some(9)
+        );
+        // The daemon's: symmetries whose products exceed the set's limit (360 x 360).
+        let huge = format!(
+            "{good}[[robot.symmetries]]\npart = \"a\"\naxis = [0, 0, 1]\nfold = 0\n\
+             [[robot.symmetries]]\npart = \"a\"\naxis = [1, 0, 0]\nfold = 0\n"
+        );
+        let got = issues(&huge, false);
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert_eq!(got[0].key, "robot.symmetries");
+        assert!(got[0].message.contains("4096"), "{got:?}");
     }
 
     #[test]

@@ -411,9 +411,12 @@ impl<O: SignalOutputs> Controller<O> {
             }
         };
         timings.total_us = job.accepted.elapsed().as_micros().min(u32::MAX as u128) as u32;
-        let (part, outcome) = match result {
+        let (part, outcome, robot) = match result {
             Ok(est) => {
                 let accepted = est.score >= self.settings.min_score;
+                let robot = self.settings.robot.as_deref().map(|cell| {
+                    crate::robot::locate(cell, &est.part, &est.pose, job.request.flange.as_ref())
+                });
                 (
                     Some(est.part),
                     Outcome::Pose {
@@ -421,9 +424,10 @@ impl<O: SignalOutputs> Controller<O> {
                         score: est.score,
                         accepted,
                     },
+                    robot,
                 )
             }
-            Err(f) => (job.request.part.clone(), Outcome::Failed(f)),
+            Err(f) => (job.request.part.clone(), Outcome::Failed(f), None),
         };
         let (line, other) = match outcome {
             Outcome::Pose { accepted: true, .. } => (Signal::Ok, Signal::Ng),
@@ -443,7 +447,7 @@ impl<O: SignalOutputs> Controller<O> {
             part,
             roi: job.request.roi,
             outcome,
-            robot: None,
+            robot,
             timings,
         };
         match self.machine.on_signalled(seq) {

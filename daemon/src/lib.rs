@@ -1,7 +1,8 @@
 //! dcspose-daemon: the pose daemon `dcsposed`.
 //!
 //! # Layout
-//! - [`result`]: the result every trigger gets (the wire's types, from `dcspose-protocol`).
+//! - [`result`]: the result every trigger gets (the wire's types, from `dcspose-protocol`);
+//!   [`robot`]: its pose in the robot base frame and its grasps (`[robot]`).
 //! - [`machine`]: the pure trigger state machine and busy policy.
 //! - [`journal`]: the bounded on-disk results journal and in-memory history.
 //! - [`pipeline`]: the estimator thread (a `hal::Camera`, hal's `FramePool`) and the
@@ -27,6 +28,7 @@ pub mod machine;
 pub mod notify;
 pub mod pipeline;
 pub mod result;
+pub mod robot;
 pub mod server;
 pub mod settings;
 

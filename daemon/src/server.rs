@@ -271,6 +271,7 @@ struct Connection {
     read_timeout: Duration,
     write_timeout: Duration,
     subscription: Option<broadcast::Receiver<PoseResult>>,
+    robot: Option<dcspose_protocol::RobotInfo>,
 }
 
 /// Why a connection ends.
@@ -298,6 +299,7 @@ impl Connection {
             read_timeout: s.read_timeout,
             write_timeout: s.write_timeout,
             subscription: None,
+            robot: s.robot.clone(),
         }
     }
 
@@ -523,7 +525,7 @@ impl Connection {
             clients: self.shared.clients.load(Ordering::Relaxed) as u64,
             estimator: info.describe.clone(),
             parts: info.parts.clone(),
-            robot: None,
+            robot: self.robot.clone(),
         }
     }
 }

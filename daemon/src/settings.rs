@@ -5,7 +5,11 @@
 //! fields directly. The few values no key sets are the constants below.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
+
+use dcspose_protocol::RobotInfo;
+use dcspose_robot::Cell;
 
 /// PLC socket settings.
 #[derive(Clone, Debug, PartialEq)]
@@ -32,6 +36,8 @@ pub struct SocketSettings {
     pub write_timeout: Duration,
     /// Results buffered per subscriber; a subscriber further behind skips (gets `lagged`).
     pub subscriber_queue: usize,
+    /// The robot cell as `status` reports it (`[robot]`); `None` without one.
+    pub robot: Option<RobotInfo>,
 }
 
 /// Trigger pipeline settings.
@@ -47,6 +53,8 @@ pub struct PipelineSettings {
     pub frame_pool: usize,
     /// On stop, how long to wait for the running job before failing it `shutting_down`.
     pub shutdown_grace: Duration,
+    /// The robot cell (`[robot]`): pose results get their base-frame pose and grasps.
+    pub robot: Option<Arc<Cell>>,
 }
 
 /// Journal settings.
@@ -80,6 +88,12 @@ impl Settings {
             .iter()
             .filter_map(|l| l.as_ref().map(|l| l.pulse_ms))
             .max();
+        // A validated config's section always builds (crate::check runs the same).
+        let cell = c
+            .robot
+            .as_ref()
+            .and_then(|r| Cell::from_config(r).ok())
+            .map(Arc::new);
         Self {
             socket: SocketSettings {
                 path: c.socket.path.clone(),
@@ -96,6 +110,7 @@ impl Settings {
                 write_timeout: ms(c.socket.write_timeout_ms.max(1)),
                 read_timeout: ms(c.socket.read_timeout_ms.max(1)),
                 subscriber_queue: SUBSCRIBER_QUEUE,
+                robot: cell.as_deref().map(crate::robot::info),
             },
             pipeline: PipelineSettings {
                 queue_depth: match c.pipeline.trigger_while_busy {
@@ -106,6 +121,7 @@ impl Settings {
                 pulse: pulse_ms.map(ms).unwrap_or(DEFAULT_PULSE),
                 frame_pool: c.camera.pool_frames.max(1) as usize,
                 shutdown_grace: SHUTDOWN_GRACE,
+                robot: cell,
             },
             journal: JournalSettings {
                 path: c.journal.path.clone(),

@@ -1,6 +1,7 @@
 //! Counts heap allocations on the trigger-to-result path, after a warm-up:
-//! - the daemon core (GPIO trigger edge -> controller -> estimator thread -> journal ->
-//!   result broadcast -> GPIO lines) with the fake camera and estimator;
+//! - the daemon core (GPIO trigger edge -> controller -> estimator thread -> robot frame
+//!   (base pose, grasps over a 360-element symmetry set) -> journal -> result broadcast
+//!   -> GPIO lines) with the fake camera and estimator;
 //! - the real engine's estimate (`EngineEstimator`: box check, bank check, crop, input
 //!   planes, ONNX Runtime, quantisation, matching, pose), on the tiny fixture model and a
 //!   bank built here, for a trigger with a box and one without (depth segmentation).
@@ -88,6 +89,10 @@ async fn one_cycle(
         .expect("result");
     assert_eq!(r.seq, seq);
     assert_eq!(r.outcome.status(), "ok");
+    let Some(dcspose_protocol::RobotFrame::Located { grasps, .. }) = &r.robot else {
+        panic!("no base pose: {:?}", r.robot)
+    };
+    assert_eq!(grasps.len(), 2, "{grasps:?}");
     let mut st = h.running.shared.status.subscribe();
     tokio::time::timeout(common::HANG, st.wait_for(|s| s.phase == Phase::Idle))
         .await
@@ -110,6 +115,7 @@ async fn core_path() {
     let mut s = common::settings(dir.path());
     s.journal.capacity = 64; // 32 per file: journal generations turn over while counting
     s.pipeline.pulse = Duration::from_millis(1);
+    s.pipeline.robot = Some(std::sync::Arc::new(robot_cell("obj_05")));
     let h = common::start(&s, Duration::ZERO).await;
     let mut rx = h.running.shared.results.subscribe();
     // Warm-up: thread-locals, channel blocks, timer wheel levels, journal generations.
@@ -146,6 +152,34 @@ async fn core_path() {
         "allocations on the trigger-to-result path (cycle, count): {bad:?}"
     );
     h.running.stop().await;
+}
+
+/// An eye-to-hand cell with two grasps of `part` and a continuous symmetry about its z.
+fn robot_cell(part: &str) -> dcspose_robot::Cell {
+    use dcspose_config::robot::{GraspConfig, RobotConfig, RobotPoseConfig, SymmetryConfig};
+    let grasp = |x: f64| GraspConfig {
+        part: part.into(),
+        name: String::new(),
+        priority: 0,
+        position: [x, 0.0, 0.0],
+        approach: [0.0, 0.0, 1.0],
+        closing: [1.0, 0.0, 0.0],
+    };
+    let c = RobotConfig {
+        transform: RobotPoseConfig {
+            position: [0.0, 0.0, 1000.0],
+            orientation: vec![0.0, 0.0, 180.0],
+        },
+        grasps: vec![grasp(5.0), grasp(-5.0)],
+        symmetries: vec![SymmetryConfig {
+            part: part.into(),
+            axis: [0.0, 0.0, 1.0],
+            point: [0.0; 3],
+            fold: 0,
+        }],
+        ..RobotConfig::default()
+    };
+    dcspose_robot::Cell::from_config(&c).expect("a cell")
 }
 
 /// Issue 10: the real engine's estimate allocated per trigger (`Estimate.top` as a `Vec`,

@@ -122,6 +122,45 @@ pub struct ChosenGrasp {
     pub angle_to_reference_deg: f64,
 }
 
+/// Each grasp's best candidate, in config order: among the poses equivalent under the
+/// symmetries, the tool pose whose approach is within `max_tilt_deg` of the reference's
+/// and closest in rotation to `reference` (first one on ties); grasps with no candidate
+/// within the tilt are skipped. Allocates nothing.
+pub fn best_per_grasp<'a>(
+    grasps: &'a [Grasp],
+    symmetries: &'a Symmetries,
+    base_from_object: &'a Pose,
+    reference: DMat3,
+    max_tilt_deg: f64,
+) -> impl Iterator<Item = ChosenGrasp> + 'a {
+    let ref_z = reference.z_axis;
+    grasps.iter().enumerate().filter_map(move |(gi, g)| {
+        let mut best: Option<ChosenGrasp> = None;
+        for (si, s) in symmetries.0.iter().enumerate() {
+            let obj = base_from_object.compose(s);
+            let tool = obj.compose(&g.model_from_tool);
+            let tilt = tool.r.z_axis.dot(ref_z).clamp(-1.0, 1.0).acos();
+            if tilt.to_degrees() > max_tilt_deg + 1e-9 {
+                continue;
+            }
+            let angle = crate::rotation_angle(reference.transpose() * tool.r).to_degrees();
+            if best
+                .as_ref()
+                .is_none_or(|b| angle < b.angle_to_reference_deg - 1e-9)
+            {
+                best = Some(ChosenGrasp {
+                    grasp: gi,
+                    symmetry: si,
+                    base_from_object: obj,
+                    base_from_tool: tool,
+                    angle_to_reference_deg: angle,
+                });
+            }
+        }
+        best
+    })
+}
+
 /// Picks the grasp (see the module docs): the lowest priority that has a candidate whose
 /// approach is within `max_tilt_deg` of the reference's, and among those candidates the
 /// one closest in rotation to `reference`. `None` when no grasp is within the tilt.
@@ -132,37 +171,21 @@ pub fn choose(
     reference: DMat3,
     max_tilt_deg: f64,
 ) -> Option<ChosenGrasp> {
-    let mut best: Option<(u32, ChosenGrasp)> = None;
-    let ref_z = reference.z_axis;
-    for (gi, g) in grasps.iter().enumerate() {
-        if best.as_ref().is_some_and(|(p, _)| *p < g.priority) {
-            continue;
-        }
-        for (si, s) in symmetries.0.iter().enumerate() {
-            let obj = base_from_object.compose(s);
-            let tool = obj.compose(&g.model_from_tool);
-            let tilt = tool.r.z_axis.dot(ref_z).clamp(-1.0, 1.0).acos();
-            if tilt.to_degrees() > max_tilt_deg + 1e-9 {
-                continue;
-            }
-            let angle = crate::rotation_angle(reference.transpose() * tool.r).to_degrees();
-            let better = match &best {
-                None => true,
-                Some((p, b)) => g.priority < *p || angle < b.angle_to_reference_deg - 1e-9,
-            };
-            if better {
-                best = Some((
-                    g.priority,
-                    ChosenGrasp {
-                        grasp: gi,
-                        symmetry: si,
-                        base_from_object: obj,
-                        base_from_tool: tool,
-                        angle_to_reference_deg: angle,
-                    },
-                ));
-            }
+    let mut best: Option<ChosenGrasp> = None;
+    for c in best_per_grasp(
+        grasps,
+        symmetries,
+        base_from_object,
+        reference,
+        max_tilt_deg,
+    ) {
+        let better = best.as_ref().is_none_or(|b| {
+            let (p, q) = (grasps[c.grasp].priority, grasps[b.grasp].priority);
+            p < q || (p == q && c.angle_to_reference_deg < b.angle_to_reference_deg - 1e-9)
+        });
+        if better {
+            best = Some(c);
         }
     }
-    best.map(|(_, c)| c)
+    best
 }

@@ -186,6 +186,30 @@ impl Cell {
         ))
     }
 
+    /// Each grasp of a part at `base_from_object` with its best symmetry, with its
+    /// priority, in config order ([`grasp::best_per_grasp`]; allocates nothing).
+    pub fn grasps<'a>(
+        &'a self,
+        part: &str,
+        base_from_object: &'a Pose,
+    ) -> impl Iterator<Item = (u32, ChosenGrasp)> + 'a {
+        let p = self.parts.get(part);
+        let (grasps, syms): (&[Grasp], _) = match p {
+            Some(p) => (&p.grasps, Some(&p.symmetries)),
+            None => (&[], None),
+        };
+        syms.into_iter().flat_map(move |s| {
+            grasp::best_per_grasp(
+                grasps,
+                s,
+                base_from_object,
+                self.reference,
+                self.max_tilt_deg,
+            )
+            .map(|c| (grasps[c.grasp].priority, c))
+        })
+    }
+
     /// The grasp for a part at `base_from_object`; `None` when the part has no grasps or
     /// none is within the tilt limit.
     pub fn choose_grasp(&self, part: &str, base_from_object: &Pose) -> Option<ChosenGrasp> {

@@ -3,7 +3,7 @@
 
 use dcspose_config::robot::{GraspConfig, SymmetryConfig};
 use dcspose_robot::convention::rz;
-use dcspose_robot::grasp::{choose, Grasp, Symmetries, TOOL_DOWN};
+use dcspose_robot::grasp::{best_per_grasp, choose, Grasp, Symmetries, TOOL_DOWN};
 use dcspose_robot::{distance_mm, Pose, RobotError};
 use glam::{DMat3, DVec3};
 
@@ -106,6 +106,32 @@ fn priorities_and_the_tilt_limit() {
     let up = Pose::new(DMat3::from_rotation_x(std::f64::consts::PI), DVec3::ZERO);
     assert!(choose(&g, &s, &up, TOOL_DOWN, 45.0).is_none());
     assert_eq!(choose(&g, &s, &up, TOOL_DOWN, 90.0).unwrap().grasp, 1);
+}
+
+#[test]
+fn every_grasp_gets_its_own_best_symmetry() {
+    // Two top grasps, offset along x, on a 2-fold part turned 170 degrees: each is taken
+    // on the flipped equivalent pose (symmetry 1), 10 degrees from the reference.
+    let g = vec![
+        grasp("a", 1, [15.0, 0.0, 10.0], [0.0, 0.0, -1.0]),
+        grasp("b", 0, [-15.0, 0.0, 10.0], [0.0, 0.0, -1.0]),
+        grasp("side", 0, [-20.0, 0.0, 0.0], [1.0, 0.0, 0.0]),
+    ];
+    let s = Symmetries::from_config("p", &[sym([0.0, 0.0, 1.0], 2)]).unwrap();
+    let obj = Pose::new(rz(170f64.to_radians()), DVec3::ZERO);
+    let all: Vec<_> = best_per_grasp(&g, &s, &obj, TOOL_DOWN, 45.0).collect();
+    // The side grasp is 90 degrees off the reference's approach: skipped at 45.
+    assert_eq!(all.iter().map(|c| c.grasp).collect::<Vec<_>>(), [0, 1]);
+    for c in &all {
+        assert_eq!(c.symmetry, 1, "{c:?}");
+        assert!((c.angle_to_reference_deg - 10.0).abs() < 1e-6, "{c:?}");
+    }
+    // `choose` is the best of them by priority: grasp b.
+    assert_eq!(choose(&g, &s, &obj, TOOL_DOWN, 45.0).unwrap().grasp, 1);
+    // On the flipped pose (turned -10 degrees) grasp a lies at +x, turned with it.
+    let want = rz((-10f64).to_radians()) * DVec3::new(15.0, 0.0, 10.0);
+    let a_tool = all[0].base_from_tool.t;
+    assert!((a_tool - want).length() < 1e-9, "{a_tool} vs {want}");
 }
 
 #[test]

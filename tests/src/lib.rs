@@ -500,6 +500,11 @@ impl Process {
     /// Starts `dcsposed --config config` (stderr to `log`) with a notify socket in `dir`,
     /// and waits for `READY=1`.
     pub fn spawn(config: &Path, dir: &Path, log: &Path) -> Process {
+        Process::spawn_args(config, dir, log, &[])
+    }
+
+    /// As [`Process::spawn`], with more arguments (e.g. `--fake-estimator`).
+    pub fn spawn_args(config: &Path, dir: &Path, log: &Path, args: &[&str]) -> Process {
         let notify_path = dir.join("notify");
         let _ = std::fs::remove_file(&notify_path);
         let notify = std::os::unix::net::UnixDatagram::bind(&notify_path).unwrap();
@@ -509,6 +514,7 @@ impl Process {
         let child = Command::new(dcsposed_binary())
             .arg("--config")
             .arg(config)
+            .args(args)
             .env("NOTIFY_SOCKET", &notify_path)
             .env_remove("WATCHDOG_USEC")
             .stdout(Stdio::null())
