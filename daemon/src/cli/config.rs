@@ -38,10 +38,19 @@ impl ConfigSource {
 
     /// Reads the file again (`SIGHUP`); on success the new config is current and the
     /// previous one is returned (for [`ConfigSource::restore`]); on failure nothing changes.
+    /// A changed `[robot]` section is validated but applies at the next start (the
+    /// controller keeps the cell it was started with): said in a warning.
     pub fn reload(&self) -> Result<Arc<Config>, ConfigError> {
         let loaded = dcspose_config::load(self.path.as_deref())?;
         check(&loaded, self.strict)?;
-        Ok(self.replace(Arc::new(loaded.config)))
+        let old = self.replace(Arc::new(loaded.config));
+        if old.robot != self.current().robot {
+            tracing::warn!(
+                "[robot] changed: it applies at the next restart; results keep the base \
+                 frame and grasps of the section read at start"
+            );
+        }
+        Ok(old)
     }
 
     /// Makes `old` current again (a reload whose model or banks failed to load).
