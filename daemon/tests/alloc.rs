@@ -1,7 +1,7 @@
 //! Counts heap allocations on the trigger-to-result path, after a warm-up:
-//! - the daemon core (GPIO trigger edge -> controller -> estimator thread -> journal ->
-//!   result broadcast -> GPIO lines) with the fake camera and estimator, with failure
-//!   captures off and on;
+//! - the daemon core (GPIO trigger edge -> controller -> estimator thread -> robot frame
+//!   (base pose, grasps over a 360-element symmetry set) -> journal -> result broadcast
+//!   -> GPIO lines) with the fake camera and estimator, with failure captures off and on;
 //! - the real engine's estimate (`EngineEstimator`: box check, bank check, crop, input
 //!   planes, ONNX Runtime, quantisation, matching, pose), on the tiny fixture model and a
 //!   bank built here, for a trigger with a box and one without (depth segmentation).
@@ -89,6 +89,10 @@ async fn one_cycle(
         .expect("result");
     assert_eq!(r.seq, seq);
     assert_eq!(r.outcome.status(), "ok");
+    let Some(dcspose_protocol::RobotFrame::Located { grasps, .. }) = &r.robot else {
+        panic!("no base pose: {:?}", r.robot)
+    };
+    assert_eq!(grasps.len(), 2, "{grasps:?}");
     let mut st = h.running.shared.status.subscribe();
     tokio::time::timeout(common::HANG, st.wait_for(|s| s.phase == Phase::Idle))
         .await
@@ -126,6 +130,7 @@ async fn core_path(captures: bool) {
     s.capture.dir = dir.path().join("captures");
     s.journal.capacity = 64; // 32 per file: journal generations turn over while counting
     s.pipeline.pulse = Duration::from_millis(1);
+    s.pipeline.robot = Some(std::sync::Arc::new(robot_cell("obj_05")));
     let h = common::start(&s, Duration::ZERO).await;
     let mut rx = h.running.shared.results.subscribe();
     // Warm-up: thread-locals, channel blocks, timer wheel levels, journal generations.
@@ -164,6 +169,34 @@ async fn core_path(captures: bool) {
     h.running.stop().await;
 }
 
+/// An eye-to-hand cell with two grasps of `part` and a continuous symmetry about its z.
+fn robot_cell(part: &str) -> dcspose_robot::Cell {
+    use dcspose_config::robot::{GraspConfig, RobotConfig, RobotPoseConfig, SymmetryConfig};
+    let grasp = |x: f64| GraspConfig {
+        part: part.into(),
+        name: String::new(),
+        priority: 0,
+        position: [x, 0.0, 0.0],
+        approach: [0.0, 0.0, 1.0],
+        closing: [1.0, 0.0, 0.0],
+    };
+    let c = RobotConfig {
+        transform: RobotPoseConfig {
+            position: [0.0, 0.0, 1000.0],
+            orientation: vec![0.0, 0.0, 180.0],
+        },
+        grasps: vec![grasp(5.0), grasp(-5.0)],
+        symmetries: vec![SymmetryConfig {
+            part: part.into(),
+            axis: [0.0, 0.0, 1.0],
+            point: [0.0; 3],
+            fold: 0,
+        }],
+        ..RobotConfig::default()
+    };
+    dcspose_robot::Cell::from_config(&c).expect("a cell")
+}
+
 /// Issue 10: the real engine's estimate allocated per trigger (`Estimate.top` as a `Vec`,
 /// a `PathBuf` clone per run, ort's named inputs as a `Vec` and its input and output
 /// values); the allocation test covered only the fake estimator.
@@ -179,11 +212,9 @@ fn the_real_engine_estimates_without_allocating_after_warm_up() {
     let boxed = TriggerRequest {
         part: Some(part_name("part5").unwrap()),
         roi: Some(engine_fixture::BLOCK),
+        ..Default::default()
     };
-    let segmented = TriggerRequest {
-        part: None,
-        roi: None,
-    };
+    let segmented = TriggerRequest::default();
     for req in [&boxed, &segmented] {
         // Warm-up: the segmenter's buffers, ONNX Runtime's first run, thread-locals.
         for _ in 0..3 {

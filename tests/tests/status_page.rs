@@ -192,6 +192,7 @@ fn status_page_over_http_and_in_a_headless_browser() {
         let request = TriggerRequest {
             part: part.and_then(part_name),
             roi,
+            ..TriggerRequest::default()
         };
         let (seq, r) = c.trigger(request, true).unwrap();
         (seq, r.unwrap().outcome.status())

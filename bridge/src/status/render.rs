@@ -357,7 +357,7 @@ mod tests {
             Source::Socket,
             &TriggerRequest {
                 part: part_name(part),
-                roi: None,
+                ..TriggerRequest::default()
             },
             Failure::NotFound,
         );
@@ -408,6 +408,7 @@ mod tests {
             dropped_triggers: 0,
             clients: 1,
             estimator: "fake & <small>".into(),
+            robot: None,
             parts: vec!["bracket".into()],
         });
         Snapshot {
