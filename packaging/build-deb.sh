@@ -81,6 +81,14 @@ for f in models/MODEL_CARD.md docs/daemon.md docs/protocol.md docs/config.md doc
     [ -f "$f" ] && install -Dm0644 "$f" "$doc/$(basename "$f")"
 done
 [ -f docs/modbus.md ] && install -Dm0644 docs/modbus.md "$doc/modbus.md"
+# The bridge's configuration (a conffile: the unit's ExecStart names it) and its example.
+conffiles=(/etc/dcspose/dcsposed.toml)
+if [[ " ${bins[*]} " == *" dcspose-bridge "* ]]; then
+    install -Dm0644 packaging/bridge.toml "$root/etc/dcspose/bridge.toml"
+    install -Dm0644 bridge/bridge.example.toml "$doc/bridge.example.toml"
+    [ -f docs/status-page.md ] && install -Dm0644 docs/status-page.md "$doc/status-page.md"
+    conffiles+=(/etc/dcspose/bridge.toml)
+fi
 
 # The demo the installed configuration runs, made by the project's own tools.
 demo=$root/usr/share/dcspose/demo
@@ -115,7 +123,7 @@ Description: 6D pose of textureless industrial parts from an RGB-D camera (DCSPo
  inspection overlays). Ships the trained extractor, the ONNX Runtime library and a demo
  configuration (a recorded frame, a bank of the project's L bracket).
 EOF
-echo /etc/dcspose/dcsposed.toml >"$root/DEBIAN/conffiles"
+printf '%s\n' "${conffiles[@]}" >"$root/DEBIAN/conffiles"
 install -m0755 packaging/postinst packaging/prerm packaging/postrm "$root/DEBIAN/"
 
 mkdir -p "$out"

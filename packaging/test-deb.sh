@@ -47,6 +47,22 @@ for f in usr/bin/dcsposed usr/bin/dcspose \
 done
 if grep -qs '^name = "dcspose-bridge"' ./*/Cargo.toml; then
     [ -x "$root/usr/bin/dcspose-bridge" ] || fail "the workspace has dcspose-bridge but the package does not"
+    # The bridge unit's ExecStart names /etc/dcspose/bridge.toml: shipped, a conffile,
+    # valid, numbering the installed daemon's parts, and matching the unit's addresses.
+    bconf=$root/etc/dcspose/bridge.toml
+    [ -f "$bconf" ] || fail "/etc/dcspose/bridge.toml (the bridge unit's config) is not in the package"
+    grep -qx /etc/dcspose/bridge.toml "$tmp/DEBIAN/conffiles" || fail "bridge.toml is not a conffile"
+    "$root/usr/bin/dcspose-bridge" check -c "$bconf" >/dev/null || fail "the installed bridge.toml does not pass dcspose-bridge check"
+    bparts=$(sed -n 's/^parts = \[\(.*\)\]/\1/p' "$bconf" | tr -d ' "' | tr ',' '\n' | sort)
+    dparts=$(sed -n 's/^name = "\(.*\)"/\1/p' "$root/etc/dcspose/dcsposed.toml" | sort)
+    [ "$bparts" = "$dparts" ] || fail "bridge.toml parts ($bparts) are not the installed dcsposed.toml's ($dparts)"
+    unit=$root/lib/systemd/system/dcspose-bridge.service
+    [ -f "$unit" ] || unit=$root/usr/lib/systemd/system/dcspose-bridge.service
+    if [ -f "$unit" ]; then
+        while read -r line; do
+            grep -qxF "$line" "$unit" || fail "the bridge unit lacks '$line' (dcspose-bridge unit-addresses of the installed bridge.toml)"
+        done < <("$root/usr/bin/dcspose-bridge" unit-addresses -c "$bconf" | grep -v '^#')
+    fi
 fi
 
 for b in "$root"/usr/bin/*; do
