@@ -4,7 +4,9 @@
 //! problem at once, each at its key path; [`crate::Loaded::validate`] adds the lines.
 
 use crate::error::Issue;
-use crate::sections::{CameraBackend, Config, GpioBackend, SegmentationMethod};
+use crate::sections::{
+    CameraBackend, Config, GpioBackend, LocateMethod, SegmentationMethod, MAX_RESULT_INSTANCES,
+};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -85,6 +87,23 @@ impl Config {
         c.range("pipeline.queue-depth", p.queue_depth, 1, 64);
         c.range("pipeline.min-score", p.min_score, 0.0, 1.0);
         c.range("pipeline.k-coarse", p.k_coarse, 1, 64);
+        c.range("pipeline.accept-score", p.accept_score, 0.0, 1.0);
+        c.range(
+            "pipeline.max-instances",
+            p.max_instances,
+            1,
+            MAX_RESULT_INSTANCES,
+        );
+        c.range("pipeline.top-k", p.top_k, 1, 256);
+        let d = p.rank_direction;
+        if d.iter().any(|v| !v.is_finite()) || d.iter().all(|v| *v == 0.0) {
+            c.issue(
+                "pipeline.rank-direction",
+                format!(
+                    "{d:?} is not a direction: give [x, y, z] in the camera frame, not all zero"
+                ),
+            );
+        }
         let s = &p.segmentation;
         c.range(
             "pipeline.segmentation.max-depth-mm",
@@ -296,8 +315,17 @@ impl Config {
                 );
             }
             c.file(&k("bank"), &p.bank);
-            if let Some(m) = &p.mesh {
-                c.file(&k("mesh"), m);
+            match &p.mesh {
+                Some(m) => c.file(&k("mesh"), m),
+                None if self.pipeline.locate == LocateMethod::Detect => c.issue(
+                    k("mesh"),
+                    format!(
+                        "part `{}`: required when pipeline.locate = \"detect\" \
+                         (the verification renders the part's mesh)",
+                        p.name
+                    ),
+                ),
+                None => {}
             }
             match p.roi {
                 Some([_, _, w, h]) if w == 0 || h == 0 => {

@@ -377,6 +377,36 @@ pub enum SegmentationMethod {
     Depth,
 }
 
+/// How a trigger without a box finds its part (`[pipeline] locate`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LocateMethod {
+    /// The largest depth blob of the part's region, one pose, judged by its match score
+    /// against `min-score` (`[pipeline.segmentation]`).
+    #[default]
+    Segment,
+    /// Every instance of the configured parts: proposals, render-and-compare verification,
+    /// suppression, ranking; judged by the best instance's verification score against
+    /// `accept-score`. Every part needs its mesh.
+    Detect,
+}
+
+/// The order of the instances in detect mode (`[pipeline] rank`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RankMethod {
+    /// Highest verification score first.
+    #[default]
+    Score,
+    /// Nearest to the camera first.
+    Nearest,
+    /// Highest along `rank-direction` (camera frame) first.
+    Highest,
+}
+
+/// The most instances a result carries (`[pipeline] max-instances` is 1 to this).
+pub const MAX_RESULT_INSTANCES: u32 = 8;
+
 /// How a part's bank is searched.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -400,8 +430,21 @@ pub struct PipelineConfig {
     pub trigger_while_busy: BusyPolicy,
     /// Triggers queued at most (policy `queue`).
     pub queue_depth: u32,
-    /// Results scoring below this are reported as NG.
+    /// Segment mode: results whose match score is below this are reported as NG.
     pub min_score: f64,
+    /// `segment` (today's one pose) or `detect` (every instance, ranked).
+    pub locate: LocateMethod,
+    /// Detect mode: the best instance's verification score must reach this for `ok`.
+    pub accept_score: f64,
+    /// Detect mode: instances a result carries at most (1 to 8).
+    pub max_instances: u32,
+    /// Detect mode: templates verified per proposal and part.
+    pub top_k: u32,
+    /// Detect mode: the order of the instances.
+    pub rank: RankMethod,
+    /// Detect mode, `rank = "highest"`: the direction "up" in the camera frame (any
+    /// length but zero; `[0, 0, -1]` is towards the camera).
+    pub rank_direction: [f64; 3],
     /// Refine the pose against the depth (ICP) after matching.
     pub refine: bool,
     /// `auto`, `exact` or `coarse-to-fine`.
@@ -418,6 +461,12 @@ impl Default for PipelineConfig {
             trigger_while_busy: BusyPolicy::Reject,
             queue_depth: 1,
             min_score: 0.5,
+            locate: LocateMethod::Segment,
+            accept_score: 0.6,
+            max_instances: MAX_RESULT_INSTANCES,
+            top_k: 20,
+            rank: RankMethod::Score,
+            rank_direction: [0.0, 0.0, -1.0],
             refine: false,
             search: SearchMethod::Auto,
             k_coarse: 8,

@@ -282,3 +282,40 @@ fn a_pulse_width_on_busy_or_fault_is_refused() {
         "{err}"
     );
 }
+
+#[test]
+fn detect_mode_keys_are_checked_and_need_every_parts_mesh() {
+    let err = load_file(&invalid("detect.toml"))
+        .unwrap()
+        .validate(NO_FILES)
+        .unwrap_err();
+    let lines: Vec<(&str, Option<usize>)> = err
+        .issues()
+        .iter()
+        .map(|i| (i.key.as_str(), i.line))
+        .collect();
+    for want in [
+        ("parts[0].mesh", Some(6)),
+        ("pipeline.accept-score", Some(13)),
+        ("pipeline.max-instances", Some(14)),
+        ("pipeline.top-k", Some(15)),
+        ("pipeline.rank-direction", Some(17)),
+    ] {
+        assert!(lines.contains(&want), "{want:?} missing from {lines:?}");
+    }
+    let msg = err.to_string();
+    assert!(
+        msg.contains("part `bracket`") && msg.contains("detect"),
+        "{msg}"
+    );
+    // The same part is fine in segment mode (the default), and a bad rank is a parse error.
+    let text = std::fs::read_to_string(invalid("detect.toml")).unwrap();
+    let segment = text.replace("locate = \"detect\"", "locate = \"segment\"");
+    let c = parse_str(&segment, Path::new("segment.toml")).unwrap();
+    assert!(c.check(NO_FILES).iter().all(|i| i.key != "parts[0].mesh"));
+    let bad = text.replace("rank = \"highest\"", "rank = \"tallest\"");
+    let e = parse_str(&bad, Path::new("bad.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("pipeline.rank") && e.contains("tallest"), "{e}");
+}

@@ -423,7 +423,7 @@ impl<O: SignalOutputs> Controller<O> {
             }
         };
         timings.total_us = job.accepted.elapsed().as_micros().min(u32::MAX as u128) as u32;
-        let (part, outcome, robot) = match result {
+        let (part, outcome, robot, instances) = match result {
             Ok(est) => {
                 let accepted = est.score >= self.settings.min_score;
                 let robot = self.settings.robot.as_deref().map(|cell| {
@@ -437,9 +437,15 @@ impl<O: SignalOutputs> Controller<O> {
                         accepted,
                     },
                     robot,
+                    est.instances,
                 )
             }
-            Err(f) => (job.request.part.clone(), Outcome::Failed(f), None),
+            Err(f) => (
+                job.request.part.clone(),
+                Outcome::Failed(f),
+                None,
+                Default::default(),
+            ),
         };
         let (line, other) = match outcome {
             Outcome::Pose { accepted: true, .. } => (Signal::Ok, Signal::Ng),
@@ -460,6 +466,7 @@ impl<O: SignalOutputs> Controller<O> {
             roi: job.request.roi,
             outcome,
             robot,
+            instances,
             timings,
         };
         // The capture gets the result as published (a copy: no allocation).

@@ -278,6 +278,7 @@ impl Estimator<RgbdFrame> for EngineEstimator {
             part: part.name.clone(),
             pose: Pose { r, t },
             score: est.score,
+            instances: Default::default(),
         })
     }
 }

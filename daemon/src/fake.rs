@@ -124,6 +124,7 @@ impl<F: FrameCounter> Estimator<F> for FakeEstimator {
             part,
             pose: Pose { r, t },
             score: self.score,
+            instances: Default::default(),
         })
     }
 }

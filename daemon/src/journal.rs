@@ -516,8 +516,10 @@ pub fn decode_record(b: &[u8]) -> Option<Record> {
         part,
         roi,
         outcome,
-        // Base poses are not journalled (docs/daemon.md "Journal").
+        // Base poses and the instance list are not journalled (docs/daemon.md
+        // "Journal"): the record keeps the best instance as the top-level pose.
         robot: None,
+        instances: Default::default(),
         timings,
     };
     Some(if b[5] == ACCEPTED {
@@ -565,6 +567,7 @@ mod tests {
             },
             outcome,
             robot: None,
+            instances: Default::default(),
             timings: Timings {
                 queued_us: 1,
                 capture_us: 2,

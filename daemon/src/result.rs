@@ -11,6 +11,11 @@ pub struct Estimate {
     pub part: PartName,
     /// Its pose.
     pub pose: Pose,
-    /// Match score (higher is better; the daemon compares it with `min_score`).
+    /// Segment mode: the match score; detect mode: the best instance's verification
+    /// score (higher is better; the daemon compares it with `min_score`, which in detect
+    /// mode is `[pipeline] accept-score`).
     pub score: f32,
+    /// Detect mode: every instance, ranked, the first being `part`, `pose` and `score`;
+    /// empty in segment mode.
+    pub instances: Instances,
 }

@@ -74,6 +74,7 @@ impl Estimator<RgbdFrame> for FrameEstimator {
                 t: [red, green + f.intrinsics.fx as f32, z],
             },
             score: if marked { 0.1 } else { 0.9 },
+            instances: Default::default(),
         })
     }
 }

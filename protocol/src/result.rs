@@ -91,11 +91,14 @@ pub enum Failure {
     /// The daemon died (crash, `kill -9`, power loss) after numbering this trigger and
     /// before its result: found in the journal at the next start.
     Interrupted,
+    /// Detect mode: nothing in the region of interest (no instance proposal at all);
+    /// parts there, none acceptable, is `ng` with the instances listed.
+    Empty,
 }
 
 impl Failure {
     /// All reasons, in journal-code order.
-    pub const ALL: [Failure; 9] = [
+    pub const ALL: [Failure; 10] = [
         Failure::Busy,
         Failure::Camera,
         Failure::UnknownPart,
@@ -105,6 +108,7 @@ impl Failure {
         Failure::ShuttingDown,
         Failure::PipelineDown,
         Failure::Interrupted,
+        Failure::Empty,
     ];
 
     /// Journal code (index in [`Failure::ALL`]).
@@ -139,10 +143,74 @@ fn short_floats<S: Serializer>(xs: &[f32], s: S) -> Result<S::Ok, S::Error> {
     s.collect_seq(xs.iter().map(|x| short_float(*x)))
 }
 
+/// The most instances a result carries (`[pipeline] max-instances` is at most this).
+pub const MAX_INSTANCES: usize = 8;
+
+/// The instances of a result, ranked (best first).
+pub type Instances = heapless::Vec<Instance, MAX_INSTANCES>;
+
+/// One instance found by detect mode (JSON: `{part, pose {R, t}, score, match_score,
+/// box}`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Instance {
+    /// The part.
+    pub part: PartName,
+    /// Model-to-camera pose, as the top-level pose.
+    pub pose: Pose,
+    /// Verification score (render-and-compare, 0..1): compared with `accept-score`.
+    pub score: f32,
+    /// The matched template's similarity (mean cosine).
+    pub match_score: f32,
+    /// The instance's box in pixels.
+    pub bbox: RoiBox,
+}
+
+impl Serialize for Instance {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut m = s.serialize_map(Some(5))?;
+        m.serialize_entry("part", self.part.as_str())?;
+        m.serialize_entry("pose", &self.pose)?;
+        m.serialize_entry("score", &short_float(self.score))?;
+        m.serialize_entry("match_score", &short_float(self.match_score))?;
+        m.serialize_entry("box", &self.bbox)?;
+        m.end()
+    }
+}
+
+#[derive(Deserialize)]
+struct WireInstance {
+    part: String,
+    pose: Pose,
+    score: f32,
+    match_score: f32,
+    #[serde(rename = "box")]
+    bbox: RoiBox,
+}
+
+impl<'de> Deserialize<'de> for Instance {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let w = WireInstance::deserialize(d)?;
+        Ok(Self {
+            part: part_name(&w.part).ok_or_else(|| {
+                D::Error::custom(format!(
+                    "instance part {:?}: 1 to {PART_NAME_MAX} bytes",
+                    w.part
+                ))
+            })?,
+            pose: w.pose,
+            score: w.score,
+            match_score: w.match_score,
+            bbox: w.bbox,
+        })
+    }
+}
+
 /// How a trigger ended.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Outcome {
-    /// A pose; `accepted` is `score >= min_score` (GPIO result-ok, else result-ng).
+    /// A pose; `accepted` is `score >= min_score` (detect mode: the best instance's
+    /// verification score `>= accept-score`); GPIO result-ok, else result-ng.
     Pose {
         /// The pose.
         pose: Pose,
@@ -205,6 +273,11 @@ pub struct PoseResult {
     /// grasps, or why there is none. `None` without a `[robot]` section, on failures, and
     /// for results read back from the journal (base poses are not journalled).
     pub robot: Option<RobotFrame>,
+    /// Detect mode, on a pose: every instance found (at most `max-instances`), ranked;
+    /// the first is the top-level pose, score and part. Empty in segment mode, on
+    /// failures, and for results read back from the journal (instances are not
+    /// journalled).
+    pub instances: Instances,
     /// Timings.
     pub timings: Timings,
 }
@@ -226,6 +299,7 @@ impl PoseResult {
             roi: req.roi,
             outcome: Outcome::Failed(f),
             robot: None,
+            instances: Instances::new(),
             timings: Timings::default(),
         }
     }
@@ -233,7 +307,8 @@ impl PoseResult {
 
 /// JSON form (docs/protocol.md "Result object"): `seq, time_ms, source, part, box,
 /// status, reason, pose {R, t}, score`, on a pose with a `[robot]` section `base,
-/// grasps, base_error` (docs/protocol.md "Robot frame"), then `timings_us`.
+/// grasps, base_error` (docs/protocol.md "Robot frame"), in detect mode `instances`, then
+/// `timings_us`.
 impl Serialize for PoseResult {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         let mut m = s.serialize_map(None)?;
@@ -260,6 +335,9 @@ impl Serialize for PoseResult {
                         m.serialize_entry("grasps", &[] as &[GraspPose])?;
                         m.serialize_entry("base_error", e)?;
                     }
+                }
+                if !self.instances.is_empty() {
+                    m.serialize_entry("instances", self.instances.as_slice())?;
                 }
             }
             Outcome::Failed(f) => {
@@ -292,6 +370,8 @@ struct WireResult {
     grasps: Option<Vec<GraspPose>>,
     #[serde(default)]
     base_error: Option<BaseError>,
+    #[serde(default)]
+    instances: Vec<Instance>,
     #[serde(rename = "timings_us")]
     timings: Timings,
 }
@@ -347,6 +427,15 @@ impl<'de> Deserialize<'de> for PoseResult {
                 )))
             }
         };
+        if w.instances.len() > MAX_INSTANCES
+            || (!w.instances.is_empty() && !matches!(outcome, Outcome::Pose { .. }))
+        {
+            return Err(D::Error::custom(format!(
+                "result {}: {} instances; at most {MAX_INSTANCES}, and only on a pose",
+                w.seq,
+                w.instances.len()
+            )));
+        }
         Ok(Self {
             seq: w.seq,
             time_ms: w.time_ms,
@@ -355,6 +444,7 @@ impl<'de> Deserialize<'de> for PoseResult {
             roi: w.roi,
             outcome,
             robot,
+            instances: w.instances.into_iter().collect(),
             timings: w.timings,
         })
     }
@@ -433,6 +523,69 @@ mod tests {
         bad["status"] = "failed".into();
         let e = serde_json::from_value::<PoseResult>(bad).unwrap_err();
         assert!(e.to_string().contains("status"), "{e}");
+    }
+
+    #[test]
+    fn instances_appear_on_poses_only_round_trip_and_are_bounded() {
+        let req = TriggerRequest::default();
+        let mut r = PoseResult::failed(5, 1, Source::Socket, &req, Failure::Empty);
+        let v = serde_json::to_value(&r).unwrap();
+        assert_eq!(v["reason"], "empty");
+        assert!(v.get("instances").is_none(), "{v}");
+        let inst = |part: &str, z: f32, score: f32| Instance {
+            part: part_name(part).unwrap(),
+            pose: Pose {
+                r: [1., 0., 0., 0., 1., 0., 0., 0., 1.],
+                t: [0.0, 0.0, z],
+            },
+            score,
+            match_score: 0.7,
+            bbox: [10, 20, 30, 40],
+        };
+        r.outcome = Outcome::Pose {
+            pose: inst("a", 600.0, 0.4).pose,
+            score: 0.4,
+            accepted: false,
+        };
+        r.instances = [inst("a", 600.0, 0.4), inst("b", 650.0, 0.3)]
+            .into_iter()
+            .collect();
+        let v = serde_json::to_value(&r).unwrap();
+        assert_eq!(v["status"], "ng");
+        assert_eq!(v["instances"][1]["part"], "b");
+        assert_eq!(v["instances"][1]["score"].as_f64(), Some(0.3));
+        assert_eq!(v["instances"][0]["match_score"].as_f64(), Some(0.7));
+        assert_eq!(
+            v["instances"][0]["box"],
+            serde_json::json!([10, 20, 30, 40])
+        );
+        assert_eq!(
+            v["instances"][1]["pose"]["t"],
+            serde_json::json!([0.0, 0.0, 650.0])
+        );
+        assert_eq!(serde_json::from_value::<PoseResult>(v.clone()).unwrap(), r);
+        // An older result (no instances) reads as none.
+        let mut old = v.clone();
+        old.as_object_mut().unwrap().remove("instances");
+        assert!(serde_json::from_value::<PoseResult>(old)
+            .unwrap()
+            .instances
+            .is_empty());
+        // More than MAX_INSTANCES, or instances on a failure, are refused.
+        let mut many = v.clone();
+        many["instances"] = serde_json::Value::Array(vec![v["instances"][0].clone(); 9]);
+        let e = serde_json::from_value::<PoseResult>(many).unwrap_err();
+        assert!(e.to_string().contains("9 instances"), "{e}");
+        let mut failed = serde_json::to_value(PoseResult::failed(
+            6,
+            1,
+            Source::Socket,
+            &req,
+            Failure::NotFound,
+        ))
+        .unwrap();
+        failed["instances"] = v["instances"].clone();
+        assert!(serde_json::from_value::<PoseResult>(failed).is_err());
     }
 
     #[test]

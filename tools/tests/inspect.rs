@@ -163,6 +163,7 @@ fn journal_record(seq: u64, outcome: Outcome, total_us: u32) -> [u8; 160] {
         roi: None,
         outcome,
         robot: None,
+        instances: Default::default(),
         timings: Timings {
             total_us,
             ..Timings::default()

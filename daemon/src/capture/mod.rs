@@ -1,5 +1,5 @@
 //! Owns failure captures (docs/captures.md): the frame of every `ng` and `failed` trigger
-//! that has a frame (and of `empty` ones, a status the detect mode may add), and one in
+//! that has a frame (detect mode's `empty` is a `failed` reason: captured too), and one in
 //! `every-ok` good ones, saved as BOP scene folder entries under `[capture] dir`, so that
 //! a capture replays through the replay camera and `dcspose estimate` as it is.
 //!
