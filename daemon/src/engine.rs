@@ -3,12 +3,16 @@
 //! part (start-up and `SIGHUP`), maps a trigger's part name and box (or the part's
 //! configured region of interest) to the engine's call, picks each part's bank search,
 //! and maps the engine's errors to a result's failure reason (logged with their detail).
+//! With `[pipeline] locate = "detect"` a trigger runs the engine's detection instead
+//! ([`dcspose_engine::detect`]): every instance of the requested part (or of every part)
+//! in the region, verified and ranked, the best first; nothing proposed fails `empty`.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use dcspose_bop::mesh_file::load_mesh;
-use dcspose_config::{Config, SearchMethod, SegmentationMethod};
+use dcspose_config::{Config, LocateMethod, RankMethod, SearchMethod, SegmentationMethod};
+use dcspose_engine::detect::{DetectOptions, Detection};
 use dcspose_engine::extractor::{Extractor, ExtractorConfig, ModelContract};
 use dcspose_engine::pipeline::{
     plan_for, EstimateError, EstimateOptions, Estimator as Engine, Refine, Search,
@@ -17,10 +21,15 @@ use dcspose_hal::RgbdFrame;
 use dcspose_vision::image::BBox;
 use dcspose_vision::mesh::Units;
 use dcspose_vision::preprocess::check_box_inside;
+use dcspose_vision::proposals::ProposalParams;
+use dcspose_vision::rank::Strategy;
 use dcspose_vision::segment::{Background, SegmentParams};
+use glam::DVec3;
 
 use crate::pipeline::Estimator;
-use crate::result::{part_name, Estimate, Failure, PartName, Pose, TriggerRequest};
+use crate::result::{
+    part_name, Estimate, Failure, Instance, Instances, PartName, Pose, TriggerRequest,
+};
 
 /// One configured part: its name, object id, region of interest and bank search.
 #[derive(Debug, Clone)]
@@ -41,6 +50,10 @@ pub struct EngineEstimator {
     opts: EstimateOptions,
     /// `segmentation.method = "roi"`: the part's roi is its box (no segmentation).
     roi_is_box: bool,
+    /// `locate = "detect"`: the detection's settings (`None`: segment mode).
+    detect: Option<DetectOptions>,
+    /// Detect mode: the object ids of every part (a trigger without a part looks for all).
+    ids: Vec<u32>,
     describe: String,
 }
 
@@ -86,11 +99,16 @@ impl EngineEstimator {
         };
         let mut engine = Engine::new(extractor, params, Background::FittedPlane);
         let mut parts = Vec::new();
+        let detecting = config.pipeline.locate == LocateMethod::Detect;
         for p in &config.parts {
-            let mesh = match (&p.mesh, config.pipeline.refine) {
+            let mesh = match (&p.mesh, config.pipeline.refine || detecting) {
                 (Some(m), true) => Some(
                     load_mesh(m, Units::Millimetre)
                         .with_context(|| format!("part {}: loading its mesh", p.name))?,
+                ),
+                (None, true) if detecting => anyhow::bail!(
+                    "part {}: [pipeline] locate = \"detect\" needs the part's mesh",
+                    p.name
                 ),
                 (None, true) => {
                     anyhow::bail!("part {}: [pipeline] refine needs the part's mesh", p.name)
@@ -131,9 +149,11 @@ impl EngineEstimator {
             },
             ..EstimateOptions::default()
         };
+        let detect = detecting.then(|| detect_options(config, opts, parts[0].search));
         let describe = format!(
-            "model {} ({} parts: {})",
+            "model {}, {} ({} parts: {})",
             config.model.path.display(),
+            if detecting { "detect" } else { "segment" },
             parts.len(),
             parts
                 .iter()
@@ -142,14 +162,67 @@ impl EngineEstimator {
                 .join(", ")
         );
         let names = parts.iter().map(|p| p.name.clone()).collect();
+        let ids = parts.iter().map(|p| p.obj_id).collect();
         Ok(Self {
             engine,
             parts,
             names,
             opts,
             roi_is_box: config.pipeline.segmentation.method == SegmentationMethod::Roi,
+            detect,
+            ids,
             describe,
         })
+    }
+
+    /// Detect mode: every instance of the requested part (or of all parts) in the
+    /// request's box, else the part's roi (all parts: the union of their rois when every
+    /// part has one), else the frame; the best first. No proposal fails `empty`; proposals
+    /// without an instance of a configured part fail `not_found`.
+    fn detect(
+        &mut self,
+        frame: &RgbdFrame,
+        req: &TriggerRequest,
+        opts: &DetectOptions,
+    ) -> Result<Estimate, Failure> {
+        let depth = &frame.depth;
+        let (ids, roi) = match &req.part {
+            Some(name) => {
+                let part = self
+                    .parts
+                    .iter()
+                    .find(|p| &p.name == name)
+                    .ok_or(Failure::UnknownPart)?;
+                (std::slice::from_ref(&part.obj_id), part.roi)
+            }
+            None => (self.ids.as_slice(), union_roi(&self.parts)),
+        };
+        let roi = match req.roi {
+            Some([x, y, w, h]) => Some(BBox { x, y, w, h }),
+            None => roi,
+        };
+        if let Some(b) = roi {
+            check_box_inside(b, depth.width, depth.height).map_err(|e| {
+                tracing::warn!("detect: region {b:?}: {e}");
+                Failure::BadBox
+            })?;
+        }
+        for p in self.parts.iter().filter(|p| ids.contains(&p.obj_id)) {
+            if let Some(bank) = self.engine.bank(p.obj_id) {
+                bank.check_unchanged().map_err(|e| {
+                    tracing::error!("part {}: {e}", p.name);
+                    Failure::Estimator
+                })?;
+            }
+        }
+        let det = self
+            .engine
+            .detect(&frame.rgb, depth, &frame.intrinsics, roi, ids, opts)
+            .map_err(|e| {
+                tracing::warn!("detect: {e:#}");
+                Self::failure(&e)
+            })?;
+        instances_of(&det, &self.parts, opts.max_instances)
     }
 
     fn failure(e: &EstimateError) -> Failure {
@@ -160,6 +233,92 @@ impl EngineEstimator {
             EstimateError::Preprocess(_) => Failure::BadBox,
             _ => Failure::Estimator,
         }
+    }
+}
+
+/// The union of every part's roi; `None` (the whole frame) if a part has none.
+fn union_roi(parts: &[PartEntry]) -> Option<BBox> {
+    parts.iter().try_fold(None::<BBox>, |acc, p| {
+        let b = p.roi?;
+        Some(Some(match acc {
+            None => b,
+            Some(a) => {
+                let (x0, y0) = (a.x.min(b.x), a.y.min(b.y));
+                let x1 = (a.x as i64 + a.w as i64).max(b.x as i64 + b.w as i64);
+                let y1 = (a.y as i64 + a.h as i64).max(b.y as i64 + b.h as i64);
+                BBox {
+                    x: x0,
+                    y: y0,
+                    w: (x1 - x0 as i64).min(i32::MAX as i64) as i32,
+                    h: (y1 - y0 as i64).min(i32::MAX as i64) as i32,
+                }
+            }
+        }))
+    })?
+}
+
+/// The detection's settings from `[pipeline]`: top-k, rank, max-instances, the proposals'
+/// depth range and minimum area from `[pipeline.segmentation]` (the foreground height
+/// stays the proposals' own default), the estimate options of segment mode.
+fn detect_options(config: &Config, estimate: EstimateOptions, search: Search) -> DetectOptions {
+    let p = &config.pipeline;
+    let d = p.rank_direction;
+    let base = ProposalParams::default();
+    DetectOptions {
+        estimate: EstimateOptions { search, ..estimate },
+        top_k: p.top_k as usize,
+        max_instances: p.max_instances as usize,
+        strategy: match p.rank {
+            RankMethod::Score => Strategy::Score,
+            RankMethod::Nearest => Strategy::Nearest,
+            RankMethod::Highest => Strategy::Highest(DVec3::new(d[0], d[1], d[2]).normalize()),
+        },
+        proposals: ProposalParams {
+            segment: SegmentParams {
+                max_depth_mm: p.segmentation.max_depth_mm as f32,
+                min_area_px: p.segmentation.min_area_px as usize,
+                ..base.segment
+            },
+            ..base
+        },
+        ..DetectOptions::default()
+    }
+}
+
+/// The result of a detection: the first `max` instances (the best first) and the best as
+/// the top-level pose; no proposal is `empty`, no instance `not_found`.
+fn instances_of(det: &Detection, parts: &[PartEntry], max: usize) -> Result<Estimate, Failure> {
+    if det.proposals == 0 {
+        return Err(Failure::Empty);
+    }
+    let mut out = Instances::new();
+    for i in det.instances.iter().take(max.min(out.capacity())) {
+        let Some(p) = parts.iter().find(|p| p.obj_id == i.obj_id) else {
+            continue;
+        };
+        let b = i.bbox;
+        // Capacity is checked by `take` above.
+        let _ = out.push(Instance {
+            part: p.name.clone(),
+            pose: pose_of(&i.pose),
+            score: i.score,
+            match_score: i.match_score,
+            bbox: [b.x, b.y, b.w, b.h],
+        });
+    }
+    let best = out.first().ok_or(Failure::NotFound)?;
+    Ok(Estimate {
+        part: best.part.clone(),
+        pose: best.pose,
+        score: best.score,
+        instances: out,
+    })
+}
+
+fn pose_of(p: &dcspose_vision::geometry::Pose) -> Pose {
+    Pose {
+        r: p.r_row_major().map(|v| v as f32),
+        t: p.t_array().map(|v| v as f32),
     }
 }
 
@@ -231,6 +390,11 @@ impl Estimator<RgbdFrame> for EngineEstimator {
     }
 
     fn estimate(&mut self, frame: &RgbdFrame, req: &TriggerRequest) -> Result<Estimate, Failure> {
+        if let Some(opts) = self.detect.take() {
+            let r = self.detect(frame, req, &opts);
+            self.detect = Some(opts);
+            return r;
+        }
         let part = match &req.part {
             Some(name) => self.parts.iter().find(|p| &p.name == name),
             None => self.parts.first(),
@@ -272,11 +436,9 @@ impl Estimator<RgbdFrame> for EngineEstimator {
                 tracing::warn!("estimate for part {}: {e:#}", part.name);
                 Self::failure(&e)
             })?;
-        let r = est.pose.r_row_major().map(|v| v as f32);
-        let t = est.pose.t_array().map(|v| v as f32);
         Ok(Estimate {
             part: part.name.clone(),
-            pose: Pose { r, t },
+            pose: pose_of(&est.pose),
             score: est.score,
             instances: Default::default(),
         })

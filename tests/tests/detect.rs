@@ -1,0 +1,206 @@
+//! End to end through the daemon in detect mode (issue 11, item 5): a recorded two-frame
+//! scene (two brackets at grid poses in front of a dark board, then the board alone)
+//! replayed by the hal replay camera, the daemon core with the real engine
+//! (`[pipeline] locate = "detect"`), hal's simulated GPIO and the PLC socket: the first
+//! trigger gives both instances ranked as configured, the top-level pose being the
+//! best's, and GPIO ok (or ng with a threshold above the best's score); the empty board
+//! gives `failed`/`empty` and ng.
+
+use std::path::Path;
+
+use dcspose_bop::images::{write_depth, write_rgb};
+use dcspose_bop::mesh_file::write_ply;
+use dcspose_bop::scene::{write_json, CameraEntry, SceneCamera};
+use dcspose_hal::Signal;
+use dcspose_tests::{make_bank, ort_library, pose_of, start, tiny_model, Client, OBJ, PART};
+use dcspose_vision::geometry::rotation_angle_deg;
+use dcspose_vision::mesh::primitives::cuboid;
+use dcspose_vision::pose::ray_rotation;
+use dcspose_vision::render::{render, RenderObject};
+use dcspose_vision::template::TemplateParams;
+use dcspose_vision::viewpoints::TemplateGrid;
+use dcspose_vision::{Intrinsics, Pose, RgbImage};
+use glam::{DMat3, DVec3, Vec3};
+use serde_json::Value;
+
+/// The two brackets: (grid template, position in mm); the first is the nearer.
+const PLACED: [(usize, [f64; 3]); 2] = [(37, [-90.0, -20.0, 650.0]), (100, [110.0, 40.0, 720.0])];
+
+/// Writes `dir/scene` (frame 0: both brackets and the board; frame 1: the board only) and
+/// `dir/part.ply`; returns the true poses in [`PLACED`] order.
+fn record(dir: &Path, grid: &TemplateGrid) -> Vec<Pose> {
+    let k = Intrinsics::primesense_vga();
+    let mesh = dcspose_vision::parts::catalogue()
+        .into_iter()
+        .find(|p| p.obj_id == OBJ)
+        .expect("catalogue part")
+        .mesh;
+    write_ply(&dir.join("part.ply"), &mesh).unwrap();
+    let truths: Vec<Pose> = PLACED
+        .iter()
+        .map(|&(i, t)| {
+            let t = DVec3::from(t);
+            Pose::new(ray_rotation(t) * grid.rotation(i), t)
+        })
+        .collect();
+    let board = cuboid(Vec3::new(3000.0, 3000.0, 2.0));
+    let tp = TemplateParams::default();
+    let scene = dir.join("scene");
+    let mut cam = SceneCamera::new();
+    for (im, with_parts) in [(0u32, true), (1, false)] {
+        let mut objs = vec![RenderObject {
+            mesh: &board,
+            pose: Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 1000.0)),
+            albedo: 0.0,
+        }];
+        if with_parts {
+            objs.extend(truths.iter().map(|&pose| RenderObject {
+                mesh: &mesh,
+                pose,
+                albedo: tp.albedo,
+            }));
+        }
+        let out = render(&objs, &k, &tp.light);
+        let rgb = RgbImage {
+            width: k.width,
+            height: k.height,
+            data: out.grey.data.iter().map(|&g| [g, g, g]).collect(),
+        };
+        write_rgb(&scene.join(format!("rgb/{im:06}.png")), &rgb).unwrap();
+        write_depth(&scene.join(format!("depth/{im:06}.png")), &out.depth, 0.1).unwrap();
+        let entry = CameraEntry {
+            cam_k: k.to_cam_k(),
+            depth_scale: 0.1,
+            cam_r_w2c: None,
+            cam_t_w2c: None,
+        };
+        cam.insert(im, entry);
+    }
+    write_json(&scene.join("scene_camera.json"), &cam).unwrap();
+    truths
+}
+
+/// The config text of a detect-mode daemon on the recording in `dir`.
+fn config(dir: &Path, lib: &Path, bank: &Path, pipeline: &str) -> dcspose_config::Config {
+    let text = format!(
+        "[camera]\nbackend = \"replay\"\npath = \"{scene}\"\n\
+         [model]\npath = \"{model}\"\nonnxruntime = \"{lib}\"\nthreads = 1\n\
+         [socket]\npath = \"{socket}\"\n\
+         [journal]\npath = \"{journal}\"\n\
+         [pipeline]\nlocate = \"detect\"\ntop-k = 5\n{pipeline}\n\
+         [[parts]]\nname = \"{PART}\"\nobj-id = {OBJ}\nbank = \"{bank}\"\nmesh = \"{mesh}\"\n",
+        scene = dir.join("scene").display(),
+        model = tiny_model().display(),
+        lib = lib.display(),
+        socket = dir.join("dcsposed.sock").display(),
+        journal = dir.join("journal.bin").display(),
+        bank = bank.display(),
+        mesh = dir.join("part.ply").display(),
+    );
+    let path = dir.join("dcsposed.toml");
+    std::fs::write(&path, text).unwrap();
+    let loaded = dcspose_daemon::check::load_checked(
+        Some(&path),
+        dcspose_config::CheckOptions { check_files: true },
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    loaded.config
+}
+
+/// Asserts that the instances of `res` are the brackets of `order` (indices into
+/// `truths`), within 2 degrees and 6 mm, and that the top-level pose is the first's.
+fn assert_instances(res: &Value, truths: &[Pose], order: [usize; 2]) {
+    let inst = res["instances"]
+        .as_array()
+        .unwrap_or_else(|| panic!("{res}"));
+    assert_eq!(inst.len(), 2, "{res}");
+    for (i, &want) in inst.iter().zip(&order) {
+        assert_eq!(i["part"], PART, "{i}");
+        let p = pose_of(i);
+        let (dr, dt) = (
+            rotation_angle_deg(&p.r, &truths[want].r),
+            (p.t - truths[want].t).length(),
+        );
+        assert!(
+            dr < 2.0 && dt < 6.0,
+            "bracket {want}: {dr} deg, {dt} mm: {i}"
+        );
+        let b = i["box"].as_array().unwrap();
+        assert!(
+            b[2].as_i64().unwrap() > 10 && b[3].as_i64().unwrap() > 10,
+            "{i}"
+        );
+        assert!(i["match_score"].as_f64().unwrap() > 0.0, "{i}");
+    }
+    assert_eq!(res["pose"], inst[0]["pose"], "{res}");
+    assert_eq!(res["score"], inst[0]["score"], "{res}");
+    assert_eq!(res["part"], PART);
+}
+
+/// Which of ok / ng went active in the GPIO log since entry `from`.
+fn lines_since(h: &dcspose_tests::Harness, from: usize) -> (bool, bool, usize) {
+    let log = h.gpio.log();
+    let on = |s| log[from..].iter().any(|t| t.signal == s && t.active);
+    (on(Signal::Ok), on(Signal::Ng), log.len())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn detect_mode_ranks_instances_and_drives_gpio_from_the_best() {
+    let Some(lib) = ort_library() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let grid = TemplateGrid::new(0, 6).unwrap();
+    let truths = record(dir.path(), &grid);
+    let bank = make_bank(dir.path(), &grid, &lib);
+
+    // Nearest first: the bracket at 650 mm, then the one at 720 mm; ok on the GPIO.
+    let cfg = config(dir.path(), &lib, &bank, "rank = \"nearest\"");
+    let mut settings = dcspose_daemon::settings::Settings::from_config(&cfg);
+    settings.pipeline.pulse = std::time::Duration::from_millis(1);
+    let h = start(&settings, replay(dir.path()), &cfg).await;
+    let mut c = Client::subscriber(&h.socket).await;
+    let res = c.trigger(1).await;
+    assert_eq!(res["status"], "ok", "{res}");
+    assert_instances(&res, &truths, [0, 1]);
+    let best = res["score"].as_f64().unwrap();
+    assert!(best >= 0.6, "{res}");
+    let (ok, ng, n) = lines_since(&h, 0);
+    assert!(ok && !ng, "{:?}", h.gpio.log());
+    // The board alone: nothing proposed, `empty`, ng.
+    let res = c.trigger(2).await;
+    assert_eq!(
+        (&res["status"], &res["reason"]),
+        (&"failed".into(), &"empty".into()),
+        "{res}"
+    );
+    assert!(res.get("instances").is_none(), "{res}");
+    let (ok, ng, _) = lines_since(&h, n);
+    assert!(ng && !ok, "{:?}", h.gpio.log());
+    h.running.stop().await;
+
+    // Highest along +x first (the farther bracket, at x = 110), and a threshold above the
+    // best's score: ng with the instances listed.
+    let pipeline = format!(
+        "rank = \"highest\"\nrank-direction = [1.0, 0.0, 0.0]\naccept-score = {}",
+        (best + 1e-3).min(1.0)
+    );
+    let cfg = config(dir.path(), &lib, &bank, &pipeline);
+    let settings = dcspose_daemon::settings::Settings::from_config(&cfg);
+    let h = start(&settings, replay(dir.path()), &cfg).await;
+    let mut c = Client::subscriber(&h.socket).await;
+    let res = c.trigger(3).await;
+    assert_eq!(res["status"], "ng", "{res}");
+    assert_instances(&res, &truths, [1, 0]);
+    let (ok, ng, _) = lines_since(&h, 0);
+    assert!(ng && !ok, "{:?}", h.gpio.log());
+    h.running.stop().await;
+}
+
+fn replay(dir: &Path) -> dcspose_hal::camera::replay::ReplayCamera {
+    use dcspose_hal::camera::replay::{ReplayCamera, ReplaySettings};
+    let settings = ReplaySettings {
+        rate_hz: None,
+        looping: true,
+        fault: None,
+    };
+    ReplayCamera::open(&dir.join("scene"), settings).unwrap()
+}
