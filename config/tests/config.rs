@@ -154,28 +154,45 @@ fn a_missing_bank_file_is_reported_with_key_and_line() {
     );
 }
 
-#[test]
-fn out_of_range_values_are_each_reported() {
-    let err = load_file(&invalid("ranges.toml"))
+/// The validation error of fixture `name`, and its issues' keys and lines.
+fn issue_lines(name: &str) -> (ConfigError, Vec<(String, Option<usize>)>) {
+    let err = load_file(&invalid(name))
         .unwrap()
         .validate(NO_FILES)
         .unwrap_err();
-    let lines: Vec<(&str, Option<usize>)> = err
+    let lines = err
         .issues()
         .iter()
-        .map(|i| (i.key.as_str(), i.line))
+        .map(|i| (i.key.clone(), i.line))
         .collect();
-    for want in [
-        ("camera.pool-frames", Some(4)),
-        ("camera.reconnect-initial-ms", Some(5)),
-        ("socket.mode", Some(9)),
-        ("socket.max-clients", Some(10)),
-        ("pipeline.k-coarse", Some(18)),
-        ("pipeline.segmentation.max-depth-mm", Some(22)),
-        ("logging.level", Some(25)),
-    ] {
-        assert!(lines.contains(&want), "{want:?} missing from {lines:?}");
+    (err, lines)
+}
+
+/// Asserts that `lines` holds each of `want`.
+fn assert_has(lines: &[(String, Option<usize>)], want: &[(&str, Option<usize>)]) {
+    for &(k, l) in want {
+        assert!(
+            lines.iter().any(|(key, line)| key == k && *line == l),
+            "{k} at {l:?} missing from {lines:?}"
+        );
     }
+}
+
+#[test]
+fn out_of_range_values_are_each_reported() {
+    let (_, lines) = issue_lines("ranges.toml");
+    assert_has(
+        &lines,
+        &[
+            ("camera.pool-frames", Some(4)),
+            ("camera.reconnect-initial-ms", Some(5)),
+            ("socket.mode", Some(9)),
+            ("socket.max-clients", Some(10)),
+            ("pipeline.k-coarse", Some(18)),
+            ("pipeline.segmentation.max-depth-mm", Some(22)),
+            ("logging.level", Some(25)),
+        ],
+    );
 }
 
 #[test]
@@ -285,24 +302,17 @@ fn a_pulse_width_on_busy_or_fault_is_refused() {
 
 #[test]
 fn detect_mode_keys_are_checked_and_need_every_parts_mesh() {
-    let err = load_file(&invalid("detect.toml"))
-        .unwrap()
-        .validate(NO_FILES)
-        .unwrap_err();
-    let lines: Vec<(&str, Option<usize>)> = err
-        .issues()
-        .iter()
-        .map(|i| (i.key.as_str(), i.line))
-        .collect();
-    for want in [
-        ("parts[0].mesh", Some(6)),
-        ("pipeline.accept-score", Some(13)),
-        ("pipeline.max-instances", Some(14)),
-        ("pipeline.top-k", Some(15)),
-        ("pipeline.rank-direction", Some(17)),
-    ] {
-        assert!(lines.contains(&want), "{want:?} missing from {lines:?}");
-    }
+    let (err, lines) = issue_lines("detect.toml");
+    assert_has(
+        &lines,
+        &[
+            ("parts[0].mesh", Some(6)),
+            ("pipeline.accept-score", Some(13)),
+            ("pipeline.max-instances", Some(14)),
+            ("pipeline.top-k", Some(15)),
+            ("pipeline.rank-direction", Some(17)),
+        ],
+    );
     let msg = err.to_string();
     assert!(
         msg.contains("part `bracket`") && msg.contains("detect"),

@@ -292,12 +292,16 @@ fn instances_of(det: &Detection, parts: &[PartEntry], max: usize) -> Result<Esti
         return Err(Failure::Empty);
     }
     let mut out = Instances::new();
-    for i in det.instances.iter().take(max.min(out.capacity())) {
+    let max = max.min(out.capacity());
+    for i in &det.instances {
+        if out.len() == max {
+            break;
+        }
         let Some(p) = parts.iter().find(|p| p.obj_id == i.obj_id) else {
             continue;
         };
         let b = i.bbox;
-        // Capacity is checked by `take` above.
+        // Never full here (checked above).
         let _ = out.push(Instance {
             part: p.name.clone(),
             pose: pose_of(&i.pose),
@@ -500,6 +504,80 @@ mod tests {
             Err(Failure::BadBox)
         );
         assert_eq!(given_box(&req(None), &part, false, &depth), Ok(None));
+    }
+
+    fn entry(name: &str, obj_id: u32, roi: Option<BBox>) -> PartEntry {
+        PartEntry {
+            name: part_name(name).unwrap(),
+            obj_id,
+            roi,
+            search: Search::Exact,
+        }
+    }
+
+    #[test]
+    fn a_detection_maps_to_ranked_instances_empty_or_not_found() {
+        let inst = |obj_id, z: f64, score| dcspose_engine::detect::Instance {
+            obj_id,
+            pose: dcspose_vision::geometry::Pose::new(
+                glam::DMat3::IDENTITY,
+                DVec3::new(0.0, 0.0, z),
+            ),
+            score,
+            match_score: 0.5,
+            template: 0,
+            bbox: BBox {
+                x: 1,
+                y: 2,
+                w: 3,
+                h: 4,
+            },
+            verification: Default::default(),
+            refined: false,
+        };
+        let parts = [entry("a", 1, None), entry("b", 2, None)];
+        let mut det = Detection {
+            instances: heapless::Vec::new(),
+            proposals: 0,
+            timings: Default::default(),
+        };
+        assert_eq!(instances_of(&det, &parts, 8), Err(Failure::Empty));
+        det.proposals = 3;
+        assert_eq!(instances_of(&det, &parts, 8), Err(Failure::NotFound));
+        for i in [
+            inst(2, 700.0, 0.9),
+            inst(9, 710.0, 0.8),
+            inst(1, 650.0, 0.4),
+            inst(2, 800.0, 0.3),
+        ] {
+            det.instances.push(i).unwrap();
+        }
+        // The engine's order is kept; a part that is not configured is skipped; at most `max`.
+        let est = instances_of(&det, &parts, 2).unwrap();
+        let got: Vec<(&str, f32)> = est
+            .instances
+            .iter()
+            .map(|i| (i.part.as_str(), i.pose.t[2]))
+            .collect();
+        assert_eq!(got, [("b", 700.0), ("a", 650.0)]);
+        assert_eq!(
+            (est.part.as_str(), est.score, est.pose.t[2]),
+            ("b", 0.9, 700.0)
+        );
+        assert_eq!(est.instances[0].bbox, [1, 2, 3, 4]);
+        assert_eq!(instances_of(&det, &parts, 8).unwrap().instances.len(), 3);
+    }
+
+    #[test]
+    fn all_parts_search_the_union_of_their_rois_or_the_frame() {
+        let b = |x, y, w, h| Some(BBox { x, y, w, h });
+        let both = [
+            entry("a", 1, b(10, 20, 30, 40)),
+            entry("b", 2, b(100, 5, 10, 10)),
+        ];
+        assert_eq!(union_roi(&both), b(10, 5, 100, 55));
+        let one = [entry("a", 1, b(10, 20, 30, 40)), entry("b", 2, None)];
+        assert_eq!(union_roi(&one), None);
     }
 
     #[test]

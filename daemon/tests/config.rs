@@ -132,6 +132,21 @@ fn a_part_name_over_32_bytes_is_a_config_error() {
     refused_by_both(&f, &c, "parts[0].name", "33 bytes");
 }
 
+/// Issue 11: detect mode renders every part's mesh, so a part without one is refused
+/// (78, naming the part) by the check and the start; so is a detect key out of range.
+#[test]
+fn detect_mode_needs_every_parts_mesh_and_its_keys_in_range() {
+    let f = Fixture::new(1);
+    let detect = "[pipeline]\nlocate = \"detect\"";
+    let c = f.config("name = \"bracket\"\nobj-id = 1", detect);
+    refused_by_both(&f, &c, "parts[0].mesh", "part `bracket`");
+    let c = f.config(
+        "name = \"bracket\"\nobj-id = 1",
+        "[pipeline]\nmax-instances = 9",
+    );
+    refused_by_both(&f, &c, "pipeline.max-instances", "9");
+}
+
 /// Issue 10, defect 8: an obj-id that does not match its bank exited 70.
 #[test]
 fn an_obj_id_that_does_not_match_the_bank_is_a_config_error() {
