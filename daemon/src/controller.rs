@@ -425,7 +425,7 @@ impl<O: SignalOutputs> Controller<O> {
         timings.total_us = job.accepted.elapsed().as_micros().min(u32::MAX as u128) as u32;
         let (part, outcome, robot, instances) = match result {
             Ok(est) => {
-                let accepted = est.score >= self.settings.min_score;
+                let accepted = est.score >= est.threshold.unwrap_or(self.settings.min_score);
                 let robot = self.settings.robot.as_deref().map(|cell| {
                     crate::robot::locate(cell, &est.part, &est.pose, job.request.flange.as_ref())
                 });

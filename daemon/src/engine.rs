@@ -54,6 +54,8 @@ pub struct EngineEstimator {
     detect: Option<DetectOptions>,
     /// Detect mode: the object ids of every part (a trigger without a part looks for all).
     ids: Vec<u32>,
+    /// Detect mode: `[pipeline] accept-score`.
+    accept_score: f32,
     describe: String,
 }
 
@@ -171,6 +173,7 @@ impl EngineEstimator {
             roi_is_box: config.pipeline.segmentation.method == SegmentationMethod::Roi,
             detect,
             ids,
+            accept_score: config.pipeline.accept_score as f32,
             describe,
         })
     }
@@ -222,7 +225,7 @@ impl EngineEstimator {
                 tracing::warn!("detect: {e:#}");
                 Self::failure(&e)
             })?;
-        instances_of(&det, &self.parts, opts.max_instances)
+        instances_of(&det, &self.parts, opts.max_instances, self.accept_score)
     }
 
     fn failure(e: &EstimateError) -> Failure {
@@ -286,8 +289,14 @@ fn detect_options(config: &Config, estimate: EstimateOptions, search: Search) ->
 }
 
 /// The result of a detection: the first `max` instances (the best first) and the best as
-/// the top-level pose; no proposal is `empty`, no instance `not_found`.
-fn instances_of(det: &Detection, parts: &[PartEntry], max: usize) -> Result<Estimate, Failure> {
+/// the top-level pose, judged against `accept`; no proposal is `empty`, no instance
+/// `not_found`.
+fn instances_of(
+    det: &Detection,
+    parts: &[PartEntry],
+    max: usize,
+    accept: f32,
+) -> Result<Estimate, Failure> {
     if det.proposals == 0 {
         return Err(Failure::Empty);
     }
@@ -316,6 +325,7 @@ fn instances_of(det: &Detection, parts: &[PartEntry], max: usize) -> Result<Esti
         pose: best.pose,
         score: best.score,
         instances: out,
+        threshold: Some(accept),
     })
 }
 
@@ -445,6 +455,7 @@ impl Estimator<RgbdFrame> for EngineEstimator {
             pose: pose_of(&est.pose),
             score: est.score,
             instances: Default::default(),
+            threshold: None,
         })
     }
 }
@@ -541,9 +552,9 @@ mod tests {
             proposals: 0,
             timings: Default::default(),
         };
-        assert_eq!(instances_of(&det, &parts, 8), Err(Failure::Empty));
+        assert_eq!(instances_of(&det, &parts, 8, 0.6), Err(Failure::Empty));
         det.proposals = 3;
-        assert_eq!(instances_of(&det, &parts, 8), Err(Failure::NotFound));
+        assert_eq!(instances_of(&det, &parts, 8, 0.6), Err(Failure::NotFound));
         for i in [
             inst(2, 700.0, 0.9),
             inst(9, 710.0, 0.8),
@@ -553,7 +564,7 @@ mod tests {
             det.instances.push(i).unwrap();
         }
         // The engine's order is kept; a part that is not configured is skipped; at most `max`.
-        let est = instances_of(&det, &parts, 2).unwrap();
+        let est = instances_of(&det, &parts, 2, 0.6).unwrap();
         let got: Vec<(&str, f32)> = est
             .instances
             .iter()
@@ -565,7 +576,11 @@ mod tests {
             ("b", 0.9, 700.0)
         );
         assert_eq!(est.instances[0].bbox, [1, 2, 3, 4]);
-        assert_eq!(instances_of(&det, &parts, 8).unwrap().instances.len(), 3);
+        assert_eq!(est.threshold, Some(0.6));
+        assert_eq!(
+            instances_of(&det, &parts, 8, 0.6).unwrap().instances.len(),
+            3
+        );
     }
 
     #[test]

@@ -125,6 +125,7 @@ impl<F: FrameCounter> Estimator<F> for FakeEstimator {
             pose: Pose { r, t },
             score: self.score,
             instances: Default::default(),
+            threshold: None,
         })
     }
 }

@@ -12,9 +12,12 @@ pub struct Estimate {
     /// Its pose.
     pub pose: Pose,
     /// Segment mode: the match score; detect mode: the best instance's verification
-    /// score (higher is better; the daemon compares it with `min_score`, which in detect
-    /// mode is `[pipeline] accept-score`).
+    /// score (higher is better).
     pub score: f32,
+    /// The threshold `score` is judged against when the estimator sets it (detect mode:
+    /// `[pipeline] accept-score`, which follows `SIGHUP` with the estimator); `None`: the
+    /// daemon's `min_score` (segment mode).
+    pub threshold: Option<f32>,
     /// Detect mode: every instance, ranked, the first being `part`, `pose` and `score`;
     /// empty in segment mode.
     pub instances: Instances,

@@ -45,9 +45,8 @@ pub struct SocketSettings {
 pub struct PipelineSettings {
     /// Triggers that may wait while one runs; more are rejected `busy` (0: reject all).
     pub queue_depth: usize,
-    /// Poses with a score at least this are `ok`, below it `ng`: `[pipeline] min-score`
-    /// (the match score) in segment mode, `accept-score` (the best instance's
-    /// verification score) in detect mode.
+    /// Poses with a score at least this are `ok`, below it `ng` (segment mode; a detect
+    /// mode estimate carries its own threshold, `accept-score`).
     pub min_score: f32,
     /// How long the ok / ng line is held active; zero: held until the next result.
     pub pulse: Duration,
@@ -119,10 +118,7 @@ impl Settings {
                     dcspose_config::BusyPolicy::Reject => 0,
                     dcspose_config::BusyPolicy::Queue => c.pipeline.queue_depth as usize,
                 },
-                min_score: match c.pipeline.locate {
-                    dcspose_config::LocateMethod::Segment => c.pipeline.min_score as f32,
-                    dcspose_config::LocateMethod::Detect => c.pipeline.accept_score as f32,
-                },
+                min_score: c.pipeline.min_score as f32,
                 pulse: pulse_ms.map(ms).unwrap_or(DEFAULT_PULSE),
                 frame_pool: c.camera.pool_frames.max(1) as usize,
                 shutdown_grace: SHUTDOWN_GRACE,

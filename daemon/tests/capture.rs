@@ -75,6 +75,7 @@ impl Estimator<RgbdFrame> for FrameEstimator {
             },
             score: if marked { 0.1 } else { 0.9 },
             instances: Default::default(),
+            threshold: None,
         })
     }
 }
