@@ -4,7 +4,8 @@
 //! (`[pipeline] locate = "detect"`), hal's simulated GPIO and the PLC socket: the first
 //! trigger gives both instances ranked as configured, the top-level pose being the
 //! best's, and GPIO ok (or ng with a threshold above the best's score); the empty board
-//! gives `failed`/`empty` and ng.
+//! gives `failed`/`empty` and ng. Both the `empty` and the `ng` trigger are captured, the
+//! `ng` one with a BOP results row per instance.
 
 use std::path::Path;
 
@@ -87,6 +88,7 @@ fn config(dir: &Path, lib: &Path, bank: &Path, pipeline: &str) -> dcspose_config
          [model]\npath = \"{model}\"\nonnxruntime = \"{lib}\"\nthreads = 1\n\
          [socket]\npath = \"{socket}\"\n\
          [journal]\npath = \"{journal}\"\n\
+         [capture]\nenabled = true\ndir = \"{captures}\"\n\
          [pipeline]\nlocate = \"detect\"\ntop-k = 5\n{pipeline}\n\
          [[parts]]\nname = \"{PART}\"\nobj-id = {OBJ}\nbank = \"{bank}\"\nmesh = \"{mesh}\"\n",
         scene = dir.join("scene").display(),
@@ -94,6 +96,7 @@ fn config(dir: &Path, lib: &Path, bank: &Path, pipeline: &str) -> dcspose_config
         lib = lib.display(),
         socket = dir.join("dcsposed.sock").display(),
         journal = dir.join("journal.bin").display(),
+        captures = dir.join("captures").display(),
         bank = bank.display(),
         mesh = dir.join("part.ply").display(),
     );
@@ -193,6 +196,22 @@ async fn detect_mode_ranks_instances_and_drives_gpio_from_the_best() {
     let (ok, ng, _) = lines_since(&h, 0);
     assert!(ng && !ok, "{:?}", h.gpio.log());
     h.running.stop().await;
+
+    // Captures: one scene folder per start (im_id = seq); the first holds the `empty`
+    // frame (no estimate), the second the `ng` one with both instances as rows.
+    let caps = dir.path().join("captures");
+    let read = |scene: &str| {
+        dcspose_bop::results::read_results(&caps.join(scene).join("estimates.csv")).unwrap()
+    };
+    assert!(caps.join("000001/depth/000001.png").is_file());
+    assert!(read("000001").is_empty());
+    let rows = read("000002");
+    assert_eq!(rows.len(), 2, "{rows:?}");
+    for (row, want) in rows.iter().zip([1, 0]) {
+        // The second start continues the journal's numbering: seq 2.
+        assert_eq!((row.im_id, row.obj_id), (2, OBJ));
+        assert!((row.pose.t - truths[want].t).length() < 6.0, "{row:?}");
+    }
 }
 
 fn replay(dir: &Path) -> dcspose_hal::camera::replay::ReplayCamera {

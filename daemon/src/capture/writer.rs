@@ -254,15 +254,31 @@ impl Writer {
         // The frame goes back to the pool before the disk is touched.
         drop(frame);
         let part = self.part(&r);
+        let row = |obj_id: u32, pose: &crate::result::Pose, score: f32| Estimate {
+            scene_id: scene,
+            im_id,
+            obj_id,
+            score: short_float(score),
+            pose: Pose::from_bop(&pose.r.map(f64::from), &pose.t.map(f64::from)),
+            time: r.timings.total_us as f64 / 1e6,
+        };
+        // Detect mode: one row per instance (BOP multi-instance results), else the pose.
         let estimates = match (r.outcome, &part) {
-            (Outcome::Pose { pose, score, .. }, Some((obj_id, _))) => vec![Estimate {
-                scene_id: scene,
-                im_id,
-                obj_id: *obj_id,
-                score: short_float(score),
-                pose: Pose::from_bop(&pose.r.map(f64::from), &pose.t.map(f64::from)),
-                time: r.timings.total_us as f64 / 1e6,
-            }],
+            (Outcome::Pose { .. }, _) if !r.instances.is_empty() => r
+                .instances
+                .iter()
+                .filter_map(|i| {
+                    let p = self
+                        .settings
+                        .parts
+                        .iter()
+                        .find(|p| p.name == i.part.as_str())?;
+                    Some(row(p.obj_id, &i.pose, i.score))
+                })
+                .collect(),
+            (Outcome::Pose { pose, score, .. }, Some((obj_id, _))) => {
+                vec![row(*obj_id, &pose, score)]
+            }
             _ => Vec::new(),
         };
         let line = jsonl_line(&r, scene, im_id, part.as_ref());
