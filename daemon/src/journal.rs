@@ -585,6 +585,30 @@ mod tests {
         }
     }
 
+    /// Detect mode: the record keeps the best instance (the top-level pose), not the list;
+    /// `empty` has its own code.
+    #[test]
+    fn detect_results_keep_the_best_instance_and_empty_round_trips() {
+        let mut r = sample(3);
+        let inst = crate::result::Instance {
+            part: part_name("obj_05").unwrap(),
+            pose: Pose::default(),
+            score: 0.9,
+            match_score: 0.7,
+            bbox: [1, 2, 3, 4],
+        };
+        r.instances = [inst.clone(), inst].into_iter().collect();
+        let back = decode(&encode(&r)).unwrap();
+        assert!(back.instances.is_empty());
+        assert_eq!(
+            (back.outcome, back.part.clone()),
+            (r.outcome, r.part.clone())
+        );
+        r.outcome = Outcome::Failed(Failure::Empty);
+        r.instances.clear();
+        assert_eq!(decode(&encode(&r)), Some(r));
+    }
+
     #[test]
     fn any_flipped_bit_is_detected() {
         let b = encode(&sample(4));
