@@ -3,12 +3,16 @@
 //! part (start-up and `SIGHUP`), maps a trigger's part name and box (or the part's
 //! configured region of interest) to the engine's call, picks each part's bank search,
 //! and maps the engine's errors to a result's failure reason (logged with their detail).
+//! With `[pipeline] locate = "detect"` a trigger runs the engine's detection instead
+//! ([`dcspose_engine::detect`]): every instance of the requested part (or of every part)
+//! in the region, verified and ranked, the best first; nothing proposed fails `empty`.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use dcspose_bop::mesh_file::load_mesh;
-use dcspose_config::{Config, SearchMethod, SegmentationMethod};
+use dcspose_config::{Config, LocateMethod, RankMethod, SearchMethod, SegmentationMethod};
+use dcspose_engine::detect::{DetectOptions, Detection};
 use dcspose_engine::extractor::{Extractor, ExtractorConfig, ModelContract};
 use dcspose_engine::pipeline::{
     plan_for, EstimateError, EstimateOptions, Estimator as Engine, Refine, Search,
@@ -17,10 +21,15 @@ use dcspose_hal::RgbdFrame;
 use dcspose_vision::image::BBox;
 use dcspose_vision::mesh::Units;
 use dcspose_vision::preprocess::check_box_inside;
+use dcspose_vision::proposals::ProposalParams;
+use dcspose_vision::rank::Strategy;
 use dcspose_vision::segment::{Background, SegmentParams};
+use glam::DVec3;
 
 use crate::pipeline::Estimator;
-use crate::result::{part_name, Estimate, Failure, PartName, Pose, TriggerRequest};
+use crate::result::{
+    part_name, Estimate, Failure, Instance, Instances, PartName, Pose, TriggerRequest,
+};
 
 /// One configured part: its name, object id, region of interest and bank search.
 #[derive(Debug, Clone)]
@@ -41,6 +50,12 @@ pub struct EngineEstimator {
     opts: EstimateOptions,
     /// `segmentation.method = "roi"`: the part's roi is its box (no segmentation).
     roi_is_box: bool,
+    /// `locate = "detect"`: the detection's settings (`None`: segment mode).
+    detect: Option<DetectOptions>,
+    /// Detect mode: the object ids of every part (a trigger without a part looks for all).
+    ids: Vec<u32>,
+    /// Detect mode: `[pipeline] accept-score`.
+    accept_score: f32,
     describe: String,
 }
 
@@ -86,11 +101,16 @@ impl EngineEstimator {
         };
         let mut engine = Engine::new(extractor, params, Background::FittedPlane);
         let mut parts = Vec::new();
+        let detecting = config.pipeline.locate == LocateMethod::Detect;
         for p in &config.parts {
-            let mesh = match (&p.mesh, config.pipeline.refine) {
+            let mesh = match (&p.mesh, config.pipeline.refine || detecting) {
                 (Some(m), true) => Some(
                     load_mesh(m, Units::Millimetre)
                         .with_context(|| format!("part {}: loading its mesh", p.name))?,
+                ),
+                (None, true) if detecting => anyhow::bail!(
+                    "part {}: [pipeline] locate = \"detect\" needs the part's mesh",
+                    p.name
                 ),
                 (None, true) => {
                     anyhow::bail!("part {}: [pipeline] refine needs the part's mesh", p.name)
@@ -131,9 +151,11 @@ impl EngineEstimator {
             },
             ..EstimateOptions::default()
         };
+        let detect = detecting.then(|| detect_options(config, opts, parts[0].search));
         let describe = format!(
-            "model {} ({} parts: {})",
+            "model {}, {} ({} parts: {})",
             config.model.path.display(),
+            if detecting { "detect" } else { "segment" },
             parts.len(),
             parts
                 .iter()
@@ -142,14 +164,68 @@ impl EngineEstimator {
                 .join(", ")
         );
         let names = parts.iter().map(|p| p.name.clone()).collect();
+        let ids = parts.iter().map(|p| p.obj_id).collect();
         Ok(Self {
             engine,
             parts,
             names,
             opts,
             roi_is_box: config.pipeline.segmentation.method == SegmentationMethod::Roi,
+            detect,
+            ids,
+            accept_score: config.pipeline.accept_score as f32,
             describe,
         })
+    }
+
+    /// Detect mode: every instance of the requested part (or of all parts) in the
+    /// request's box, else the part's roi (all parts: the union of their rois when every
+    /// part has one), else the frame; the best first. No proposal fails `empty`; proposals
+    /// without an instance of a configured part fail `not_found`.
+    fn detect(
+        &mut self,
+        frame: &RgbdFrame,
+        req: &TriggerRequest,
+        opts: &DetectOptions,
+    ) -> Result<Estimate, Failure> {
+        let depth = &frame.depth;
+        let (ids, roi) = match &req.part {
+            Some(name) => {
+                let part = self
+                    .parts
+                    .iter()
+                    .find(|p| &p.name == name)
+                    .ok_or(Failure::UnknownPart)?;
+                (std::slice::from_ref(&part.obj_id), part.roi)
+            }
+            None => (self.ids.as_slice(), union_roi(&self.parts)),
+        };
+        let roi = match req.roi {
+            Some([x, y, w, h]) => Some(BBox { x, y, w, h }),
+            None => roi,
+        };
+        if let Some(b) = roi {
+            check_box_inside(b, depth.width, depth.height).map_err(|e| {
+                tracing::warn!("detect: region {b:?}: {e}");
+                Failure::BadBox
+            })?;
+        }
+        for p in self.parts.iter().filter(|p| ids.contains(&p.obj_id)) {
+            if let Some(bank) = self.engine.bank(p.obj_id) {
+                bank.check_unchanged().map_err(|e| {
+                    tracing::error!("part {}: {e}", p.name);
+                    Failure::Estimator
+                })?;
+            }
+        }
+        let det = self
+            .engine
+            .detect(&frame.rgb, depth, &frame.intrinsics, roi, ids, opts)
+            .map_err(|e| {
+                tracing::warn!("detect: {e:#}");
+                Self::failure(&e)
+            })?;
+        instances_of(&det, &self.parts, opts.max_instances, self.accept_score)
     }
 
     fn failure(e: &EstimateError) -> Failure {
@@ -160,6 +236,103 @@ impl EngineEstimator {
             EstimateError::Preprocess(_) => Failure::BadBox,
             _ => Failure::Estimator,
         }
+    }
+}
+
+/// The union of every part's roi; `None` (the whole frame) if a part has none.
+fn union_roi(parts: &[PartEntry]) -> Option<BBox> {
+    parts.iter().try_fold(None::<BBox>, |acc, p| {
+        let b = p.roi?;
+        Some(Some(match acc {
+            None => b,
+            Some(a) => {
+                let (x0, y0) = (a.x.min(b.x), a.y.min(b.y));
+                let x1 = (a.x as i64 + a.w as i64).max(b.x as i64 + b.w as i64);
+                let y1 = (a.y as i64 + a.h as i64).max(b.y as i64 + b.h as i64);
+                BBox {
+                    x: x0,
+                    y: y0,
+                    w: (x1 - x0 as i64).min(i32::MAX as i64) as i32,
+                    h: (y1 - y0 as i64).min(i32::MAX as i64) as i32,
+                }
+            }
+        }))
+    })?
+}
+
+/// The detection's settings from `[pipeline]`: top-k, rank, max-instances, the proposals'
+/// depth range and minimum area from `[pipeline.segmentation]` (the foreground height
+/// stays the proposals' own default), the estimate options of segment mode.
+fn detect_options(config: &Config, estimate: EstimateOptions, search: Search) -> DetectOptions {
+    let p = &config.pipeline;
+    let d = p.rank_direction;
+    let base = ProposalParams::default();
+    DetectOptions {
+        estimate: EstimateOptions { search, ..estimate },
+        top_k: p.top_k as usize,
+        max_instances: p.max_instances as usize,
+        strategy: match p.rank {
+            RankMethod::Score => Strategy::Score,
+            RankMethod::Nearest => Strategy::Nearest,
+            RankMethod::Highest => Strategy::Highest(DVec3::new(d[0], d[1], d[2]).normalize()),
+        },
+        proposals: ProposalParams {
+            segment: SegmentParams {
+                max_depth_mm: p.segmentation.max_depth_mm as f32,
+                min_area_px: p.segmentation.min_area_px as usize,
+                ..base.segment
+            },
+            ..base
+        },
+        ..DetectOptions::default()
+    }
+}
+
+/// The result of a detection: the first `max` instances (the best first) and the best as
+/// the top-level pose, judged against `accept`; no proposal is `empty`, no instance
+/// `not_found`.
+fn instances_of(
+    det: &Detection,
+    parts: &[PartEntry],
+    max: usize,
+    accept: f32,
+) -> Result<Estimate, Failure> {
+    if det.proposals == 0 {
+        return Err(Failure::Empty);
+    }
+    let mut out = Instances::new();
+    let max = max.min(out.capacity());
+    for i in &det.instances {
+        if out.len() == max {
+            break;
+        }
+        let Some(p) = parts.iter().find(|p| p.obj_id == i.obj_id) else {
+            continue;
+        };
+        let b = i.bbox;
+        // Never full here (checked above).
+        let _ = out.push(Instance {
+            part: p.name.clone(),
+            pose: pose_of(&i.pose),
+            score: i.score,
+            match_score: i.match_score,
+            bbox: [b.x, b.y, b.w, b.h],
+        });
+    }
+    let best = out.first().ok_or(Failure::NotFound)?;
+    Ok(Estimate {
+        part: best.part.clone(),
+        pose: best.pose,
+        score: best.score,
+        instances: out,
+        threshold: Some(accept),
+    })
+}
+
+fn pose_of(p: &dcspose_vision::geometry::Pose) -> Pose {
+    Pose {
+        r: p.r_row_major().map(|v| v as f32),
+        t: p.t_array().map(|v| v as f32),
     }
 }
 
@@ -231,6 +404,11 @@ impl Estimator<RgbdFrame> for EngineEstimator {
     }
 
     fn estimate(&mut self, frame: &RgbdFrame, req: &TriggerRequest) -> Result<Estimate, Failure> {
+        if let Some(opts) = self.detect.take() {
+            let r = self.detect(frame, req, &opts);
+            self.detect = Some(opts);
+            return r;
+        }
         let part = match &req.part {
             Some(name) => self.parts.iter().find(|p| &p.name == name),
             None => self.parts.first(),
@@ -272,12 +450,12 @@ impl Estimator<RgbdFrame> for EngineEstimator {
                 tracing::warn!("estimate for part {}: {e:#}", part.name);
                 Self::failure(&e)
             })?;
-        let r = est.pose.r_row_major().map(|v| v as f32);
-        let t = est.pose.t_array().map(|v| v as f32);
         Ok(Estimate {
             part: part.name.clone(),
-            pose: Pose { r, t },
+            pose: pose_of(&est.pose),
             score: est.score,
+            instances: Default::default(),
+            threshold: None,
         })
     }
 }
@@ -337,6 +515,84 @@ mod tests {
             Err(Failure::BadBox)
         );
         assert_eq!(given_box(&req(None), &part, false, &depth), Ok(None));
+    }
+
+    fn entry(name: &str, obj_id: u32, roi: Option<BBox>) -> PartEntry {
+        PartEntry {
+            name: part_name(name).unwrap(),
+            obj_id,
+            roi,
+            search: Search::Exact,
+        }
+    }
+
+    #[test]
+    fn a_detection_maps_to_ranked_instances_empty_or_not_found() {
+        let inst = |obj_id, z: f64, score| dcspose_engine::detect::Instance {
+            obj_id,
+            pose: dcspose_vision::geometry::Pose::new(
+                glam::DMat3::IDENTITY,
+                DVec3::new(0.0, 0.0, z),
+            ),
+            score,
+            match_score: 0.5,
+            template: 0,
+            bbox: BBox {
+                x: 1,
+                y: 2,
+                w: 3,
+                h: 4,
+            },
+            verification: Default::default(),
+            refined: false,
+        };
+        let parts = [entry("a", 1, None), entry("b", 2, None)];
+        let mut det = Detection {
+            instances: heapless::Vec::new(),
+            proposals: 0,
+            timings: Default::default(),
+        };
+        assert_eq!(instances_of(&det, &parts, 8, 0.6), Err(Failure::Empty));
+        det.proposals = 3;
+        assert_eq!(instances_of(&det, &parts, 8, 0.6), Err(Failure::NotFound));
+        for i in [
+            inst(2, 700.0, 0.9),
+            inst(9, 710.0, 0.8),
+            inst(1, 650.0, 0.4),
+            inst(2, 800.0, 0.3),
+        ] {
+            det.instances.push(i).unwrap();
+        }
+        // The engine's order is kept; a part that is not configured is skipped; at most `max`.
+        let est = instances_of(&det, &parts, 2, 0.6).unwrap();
+        let got: Vec<(&str, f32)> = est
+            .instances
+            .iter()
+            .map(|i| (i.part.as_str(), i.pose.t[2]))
+            .collect();
+        assert_eq!(got, [("b", 700.0), ("a", 650.0)]);
+        assert_eq!(
+            (est.part.as_str(), est.score, est.pose.t[2]),
+            ("b", 0.9, 700.0)
+        );
+        assert_eq!(est.instances[0].bbox, [1, 2, 3, 4]);
+        assert_eq!(est.threshold, Some(0.6));
+        assert_eq!(
+            instances_of(&det, &parts, 8, 0.6).unwrap().instances.len(),
+            3
+        );
+    }
+
+    #[test]
+    fn all_parts_search_the_union_of_their_rois_or_the_frame() {
+        let b = |x, y, w, h| Some(BBox { x, y, w, h });
+        let both = [
+            entry("a", 1, b(10, 20, 30, 40)),
+            entry("b", 2, b(100, 5, 10, 10)),
+        ];
+        assert_eq!(union_roi(&both), b(10, 5, 100, 55));
+        let one = [entry("a", 1, b(10, 20, 30, 40)), entry("b", 2, None)];
+        assert_eq!(union_roi(&one), None);
     }
 
     #[test]

@@ -516,8 +516,10 @@ pub fn decode_record(b: &[u8]) -> Option<Record> {
         part,
         roi,
         outcome,
-        // Base poses are not journalled (docs/daemon.md "Journal").
+        // Base poses and the instance list are not journalled (docs/daemon.md
+        // "Journal"): the record keeps the best instance as the top-level pose.
         robot: None,
+        instances: Default::default(),
         timings,
     };
     Some(if b[5] == ACCEPTED {
@@ -565,6 +567,7 @@ mod tests {
             },
             outcome,
             robot: None,
+            instances: Default::default(),
             timings: Timings {
                 queued_us: 1,
                 capture_us: 2,
@@ -580,6 +583,30 @@ mod tests {
             let r = sample(s);
             assert_eq!(decode(&encode(&r)), Some(r));
         }
+    }
+
+    /// Detect mode: the record keeps the best instance (the top-level pose), not the list;
+    /// `empty` has its own code.
+    #[test]
+    fn detect_results_keep_the_best_instance_and_empty_round_trips() {
+        let mut r = sample(3);
+        let inst = crate::result::Instance {
+            part: part_name("obj_05").unwrap(),
+            pose: Pose::default(),
+            score: 0.9,
+            match_score: 0.7,
+            bbox: [1, 2, 3, 4],
+        };
+        r.instances = [inst.clone(), inst].into_iter().collect();
+        let back = decode(&encode(&r)).unwrap();
+        assert!(back.instances.is_empty());
+        assert_eq!(
+            (back.outcome, back.part.clone()),
+            (r.outcome, r.part.clone())
+        );
+        r.outcome = Outcome::Failed(Failure::Empty);
+        r.instances.clear();
+        assert_eq!(decode(&encode(&r)), Some(r));
     }
 
     #[test]

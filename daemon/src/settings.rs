@@ -45,7 +45,8 @@ pub struct SocketSettings {
 pub struct PipelineSettings {
     /// Triggers that may wait while one runs; more are rejected `busy` (0: reject all).
     pub queue_depth: usize,
-    /// Poses with a score at least this are `ok`, below it `ng`.
+    /// Poses with a score at least this are `ok`, below it `ng` (segment mode; a detect
+    /// mode estimate carries its own threshold, `accept-score`).
     pub min_score: f32,
     /// How long the ok / ng line is held active; zero: held until the next result.
     pub pulse: Duration,
