@@ -133,6 +133,8 @@ pub enum Reason {
     /// The flange pose registers do not fit the daemon's convention (not finite, or a
     /// quaternion not of unit length).
     BadFlangePose = 16,
+    /// Detect mode: nothing in the region of interest (no part there at all).
+    Empty = 17,
 }
 
 impl Reason {
@@ -149,6 +151,7 @@ impl Reason {
             "pipeline_down" => Reason::PipelineDown,
             "overloaded" => Reason::Overloaded,
             "interrupted" => Reason::Interrupted,
+            "empty" => Reason::Empty,
             _ => Reason::Other,
         }
     }

@@ -1,6 +1,6 @@
 //! The register map's state machine without a network: the command counter's edge, the
 //! exception codes of bad reads and writes, word order, and a result that appears whole
-//! with one data-ready step.
+//! with one data-ready step, and a register code for every reason the daemon gives.
 
 use dcspose_bridge::registers::*;
 use tokio_modbus::ExceptionCode;
@@ -166,4 +166,28 @@ fn busy_and_fault_answer_at_once_and_every_command_gets_one_result() {
     let h = at(&r, HEARTBEAT);
     r.beat();
     assert_eq!(at(&r, HEARTBEAT), h.wrapping_add(1));
+}
+
+#[test]
+fn every_daemon_failure_reason_has_its_own_register_code() {
+    use dcspose_protocol::Failure;
+    let mut codes = Vec::new();
+    for f in Failure::ALL {
+        let name = serde_json::to_value(f).unwrap();
+        let r = Reason::from_daemon(name.as_str().unwrap());
+        assert_ne!(
+            r,
+            Reason::Other,
+            "daemon reason {name} has no register code"
+        );
+        codes.push(r as u16);
+    }
+    codes.sort_unstable();
+    codes.dedup();
+    assert_eq!(
+        codes.len(),
+        Failure::ALL.len(),
+        "two reasons share a code: {codes:?}"
+    );
+    assert_eq!(Reason::from_daemon("empty") as u16, 17);
 }
