@@ -319,43 +319,43 @@ impl Estimator {
         // The median depth under the mask is the same for every template.
         let mut measured: Option<Option<f64>> = None;
         verifier.params = coarse;
-        // Every part's top-k by match score, then the best `max_hypotheses` of them all.
-        let mut matched: Vec<(u32, u32, f32)> = Vec::with_capacity(ids.len() * opts.top_k);
+        // Every part's top-k by match score, then the best `max_hypotheses` of them all;
+        // each is posed and verified in place.
         for &id in ids {
             let t0 = Instant::now();
             let top = self.search_part(id, eo, opts.top_k.clamp(1, 64))?;
             tm.matching += t0.elapsed();
-            matched.extend(top.as_slice().iter().map(|m| (id, m.template, m.score)));
+            hyp.extend(top.as_slice().iter().map(|m| Instance {
+                obj_id: id,
+                pose: Pose::IDENTITY,
+                score: 0.0,
+                match_score: m.score,
+                template: m.template,
+                bbox,
+                verification: Verification::default(),
+                refined: false,
+            }));
         }
-        if opts.max_hypotheses > 0 && matched.len() > opts.max_hypotheses {
-            matched.sort_by(|a, b| b.2.total_cmp(&a.2));
-            matched.truncate(opts.max_hypotheses);
+        if opts.max_hypotheses > 0 && hyp.len() > opts.max_hypotheses {
+            hyp.sort_by(|a, b| b.match_score.total_cmp(&a.match_score));
+            hyp.truncate(opts.max_hypotheses);
         }
-        for &(id, template, match_score) in &matched {
+        for h in hyp.iter_mut() {
             let t0 = Instant::now();
-            let pose = match measured {
-                Some(d) => self.pose_with_depth(id, template, bbox, k, d, eo).0,
+            h.pose = match measured {
+                Some(d) => self.pose_with_depth(h.obj_id, h.template, bbox, k, d, eo).0,
                 None => {
-                    let (pose, d, _) = self.template_pose(id, template, bbox, k, true, eo);
+                    let (pose, d, _) = self.template_pose(h.obj_id, h.template, bbox, k, true, eo);
                     measured = Some(d);
                     pose
                 }
             };
             tm.pose += t0.elapsed();
             let t0 = Instant::now();
-            let mesh = self.mesh(id).ok_or(EstimateError::NoMesh(id))?;
-            let v = verifier.verify(mesh, &pose, depth, k, &bbox, Some(mask));
+            let mesh = self.mesh(h.obj_id).ok_or(EstimateError::NoMesh(h.obj_id))?;
+            h.verification = verifier.verify(mesh, &h.pose, depth, k, &bbox, Some(mask));
+            h.score = h.verification.score;
             tm.verify += t0.elapsed();
-            hyp.push(Instance {
-                obj_id: id,
-                pose,
-                score: v.score,
-                match_score,
-                template,
-                bbox,
-                verification: v,
-                refined: false,
-            });
         }
         verifier.params = fine;
         // Best first; among equal scores the earlier (better matched) hypothesis.

@@ -144,6 +144,7 @@ impl Verifier {
         let mut v = Verification::default();
         let fw = k.width as usize;
         let tol = p.tol_mm;
+        let outline = p.edge_weight > 0.0;
         for ly in 0..lh {
             for lx in 0..lw {
                 let r = self.depth.data[(ly * lw + lx) as usize];
@@ -157,6 +158,15 @@ impl Verifier {
                         if (r - m).abs() <= tol {
                             v.inliers += 1;
                             inlier = true;
+                            if outline {
+                                self.count_outline(
+                                    depth,
+                                    (x0, y0, s, fw),
+                                    (lx, ly, lw, lh),
+                                    m,
+                                    &mut v,
+                                );
+                            }
                         } else if r < m - tol {
                             v.in_front += 1;
                         } else {
@@ -168,9 +178,6 @@ impl Verifier {
                     v.unexplained += 1;
                 }
             }
-        }
-        if p.edge_weight > 0.0 {
-            self.outline(depth, x0, y0, s, lw, lh, fw, &mut v);
         }
         let den = v.inliers + v.in_front + v.unexplained;
         let depth_score = if den == 0 {
@@ -188,56 +195,38 @@ impl Verifier {
         v
     }
 
-    /// Counts the outline's supported and unsupported pixels of the render in
-    /// `self.depth` (low-resolution window at `(x0, y0)`, step `s`, `lw` x `lh`).
-    #[expect(
-        clippy::too_many_arguments,
-        reason = "the window's geometry, as verify computed it"
-    )]
-    fn outline(
+    /// Adds the inlier sample `(lx, ly)` (measured depth `m`) of the window `lw` x `lh`
+    /// to the outline counts if it lies on the render's silhouette. `frame` is the
+    /// window's origin, step and the frame's width.
+    fn count_outline(
         &self,
         depth: &DepthImage,
-        x0: i32,
-        y0: i32,
-        s: i32,
-        lw: i32,
-        lh: i32,
-        fw: usize,
+        frame: (i32, i32, i32, usize),
+        (lx, ly, lw, lh): (i32, i32, i32, i32),
+        m: f32,
         v: &mut Verification,
     ) {
-        let (tol, jump) = (self.params.tol_mm, self.params.edge_jump_mm);
-        let measured =
-            |lx: i32, ly: i32| depth.data[(y0 + s * ly) as usize * fw + (x0 + s * lx) as usize];
-        for ly in 0..lh {
-            for lx in 0..lw {
-                let r = self.depth.data[(ly * lw + lx) as usize];
-                let m = measured(lx, ly);
-                if r <= 0.0 || m <= 0.0 || (r - m).abs() > tol {
-                    continue;
-                }
-                let mut outside = 0;
-                let mut steps = 0;
-                for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
-                    let (nx, ny) = (lx + dx, ly + dy);
-                    if nx < 0 || ny < 0 || nx >= lw || ny >= lh {
-                        continue;
-                    }
-                    if self.depth.data[(ny * lw + nx) as usize] > 0.0 {
-                        continue;
-                    }
-                    outside += 1;
-                    let n = measured(nx, ny);
-                    if n <= 0.0 || n > m + jump {
-                        steps += 1;
-                    }
-                }
-                if outside > 0 {
-                    if steps > 0 {
-                        v.edge_supported += 1;
-                    } else {
-                        v.edge_unsupported += 1;
-                    }
-                }
+        let (x0, y0, s, fw) = frame;
+        let (mut outside, mut steps) = (0, 0);
+        for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+            let (nx, ny) = (lx + dx, ly + dy);
+            if nx < 0 || ny < 0 || nx >= lw || ny >= lh {
+                continue;
+            }
+            if self.depth.data[(ny * lw + nx) as usize] > 0.0 {
+                continue;
+            }
+            outside += 1;
+            let n = depth.data[(y0 + s * ny) as usize * fw + (x0 + s * nx) as usize];
+            if n <= 0.0 || n > m + self.params.edge_jump_mm {
+                steps += 1;
+            }
+        }
+        if outside > 0 {
+            if steps > 0 {
+                v.edge_supported += 1;
+            } else {
+                v.edge_unsupported += 1;
             }
         }
     }
