@@ -288,6 +288,10 @@ pub struct ModelConfig {
     pub onnxruntime: Option<PathBuf>,
     /// Intra-op threads of the inference session.
     pub threads: u32,
+    /// Whether those threads spin (busy-wait) between runs: a little less extraction
+    /// latency on a machine with cores to spare, at the price of cores held from the
+    /// matcher right after each extraction. Off by default (docs/benchmarks.md).
+    pub spin: bool,
 }
 
 impl Default for ModelConfig {
@@ -296,6 +300,7 @@ impl Default for ModelConfig {
             path: PathBuf::from("/usr/share/dcspose/extractor.onnx"),
             onnxruntime: None,
             threads: 2,
+            spin: false,
         }
     }
 }

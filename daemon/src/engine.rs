@@ -87,7 +87,7 @@ impl EngineEstimator {
             library: library(config)?,
             model: config.model.path.clone(),
             intra_threads: config.model.threads as usize,
-            spinning: true,
+            spinning: config.model.spin,
             contract: ModelContract::default(),
         })
         .with_context(|| format!("loading the model {}", config.model.path.display()))?;

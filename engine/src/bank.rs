@@ -16,7 +16,7 @@ use std::fs::File;
 use std::io::{self, Read, Write};
 use std::path::{Path, PathBuf};
 
-use dcspose_vision::matching::{self, mask_words, TemplateSet};
+use dcspose_vision::matching::{self, mask_words, PackedFeatures, TemplateSet};
 use sha2::{Digest, Sha256};
 use std::os::unix::fs::MetadataExt;
 use std::time::SystemTime;
@@ -485,6 +485,8 @@ pub struct Bank {
     info: BankInfo,
     count: usize,
     offsets: [usize; 6],
+    /// The mask-packed copy of the features that the matcher reads (built at open).
+    packed: PackedFeatures,
 }
 
 impl std::fmt::Debug for Bank {
@@ -492,6 +494,7 @@ impl std::fmt::Debug for Bank {
         f.debug_struct("Bank")
             .field("path", &self.path)
             .field("bytes", &self.map.len)
+            .field("packed_bytes", &self.packed.feature_bytes())
             .field("info", &self.info)
             .field("count", &self.count)
             .finish_non_exhaustive()
@@ -642,15 +645,16 @@ impl Bank {
             },
             template_camera: [f(8), f(9), f(10), f(11)],
         };
-        let bank = Bank {
+        let mut bank = Bank {
             path: p(),
             map,
             id,
             info,
             count,
             offsets: lay,
+            packed: PackedFeatures::default(),
         };
-        let set = bank.templates()?;
+        let set = bank.dense_templates()?;
         for t in 0..count {
             let pop: u32 = set.mask(t).iter().map(|w| w.count_ones()).sum();
             if pop != set.area(t) || bank.pose(t).index as usize != t {
@@ -661,6 +665,8 @@ impl Bank {
                 )));
             }
         }
+        let packed = PackedFeatures::from_set(&set).map_err(|e| invalid(e.to_string()))?;
+        bank.packed = packed;
         Ok(bank)
     }
 
@@ -719,8 +725,24 @@ impl Bank {
         &self.map[self.offsets[k]..self.offsets[k] + len]
     }
 
-    /// The matcher's view of the bank, borrowing the mapping (no copy).
+    /// The matcher's view of the bank (borrowed, no copy), scored from the mask-packed
+    /// features: the same scores as the file's dense features, fewer bytes read.
     pub fn templates(&self) -> Result<TemplateSet<'_>, BankError> {
+        self.dense_templates()?
+            .with_packed(&self.packed)
+            .map_err(|e| BankError::Invalid {
+                path: self.path.clone(),
+                what: e.to_string(),
+            })
+    }
+
+    /// Bytes of the mask-packed features held beside the file's bytes.
+    pub fn packed_bytes(&self) -> usize {
+        self.packed.heap_bytes()
+    }
+
+    /// The file's dense features, as stored.
+    fn dense_templates(&self) -> Result<TemplateSet<'_>, BankError> {
         let cells = self.info.grid as usize * self.info.grid as usize;
         let ch = self.info.channels as usize;
         let n = self.count;

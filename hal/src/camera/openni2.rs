@@ -84,6 +84,18 @@ impl super::Error for OpenNi2Error {
     }
 }
 
+/// Serialises OpenNI2's device life cycle in this process: initialise-and-open, and
+/// stop-and-close. OpenNI2 keeps process-wide state (its driver list, the initialisation
+/// count, and, while a driver loads, the current directory), and two cameras opened or
+/// closed at the same moment from two threads (a reconnecting camera beside another, or
+/// parallel tests) were seen to fail with "No device". Grabbing frames is not serialised.
+static LIFECYCLE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn lifecycle() -> std::sync::MutexGuard<'static, ()> {
+    // The guarded data is `()`: a panic while it was held leaves nothing inconsistent.
+    LIFECYCLE.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 /// An OpenNI2 device on the heap, owned by the camera that holds it: freed (and closed,
 /// by `Device`'s own `Drop`) when this is dropped. Held as a raw pointer, not a `Box`, so
 /// that moving the camera does not assert unique access to a device its streams borrow.
@@ -109,6 +121,7 @@ impl OwnedDevice {
 impl Drop for OwnedDevice {
     #[allow(unsafe_code)]
     fn drop(&mut self) {
+        let _life = lifecycle();
         // SAFETY: made by `Box::leak` in `new` and freed only here, once; no reference
         // from `get` is alive any more (see there).
         drop(unsafe { Box::from_raw(self.0.as_ptr()) });
@@ -167,6 +180,7 @@ impl<C: Clock> OpenNi2Camera<C> {
                 status,
             }
         };
+        let life = lifecycle();
         openni2::init().map_err(err("initialise OpenNI2"))?;
         let mut device = match uri {
             Some(u) => Device::open_uri(u),
@@ -199,7 +213,15 @@ impl<C: Clock> OpenNi2Camera<C> {
         })();
         // On an error the streams made so far are already dropped, and `owned` drops
         // (closes and frees the device) on return.
-        let (depth, color, format) = opened?;
+        let (depth, color, format) = match opened {
+            Ok(o) => o,
+            Err(e) => {
+                // `owned` closes the device on return, under the lock again.
+                drop(life);
+                return Err(e);
+            }
+        };
+        drop(life);
         Ok(Self {
             recording: device.get_playback_speed().is_ok(),
             uri: name,
@@ -398,8 +420,11 @@ impl<C: Clock> OpenNi2Camera<C> {
 impl<C: Clock> Drop for OpenNi2Camera<C> {
     fn drop(&mut self) {
         if let Some((depth, color)) = self.streams.take() {
+            let _life = lifecycle();
             depth.stop();
             color.stop();
+            // Destroyed under the lock too (a binding would drop after the guard).
+            drop((depth, color));
         }
         // `self.device` drops after this: `Device`'s `Drop` closes it, then it is freed.
     }

@@ -23,8 +23,10 @@
 
 use rayon::prelude::*;
 
+mod packed;
 mod plan;
 pub mod simd;
+pub use packed::{PackError, PackedFeatures, Span, ALIGN_BYTES};
 pub use plan::SearchPlan;
 pub use simd::{dot_i8, Kernel};
 
@@ -81,6 +83,7 @@ pub struct TemplateSet<'a> {
     cells: usize,
     channels: usize,
     count: usize,
+    packed: Option<&'a PackedFeatures>,
 }
 
 impl<'a> TemplateSet<'a> {
@@ -120,7 +123,21 @@ impl<'a> TemplateSet<'a> {
             cells,
             channels,
             count,
+            packed: None,
         })
+    }
+
+    /// The same set scored from `packed` (the mask-packed copy of these features, see
+    /// [`PackedFeatures`]): the same scores, fewer bytes read per template.
+    pub fn with_packed(mut self, packed: &'a PackedFeatures) -> Result<Self, MatchError> {
+        packed.check(self.count, self.cells, self.channels)?;
+        self.packed = Some(packed);
+        Ok(self)
+    }
+
+    /// The mask-packed features the set is scored from, if any.
+    pub fn packed(&self) -> Option<&'a PackedFeatures> {
+        self.packed
     }
 
     /// Number of templates.
@@ -350,14 +367,37 @@ fn int_threshold(t: f32) -> i32 {
 /// Similarity of `query` (quantised like the templates, `cells * channels` values) with
 /// template `t` of `set`. Allocates nothing. A template with empty mask scores 0.
 pub fn score_template(query: &[i8], set: &TemplateSet<'_>, t: usize, params: &MatchParams) -> f32 {
-    let tf = set.features(t);
     let area = set.area(t);
     if area == 0 {
         return 0.0;
     }
-    let sum = match params.occlusion_threshold {
-        None => dot_i8(query, tf) as i64,
-        Some(th) => thresholded_sum(query, tf, set.channels(), int_threshold(th)),
+    let ch = set.channels();
+    let sum = match set.packed {
+        Some(p) => {
+            let (spans, feats) = p.template(t);
+            let mut pos = 0;
+            let mut sum = 0i64;
+            for s in spans {
+                let (a, n) = (s.start as usize * ch, s.len as usize * ch);
+                // A query shorter than the set's maps adds nothing past its end (as the
+                // dense dot product ignores it).
+                let q = query.get(a..a + n).unwrap_or(&[]);
+                let f = &feats[pos..pos + n];
+                sum += match params.occlusion_threshold {
+                    None => dot_i8(q, f) as i64,
+                    Some(th) => thresholded_sum(q, f, ch, int_threshold(th)),
+                };
+                pos += n;
+            }
+            sum
+        }
+        None => {
+            let tf = set.features(t);
+            match params.occlusion_threshold {
+                None => dot_i8(query, tf) as i64,
+                Some(th) => thresholded_sum(query, tf, ch, int_threshold(th)),
+            }
+        }
     };
     sum as f32 / (FEATURE_SCALE * FEATURE_SCALE * area as f32)
 }
