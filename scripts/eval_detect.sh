@@ -18,7 +18,7 @@ data=${DCSPOSE_DATA:-../shared/data}
 T=$data/parts
 TEST=$T/1002_tray_bottom.STL,$T/ADIS16480.STL,$T/cycloidal.ply,$T/featuretype.STL,$T/idler_riser.STL,$T/octagonal_pocket.stl,$T/plate_holes.STL,$T/round.stl,$T/soup.stl,$T/torus.STL
 # Parts of the TRAIN half, never configured in these rows: the "only unconfigured parts" set.
-OTHER=$T/angle_block.STL,$T/box.STL,$T/counter.unitsmm.stl,$T/cylinder.STL,$T/fixed_top.STL,$T/multibody.STL
+OTHER=$T/angle_block.STL,$T/box.STL,$T/counter.unitsmm.STL,$T/cylinder.stl,$T/fixed_top.ply,$T/multibody.stl
 mkdir -p "$work/rows"
 
 synth() { # name layout seed scenes images meshes

@@ -450,6 +450,15 @@ impl Bytes {
     }
 }
 
+impl Bytes {
+    /// Keeps the first `len` bytes and gives the rest of the memory back.
+    fn truncate(&mut self, len: usize) {
+        self.len = self.len.min(len);
+        self.words.truncate(self.len.div_ceil(8));
+        self.words.shrink_to_fit();
+    }
+}
+
 impl std::ops::Deref for Bytes {
     type Target = [u8];
     fn deref(&self) -> &[u8] {
@@ -485,7 +494,8 @@ pub struct Bank {
     info: BankInfo,
     count: usize,
     offsets: [usize; 6],
-    /// The mask-packed copy of the features that the matcher reads (built at open).
+    /// The mask-packed features that the matcher reads (made at open; the file's dense
+    /// features are dropped from `map` then).
     packed: PackedFeatures,
 }
 
@@ -667,6 +677,9 @@ impl Bank {
         }
         let packed = PackedFeatures::from_set(&set).map_err(|e| invalid(e.to_string()))?;
         bank.packed = packed;
+        // The dense features (the last section, 272 MB of a full bank's 276) are not read
+        // again: the matcher reads the packed copy.
+        bank.map.truncate(bank.offsets[4]);
         Ok(bank)
     }
 
@@ -725,24 +738,26 @@ impl Bank {
         &self.map[self.offsets[k]..self.offsets[k] + len]
     }
 
-    /// The matcher's view of the bank (borrowed, no copy), scored from the mask-packed
-    /// features: the same scores as the file's dense features, fewer bytes read.
+    /// The matcher's view of the bank (borrowed, no copy): masks and areas from the file's
+    /// bytes, features from the mask-packed copy made at open (the same scores as the
+    /// file's dense features; [`TemplateSet::dense_features_into`] rebuilds those).
     pub fn templates(&self) -> Result<TemplateSet<'_>, BankError> {
-        self.dense_templates()?
-            .with_packed(&self.packed)
-            .map_err(|e| BankError::Invalid {
+        let (masks, areas, cells, ch) = self.masks_and_areas()?;
+        TemplateSet::from_packed(&self.packed, masks, areas, cells, ch).map_err(|e| {
+            BankError::Invalid {
                 path: self.path.clone(),
                 what: e.to_string(),
-            })
+            }
+        })
     }
 
-    /// Bytes of the mask-packed features held beside the file's bytes.
-    pub fn packed_bytes(&self) -> usize {
-        self.packed.heap_bytes()
+    /// Bytes this bank holds in memory: the file's sections but the features, and the
+    /// mask-packed features.
+    pub fn memory_bytes(&self) -> usize {
+        self.map.words.capacity() * 8 + self.packed.heap_bytes()
     }
 
-    /// The file's dense features, as stored.
-    fn dense_templates(&self) -> Result<TemplateSet<'_>, BankError> {
+    fn masks_and_areas(&self) -> Result<(&[u64], &[u32], usize, usize), BankError> {
         let cells = self.info.grid as usize * self.info.grid as usize;
         let ch = self.info.channels as usize;
         let n = self.count;
@@ -754,8 +769,20 @@ impl Bank {
             .map_err(|e| cast("masks", e))?;
         let areas: &[u32] =
             bytemuck::try_cast_slice(self.section(3, n * 4)).map_err(|e| cast("areas", e))?;
-        let features: &[i8] = bytemuck::try_cast_slice(self.section(4, n * cells * ch))
-            .map_err(|e| cast("features", e))?;
+        Ok((masks, areas, cells, ch))
+    }
+
+    /// The file's dense features, as read (only while [`Bank::open`] validates and packs
+    /// them; the bytes are dropped after).
+    fn dense_templates(&self) -> Result<TemplateSet<'_>, BankError> {
+        let (masks, areas, cells, ch) = self.masks_and_areas()?;
+        let features: &[i8] =
+            bytemuck::try_cast_slice(self.section(4, self.count * cells * ch)).map_err(|e| {
+                BankError::Invalid {
+                    path: self.path.clone(),
+                    what: format!("features section: {e:?}"),
+                }
+            })?;
         TemplateSet::new(features, masks, areas, cells, ch).map_err(|e| BankError::Invalid {
             path: self.path.clone(),
             what: e.to_string(),

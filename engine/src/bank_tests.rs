@@ -87,7 +87,9 @@ fn round_trip_preserves_everything_and_matches() {
         dcspose_vision::matching::channel_major_to_cell_major(&f, CELLS, CH, &mut cm);
         let mut q = vec![0i8; CELLS * CH];
         quantize_cells(&cm, Some(&m), CELLS, CH, &mut q).unwrap();
-        assert_eq!(set.features(t), &q[..]);
+        let mut dense = vec![0i8; CELLS * CH];
+        set.dense_features_into(t, &mut dense).unwrap();
+        assert_eq!(dense, q);
         // Matching straight over the mapping finds the template itself.
         let mut qa = vec![0i8; CELLS * CH];
         quantize_cells(&cm, None, CELLS, CH, &mut qa).unwrap();
@@ -96,7 +98,8 @@ fn round_trip_preserves_everything_and_matches() {
     }
     // Cells outside the mask are zero in the file.
     let (_, m) = template(2);
-    let f = set.features(2);
+    let mut f = vec![0i8; CELLS * CH];
+    set.dense_features_into(2, &mut f).unwrap();
     for c in 0..CELLS {
         if m[c / 64] >> (c % 64) & 1 == 0 {
             assert!(f[c * CH..(c + 1) * CH].iter().all(|&v| v == 0));
@@ -144,6 +147,16 @@ fn corrupt_files_are_refused_with_named_errors() {
     let mut b = good.clone();
     b.extend_from_slice(&[0; 8]);
     check(&b, "8 bytes after the end");
+    // A feature outside template 4's mask (its cell 0: column 0 is outside), the checksums
+    // made to fit: refused at open, naming the template and the cell.
+    let mut b = good.clone();
+    let features = get_u64(&b, 144) as usize;
+    b[features + 4 * CELLS * CH + 3] = 9;
+    let crc = crc32fast::hash(&b[HEADER_SIZE..]);
+    b[168..172].copy_from_slice(&crc.to_le_bytes());
+    let crc = crc32fast::hash(&b[..HEADER_CRC_OFFSET]);
+    b[HEADER_CRC_OFFSET..HEADER_CRC_OFFSET + 4].copy_from_slice(&crc.to_le_bytes());
+    check(&b, "template 4: cell 0 lies outside the mask but holds a non-zero feature");
     // Different extractor.
     let p = write(&dir, &good);
     let e = Bank::open(&p, Some(&[4; 32])).unwrap_err().to_string();
@@ -200,7 +213,12 @@ fn a_bank_rewritten_in_place_stays_readable_and_the_change_is_noticed() {
     builder(40).write(&path).unwrap();
     let bank = Bank::open(&path, None).unwrap();
     bank.check_unchanged().unwrap();
-    let before = bank.templates().unwrap().features(39).to_vec();
+    let features = |bank: &Bank| {
+        let mut f = vec![0i8; CELLS * CH];
+        bank.templates().unwrap().dense_features_into(39, &mut f).unwrap();
+        f
+    };
+    let before = features(&bank);
     // In place, as `cp` and `truncate` do: same inode, first cut to 0 bytes.
     let mut f = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
     f.set_len(0).unwrap();
@@ -215,7 +233,7 @@ fn a_bank_rewritten_in_place_stays_readable_and_the_change_is_noticed() {
         ),
         "{e}"
     );
-    assert_eq!(bank.templates().unwrap().features(39), &before[..]);
+    assert_eq!(features(&bank), before);
     assert_eq!(bank.pose(39).index, 39);
     // Rewritten to the same size (another bank): modified, still the old copy in use.
     let other = builder(40);
@@ -237,7 +255,7 @@ fn a_bank_rewritten_in_place_stays_readable_and_the_change_is_noticed() {
         e.contains("obj_000007.bank") && e.contains("modified") && e.contains("reloaded"),
         "{e}"
     );
-    assert_eq!(bank.templates().unwrap().features(39), &before[..]);
+    assert_eq!(features(&bank), before);
     // Replaced by rename (what BankBuilder::write does) and removed.
     builder(40).write(&path).unwrap();
     let e = bank.check_unchanged().unwrap_err();

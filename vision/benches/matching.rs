@@ -1,5 +1,6 @@
 //! Exact matching of one query against a full-size random bank (21,672 templates of
-//! 28x28x16 INT8, as one object's bank), against the coarse subset of a coarse-to-fine
+//! 28x28x16 INT8 under silhouette-like masks, as one object's bank), dense and
+//! mask-packed, against the coarse subset of a coarse-to-fine
 //! plan, and the whole coarse-to-fine search, on 2 rayon threads; and each SIMD kernel
 //! alone on cache-resident data. `DCSPOSE_SIMD=portable|avx2` picks the searches' kernel.
 //!
@@ -12,7 +13,8 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use dcspose_vision::matching::simd::{dot_with, kernel, Kernel};
 use dcspose_vision::matching::{
-    mask_words, match_all, match_subset, quantize_cells, MatchParams, SearchPlan, TemplateSet,
+    mask_words, match_all, match_subset, quantize_cells, MatchParams, PackedFeatures, SearchPlan,
+    TemplateSet,
 };
 use dcspose_vision::viewpoints::Hierarchy;
 use rand::{Rng, SeedableRng};
@@ -26,16 +28,19 @@ const CH: usize = 16;
 fn bench(c: &mut Criterion) {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let w = mask_words(CELLS);
-    // Random features: a mask of about half the cells per template.
+    // Random features under a silhouette-like mask: an ellipse of random centre and
+    // radii, 25-60 % of the cells, as a part's template covers its crop.
     let mut feats = vec![0i8; N * CELLS * CH];
     let mut masks = vec![0u64; N * w];
     let mut areas = vec![0u32; N];
     for t in 0..N {
         let m = &mut masks[t * w..(t + 1) * w];
-        for (i, word) in m.iter_mut().enumerate() {
-            *word = rng.random::<u64>() | rng.random::<u64>();
-            if i == w - 1 {
-                *word &= (1u64 << (CELLS % 64)) - 1;
+        let (cx, cy) = (rng.random_range(11.0f32..17.0), rng.random_range(11.0f32..17.0));
+        let (rx, ry) = (rng.random_range(8.0f32..14.0), rng.random_range(8.0f32..14.0));
+        for c in 0..CELLS {
+            let (x, y) = ((c % 28) as f32 - cx, (c / 28) as f32 - cy);
+            if (x / rx).powi(2) + (y / ry).powi(2) <= 1.0 {
+                m[c / 64] |= 1 << (c % 64);
             }
         }
         areas[t] = m.iter().map(|x| x.count_ones()).sum();
@@ -48,6 +53,14 @@ fn bench(c: &mut Criterion) {
         }
     }
     let set = TemplateSet::new(&feats, &masks, &areas, CELLS, CH).unwrap();
+    let packed = PackedFeatures::from_set(&set).unwrap();
+    let packed_set = set.with_packed(&packed).unwrap();
+    eprintln!(
+        "mask cover {:.1} %, packed features {:.1} MB of {:.1} MB dense",
+        100.0 * areas.iter().map(|&a| a as f64).sum::<f64>() / (N * CELLS) as f64,
+        packed.feature_bytes() as f64 / 1e6,
+        feats.len() as f64 / 1e6
+    );
     let qf: Vec<f32> = (0..CELLS * CH)
         .map(|_| rng.random_range(-1.0f32..1.0))
         .collect();
@@ -88,6 +101,9 @@ fn bench(c: &mut Criterion) {
     g.bench_function("exact_21672_plain_2t", |b| {
         b.iter(|| pool.install(|| match_all(black_box(&q), &set, &plain, 10).unwrap()))
     });
+    g.bench_function("exact_21672_plain_packed_2t", |b| {
+        b.iter(|| pool.install(|| match_all(black_box(&q), &packed_set, &plain, 10).unwrap()))
+    });
     g.bench_function("exact_21672_occlusion_2t", |b| {
         b.iter(|| pool.install(|| match_all(black_box(&q), &set, &occl, 10).unwrap()))
     });
@@ -99,6 +115,14 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             pool.install(|| {
                 plan.search(black_box(&q), &set, 8, &mut scratch, &plain, 10)
+                    .unwrap()
+            })
+        })
+    });
+    g.bench_function("plan_coarse_to_fine_k8_packed_2t", |b| {
+        b.iter(|| {
+            pool.install(|| {
+                plan.search(black_box(&q), &packed_set, 8, &mut scratch, &plain, 10)
                     .unwrap()
             })
         })

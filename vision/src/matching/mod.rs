@@ -135,6 +135,68 @@ impl<'a> TemplateSet<'a> {
         Ok(self)
     }
 
+    /// A set held only in packed form (no dense features: [`TemplateSet::features`] is
+    /// empty; [`TemplateSet::dense_features_into`] rebuilds a template's map), with its
+    /// masks and areas as for [`TemplateSet::new`].
+    pub fn from_packed(
+        packed: &'a PackedFeatures,
+        masks: &'a [u64],
+        areas: &'a [u32],
+        cells: usize,
+        channels: usize,
+    ) -> Result<Self, MatchError> {
+        if cells == 0 || channels == 0 {
+            return Err(MatchError::Dims(format!(
+                "cells {cells}, channels {channels}"
+            )));
+        }
+        let count = areas.len();
+        if masks.len() != count * mask_words(cells) {
+            return Err(MatchError::Length {
+                what: "masks",
+                expected: count * mask_words(cells),
+                got: masks.len(),
+            });
+        }
+        packed.check(count, cells, channels)?;
+        Ok(Self {
+            features: &[],
+            masks,
+            areas,
+            cells,
+            channels,
+            count,
+            packed: Some(packed),
+        })
+    }
+
+    /// Writes template `t`'s dense map (`cells * channels` values, zero outside the mask)
+    /// into `out`, from the dense features or the packed ones.
+    pub fn dense_features_into(&self, t: usize, out: &mut [i8]) -> Result<(), MatchError> {
+        let n = self.cells * self.channels;
+        if out.len() != n {
+            return Err(MatchError::Length {
+                what: "out",
+                expected: n,
+                got: out.len(),
+            });
+        }
+        match self.packed {
+            Some(p) if self.features.is_empty() => {
+                out.fill(0);
+                let (spans, feats) = p.template(t);
+                let mut pos = 0;
+                for s in spans {
+                    let (a, len) = (s.start as usize * self.channels, s.len as usize * self.channels);
+                    out[a..a + len].copy_from_slice(&feats[pos..pos + len]);
+                    pos += len;
+                }
+            }
+            _ => out.copy_from_slice(self.features(t)),
+        }
+        Ok(())
+    }
+
     /// The mask-packed features the set is scored from, if any.
     pub fn packed(&self) -> Option<&'a PackedFeatures> {
         self.packed
@@ -160,10 +222,11 @@ impl<'a> TemplateSet<'a> {
         self.channels
     }
 
-    /// Template `t`'s features (`cells * channels` values).
+    /// Template `t`'s dense features (`cells * channels` values); empty for a set held
+    /// only in packed form ([`TemplateSet::from_packed`]).
     pub fn features(&self, t: usize) -> &'a [i8] {
         let n = self.cells * self.channels;
-        &self.features[t * n..(t + 1) * n]
+        self.features.get(t * n..(t + 1) * n).unwrap_or(&[])
     }
 
     /// Template `t`'s bit-packed mask.

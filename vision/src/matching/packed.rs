@@ -53,6 +53,9 @@ pub enum PackError {
     /// The grid has more cells than a span can address.
     #[error("{0} cells per template; packing supports at most 65,535")]
     TooManyCells(usize),
+    /// The set has no dense features to pack (it is packed already).
+    #[error("the template set holds no dense features to pack")]
+    NoDense,
 }
 
 impl PackedFeatures {
@@ -61,6 +64,9 @@ impl PackedFeatures {
         let (cells, ch) = (set.cells(), set.channels());
         if cells > u16::MAX as usize {
             return Err(PackError::TooManyCells(cells));
+        }
+        if !set.is_empty() && set.features(0).is_empty() {
+            return Err(PackError::NoDense);
         }
         // Cells per aligned block: 4 for 16 channels; 1 when channels do not divide it.
         let align = if ALIGN_BYTES % ch == 0 {
@@ -296,6 +302,27 @@ mod tests {
         let err = PackedFeatures::from_set(&dense).unwrap_err();
         assert_eq!(err, PackError::OutsideMask { template: 3, cell });
         assert!(err.to_string().contains(&format!("template 3: cell {cell}")), "{err}");
+    }
+
+    #[test]
+    fn a_packed_only_set_scores_and_rebuilds_the_dense_maps() {
+        let (feats, masks, areas) = bank(30, 12);
+        let dense = TemplateSet::new(&feats, &masks, &areas, CELLS, CH).unwrap();
+        let packed = PackedFeatures::from_set(&dense).unwrap();
+        let only = TemplateSet::from_packed(&packed, &masks, &areas, CELLS, CH).unwrap();
+        assert!(only.features(3).is_empty());
+        let mut out = vec![1i8; CELLS * CH];
+        for t in 0..30 {
+            only.dense_features_into(t, &mut out).unwrap();
+            assert_eq!(out, dense.features(t), "template {t}");
+        }
+        let q: Vec<i8> = (0..CELLS * CH).map(|i| (i % 251) as i8).collect();
+        let p = MatchParams::default();
+        assert_eq!(
+            match_all(&q, &dense, &p, 8).unwrap().as_slice(),
+            match_all(&q, &only, &p, 8).unwrap().as_slice()
+        );
+        assert_eq!(PackedFeatures::from_set(&only).unwrap_err(), PackError::NoDense);
     }
 
     #[test]
