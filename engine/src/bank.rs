@@ -742,7 +742,8 @@ impl Bank {
     /// bytes, features from the mask-packed copy made at open (the same scores as the
     /// file's dense features; [`TemplateSet::dense_features_into`] rebuilds those).
     pub fn templates(&self) -> Result<TemplateSet<'_>, BankError> {
-        let (masks, areas, cells, ch) = self.masks_and_areas()?;
+        let (masks, areas) = self.masks_and_areas()?;
+        let (cells, ch) = self.dims();
         TemplateSet::from_packed(&self.packed, masks, areas, cells, ch).map_err(|e| {
             BankError::Invalid {
                 path: self.path.clone(),
@@ -757,9 +758,16 @@ impl Bank {
         self.map.words.capacity() * 8 + self.packed.heap_bytes()
     }
 
-    fn masks_and_areas(&self) -> Result<(&[u64], &[u32], usize, usize), BankError> {
-        let cells = self.info.grid as usize * self.info.grid as usize;
-        let ch = self.info.channels as usize;
+    /// Cells per map and channels per cell.
+    fn dims(&self) -> (usize, usize) {
+        (
+            self.info.grid as usize * self.info.grid as usize,
+            self.info.channels as usize,
+        )
+    }
+
+    fn masks_and_areas(&self) -> Result<(&[u64], &[u32]), BankError> {
+        let (cells, _) = self.dims();
         let n = self.count;
         let cast = |what: &str, e: bytemuck::PodCastError| BankError::Invalid {
             path: self.path.clone(),
@@ -769,19 +777,18 @@ impl Bank {
             .map_err(|e| cast("masks", e))?;
         let areas: &[u32] =
             bytemuck::try_cast_slice(self.section(3, n * 4)).map_err(|e| cast("areas", e))?;
-        Ok((masks, areas, cells, ch))
+        Ok((masks, areas))
     }
 
     /// The file's dense features, as read (only while [`Bank::open`] validates and packs
     /// them; the bytes are dropped after).
     fn dense_templates(&self) -> Result<TemplateSet<'_>, BankError> {
-        let (masks, areas, cells, ch) = self.masks_and_areas()?;
-        let features: &[i8] =
-            bytemuck::try_cast_slice(self.section(4, self.count * cells * ch)).map_err(|e| {
-                BankError::Invalid {
-                    path: self.path.clone(),
-                    what: format!("features section: {e:?}"),
-                }
+        let (masks, areas) = self.masks_and_areas()?;
+        let (cells, ch) = self.dims();
+        let features: &[i8] = bytemuck::try_cast_slice(self.section(4, self.count * cells * ch))
+            .map_err(|e| BankError::Invalid {
+                path: self.path.clone(),
+                what: format!("features section: {e:?}"),
             })?;
         TemplateSet::new(features, masks, areas, cells, ch).map_err(|e| BankError::Invalid {
             path: self.path.clone(),

@@ -156,7 +156,10 @@ fn corrupt_files_are_refused_with_named_errors() {
     b[168..172].copy_from_slice(&crc.to_le_bytes());
     let crc = crc32fast::hash(&b[..HEADER_CRC_OFFSET]);
     b[HEADER_CRC_OFFSET..HEADER_CRC_OFFSET + 4].copy_from_slice(&crc.to_le_bytes());
-    check(&b, "template 4: cell 0 lies outside the mask but holds a non-zero feature");
+    check(
+        &b,
+        "template 4: cell 0 lies outside the mask but holds a non-zero feature",
+    );
     // Different extractor.
     let p = write(&dir, &good);
     let e = Bank::open(&p, Some(&[4; 32])).unwrap_err().to_string();
@@ -215,7 +218,10 @@ fn a_bank_rewritten_in_place_stays_readable_and_the_change_is_noticed() {
     bank.check_unchanged().unwrap();
     let features = |bank: &Bank| {
         let mut f = vec![0i8; CELLS * CH];
-        bank.templates().unwrap().dense_features_into(39, &mut f).unwrap();
+        bank.templates()
+            .unwrap()
+            .dense_features_into(39, &mut f)
+            .unwrap();
         f
     };
     let before = features(&bank);

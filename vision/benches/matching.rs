@@ -35,8 +35,14 @@ fn bench(c: &mut Criterion) {
     let mut areas = vec![0u32; N];
     for t in 0..N {
         let m = &mut masks[t * w..(t + 1) * w];
-        let (cx, cy) = (rng.random_range(11.0f32..17.0), rng.random_range(11.0f32..17.0));
-        let (rx, ry) = (rng.random_range(8.0f32..14.0), rng.random_range(8.0f32..14.0));
+        let (cx, cy) = (
+            rng.random_range(11.0f32..17.0),
+            rng.random_range(11.0f32..17.0),
+        );
+        let (rx, ry) = (
+            rng.random_range(8.0f32..14.0),
+            rng.random_range(8.0f32..14.0),
+        );
         for c in 0..CELLS {
             let (x, y) = ((c % 28) as f32 - cx, (c / 28) as f32 - cy);
             if (x / rx).powi(2) + (y / ry).powi(2) <= 1.0 {

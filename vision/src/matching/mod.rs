@@ -187,7 +187,10 @@ impl<'a> TemplateSet<'a> {
                 let (spans, feats) = p.template(t);
                 let mut pos = 0;
                 for s in spans {
-                    let (a, len) = (s.start as usize * self.channels, s.len as usize * self.channels);
+                    let (a, len) = (
+                        s.start as usize * self.channels,
+                        s.len as usize * self.channels,
+                    );
                     out[a..a + len].copy_from_slice(&feats[pos..pos + len]);
                     pos += len;
                 }

@@ -69,7 +69,7 @@ impl PackedFeatures {
             return Err(PackError::NoDense);
         }
         // Cells per aligned block: 4 for 16 channels; 1 when channels do not divide it.
-        let align = if ALIGN_BYTES % ch == 0 {
+        let align = if ALIGN_BYTES.is_multiple_of(ch) {
             (ALIGN_BYTES / ch).max(1)
         } else {
             1
@@ -119,7 +119,10 @@ impl PackedFeatures {
                 return Err(PackError::OutsideMask { template: t, cell });
             }
             for s in &out.spans[out.span_index[t] as usize..] {
-                let (a, b) = (s.start as usize * ch, (s.start as usize + s.len as usize) * ch);
+                let (a, b) = (
+                    s.start as usize * ch,
+                    (s.start as usize + s.len as usize) * ch,
+                );
                 out.features.extend_from_slice(&dense[a..b]);
             }
             out.span_index.push(out.spans.len() as u32);
@@ -162,7 +165,12 @@ impl PackedFeatures {
 
     /// Checks that this packing belongs to a set of `count` templates of `cells` x
     /// `channels`.
-    pub(super) fn check(&self, count: usize, cells: usize, channels: usize) -> Result<(), MatchError> {
+    pub(super) fn check(
+        &self,
+        count: usize,
+        cells: usize,
+        channels: usize,
+    ) -> Result<(), MatchError> {
         if self.len() != count || self.cells != cells || self.channels != channels {
             return Err(MatchError::Dims(format!(
                 "packed features of {} templates of {}x{} for a set of {count} of {cells}x{channels}",
@@ -205,7 +213,10 @@ mod tests {
                 _ => rng.random_range(1..4),
             };
             for _ in 0..discs.min(3) {
-                let (cx, cy) = (rng.random_range(-2.0f32..30.0), rng.random_range(-2.0f32..30.0));
+                let (cx, cy) = (
+                    rng.random_range(-2.0f32..30.0),
+                    rng.random_range(-2.0f32..30.0),
+                );
                 let r = rng.random_range(2.0f32..12.0);
                 for c in 0..CELLS {
                     let (x, y) = ((c % 28) as f32, (c / 28) as f32);
@@ -218,7 +229,9 @@ mod tests {
                 m.iter_mut().for_each(|v| *v = u64::MAX);
                 m[w - 1] = (1u64 << (CELLS % 64)) - 1;
             }
-            let f: Vec<f32> = (0..CELLS * CH).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+            let f: Vec<f32> = (0..CELLS * CH)
+                .map(|_| rng.random_range(-1.0f32..1.0))
+                .collect();
             let dst = &mut feats[t * CELLS * CH..(t + 1) * CELLS * CH];
             areas.push(quantize_cells(&f, Some(&m), CELLS, CH, dst).unwrap());
             masks.extend_from_slice(&m);
@@ -231,7 +244,10 @@ mod tests {
         let (feats, masks, areas) = bank(60, 7);
         let dense = TemplateSet::new(&feats, &masks, &areas, CELLS, CH).unwrap();
         let packed = PackedFeatures::from_set(&dense).unwrap();
-        assert!(packed.feature_bytes() < feats.len(), "packing saved nothing");
+        assert!(
+            packed.feature_bytes() < feats.len(),
+            "packing saved nothing"
+        );
         let set = dense.with_packed(&packed).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(8);
         let q: Vec<i8> = (0..CELLS * CH).map(|_| rng.random()).collect();
@@ -240,10 +256,20 @@ mod tests {
                 occlusion_threshold: th,
             };
             for t in 0..dense.len() {
-                let (a, b) = (score_template(&q, &dense, t, &params), score_template(&q, &set, t, &params));
-                assert_eq!(a.to_bits(), b.to_bits(), "template {t}, threshold {th:?}: {a} vs {b}");
+                let (a, b) = (
+                    score_template(&q, &dense, t, &params),
+                    score_template(&q, &set, t, &params),
+                );
+                assert_eq!(
+                    a.to_bits(),
+                    b.to_bits(),
+                    "template {t}, threshold {th:?}: {a} vs {b}"
+                );
             }
-            let (a, b) = (match_all(&q, &dense, &params, 10).unwrap(), match_all(&q, &set, &params, 10).unwrap());
+            let (a, b) = (
+                match_all(&q, &dense, &params, 10).unwrap(),
+                match_all(&q, &set, &params, 10).unwrap(),
+            );
             assert_eq!(a.as_slice(), b.as_slice());
             let cand: Vec<u32> = (0..60).step_by(3).collect();
             let (a, b) = (
@@ -261,16 +287,28 @@ mod tests {
         let packed = PackedFeatures::from_set(&dense).unwrap();
         assert_eq!(packed.len(), 40);
         assert_eq!(packed.template(0).0, &[], "an empty mask has no span");
-        assert_eq!(packed.template(1).0, &[Span { start: 0, len: CELLS as u16 }]);
+        assert_eq!(
+            packed.template(1).0,
+            &[Span {
+                start: 0,
+                len: CELLS as u16
+            }]
+        );
         for t in 0..40 {
             let (spans, f) = packed.template(t);
             let mut prev_end = None;
             let mut total = 0;
             for s in spans {
                 assert_eq!(s.start % 4, 0, "template {t}: span {s:?} not aligned");
-                assert!(s.len % 4 == 0 || s.start as usize + s.len as usize == CELLS, "{s:?}");
+                assert!(
+                    s.len % 4 == 0 || s.start as usize + s.len as usize == CELLS,
+                    "{s:?}"
+                );
                 if let Some(e) = prev_end {
-                    assert!(s.start as usize > e, "template {t}: spans {spans:?} overlap or touch");
+                    assert!(
+                        s.start as usize > e,
+                        "template {t}: spans {spans:?} overlap or touch"
+                    );
                 }
                 prev_end = Some(s.start as usize + s.len as usize);
                 total += s.len as usize;
@@ -279,7 +317,9 @@ mod tests {
             for c in 0..CELLS {
                 if dense.mask(t)[c / 64] >> (c % 64) & 1 == 1 {
                     assert!(
-                        spans.iter().any(|s| (s.start as usize..(s.start + s.len) as usize).contains(&c)),
+                        spans
+                            .iter()
+                            .any(|s| (s.start as usize..(s.start + s.len) as usize).contains(&c)),
                         "template {t}: mask cell {c} not in a span"
                     );
                 }
@@ -295,13 +335,21 @@ mod tests {
         let packed = PackedFeatures::from_set(&dense).unwrap();
         let (spans, _) = packed.template(3);
         let cell = (0..CELLS)
-            .find(|&c| !spans.iter().any(|s| (s.start as usize..(s.start + s.len) as usize).contains(&c)))
+            .find(|&c| {
+                !spans
+                    .iter()
+                    .any(|s| (s.start as usize..(s.start + s.len) as usize).contains(&c))
+            })
             .unwrap();
         feats[(3 * CELLS + cell) * CH + 5] = 1;
         let dense = TemplateSet::new(&feats, &masks, &areas, CELLS, CH).unwrap();
         let err = PackedFeatures::from_set(&dense).unwrap_err();
         assert_eq!(err, PackError::OutsideMask { template: 3, cell });
-        assert!(err.to_string().contains(&format!("template 3: cell {cell}")), "{err}");
+        assert!(
+            err.to_string()
+                .contains(&format!("template 3: cell {cell}")),
+            "{err}"
+        );
     }
 
     #[test]
@@ -322,7 +370,10 @@ mod tests {
             match_all(&q, &dense, &p, 8).unwrap().as_slice(),
             match_all(&q, &only, &p, 8).unwrap().as_slice()
         );
-        assert_eq!(PackedFeatures::from_set(&only).unwrap_err(), PackError::NoDense);
+        assert_eq!(
+            PackedFeatures::from_set(&only).unwrap_err(),
+            PackError::NoDense
+        );
     }
 
     #[test]
@@ -330,7 +381,17 @@ mod tests {
         let (feats, masks, areas) = bank(5, 11);
         let set = TemplateSet::new(&feats, &masks, &areas, CELLS, CH).unwrap();
         let packed = PackedFeatures::from_set(&set).unwrap();
-        let fewer = TemplateSet::new(&feats[..4 * CELLS * CH], &masks[..4 * 13], &areas[..4], CELLS, CH).unwrap();
-        assert!(matches!(fewer.with_packed(&packed), Err(MatchError::Dims(_))));
+        let fewer = TemplateSet::new(
+            &feats[..4 * CELLS * CH],
+            &masks[..4 * 13],
+            &areas[..4],
+            CELLS,
+            CH,
+        )
+        .unwrap();
+        assert!(matches!(
+            fewer.with_packed(&packed),
+            Err(MatchError::Dims(_))
+        ));
     }
 }
