@@ -27,6 +27,7 @@ fn info(convention: &str, n: u8) -> RobotInfo {
         length_unit: "mm".into(),
         angle_unit: "deg".into(),
         orientation_numbers: n,
+        transform: None,
     }
 }
 

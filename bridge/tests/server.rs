@@ -61,6 +61,7 @@ impl DaemonConn for FakeConn {
                 length_unit: "mm".into(),
                 angle_unit: "deg".into(),
                 orientation_numbers: 3,
+                transform: None,
             }),
         })
     }

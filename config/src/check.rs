@@ -5,7 +5,8 @@
 
 use crate::error::Issue;
 use crate::sections::{
-    CameraBackend, Config, GpioBackend, LocateMethod, SegmentationMethod, MAX_RESULT_INSTANCES,
+    CameraBackend, Config, GpioBackend, LocateMethod, RankFrame, SegmentationMethod,
+    MAX_RESULT_INSTANCES,
 };
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -100,8 +101,17 @@ impl Config {
             c.issue(
                 "pipeline.rank-direction",
                 format!(
-                    "{d:?} is not a direction: give [x, y, z] in the camera frame, not all zero"
+                    "{d:?} is not a direction: give [x, y, z] in the rank-frame (camera or \
+                     base), not all zero"
                 ),
+            );
+        }
+        if p.rank_frame == RankFrame::Base && self.robot.is_none() {
+            c.issue(
+                "pipeline.rank-frame",
+                "\"base\" needs a [robot] section (mode and transform: where the camera is \
+                 relative to the robot base); add one, or rank in the camera frame \
+                 (rank-frame = \"camera\", rank-direction in camera coordinates)",
             );
         }
         let s = &p.segmentation;

@@ -405,8 +405,21 @@ pub enum RankMethod {
     Score,
     /// Nearest to the camera first.
     Nearest,
-    /// Highest along `rank-direction` (camera frame) first.
+    /// Highest along `rank-direction` (in `rank-frame`) first.
     Highest,
+}
+
+/// The frame `rank-direction` is given in (`[pipeline] rank-frame`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RankFrame {
+    /// The camera frame (x right, y down, z forward).
+    #[default]
+    Camera,
+    /// The robot base frame of the `[robot]` section (required): eye-to-hand through the
+    /// fixed `base_from_camera`, eye-in-hand through the trigger's flange pose (a trigger
+    /// without one is ranked nearest to the camera first).
+    Base,
 }
 
 /// The most instances a result carries (`[pipeline] max-instances` is 1 to this).
@@ -447,9 +460,11 @@ pub struct PipelineConfig {
     pub top_k: u32,
     /// Detect mode: the order of the instances.
     pub rank: RankMethod,
-    /// Detect mode, `rank = "highest"`: the direction "up" in the camera frame (any
-    /// length but zero; `[0, 0, -1]` is towards the camera).
+    /// Detect mode, `rank = "highest"`: the direction "up" in `rank-frame` (any length
+    /// but zero; in the camera frame `[0, 0, -1]` is towards the camera).
     pub rank_direction: [f64; 3],
+    /// Detect mode, `rank = "highest"`: the frame `rank-direction` is in.
+    pub rank_frame: RankFrame,
     /// Refine the pose against the depth (ICP) after matching.
     pub refine: bool,
     /// `auto`, `exact` or `coarse-to-fine`.
@@ -472,6 +487,7 @@ impl Default for PipelineConfig {
             top_k: 20,
             rank: RankMethod::Score,
             rank_direction: [0.0, 0.0, -1.0],
+            rank_frame: RankFrame::Camera,
             refine: false,
             search: SearchMethod::Auto,
             k_coarse: 8,

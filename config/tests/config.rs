@@ -306,11 +306,12 @@ fn detect_mode_keys_are_checked_and_need_every_parts_mesh() {
     assert_has(
         &lines,
         &[
-            ("parts[0].mesh", Some(6)),
-            ("pipeline.accept-score", Some(13)),
-            ("pipeline.max-instances", Some(14)),
-            ("pipeline.top-k", Some(15)),
-            ("pipeline.rank-direction", Some(17)),
+            ("parts[0].mesh", Some(7)),
+            ("pipeline.accept-score", Some(14)),
+            ("pipeline.max-instances", Some(15)),
+            ("pipeline.top-k", Some(16)),
+            ("pipeline.rank-direction", Some(18)),
+            ("pipeline.rank-frame", Some(19)),
         ],
     );
     let msg = err.to_string();
@@ -318,11 +319,47 @@ fn detect_mode_keys_are_checked_and_need_every_parts_mesh() {
         msg.contains("part `bracket`") && msg.contains("detect"),
         "{msg}"
     );
+    assert!(
+        msg.contains("pipeline.rank-frame") && msg.contains("needs a [robot] section"),
+        "{msg}"
+    );
     // The same part is fine in segment mode (the default), and a bad rank is a parse error.
     let text = std::fs::read_to_string(invalid("detect.toml")).unwrap();
     let segment = text.replace("locate = \"detect\"", "locate = \"segment\"");
     let c = parse_str(&segment, Path::new("segment.toml")).unwrap();
     assert!(c.check(NO_FILES).iter().all(|i| i.key != "parts[0].mesh"));
+    // A base rank frame is fine with a [robot] section, eye-to-hand or eye-in-hand (the
+    // latter ranks through each trigger's flange), and the default frame is the camera's.
+    for mode in ["eye-to-hand", "eye-in-hand"] {
+        let robot = format!(
+            "{text}\n[robot]\nmode = \"{mode}\"\n\
+             transform = {{ position = [0, 0, 1000], orientation = [0, 0, 180] }}\n"
+        );
+        let c = parse_str(&robot, Path::new("robot.toml")).unwrap();
+        assert_eq!(c.pipeline.rank_frame, dcspose_config::RankFrame::Base);
+        let issues = c.check(NO_FILES);
+        assert!(
+            issues.iter().all(|i| i.key != "pipeline.rank-frame"),
+            "{mode}: {issues:?}"
+        );
+    }
+    let camera = text.replace("rank-frame = \"base\"", "");
+    let c = parse_str(&camera, Path::new("camera.toml")).unwrap();
+    assert_eq!(c.pipeline.rank_frame, dcspose_config::RankFrame::Camera);
+    assert!(c
+        .check(NO_FILES)
+        .iter()
+        .all(|i| i.key != "pipeline.rank-frame"));
+    let e = parse_str(
+        &text.replace("rank-frame = \"base\"", "rank-frame = \"flange\""),
+        Path::new("bad.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("pipeline.rank-frame") && e.contains("flange"),
+        "{e}"
+    );
     let bad = text.replace("rank = \"highest\"", "rank = \"tallest\"");
     let e = parse_str(&bad, Path::new("bad.toml"))
         .unwrap_err()

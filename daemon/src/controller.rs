@@ -2,6 +2,11 @@
 //! drives the output lines, journals and broadcasts every result, and publishes the
 //! `status` snapshot. It is the only writer of results; socket handlers only read.
 //!
+//! It holds the robot cell in force (`[robot]`): each pose result is located in the base
+//! frame with it when its job finishes. A reload swaps it through the estimator thread's
+//! events ([`WorkerEvent::Robot`]), in order with the jobs' results, so a job that runs
+//! during a reload finishes with the old cell and the next one gets the new cell.
+//!
 //! Every number is journalled (an accepted record) before it is given out, and results
 //! are published strictly in sequence order: a `busy` rejection waits behind the lower
 //! numbers still running or queued, so the history, `last` and subscribers see numbers
@@ -27,7 +32,7 @@ use dcspose_hal::{Signal, SignalOutputs};
 use crate::capture::Capturer;
 use crate::journal::Journal;
 use crate::machine::{Job, Machine, Phase, TriggerAction};
-use crate::pipeline::{EstimatorInfo, WorkerEvent, WorkerHandle, WorkerJob};
+use crate::pipeline::{EstimatorInfo, RobotCell, WorkerEvent, WorkerHandle, WorkerJob};
 use crate::result::{Failure, Outcome, PoseResult, Source, TriggerRequest};
 use crate::settings::PipelineSettings;
 
@@ -77,6 +82,8 @@ pub struct Shared {
     pub status: watch::Sender<Status>,
     /// Parts and model, replaced on reload.
     pub info: watch::Sender<Arc<EstimatorInfo>>,
+    /// The robot cell in force (`status`), replaced on reload by the controller.
+    pub robot: watch::Sender<RobotCell>,
     /// Where triggers go.
     pub triggers: mpsc::Sender<TriggerMsg>,
     /// Triggers lost because the controller's inbox was full.
@@ -109,6 +116,7 @@ impl Shared {
             results: broadcast::channel(subscriber_queue.max(1)).0,
             status: watch::channel(status).0,
             info: watch::channel(Arc::new(info)).0,
+            robot: watch::channel(None).0,
             triggers,
             dropped_triggers: AtomicU64::new(0),
             clients: AtomicUsize::new(0),
@@ -197,6 +205,9 @@ pub struct Controller<O: SignalOutputs> {
     busy_warn: WarnLimit,
     /// Hands the frames of failed (and some good) results to the capture writer.
     capture: Capturer,
+    /// The robot cell pose results are located with: the settings' at start, then each
+    /// reload's ([`WorkerEvent::Robot`]).
+    cell: RobotCell,
 }
 
 impl<O: SignalOutputs> Controller<O> {
@@ -208,6 +219,8 @@ impl<O: SignalOutputs> Controller<O> {
         settings: PipelineSettings,
     ) -> Self {
         let next = shared.journal.lock().map(|j| j.next_seq()).unwrap_or(0);
+        let cell = settings.robot.clone();
+        shared.robot.send_replace(cell.clone());
         Self {
             machine: Machine::new(next, settings.queue_depth),
             shared,
@@ -226,6 +239,7 @@ impl<O: SignalOutputs> Controller<O> {
             deferred: VecDeque::with_capacity(DEFERRED),
             busy_warn: WarnLimit::new(BUSY_WARN_EVERY),
             capture: Capturer::disabled(),
+            cell,
         }
     }
 
@@ -403,6 +417,15 @@ impl<O: SignalOutputs> Controller<O> {
                 self.update_status();
                 r
             }
+            WorkerEvent::Robot(cell) => {
+                match cell.as_deref() {
+                    Some(c) => tracing::info!("robot cell in force: {}", crate::robot::describe(c)),
+                    None => tracing::info!("robot cell in force: none (no [robot] section)"),
+                }
+                self.shared.robot.send_replace(cell.clone());
+                self.cell = cell;
+                false
+            }
         }
     }
 
@@ -426,7 +449,7 @@ impl<O: SignalOutputs> Controller<O> {
         let (part, outcome, robot, instances) = match result {
             Ok(est) => {
                 let accepted = est.score >= est.threshold.unwrap_or(self.settings.min_score);
-                let robot = self.settings.robot.as_deref().map(|cell| {
+                let robot = self.cell.as_deref().map(|cell| {
                     crate::robot::locate(cell, &est.part, &est.pose, job.request.flange.as_ref())
                 });
                 (

@@ -22,7 +22,9 @@ use crate::journal::Journal;
 /// On stop, how long the capture writer may take for the captures queued.
 const CAPTURE_GRACE: Duration = Duration::from_secs(3);
 use crate::notify::Watchdog;
-use crate::pipeline::{EstimatorFactory, EstimatorInfo, Worker, WorkerHandle, WorkerThread};
+use crate::pipeline::{
+    EstimatorFactory, EstimatorInfo, RobotCell, Worker, WorkerHandle, WorkerThread,
+};
 use crate::result::{Source, TriggerRequest};
 use crate::settings::Settings;
 
@@ -205,10 +207,22 @@ fn spawn_trigger_thread<T: TriggerInput + Send + 'static, C: Clock>(
 }
 
 impl Running {
-    /// Rebuilds the estimator (models and banks); the old one stays if that fails.
+    /// Rebuilds the estimator (models and banks); the old one stays if that fails. The
+    /// robot cell stays as it is.
     pub async fn reload(&self) -> Result<Arc<EstimatorInfo>, String> {
+        self.reload_inner(None).await
+    }
+
+    /// As [`Running::reload`], and results are located with `robot` from the first job
+    /// the new estimator runs on (a job running meanwhile finishes with the old cell);
+    /// if the rebuild fails, the old estimator and the old cell both stay.
+    pub async fn reload_with_robot(&self, robot: RobotCell) -> Result<Arc<EstimatorInfo>, String> {
+        self.reload_inner(Some(robot)).await
+    }
+
+    async fn reload_inner(&self, robot: Option<RobotCell>) -> Result<Arc<EstimatorInfo>, String> {
         let worker = self.worker.as_ref().ok_or("stopping")?;
-        let info = Arc::new(worker.reload().await?);
+        let info = Arc::new(worker.reload(robot).await?);
         self.shared.info.send_replace(info.clone());
         Ok(info)
     }

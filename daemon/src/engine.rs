@@ -6,12 +6,14 @@
 //! With `[pipeline] locate = "detect"` a trigger runs the engine's detection instead
 //! ([`dcspose_engine::detect`]): every instance of the requested part (or of every part)
 //! in the region, verified and ranked, the best first; nothing proposed fails `empty`.
+//! The ranking's frame per trigger ([`crate::rank`]: camera, or the robot base through
+//! the `[robot]` cell and the trigger's flange) is chosen here.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use dcspose_bop::mesh_file::load_mesh;
-use dcspose_config::{Config, LocateMethod, RankMethod, SearchMethod, SegmentationMethod};
+use dcspose_config::{Config, LocateMethod, SearchMethod, SegmentationMethod};
 use dcspose_engine::detect::{DetectOptions, Detection};
 use dcspose_engine::extractor::{Extractor, ExtractorConfig, ModelContract};
 use dcspose_engine::pipeline::{
@@ -24,9 +26,9 @@ use dcspose_vision::preprocess::check_box_inside;
 use dcspose_vision::proposals::ProposalParams;
 use dcspose_vision::rank::Strategy;
 use dcspose_vision::segment::{Background, SegmentParams};
-use glam::DVec3;
 
 use crate::pipeline::Estimator;
+use crate::rank::{FallbackLog, Ranking};
 use crate::result::{
     part_name, Estimate, Failure, Instance, Instances, PartName, Pose, TriggerRequest,
 };
@@ -56,6 +58,11 @@ pub struct EngineEstimator {
     ids: Vec<u32>,
     /// Detect mode: `[pipeline] accept-score`.
     accept_score: f32,
+    /// Detect mode: the order of the instances and its frame (`rank`, `rank-direction`,
+    /// `rank-frame`).
+    ranking: Ranking,
+    /// Detect mode: the eye-in-hand base-frame ranking's fallback, logged.
+    fallbacks: FallbackLog,
     describe: String,
 }
 
@@ -152,10 +159,19 @@ impl EngineEstimator {
             ..EstimateOptions::default()
         };
         let detect = detecting.then(|| detect_options(config, opts, parts[0].search));
+        let ranking = if detecting {
+            Ranking::from_config(config).map_err(anyhow::Error::msg)?
+        } else {
+            Ranking::Fixed(Strategy::Score)
+        };
         let describe = format!(
             "model {}, {} ({} parts: {})",
             config.model.path.display(),
-            if detecting { "detect" } else { "segment" },
+            if detecting {
+                format!("detect, {}", ranking.describe())
+            } else {
+                "segment".into()
+            },
             parts.len(),
             parts
                 .iter()
@@ -174,6 +190,8 @@ impl EngineEstimator {
             detect,
             ids,
             accept_score: config.pipeline.accept_score as f32,
+            ranking,
+            fallbacks: FallbackLog::default(),
             describe,
         })
     }
@@ -260,22 +278,17 @@ fn union_roi(parts: &[PartEntry]) -> Option<BBox> {
     })?
 }
 
-/// The detection's settings from `[pipeline]`: top-k, rank, max-instances, the proposals'
+/// The detection's settings from `[pipeline]`: top-k, max-instances, the proposals'
 /// depth range and minimum area from `[pipeline.segmentation]` (the foreground height
-/// stays the proposals' own default), the estimate options of segment mode.
+/// stays the proposals' own default), the estimate options of segment mode. The ranking
+/// is set per trigger ([`Ranking::strategy`]).
 fn detect_options(config: &Config, estimate: EstimateOptions, search: Search) -> DetectOptions {
     let p = &config.pipeline;
-    let d = p.rank_direction;
     let base = ProposalParams::default();
     DetectOptions {
         estimate: EstimateOptions { search, ..estimate },
         top_k: p.top_k as usize,
         max_instances: p.max_instances as usize,
-        strategy: match p.rank {
-            RankMethod::Score => Strategy::Score,
-            RankMethod::Nearest => Strategy::Nearest,
-            RankMethod::Highest => Strategy::Highest(DVec3::new(d[0], d[1], d[2]).normalize()),
-        },
         proposals: ProposalParams {
             segment: SegmentParams {
                 max_depth_mm: p.segmentation.max_depth_mm as f32,
@@ -404,7 +417,12 @@ impl Estimator<RgbdFrame> for EngineEstimator {
     }
 
     fn estimate(&mut self, frame: &RgbdFrame, req: &TriggerRequest) -> Result<Estimate, Failure> {
-        if let Some(opts) = self.detect.take() {
+        if let Some(mut opts) = self.detect.take() {
+            let (strategy, fallback) = self.ranking.strategy(req.flange.as_ref());
+            if let Some(f) = fallback {
+                self.fallbacks.note(f);
+            }
+            opts.strategy = strategy;
             let r = self.detect(frame, req, &opts);
             self.detect = Some(opts);
             return r;
@@ -463,6 +481,7 @@ impl Estimator<RgbdFrame> for EngineEstimator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::DVec3;
 
     fn config(search: SearchMethod) -> Config {
         let mut c = Config::default();

@@ -7,7 +7,8 @@
 //! - [`journal`]: the bounded on-disk results journal and in-memory history.
 //! - [`pipeline`]: the estimator thread (a `hal::Camera`, hal's `FramePool`) and the
 //!   [`pipeline::Estimator`] seam; [`engine`]: the crop-match-pose engine behind it;
-//!   [`fake`]: a fake hal camera and estimator.
+//!   [`fake`]: a fake hal camera and estimator; [`rank`]: detect mode's ranking frame
+//!   (camera or robot base).
 //! - GPIO: hal's `TriggerInput` / `SignalOutputs` (cdev, or hal's simulator) and hal's
 //!   `Pulser` for the ok / ng pulses; the daemon has no line traits of its own.
 //! - [`capture`]: failure captures (BOP scene folders) written off the trigger path.
@@ -29,6 +30,7 @@ pub mod journal;
 pub mod machine;
 pub mod notify;
 pub mod pipeline;
+pub mod rank;
 pub mod result;
 pub mod robot;
 pub mod server;

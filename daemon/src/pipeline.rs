@@ -7,14 +7,21 @@
 //! [`crate::fake::FakeCamera`]) grabbing into frames of a hal [`FramePool`] allocated at
 //! start-up; [`Estimator`] is the daemon's seam for the crop-match-pose engine (a fake in
 //! [`crate::fake`]).
+//!
+//! A reload (`SIGHUP`) runs between two jobs; when it brings a new robot cell, the
+//! thread hands it to the controller as a [`WorkerEvent::Robot`] right after the new
+//! estimator is in place and before the next job's events, so every result is located
+//! with the cell of the configuration its estimator was built from.
 
 use std::sync::mpsc::{self, RecvTimeoutError, SyncSender};
+use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use tokio::sync::{mpsc as tmpsc, oneshot};
 
 use dcspose_hal::{Camera, FramePool, PooledFrame, RgbdFrame};
+use dcspose_robot::Cell;
 
 use crate::notify::Watchdog;
 use crate::result::{Estimate, Failure, PartName, Timings, TriggerRequest};
@@ -53,9 +60,16 @@ pub struct EstimatorInfo {
     pub describe: String,
 }
 
+/// The robot cell results are located with (`[robot]`); `None` without one.
+pub type RobotCell = Option<Arc<Cell>>;
+
 enum Cmd {
     Run(WorkerJob),
-    Reload(oneshot::Sender<Result<EstimatorInfo, String>>),
+    /// Rebuild the estimator; with `Some(cell)`, the cell to use from then on.
+    Reload(
+        oneshot::Sender<Result<EstimatorInfo, String>>,
+        Option<RobotCell>,
+    ),
 }
 
 /// What the worker reports to the controller.
@@ -78,6 +92,8 @@ pub enum WorkerEvent {
         /// The frame it was estimated on (none when the grab failed).
         frame: Option<PooledFrame>,
     },
+    /// A reload brought this robot cell: the jobs finished after it use it.
+    Robot(RobotCell),
 }
 
 /// Sends jobs and reloads to the worker thread (cloneable; the thread ends when every
@@ -182,7 +198,7 @@ impl Worker {
                                 break;
                             }
                         }
-                        Cmd::Reload(reply) => {
+                        Cmd::Reload(reply, robot) => {
                             let r = match factory() {
                                 Ok(e) => {
                                     estimator = e;
@@ -190,6 +206,14 @@ impl Worker {
                                 }
                                 Err(err) => Err(format!("{err:#}")),
                             };
+                            // The new cell goes out before the next job's events (and
+                            // before the reply): results after it use it, results before
+                            // it the old one.
+                            if let (Ok(_), Some(cell)) = (&r, robot) {
+                                if events.blocking_send(WorkerEvent::Robot(cell)).is_err() {
+                                    break;
+                                }
+                            }
                             let _ = reply.send(r);
                         }
                     }
@@ -214,11 +238,13 @@ impl WorkerHandle {
     }
 
     /// Asks the thread to rebuild the estimator; the old one stays if that fails. Resolves
-    /// once the current job (if any) is done and the new estimator is built.
-    pub async fn reload(&self) -> Result<EstimatorInfo, String> {
+    /// once the current job (if any) is done and the new estimator is built. With
+    /// `Some(cell)` the controller locates results with `cell` from the first job after
+    /// the new estimator on (a failed rebuild keeps the old cell too).
+    pub async fn reload(&self, robot: Option<RobotCell>) -> Result<EstimatorInfo, String> {
         let (tx, rx) = oneshot::channel();
         self.tx
-            .try_send(Cmd::Reload(tx))
+            .try_send(Cmd::Reload(tx, robot))
             .map_err(|e| format!("estimator thread: {e}"))?;
         rx.await
             .map_err(|_| "estimator thread is gone".to_string())?

@@ -74,6 +74,29 @@ fn numbers(cell: &Cell, p: &Rigid) -> Numbers {
     Numbers::new(r.position.map(|v| v as f32), &o[..cell.convention.len()])
 }
 
+/// The cell's transform in the robot's numbers (what `status` shows of it).
+fn transform(cell: &Cell) -> Option<Flange> {
+    let t = cell.to_robot(&cell.transform);
+    Flange::new(t.position, &t.orientation[..cell.convention.len()])
+}
+
+/// One line about the cell for the log: mode, convention, units and the transform.
+pub fn describe(cell: &Cell) -> String {
+    let i = info(cell);
+    let t = match &i.transform {
+        Some(t) => format!("{:?} {:?}", t.position, t.orientation()),
+        None => "(not finite)".into(),
+    };
+    format!(
+        "{} {}, {} {}, transform {t}, grasps for {} parts",
+        i.mode,
+        i.convention,
+        i.length_unit,
+        i.angle_unit,
+        cell.parts.values().filter(|p| !p.grasps.is_empty()).count()
+    )
+}
+
 /// What `status` reports about the cell.
 pub fn info(cell: &Cell) -> RobotInfo {
     RobotInfo {
@@ -94,6 +117,7 @@ pub fn info(cell: &Cell) -> RobotInfo {
         }
         .into(),
         orientation_numbers: cell.convention.len() as u8,
+        transform: transform(cell),
     }
 }
 
@@ -257,6 +281,16 @@ mod tests {
         );
         assert_eq!(info(&q).orientation_numbers, 4);
         assert_eq!(info(&q).mode, "eye-in-hand");
+        // status shows the transform in the robot's numbers (the quaternion of "down").
+        let t = info(&q).transform.unwrap();
+        assert_eq!(t.position, [0.0, 0.0, 1000.0]);
+        let o = t.orientation();
+        assert!(o.len() == 4 && (o[1].abs() - 1.0).abs() < 1e-9, "{o:?}");
+        assert!(
+            describe(&q).contains("eye-in-hand quaternion"),
+            "{}",
+            describe(&q)
+        );
     }
 
     fn cell_q() -> Cell {

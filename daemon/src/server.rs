@@ -271,7 +271,6 @@ struct Connection {
     read_timeout: Duration,
     write_timeout: Duration,
     subscription: Option<broadcast::Receiver<PoseResult>>,
-    robot: Option<dcspose_protocol::RobotInfo>,
 }
 
 /// Why a connection ends.
@@ -299,7 +298,6 @@ impl Connection {
             read_timeout: s.read_timeout,
             write_timeout: s.write_timeout,
             subscription: None,
-            robot: s.robot.clone(),
         }
     }
 
@@ -525,7 +523,13 @@ impl Connection {
             clients: self.shared.clients.load(Ordering::Relaxed) as u64,
             estimator: info.describe.clone(),
             parts: info.parts.clone(),
-            robot: self.robot.clone(),
+            // The cell in force (a reload may have replaced it).
+            robot: self
+                .shared
+                .robot
+                .borrow()
+                .as_deref()
+                .map(crate::robot::info),
         }
     }
 }

@@ -8,7 +8,6 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
-use dcspose_protocol::RobotInfo;
 use dcspose_robot::Cell;
 
 /// PLC socket settings.
@@ -36,8 +35,6 @@ pub struct SocketSettings {
     pub write_timeout: Duration,
     /// Results buffered per subscriber; a subscriber further behind skips (gets `lagged`).
     pub subscriber_queue: usize,
-    /// The robot cell as `status` reports it (`[robot]`); `None` without one.
-    pub robot: Option<RobotInfo>,
 }
 
 /// Trigger pipeline settings.
@@ -54,7 +51,8 @@ pub struct PipelineSettings {
     pub frame_pool: usize,
     /// On stop, how long to wait for the running job before failing it `shutting_down`.
     pub shutdown_grace: Duration,
-    /// The robot cell (`[robot]`): pose results get their base-frame pose and grasps.
+    /// The robot cell at start (`[robot]`): pose results get their base-frame pose and
+    /// grasps; a `SIGHUP` replaces it in the controller (`status` shows the one in force).
     pub robot: Option<Arc<Cell>>,
 }
 
@@ -111,7 +109,6 @@ impl Settings {
                 write_timeout: ms(c.socket.write_timeout_ms.max(1)),
                 read_timeout: ms(c.socket.read_timeout_ms.max(1)),
                 subscriber_queue: SUBSCRIBER_QUEUE,
-                robot: cell.as_deref().map(crate::robot::info),
             },
             pipeline: PipelineSettings {
                 queue_depth: match c.pipeline.trigger_while_busy {

@@ -184,6 +184,27 @@ pub struct RobotInfo {
     pub angle_unit: String,
     /// How many orientation numbers poses have (3, or 4 for a quaternion).
     pub orientation_numbers: u8,
+    /// The hand-eye transform in force (`base_from_camera` eye-to-hand,
+    /// `flange_from_camera` eye-in-hand), in the robot's numbers: what a `SIGHUP` with a
+    /// new calibration changes. Absent from daemons older than it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transform: Option<Flange>,
+}
+
+impl Serialize for Flange {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut m = s.serialize_map(Some(2))?;
+        m.serialize_entry("position", &self.position)?;
+        m.serialize_entry("orientation", self.orientation())?;
+        m.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for Flange {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = serde_json::Value::deserialize(d)?;
+        Flange::from_json(&v).map_err(serde::de::Error::custom)
+    }
 }
 
 fn floats<S: Serializer>(xs: &[f32], s: S) -> Result<S::Ok, S::Error> {
@@ -304,6 +325,10 @@ mod tests {
             let e = Flange::from_json(&bad).unwrap_err();
             assert!(e.contains("flange"), "{bad}: {e}");
         }
+        // serde reads and writes the same object.
+        assert_eq!(serde_json::to_value(f).unwrap(), f.to_json());
+        assert_eq!(serde_json::from_value::<Flange>(f.to_json()).unwrap(), f);
+        assert!(serde_json::from_value::<Flange>(json!({"position": [1, 2]})).is_err());
         assert!(Flange::new([f64::NAN, 0.0, 0.0], &[0.0; 3]).is_none());
         assert!(Flange::new([0.0; 3], &[0.0, f64::INFINITY, 0.0]).is_none());
     }

@@ -38,22 +38,13 @@ impl ConfigSource {
 
     /// Reads the file again (`SIGHUP`); on success the new config is current and the
     /// previous one is returned (for [`ConfigSource::restore`]); on failure nothing changes.
-    /// A changed `[robot]` section is validated but applies at the next start (the
-    /// controller keeps the cell it was started with): said in a warning.
     pub fn reload(&self) -> Result<Arc<Config>, ConfigError> {
         let loaded = dcspose_config::load(self.path.as_deref())?;
         check(&loaded, self.strict)?;
-        let old = self.replace(Arc::new(loaded.config));
-        if old.robot != self.current().robot {
-            tracing::warn!(
-                "[robot] changed: it applies at the next restart; results keep the base \
-                 frame and grasps of the section read at start"
-            );
-        }
-        Ok(old)
+        Ok(self.replace(Arc::new(loaded.config)))
     }
 
-    /// Makes `old` current again (a reload whose model or banks failed to load).
+    /// Makes `old` current again (a reload whose robot cell, model or banks failed).
     pub fn restore(&self, old: Arc<Config>) {
         self.replace(old);
     }

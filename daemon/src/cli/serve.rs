@@ -1,7 +1,7 @@
 //! Owns the running daemon's life: starting the core with a camera, an estimator factory
 //! and GPIO, `READY=1`, and the signal loop (`SIGTERM`/`SIGINT` stop, `SIGHUP` reloads the
-//! configuration once and then the model and banks, `SIGUSR1` is a simulated trigger
-//! edge); and the fake estimator's camera and factory.
+//! configuration once and then the model, banks and robot cell, `SIGUSR1` is a simulated
+//! trigger edge); and the fake estimator's camera and factory.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -14,9 +14,10 @@ use super::gpio::{no_gpio, Gpio};
 use crate::daemon::{self, Hardware};
 use crate::fake::{FakeCamera, FakeEstimator, FrameCounter};
 use crate::notify::{self, Watchdog};
-use crate::pipeline::EstimatorFactory;
+use crate::pipeline::{EstimatorFactory, RobotCell};
 use crate::settings::Settings;
 use dcspose_hal::{Camera, MonotonicClock, RgbdFrame, SignalOutputs, TriggerInput};
+use dcspose_robot::Cell;
 
 /// The fake estimator's part names: the config's parts, or one `fake_part`.
 fn part_names(c: &dcspose_config::Config) -> Vec<String> {
@@ -110,30 +111,55 @@ where
     Ok(())
 }
 
+/// The robot cell of `config` (`None` without a `[robot]` section).
+fn robot_cell(config: &dcspose_config::Config) -> Result<RobotCell, dcspose_robot::RobotError> {
+    let cell = config.robot.as_ref().map(Cell::from_config).transpose()?;
+    Ok(cell.map(Arc::new))
+}
+
 /// `SIGHUP`: reads the configuration once; if it is valid, rebuilds the estimator from it
-/// (the factory reads it from `source`). A bad file, or a model or bank that fails to
-/// load, keeps the old configuration, model and banks. Socket, journal and GPIO settings
-/// apply at the next restart.
+/// (the factory reads it from `source`) and swaps the robot cell with it, between two
+/// triggers (a trigger running meanwhile finishes with the old cell). A bad file, a
+/// `[robot]` section the cell cannot be built from, or a model or bank that fails to load
+/// keeps the old configuration, model, banks and cell, and the daemon keeps serving.
+/// Socket, journal, capture and GPIO settings apply at the next restart.
 async fn reload(running: &daemon::Running, source: &ConfigSource) {
-    tracing::info!("SIGHUP: reloading configuration, model and banks");
+    tracing::info!("SIGHUP: reloading configuration, model, banks and robot cell");
     notify::reloading();
+    const KEPT: &str = "keeping the old configuration, model, banks and robot cell";
     let old = match source.reload() {
         Ok(old) => old,
         Err(e) => {
             let e = anyhow::Error::from(e);
-            tracing::error!("reload: {e:#}; keeping the old configuration, model and banks");
+            tracing::error!("reload: {e:#}; {KEPT}");
             notify::ready("ready: reload failed, old configuration kept");
             return;
         }
     };
-    match running.reload().await {
+    let config = source.current();
+    // Validation builds the cell too (strict mode); --fake-estimator only warns, so a
+    // section it cannot be built from is refused here.
+    let cell = match robot_cell(&config) {
+        Ok(c) => c,
+        Err(e) => {
+            source.restore(old);
+            tracing::error!("reload: [robot]: {e}; {KEPT}");
+            notify::ready("ready: reload failed, old configuration kept");
+            return;
+        }
+    };
+    let robot_changed = old.robot != config.robot;
+    match running.reload_with_robot(cell).await {
         Ok(info) => {
             tracing::info!("reloaded: {} ({} parts)", info.describe, info.parts.len());
+            if robot_changed {
+                tracing::info!("[robot] changed: the next trigger's result uses the new cell");
+            }
             notify::ready(&format!("ready: {} parts (reloaded)", info.parts.len()));
         }
         Err(e) => {
             source.restore(old);
-            tracing::error!("reload failed, keeping the old model and banks: {e}");
+            tracing::error!("reload failed: {e}; {KEPT}");
             notify::ready("ready: reload failed, old model and banks kept");
         }
     }
