@@ -404,3 +404,107 @@ async fn reload_replaces_banks_or_keeps_the_old_ones() {
     );
     h.running.stop().await;
 }
+
+/// An eye-to-hand cell: the camera 1 m above the base, looking down, `x` mm along x.
+fn down_cell(x: f64) -> std::sync::Arc<dcspose_robot::Cell> {
+    use dcspose_config::robot::{RobotConfig, RobotPoseConfig};
+    let c = RobotConfig {
+        transform: RobotPoseConfig {
+            position: [x, 0.0, 1000.0],
+            orientation: vec![0.0, 0.0, 180.0],
+        },
+        ..RobotConfig::default()
+    };
+    std::sync::Arc::new(dcspose_robot::Cell::from_config(&c).expect("a cell"))
+}
+
+/// A result's base `t` minus what `cell` makes of its camera pose (mm).
+fn base_offset(r: &Value, cell: &dcspose_robot::Cell) -> [f64; 3] {
+    let nums = |v: &Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap_or_else(|| panic!("{r}"))
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let camera = dcspose_vision::Pose::from_bop(
+        &nums(&r["pose"]["R"]).try_into().unwrap(),
+        &nums(&r["pose"]["t"]).try_into().unwrap(),
+    );
+    let want = cell.transform.compose(&camera).t;
+    let got = nums(&r["base"]["t"]);
+    [got[0] - want.x, got[1] - want.y, got[2] - want.z]
+}
+
+#[tokio::test]
+async fn a_reload_swaps_the_robot_cell_between_triggers_or_keeps_it_when_it_fails() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::Arc;
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings(dir.path());
+    let (old, new) = (down_cell(400.0), down_cell(425.0));
+    s.pipeline.robot = Some(old.clone());
+    // Estimates take 300 ms; the third build fails (a bank that does not load).
+    let calls = Arc::new(AtomicUsize::new(0));
+    let c2 = calls.clone();
+    let factory: dcspose_daemon::pipeline::EstimatorFactory<_> = Box::new(move || {
+        if c2.fetch_add(1, Ordering::SeqCst) == 2 {
+            anyhow::bail!("bank file /banks/b.bank: bad magic");
+        }
+        Ok(Box::new(dcspose_daemon::fake::FakeEstimator::new(
+            &["obj_05"],
+            Duration::from_millis(300),
+            0.9,
+        )) as _)
+    });
+    let h = start_with(&s, factory).await;
+    let mut c = Client::connect(&h.socket).await;
+    let mut sub = Client::connect(&h.socket).await;
+    assert_eq!(sub.call(r#"{"v":1,"cmd":"subscribe"}"#).await["ok"], true);
+    let transform_x = |st: &Value| st["status"]["robot"]["transform"]["position"][0].clone();
+    assert_eq!(
+        transform_x(&c.call(r#"{"v":1,"cmd":"status"}"#).await),
+        400.0
+    );
+    // Trigger 0 is running (numbered and handed to the estimator thread) when the reload
+    // with the new cell comes: it finishes with the old cell, trigger 1 gets the new one.
+    assert_eq!(c.call(r#"{"v":1,"cmd":"trigger"}"#).await["seq"], 0);
+    h.running
+        .reload_with_robot(Some(new.clone()))
+        .await
+        .unwrap();
+    let first = sub.recv().await["result"].clone();
+    assert_eq!(first["seq"], 0, "{first}");
+    let second = c.call(r#"{"v":1,"cmd":"trigger","wait":true}"#).await["result"].clone();
+    let near = |a: [f64; 3], b: [f64; 3]| (0..3).all(|i| (a[i] - b[i]).abs() < 1e-3);
+    assert!(near(base_offset(&first, &old), [0.0; 3]), "{first}");
+    assert!(
+        near(base_offset(&second, &old), [25.0, 0.0, 0.0]),
+        "{second}"
+    );
+    assert!(near(base_offset(&second, &new), [0.0; 3]), "{second}");
+    assert_eq!(
+        transform_x(&c.call(r#"{"v":1,"cmd":"status"}"#).await),
+        425.0
+    );
+    // A reload whose estimator fails keeps the old estimator and the old cell.
+    let e = h
+        .running
+        .reload_with_robot(Some(down_cell(999.0)))
+        .await
+        .unwrap_err();
+    assert!(e.contains("bad magic"), "{e}");
+    let third = c.call(r#"{"v":1,"cmd":"trigger","wait":true}"#).await["result"].clone();
+    assert!(near(base_offset(&third, &new), [0.0; 3]), "{third}");
+    assert_eq!(
+        transform_x(&c.call(r#"{"v":1,"cmd":"status"}"#).await),
+        425.0
+    );
+    // A reload to no [robot] section: results carry no base pose, status no cell.
+    h.running.reload_with_robot(None).await.unwrap();
+    let none = c.call(r#"{"v":1,"cmd":"trigger","wait":true}"#).await["result"].clone();
+    assert_eq!(none["status"], "ok", "{none}");
+    assert!(none.get("base").is_none(), "{none}");
+    assert!(c.call(r#"{"v":1,"cmd":"status"}"#).await["status"]["robot"].is_null());
+    h.running.stop().await;
+}

@@ -550,6 +550,17 @@ impl Process {
         panic!("no {want} from dcsposed:\n{}", self.log_text());
     }
 
+    /// Sends `signal` (`kill -<signal>`, e.g. `"HUP"`) to the process.
+    pub fn signal(&self, signal: &str) {
+        let ok = Command::new("kill")
+            .arg(format!("-{signal}"))
+            .arg(self.child.id().to_string())
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok, "kill -{signal} {}", self.child.id());
+    }
+
     /// The process's stderr so far.
     pub fn log_text(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
@@ -587,4 +598,90 @@ pub fn wait_idle_blocking(path: &Path) {
         std::thread::sleep(Duration::from_millis(10));
     }
     panic!("dcsposed at {} never went idle", path.display());
+}
+
+/// A recording and a daemon config for it (without `[robot]`), for the real estimator (the
+/// tiny fixture model through ONNX Runtime) where the library is present, else for the
+/// daemon's `--fake-estimator` (identity rotation, the box's centre, on the same
+/// recording). `DCSPOSE_REQUIRE_ORT=1` makes a missing library a failure ([`Fixture`]).
+pub struct Setup {
+    _tmp: Option<tempfile::TempDir>,
+    _fixture: Option<Fixture>,
+    /// The folder of the recording, the config, the socket and the log.
+    pub dir: PathBuf,
+    /// The config's text (without `[robot]`).
+    pub text: String,
+    /// The config file.
+    pub config: PathBuf,
+    /// The daemon's socket.
+    pub socket: PathBuf,
+    /// The part's box in the recording.
+    pub bbox: BBox,
+    /// Whether the daemon runs `--fake-estimator` (no ONNX Runtime library here).
+    pub fake: bool,
+}
+
+impl Setup {
+    /// The real estimator's fixture where the library is present, else the recording
+    /// for `--fake-estimator`; says on stderr which (`test` names the test).
+    pub fn new(test: &str) -> Setup {
+        if let Some(fx) = Fixture::new("") {
+            eprintln!("{test}: the real estimator (tiny fixture model, ONNX Runtime)");
+            return Setup {
+                dir: fx.dir.path().to_path_buf(),
+                text: std::fs::read_to_string(&fx.config_path).unwrap(),
+                config: fx.config_path.clone(),
+                socket: fx.config.socket.path.clone(),
+                bbox: fx.bbox,
+                fake: false,
+                _tmp: None,
+                _fixture: Some(fx),
+            };
+        }
+        eprintln!("{test}: dcsposed --fake-estimator on the recording");
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().to_path_buf();
+        let (_, bbox) = record_scene(&dir, &TemplateGrid::new(0, 6).unwrap(), false);
+        std::fs::create_dir(dir.join("state")).unwrap();
+        let text = format!(
+            "[camera]\nbackend = \"replay\"\npath = \"{scene}\"\n\
+             [socket]\npath = \"{socket}\"\n[journal]\npath = \"{journal}\"\n\
+             [[parts]]\nname = \"{PART}\"\nobj-id = 5\nbank = \"{bank}\"\n",
+            scene = dir.join("scene").display(),
+            socket = dir.join("dcsposed.sock").display(),
+            journal = dir.join("state/journal.bin").display(),
+            bank = dir.join("part.bank").display(),
+        );
+        Setup {
+            config: dir.join("dcsposed.toml"),
+            socket: dir.join("dcsposed.sock"),
+            dir,
+            text,
+            bbox,
+            fake: true,
+            _tmp: Some(tmp),
+            _fixture: None,
+        }
+    }
+
+    /// Writes the config with `robot` (TOML) appended and starts the daemon on it.
+    pub fn daemon(&self, robot: &str) -> Process {
+        std::fs::write(&self.config, format!("{}\n{robot}", self.text)).unwrap();
+        let args: &[&str] = if self.fake {
+            &["--fake-estimator"]
+        } else {
+            &[]
+        };
+        let log = self.dir.join("dcsposed.log");
+        let p = Process::spawn_args(&self.config, &self.dir, &log, args);
+        wait_idle_blocking(&self.socket);
+        p
+    }
+
+    /// The socket's result `seq`.
+    pub fn get(&self, seq: u32) -> dcspose_protocol::PoseResult {
+        tokio::task::block_in_place(|| connect_blocking(&self.socket).get(seq as u64))
+            .unwrap()
+            .expect("the result is kept")
+    }
 }

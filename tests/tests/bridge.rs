@@ -27,92 +27,16 @@ use dcspose_config::robot::{convention_name, Convention, HandEyeMode, RobotConfi
 use dcspose_protocol::{BaseError, PoseResult, RobotFrame};
 use dcspose_robot::{angle_deg, distance_mm, pose_to_config, Cell, Pose};
 use dcspose_robot::{AngleUnit, LengthUnit};
-use dcspose_tests::{connect_blocking, record_scene, wait_idle_blocking, Fixture, Process, PART};
+use dcspose_tests::{Setup, PART};
 use dcspose_vision::image::BBox;
-use dcspose_vision::viewpoints::TemplateGrid;
 use glam::{DMat3, DVec3};
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::task::JoinHandle;
 use tokio_modbus::prelude::*;
 use tokio_util::sync::CancellationToken;
-
-/// A recording and a daemon config for it (without `[robot]`), real or fake estimator.
-struct Setup {
-    _tmp: Option<tempfile::TempDir>,
-    _fixture: Option<Fixture>,
-    dir: PathBuf,
-    text: String,
-    config: PathBuf,
-    socket: PathBuf,
-    bbox: BBox,
-    fake: bool,
-}
-
-impl Setup {
-    fn new(test: &str) -> Setup {
-        if let Some(fx) = Fixture::new("") {
-            eprintln!("{test}: the real estimator (tiny fixture model, ONNX Runtime)");
-            return Setup {
-                dir: fx.dir.path().to_path_buf(),
-                text: std::fs::read_to_string(&fx.config_path).unwrap(),
-                config: fx.config_path.clone(),
-                socket: fx.config.socket.path.clone(),
-                bbox: fx.bbox,
-                fake: false,
-                _tmp: None,
-                _fixture: Some(fx),
-            };
-        }
-        eprintln!("{test}: dcsposed --fake-estimator on the recording");
-        let tmp = tempfile::tempdir().unwrap();
-        let dir = tmp.path().to_path_buf();
-        let (_, bbox) = record_scene(&dir, &TemplateGrid::new(0, 6).unwrap(), false);
-        std::fs::create_dir(dir.join("state")).unwrap();
-        let text = format!(
-            "[camera]\nbackend = \"replay\"\npath = \"{scene}\"\n\
-             [socket]\npath = \"{socket}\"\n[journal]\npath = \"{journal}\"\n\
-             [[parts]]\nname = \"{PART}\"\nobj-id = 5\nbank = \"{bank}\"\n",
-            scene = dir.join("scene").display(),
-            socket = dir.join("dcsposed.sock").display(),
-            journal = dir.join("state/journal.bin").display(),
-            bank = dir.join("part.bank").display(),
-        );
-        Setup {
-            config: dir.join("dcsposed.toml"),
-            socket: dir.join("dcsposed.sock"),
-            dir,
-            text,
-            bbox,
-            fake: true,
-            _tmp: Some(tmp),
-            _fixture: None,
-        }
-    }
-
-    /// Writes the config with `robot` (TOML) appended and starts the daemon on it.
-    fn daemon(&self, robot: &str) -> Process {
-        std::fs::write(&self.config, format!("{}\n{robot}", self.text)).unwrap();
-        let args: &[&str] = if self.fake {
-            &["--fake-estimator"]
-        } else {
-            &[]
-        };
-        let log = self.dir.join("dcsposed.log");
-        let p = Process::spawn_args(&self.config, &self.dir, &log, args);
-        wait_idle_blocking(&self.socket);
-        p
-    }
-
-    /// The socket's result `seq`.
-    fn get(&self, seq: u32) -> PoseResult {
-        tokio::task::block_in_place(|| connect_blocking(&self.socket).get(seq as u64))
-            .unwrap()
-            .expect("the result is kept")
-    }
-}
 
 /// The camera in the base frame (eye-to-hand) or on the flange (eye-in-hand): a generic
 /// rotation (no gimbal lock), so that every convention has all its numbers in play.
