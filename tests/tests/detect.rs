@@ -5,7 +5,9 @@
 //! trigger gives both instances ranked as configured, the top-level pose being the
 //! best's, and GPIO ok (or ng with a threshold above the best's score); the empty board
 //! gives `failed`/`empty` and ng. Both the `empty` and the `ng` trigger are captured, the
-//! `ng` one with a BOP results row per instance.
+//! `ng` one with a BOP results row per instance. `rank-frame = "base"` with an
+//! eye-to-hand `[robot]` cell ranks along the base's up, the opposite order of the same
+//! direction read in the camera frame.
 
 use std::path::Path;
 
@@ -211,6 +213,32 @@ async fn detect_mode_ranks_instances_and_drives_gpio_from_the_best() {
         // The second start continues the journal's numbering: seq 2.
         assert_eq!((row.im_id, row.obj_id), (2, OBJ));
         assert!((row.pose.t - truths[want].t).length() < 6.0, "{row:?}");
+    }
+
+    // rank-frame = "base": the base's up [0, 0, 1] with a camera turned about its y axis
+    // (ZYX 0, 90, 0: base z = camera -x) ranks the bracket at the smaller camera x first;
+    // the same direction read in the camera frame ranks the farther one (720 mm) first.
+    for (frame, want) in [("camera", [1, 0]), ("base", [0, 1])] {
+        let pipeline = format!(
+            "rank = \"highest\"\nrank-direction = [0.0, 0.0, 1.0]\nrank-frame = \"{frame}\"\n\
+             [robot]\nmode = \"eye-to-hand\"\n\
+             transform = {{ position = [500.0, 0.0, 800.0], orientation = [0.0, 90.0, 0.0] }}"
+        );
+        let cfg = config(dir.path(), &lib, &bank, &pipeline);
+        let settings = dcspose_daemon::settings::Settings::from_config(&cfg);
+        let h = start(&settings, replay(dir.path()), &cfg).await;
+        let mut c = Client::subscriber(&h.socket).await;
+        let res = c.trigger(4).await;
+        assert_ne!(res["status"], "failed", "{frame}: {res}");
+        assert_instances(&res, &truths, want);
+        // The top-level base pose is the first instance's: base z = 800 - camera x.
+        let z = res["base"]["t"][2].as_f64().unwrap();
+        let want_z = 800.0 - truths[want[0]].t.x;
+        assert!(
+            (z - want_z).abs() < 6.0,
+            "{frame}: base z {z}, want {want_z}: {res}"
+        );
+        h.running.stop().await;
     }
 }
 
