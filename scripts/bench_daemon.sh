@@ -66,7 +66,7 @@ EOF
     kill "$pid"
     wait "$pid" 2>/dev/null || true
     row() { echo "$res" | grep "$1" | awk '{printf "%s / %s", $(NF-1), $NF}'; }
-    printf '%-16s %-6s %28s %28s %28s %10s\n' "$search" "$spin" "$(row 'round trip')" "$(row 'accepted to result')" "$(row 'estimate')" "$rss"
+    printf '%-16s %-6s %28s %28s %28s %10s\n' "$search" "$spin" "$(row 'round trip')" "$(row 'accepted to result')" "$(row 'daemon: estimate')" "$rss"
   done
 done
 echo "load average: $(cut -d' ' -f1-3 /proc/loadavg); $(nproc) cores; $(date -u +%FT%TZ)"

@@ -44,7 +44,7 @@ run() { # row set extra-args...
   local row=$1 set=$2
   shift 2
   [ -f "$work/rows/$row.json" ] && return 0
-  "$bin" estimate --dataset "$work/$set" --banks "$banks" --models "$work/$set/models" \
+  "$bin" estimate --dataset "$work/$set" --banks "$banks" --models "$work/test_tabletop/models" \
     --out "$work/rows/$row.csv" --threads 2 --no-spin --top-k 20 --refine icp "$@" \
     >"$work/rows/$row.log" 2>&1
   if [ "$set" != test_empty ] && [ "$set" != test_other ]; then
@@ -64,7 +64,7 @@ run other_detect test_other --boxes detect
 echo "== recall (VSD < 0.3) and time, banks $banks"
 for r in tabletop_gt pile_gt tabletop_detect pile_detect; do
   printf '%-16s ' "$r"
-  grep -iE "VSD recall|mean recall" "$work/rows/$r.log" | tail -n 1 || echo "(see $work/rows/$r.log)"
+  grep -E "^mean over|VSD recall over all" "$work/rows/$r.log" | tr "\n" " " ; echo
 done
 for r in empty_detect other_detect; do
   printf '%-16s ' "$r"
