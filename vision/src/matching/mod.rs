@@ -97,6 +97,17 @@ impl<'a> TemplateSet<'a> {
         cells: usize,
         channels: usize,
     ) -> Result<Self, MatchError> {
+        Self::checked(Some(features), masks, areas, cells, channels)
+    }
+
+    /// [`TemplateSet::new`], or with `features` `None` a set without dense features.
+    fn checked(
+        features: Option<&'a [i8]>,
+        masks: &'a [u64],
+        areas: &'a [u32],
+        cells: usize,
+        channels: usize,
+    ) -> Result<Self, MatchError> {
         if cells == 0 || channels == 0 {
             return Err(MatchError::Dims(format!(
                 "cells {cells}, channels {channels}"
@@ -114,10 +125,12 @@ impl<'a> TemplateSet<'a> {
                 })
             }
         };
-        check("features", count * cells * channels, features.len())?;
+        if let Some(f) = features {
+            check("features", count * cells * channels, f.len())?;
+        }
         check("masks", count * mask_words(cells), masks.len())?;
         Ok(Self {
-            features,
+            features: features.unwrap_or(&[]),
             masks,
             areas,
             cells,
@@ -145,29 +158,7 @@ impl<'a> TemplateSet<'a> {
         cells: usize,
         channels: usize,
     ) -> Result<Self, MatchError> {
-        if cells == 0 || channels == 0 {
-            return Err(MatchError::Dims(format!(
-                "cells {cells}, channels {channels}"
-            )));
-        }
-        let count = areas.len();
-        if masks.len() != count * mask_words(cells) {
-            return Err(MatchError::Length {
-                what: "masks",
-                expected: count * mask_words(cells),
-                got: masks.len(),
-            });
-        }
-        packed.check(count, cells, channels)?;
-        Ok(Self {
-            features: &[],
-            masks,
-            areas,
-            cells,
-            channels,
-            count,
-            packed: Some(packed),
-        })
+        Self::checked(None, masks, areas, cells, channels)?.with_packed(packed)
     }
 
     /// Writes template `t`'s dense map (`cells * channels` values, zero outside the mask)
