@@ -752,12 +752,6 @@ impl Bank {
         })
     }
 
-    /// Bytes this bank holds in memory: the file's sections but the features, and the
-    /// mask-packed features.
-    pub fn memory_bytes(&self) -> usize {
-        self.map.words.capacity() * 8 + self.packed.heap_bytes()
-    }
-
     /// Cells per map and channels per cell.
     fn dims(&self) -> (usize, usize) {
         (

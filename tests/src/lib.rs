@@ -62,17 +62,22 @@ pub fn ort_library() -> Option<PathBuf> {
     dcspose_engine::testing::ort_or_skip("dcspose-tests")
 }
 
+/// The recorded part's mesh ([`OBJ`] of the catalogue).
+pub fn part_mesh() -> dcspose_vision::mesh::Mesh {
+    dcspose_vision::parts::catalogue()
+        .into_iter()
+        .find(|p| p.obj_id == OBJ)
+        .expect("catalogue part")
+        .mesh
+}
+
 /// Writes a one-frame BOP scene under `dir/scene` (and the part's mesh as `dir/part.ply`):
 /// the part at grid template 37 seen along the ray through its centre, in front of a
 /// black board 1 mm behind its farthest point; with `distractor`, also a larger block to
 /// the lower left, in front of the board. Returns the ground truth and the part's box.
 pub fn record_scene(dir: &Path, grid: &TemplateGrid, distractor: bool) -> (Pose, BBox) {
     let k = Intrinsics::primesense_vga();
-    let mesh = dcspose_vision::parts::catalogue()
-        .into_iter()
-        .find(|p| p.obj_id == OBJ)
-        .expect("catalogue part")
-        .mesh;
+    let mesh = part_mesh();
     let t = DVec3::new(40.0, -30.0, 650.0);
     let truth = Pose::new(ray_rotation(t) * grid.rotation(37), t);
     let far = mesh

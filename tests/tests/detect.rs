@@ -15,7 +15,9 @@ use dcspose_bop::images::{write_depth, write_rgb};
 use dcspose_bop::mesh_file::write_ply;
 use dcspose_bop::scene::{write_json, CameraEntry, SceneCamera};
 use dcspose_hal::Signal;
-use dcspose_tests::{make_bank, ort_library, pose_of, start, tiny_model, Client, OBJ, PART};
+use dcspose_tests::{
+    make_bank, ort_library, part_mesh, pose_of, start, tiny_model, Client, OBJ, PART,
+};
 use dcspose_vision::geometry::rotation_angle_deg;
 use dcspose_vision::mesh::primitives::cuboid;
 use dcspose_vision::pose::ray_rotation;
@@ -33,11 +35,7 @@ const PLACED: [(usize, [f64; 3]); 2] = [(37, [-90.0, -20.0, 650.0]), (100, [110.
 /// `dir/part.ply`; returns the true poses in [`PLACED`] order.
 fn record(dir: &Path, grid: &TemplateGrid) -> Vec<Pose> {
     let k = Intrinsics::primesense_vga();
-    let mesh = dcspose_vision::parts::catalogue()
-        .into_iter()
-        .find(|p| p.obj_id == OBJ)
-        .expect("catalogue part")
-        .mesh;
+    let mesh = part_mesh();
     write_ply(&dir.join("part.ply"), &mesh).unwrap();
     let truths: Vec<Pose> = PLACED
         .iter()

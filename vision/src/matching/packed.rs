@@ -148,14 +148,6 @@ impl PackedFeatures {
         self.features.len()
     }
 
-    /// Heap bytes held (features, spans, indices).
-    pub fn heap_bytes(&self) -> usize {
-        self.features.capacity()
-            + self.spans.capacity() * std::mem::size_of::<Span>()
-            + self.span_index.capacity() * 4
-            + self.feature_index.capacity() * std::mem::size_of::<usize>()
-    }
-
     /// Template `t`'s spans and packed features (`sum of span lengths * channels` values).
     pub fn template(&self, t: usize) -> (&[Span], &[i8]) {
         let spans = &self.spans[self.span_index[t] as usize..self.span_index[t + 1] as usize];
