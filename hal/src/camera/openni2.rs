@@ -212,16 +212,9 @@ impl<C: Clock> OpenNi2Camera<C> {
             Ok((depth, color, format))
         })();
         // On an error the streams made so far are already dropped, and `owned` drops
-        // (closes and frees the device) on return.
-        let (depth, color, format) = match opened {
-            Ok(o) => o,
-            Err(e) => {
-                // `owned` closes the device on return, under the lock again.
-                drop(life);
-                return Err(e);
-            }
-        };
+        // (closes and frees the device, taking the lock again) on return.
         drop(life);
+        let (depth, color, format) = opened?;
         Ok(Self {
             recording: device.get_playback_speed().is_ok(),
             uri: name,
