@@ -88,6 +88,7 @@ impl Config {
         c.range("pipeline.queue-depth", p.queue_depth, 1, 64);
         c.range("pipeline.min-score", p.min_score, 0.0, 1.0);
         c.range("pipeline.k-coarse", p.k_coarse, 1, 64);
+        c.range("pipeline.screen-n", p.screen_n, 1, 100_000);
         c.range("pipeline.accept-score", p.accept_score, 0.0, 1.0);
         c.range(
             "pipeline.max-instances",

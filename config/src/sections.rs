@@ -438,6 +438,8 @@ pub enum SearchMethod {
     /// The coarse level's templates, then the children of the best `k-coarse`; every
     /// part's bank must be a grid of level 1 or more (checked when the banks load).
     CoarseToFine,
+    /// Every template on 2x2-pooled features, then the best `screen-n` at full resolution.
+    Screen,
 }
 
 /// `[pipeline]`.
@@ -467,10 +469,12 @@ pub struct PipelineConfig {
     pub rank_frame: RankFrame,
     /// Refine the pose against the depth (ICP) after matching.
     pub refine: bool,
-    /// `auto`, `exact` or `coarse-to-fine`.
+    /// `auto`, `exact`, `coarse-to-fine` or `screen`.
     pub search: SearchMethod,
     /// Coarse candidates expanded by the coarse-to-fine search.
     pub k_coarse: u32,
+    /// Templates the screened search rescores at full resolution.
+    pub screen_n: u32,
     /// Part location.
     pub segmentation: SegmentationConfig,
 }
@@ -491,6 +495,7 @@ impl Default for PipelineConfig {
             refine: false,
             search: SearchMethod::Auto,
             k_coarse: 8,
+            screen_n: 512,
             segmentation: SegmentationConfig::default(),
         }
     }

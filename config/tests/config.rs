@@ -189,6 +189,7 @@ fn out_of_range_values_are_each_reported() {
             ("socket.mode", Some(9)),
             ("socket.max-clients", Some(10)),
             ("pipeline.k-coarse", Some(18)),
+            ("pipeline.screen-n", Some(19)),
             ("pipeline.segmentation.max-depth-mm", Some(22)),
             ("logging.level", Some(25)),
         ],

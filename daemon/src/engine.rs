@@ -365,6 +365,9 @@ pub(crate) fn search_for(
     // `auto` may choose it again once it keeps recall within 1 point (docs/results.md).
     Ok(match config.pipeline.search {
         SearchMethod::Exact => Search::Exact,
+        SearchMethod::Screen => Search::Screen {
+            n: config.pipeline.screen_n as usize,
+        },
         SearchMethod::Auto => Search::Exact,
         SearchMethod::CoarseToFine if has_plan => c2f,
         SearchMethod::CoarseToFine => {
@@ -381,6 +384,7 @@ fn search_name(s: Search) -> String {
     match s {
         Search::Exact => "exact search".into(),
         Search::CoarseToFine { k_coarse } => format!("coarse-to-fine, k {k_coarse}"),
+        Search::Screen { n } => format!("screened search, {n} rescored"),
     }
 }
 

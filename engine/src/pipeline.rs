@@ -19,8 +19,8 @@ use std::time::{Duration, Instant};
 use dcspose_vision::geometry::{Intrinsics, Pose};
 use dcspose_vision::image::{BBox, DepthImage, MaskImage, RgbImage};
 use dcspose_vision::matching::{
-    channel_major_to_cell_major, mask_words, match_all, quantize_cells, MatchError, MatchParams,
-    SearchPlan, TopK,
+    channel_major_to_cell_major, mask_words, match_all, match_screened, quantize_cells, MatchError,
+    MatchParams, Screen, ScreenScratch, SearchPlan, TopK,
 };
 use dcspose_vision::mesh::Mesh;
 use dcspose_vision::pose::{
@@ -105,6 +105,12 @@ pub enum Search {
     CoarseToFine {
         /// Coarse candidates expanded.
         k_coarse: usize,
+    },
+    /// Every template scored on 2x2-pooled features, the best `n` rescored exactly
+    /// (dcspose_vision::matching::match_screened).
+    Screen {
+        /// Templates rescored at full resolution.
+        n: usize,
     },
 }
 
@@ -240,6 +246,7 @@ struct Part {
     bank: Bank,
     grid: Option<(u32, u32)>,
     plan: Option<SearchPlan>,
+    screen: Screen,
     mesh: Option<Mesh>,
 }
 
@@ -345,6 +352,7 @@ pub struct Estimator {
     depth_scratch: Vec<f32>,
     cell_pixels: Vec<u8>,
     c2f_scratch: Vec<u32>,
+    screen_scratch: ScreenScratch,
     pub(crate) detect: crate::detect::DetectScratch,
 }
 
@@ -366,6 +374,7 @@ impl Estimator {
             depth_scratch: Vec::with_capacity(px),
             cell_pixels: vec![0; px],
             c2f_scratch: Vec::new(),
+            screen_scratch: ScreenScratch::default(),
             detect: crate::detect::DetectScratch::default(),
             extractor,
             parts: BTreeMap::new(),
@@ -415,6 +424,7 @@ impl Estimator {
                 self.c2f_scratch.reserve(need - self.c2f_scratch.len());
             }
         }
+        let screen = Screen::build(&bank.templates()?, info.grid as usize)?;
         let id = info.object_id;
         self.parts.insert(
             id,
@@ -422,6 +432,7 @@ impl Estimator {
                 bank,
                 grid,
                 plan,
+                screen,
                 mesh,
             },
         );
@@ -676,6 +687,15 @@ impl Estimator {
                     k,
                 )?
             }
+            Search::Screen { n } => match_screened(
+                &self.query,
+                &set,
+                &part.screen,
+                n,
+                &params,
+                k,
+                &mut self.screen_scratch,
+            )?,
         })
     }
 

@@ -13,8 +13,8 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use dcspose_vision::matching::simd::{dot_with, kernel, Kernel};
 use dcspose_vision::matching::{
-    mask_words, match_all, match_subset, quantize_cells, MatchParams, PackedFeatures, SearchPlan,
-    TemplateSet,
+    mask_words, match_all, match_screened, match_subset, quantize_cells, MatchParams,
+    PackedFeatures, Screen, ScreenScratch, SearchPlan, TemplateSet,
 };
 use dcspose_vision::viewpoints::Hierarchy;
 use rand::{Rng, SeedableRng};
@@ -133,6 +133,31 @@ fn bench(c: &mut Criterion) {
             })
         })
     });
+    let screen = Screen::build(&packed_set, 28).unwrap();
+    eprintln!(
+        "pooled screen features {:.1} MB",
+        screen.feature_bytes() as f64 / 1e6
+    );
+    let mut sscratch = ScreenScratch::default();
+    for n in [256usize, 1024] {
+        let label = format!("screen_{n}_packed_2t");
+        g.bench_function(label.as_str(), |b| {
+            b.iter(|| {
+                pool.install(|| {
+                    match_screened(
+                        black_box(&q),
+                        &packed_set,
+                        &screen,
+                        n,
+                        &plain,
+                        10,
+                        &mut sscratch,
+                    )
+                    .unwrap()
+                })
+            })
+        });
+    }
     g.finish();
 }
 

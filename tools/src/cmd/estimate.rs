@@ -47,6 +47,8 @@ pub enum SearchArg {
     Exact,
     /// Coarse level first, then the children of the best candidates.
     C2f,
+    /// Every template on 2x2-pooled features, then the best `--screen-n` exactly.
+    Screen,
 }
 
 /// Translation z.
@@ -91,6 +93,9 @@ pub struct Args {
     /// Coarse candidates expanded by the coarse-to-fine search.
     #[arg(long, default_value_t = 8)]
     pub k_coarse: usize,
+    /// Templates rescored at full resolution by the screened search.
+    #[arg(long, default_value_t = 512)]
+    pub screen_n: usize,
     /// Occlusion-aware similarity: cells with cosine <= this count 0 (e.g. 0.2).
     #[arg(long)]
     pub occlusion_threshold: Option<f32>,
@@ -312,6 +317,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             SearchArg::C2f => Search::CoarseToFine {
                 k_coarse: a.k_coarse,
             },
+            SearchArg::Screen => Search::Screen { n: a.screen_n },
         },
         occlusion_threshold: a.occlusion_threshold,
         translation: match a.translation {

@@ -25,9 +25,11 @@ use rayon::prelude::*;
 
 mod packed;
 mod plan;
+mod screen;
 pub mod simd;
 pub use packed::{PackError, PackedFeatures, Span, ALIGN_BYTES};
 pub use plan::SearchPlan;
+pub use screen::{match_screened, pool_cells, Screen, ScreenScratch, POOL};
 pub use simd::{dot_i8, Kernel};
 
 /// Scale of the INT8 unit vectors: a unit vector's components times 127, rounded.

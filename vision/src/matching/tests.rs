@@ -408,3 +408,5 @@ mod plan_tests {
         assert!(wide[0] >= own[0] && wide[1] >= own[1], "{found:?}");
     }
 }
+
+mod screen;

@@ -1,0 +1,207 @@
+//! Pooled screening search: every template is scored on 2x2-pooled features (a quarter of
+//! the cells, read mask-packed), the best `n` of those scores are rescored exactly with the
+//! full-resolution features, and the best `k` of the rescored are returned.
+//!
+//! Unlike coarse-to-fine over a viewpoint hierarchy ([`super::SearchPlan`]), no template is
+//! left out of the first stage: a template is missed only when its pooled score ranks
+//! below `n` others while its exact score ranks first. The pooled score approximates the
+//! exact one: for a 2x2 block `b` of cells, `sum over c in b of q_c . t_c` is taken as
+//! `4 * mean(q)_b . mean(t)_b` (exact when the query is constant over the block), so it
+//! errs only where the query's features change within a block.
+//!
+//! A [`Screen`] is built once from a [`TemplateSet`] (when a bank is opened); searching
+//! uses a caller-owned [`ScreenScratch`], so that a query allocates nothing once the
+//! scratch has grown to the bank's size.
+
+use rayon::prelude::*;
+
+use super::{
+    match_all, match_subset, score_template, MatchError, MatchParams, PackedFeatures, TemplateSet,
+    TopK, CHUNK,
+};
+
+/// Side of a pooling block, in cells.
+pub const POOL: usize = 2;
+
+/// The pooled copy of a template set: per template, each 2x2 block's mean feature
+/// (INT8, rounded), mask-packed over the blocks that hold a mask cell.
+#[derive(Debug, Clone, Default)]
+pub struct Screen {
+    packed: PackedFeatures,
+    masks: Vec<u64>,
+    /// The full-resolution mask areas (the pooled score is scaled like the exact one).
+    areas: Vec<u32>,
+    side: usize,
+    pooled_side: usize,
+    channels: usize,
+}
+
+/// Reusable buffers of [`match_screened`]: the pooled query, the pooled scores and the
+/// candidates. Empty at first; they grow to the largest bank searched and stay.
+#[derive(Debug, Clone, Default)]
+pub struct ScreenScratch {
+    query: Vec<i8>,
+    scores: Vec<f32>,
+    candidates: Vec<u32>,
+}
+
+/// Pools a `side` x `side` grid of `channels`-vectors (cell-major, as the matcher stores
+/// them) into `ceil(side / POOL)` squared blocks, each the rounded mean of its cells' vectors
+/// (the sum over the cells present divided by `POOL^2`, so that border blocks of an odd
+/// side are not inflated). `out` holds `pooled_side^2 * channels` values.
+pub fn pool_cells(src: &[i8], side: usize, channels: usize, out: &mut [i8]) {
+    let ps = side.div_ceil(POOL);
+    let div = (POOL * POOL) as f32;
+    for by in 0..ps {
+        for bx in 0..ps {
+            let dst = &mut out[(by * ps + bx) * channels..(by * ps + bx + 1) * channels];
+            for (k, d) in dst.iter_mut().enumerate() {
+                let mut s = 0i32;
+                for y in by * POOL..((by + 1) * POOL).min(side) {
+                    for x in bx * POOL..((bx + 1) * POOL).min(side) {
+                        s += src[(y * side + x) * channels + k] as i32;
+                    }
+                }
+                *d = (s as f32 / div).round().clamp(-127.0, 127.0) as i8;
+            }
+        }
+    }
+}
+
+impl Screen {
+    /// The pooled copy of `set`, whose maps are `side` x `side` cells (`side^2` must be the
+    /// set's cell count).
+    pub fn build(set: &TemplateSet<'_>, side: usize) -> Result<Self, MatchError> {
+        let (cells, ch, count) = (set.cells(), set.channels(), set.len());
+        if side == 0 || side * side != cells {
+            return Err(MatchError::Dims(format!(
+                "screen: side {side} does not square to {cells} cells"
+            )));
+        }
+        let ps = side.div_ceil(POOL);
+        let pcells = ps * ps;
+        let words = super::mask_words(pcells);
+        let mut pooled = vec![0i8; count * pcells * ch];
+        let mut masks = vec![0u64; count * words];
+        let mut areas = vec![0u32; count];
+        pooled
+            .par_chunks_mut(pcells * ch)
+            .zip(masks.par_chunks_mut(words))
+            .zip(areas.par_iter_mut())
+            .enumerate()
+            .try_for_each_init(
+                || vec![0i8; cells * ch],
+                |dense, (t, ((out, mask), area))| -> Result<(), MatchError> {
+                    set.dense_features_into(t, dense)?;
+                    pool_cells(dense, side, ch, out);
+                    let full = set.mask(t);
+                    for c in 0..cells {
+                        if full[c / 64] >> (c % 64) & 1 == 1 {
+                            let b = (c / side / POOL) * ps + (c % side) / POOL;
+                            mask[b / 64] |= 1 << (b % 64);
+                        }
+                    }
+                    *area = set.area(t);
+                    Ok(())
+                },
+            )?;
+        let dense = TemplateSet::new(&pooled, &masks, &areas, pcells, ch)?;
+        let packed = PackedFeatures::from_set(&dense)
+            .map_err(|e| MatchError::Dims(format!("screen: pooled features do not pack: {e}")))?;
+        Ok(Self {
+            packed,
+            masks,
+            areas,
+            side,
+            pooled_side: ps,
+            channels: ch,
+        })
+    }
+
+    /// Number of templates.
+    pub fn len(&self) -> usize {
+        self.areas.len()
+    }
+
+    /// True when the screen holds no template.
+    pub fn is_empty(&self) -> bool {
+        self.areas.is_empty()
+    }
+
+    /// Bytes of pooled features read per search (all templates).
+    pub fn feature_bytes(&self) -> usize {
+        self.packed.feature_bytes()
+    }
+
+    /// The pooled templates as a set (pooled cells; the full-resolution areas).
+    fn set(&self) -> Result<TemplateSet<'_>, MatchError> {
+        let ps = self.pooled_side;
+        TemplateSet::from_packed(
+            &self.packed,
+            &self.masks,
+            &self.areas,
+            ps * ps,
+            self.channels,
+        )
+    }
+}
+
+/// Screened search of `query` (quantised, full resolution) over `set` with its `screen`:
+/// pooled scores of every template, the best `n` (at least `k`) rescored exactly with
+/// `params`, the best `k` of those returned (same order and ties as [`match_all`]). With
+/// `n` at or above the set's size it is [`match_all`].
+pub fn match_screened(
+    query: &[i8],
+    set: &TemplateSet<'_>,
+    screen: &Screen,
+    n: usize,
+    params: &MatchParams,
+    k: usize,
+    scratch: &mut ScreenScratch,
+) -> Result<TopK, MatchError> {
+    TopK::new(k)?;
+    let count = set.len();
+    if screen.len() != count || screen.side * screen.side != set.cells() {
+        return Err(MatchError::Dims(format!(
+            "screen of {} templates ({} cells) for a set of {count} ({} cells)",
+            screen.len(),
+            screen.side * screen.side,
+            set.cells()
+        )));
+    }
+    let n = n.max(k);
+    if n >= count {
+        return match_all(query, set, params, k);
+    }
+    super::check_query(query, set)?;
+    let ps = screen.pooled_side;
+    let ch = screen.channels;
+    scratch.query.resize(ps * ps * ch, 0);
+    pool_cells(query, screen.side, ch, &mut scratch.query);
+    let pset = screen.set()?;
+    let plain = MatchParams::default();
+    scratch.scores.resize(count, 0.0);
+    let pq = &scratch.query;
+    scratch
+        .scores
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .for_each(|(c, out)| {
+            for (i, s) in out.iter_mut().enumerate() {
+                *s = score_template(pq, &pset, c * CHUNK + i, &plain);
+            }
+        });
+    let scores = &scratch.scores;
+    let cands = &mut scratch.candidates;
+    cands.clear();
+    cands.extend(0..count as u32);
+    // Best first; ties: lower index first (a total order: scores are finite).
+    cands.select_nth_unstable_by(n - 1, |&a, &b| {
+        scores[b as usize]
+            .total_cmp(&scores[a as usize])
+            .then(a.cmp(&b))
+    });
+    cands.truncate(n);
+    cands.sort_unstable();
+    match_subset(query, set, cands, params, k)
+}
