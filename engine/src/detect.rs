@@ -16,6 +16,7 @@ use std::time::{Duration, Instant};
 
 use dcspose_vision::geometry::{Intrinsics, Pose};
 use dcspose_vision::image::{BBox, DepthImage, MaskImage, RgbImage};
+use dcspose_vision::matching::TopK;
 use dcspose_vision::proposals::{Proposal, ProposalParams, Proposer};
 use dcspose_vision::rank::{rank, suppress, Candidate, Strategy};
 use dcspose_vision::verify::{Verification, Verifier, VerifyParams};
@@ -151,6 +152,12 @@ pub struct DetectScratch {
     mask: Option<MaskImage>,
     found: Vec<Instance>,
     hypotheses: Vec<Instance>,
+    /// Every proposal's quantised query, back to back.
+    queries: Vec<i8>,
+    /// Every proposal's median depth under its mask.
+    measured: Vec<Option<f64>>,
+    /// `tops[j][i]`: part `j`'s best templates for proposal `i`.
+    tops: Vec<Vec<TopK>>,
 }
 
 impl Estimator {
@@ -191,19 +198,50 @@ impl Estimator {
         sc.found.clear();
         let out = res.map_err(EstimateError::from).and_then(|()| {
             let ids = self.ids_or_all(parts);
+            let eo = &opts.estimate;
+            let proposer = sc.proposer.as_ref().expect("built above");
+            // Every proposal's query first, so that each bank is read once for all of them.
+            sc.queries.clear();
+            sc.measured.clear();
             for p in &sc.proposals {
-                sc.proposer
-                    .as_ref()
-                    .expect("built above")
-                    .mask_into(p, &mut mask);
+                proposer.mask_into(p, &mut mask);
+                let (tp, te) = self.prepare_query(rgb, depth, p.bbox, Some(&mask), eo.variant)?;
+                tm.preprocess += tp;
+                tm.extract += te;
+                sc.queries.extend_from_slice(self.query());
+                let t0 = Instant::now();
+                sc.measured.push(self.masked_median_depth(eo.min_depth_px));
+                tm.pose += t0.elapsed();
+            }
+            sc.tops.resize_with(ids.len(), Vec::new);
+            if !sc.proposals.is_empty() {
+                for (&id, tops) in ids.iter().zip(sc.tops.iter_mut()) {
+                    let t0 = Instant::now();
+                    self.search_part_many(id, &sc.queries, eo, opts.top_k.clamp(1, 64), tops)?;
+                    tm.matching += t0.elapsed();
+                }
+            }
+            for (i, p) in sc.proposals.iter().enumerate() {
+                proposer.mask_into(p, &mut mask);
                 let v = sc
                     .verifier
                     .get_or_insert_with(|| Verifier::new(opts.verify));
                 v.params = opts.verify;
+                let tops = ids.iter().zip(&sc.tops).map(|(&id, t)| (id, &t[i]));
                 let hyp = &mut sc.hypotheses;
-                if let Some(inst) =
-                    self.hypothesise(v, hyp, rgb, depth, k, &ids, p.bbox, &mask, opts, &mut tm)?
-                {
+                let found = self.hypothesise(
+                    v,
+                    hyp,
+                    depth,
+                    k,
+                    tops,
+                    sc.measured[i],
+                    p.bbox,
+                    &mask,
+                    opts,
+                    &mut tm,
+                )?;
+                if let Some(inst) = found {
                     if inst.score >= opts.min_score {
                         sc.found.push(inst);
                     }
@@ -256,8 +294,25 @@ impl Estimator {
             .get_or_insert_with(|| Verifier::new(opts.verify));
         v.params = opts.verify;
         let ids = self.ids_or_all(parts);
-        let hyp = &mut sc.hypotheses;
-        let r = self.hypothesise(v, hyp, rgb, depth, k, &ids, bbox, mask, opts, &mut tm);
+        let eo = &opts.estimate;
+        let r = self
+            .prepare_query(rgb, depth, bbox, Some(mask), eo.variant)
+            .and_then(|(tp, te)| {
+                tm.preprocess += tp;
+                tm.extract += te;
+                let t0 = Instant::now();
+                let measured = self.masked_median_depth(eo.min_depth_px);
+                tm.pose += t0.elapsed();
+                let mut tops = Vec::with_capacity(ids.len());
+                for &id in &ids {
+                    let t0 = Instant::now();
+                    tops.push((id, self.search_part(id, eo, opts.top_k.clamp(1, 64))?));
+                    tm.matching += t0.elapsed();
+                }
+                let tops = tops.iter().map(|(id, t)| (*id, t));
+                let hyp = &mut sc.hypotheses;
+                self.hypothesise(v, hyp, depth, k, tops, measured, bbox, mask, opts, &mut tm)
+            });
         self.detect = sc;
         tm.total = t_start.elapsed();
         Ok(r?.map(|i| (i, tm)))
@@ -284,31 +339,28 @@ impl Estimator {
         Ok(())
     }
 
-    /// One proposal (box + mask): extract once, then per part the top-k templates, each
-    /// posed and verified (at twice the step when `fine_k > 0`); the best `fine_k` of all
-    /// parts are verified again at the full step, the best of each part among them is
-    /// refined and re-verified. Returns the best of all.
+    /// One proposal (box + mask) with each part's top-k templates (`tops`) and the median
+    /// depth under its mask: each template posed and verified (at twice the step when
+    /// `fine_k > 0`); the best `fine_k` of all parts are verified again at the full step,
+    /// the best of each part among them is refined and re-verified. Returns the best of all.
     #[expect(
         clippy::too_many_arguments,
         reason = "one proposal's inputs and the shared scratch"
     )]
-    fn hypothesise(
+    fn hypothesise<'t>(
         &mut self,
         verifier: &mut Verifier,
         hyp: &mut Vec<Instance>,
-        rgb: &RgbImage,
         depth: &DepthImage,
         k: &Intrinsics,
-        ids: &[u32],
+        tops: impl Iterator<Item = (u32, &'t TopK)>,
+        measured: Option<f64>,
         bbox: BBox,
         mask: &MaskImage,
         opts: &DetectOptions,
         tm: &mut DetectTimings,
     ) -> Result<Option<Instance>, EstimateError> {
         let eo = &opts.estimate;
-        let (tp, te) = self.prepare_query(rgb, depth, bbox, Some(mask), eo.variant)?;
-        tm.preprocess += tp;
-        tm.extract += te;
         let fine = opts.verify;
         let two_stage = opts.fine_k > 0;
         let coarse = VerifyParams {
@@ -316,15 +368,10 @@ impl Estimator {
             ..fine
         };
         hyp.clear();
-        // The median depth under the mask is the same for every template.
-        let mut measured: Option<Option<f64>> = None;
         verifier.params = coarse;
         // Every part's top-k by match score, then the best `max_hypotheses` of them all;
         // each is posed and verified in place.
-        for &id in ids {
-            let t0 = Instant::now();
-            let top = self.search_part(id, eo, opts.top_k.clamp(1, 64))?;
-            tm.matching += t0.elapsed();
+        for (id, top) in tops {
             hyp.extend(top.as_slice().iter().map(|m| Instance {
                 obj_id: id,
                 pose: Pose::IDENTITY,
@@ -342,14 +389,9 @@ impl Estimator {
         }
         for h in hyp.iter_mut() {
             let t0 = Instant::now();
-            h.pose = match measured {
-                Some(d) => self.pose_with_depth(h.obj_id, h.template, bbox, k, d, eo).0,
-                None => {
-                    let (pose, d, _) = self.template_pose(h.obj_id, h.template, bbox, k, true, eo);
-                    measured = Some(d);
-                    pose
-                }
-            };
+            h.pose = self
+                .pose_with_depth(h.obj_id, h.template, bbox, k, measured, eo)
+                .0;
             tm.pose += t0.elapsed();
             let t0 = Instant::now();
             let mesh = self.mesh(h.obj_id).ok_or(EstimateError::NoMesh(h.obj_id))?;

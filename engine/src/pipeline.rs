@@ -19,8 +19,9 @@ use std::time::{Duration, Instant};
 use dcspose_vision::geometry::{Intrinsics, Pose};
 use dcspose_vision::image::{BBox, DepthImage, MaskImage, RgbImage};
 use dcspose_vision::matching::{
-    channel_major_to_cell_major, mask_words, match_all, match_screened, quantize_cells, MatchError,
-    MatchParams, Screen, ScreenScratch, SearchPlan, TopK,
+    channel_major_to_cell_major, mask_words, match_all, match_all_many, match_screened,
+    match_screened_many, quantize_cells, BatchScratch, MatchError, MatchParams, Screen,
+    ScreenScratch, SearchPlan, TopK,
 };
 use dcspose_vision::mesh::Mesh;
 use dcspose_vision::pose::{
@@ -353,6 +354,7 @@ pub struct Estimator {
     cell_pixels: Vec<u8>,
     c2f_scratch: Vec<u32>,
     screen_scratch: ScreenScratch,
+    batch_scratch: BatchScratch,
     pub(crate) detect: crate::detect::DetectScratch,
 }
 
@@ -375,6 +377,7 @@ impl Estimator {
             cell_pixels: vec![0; px],
             c2f_scratch: Vec::new(),
             screen_scratch: ScreenScratch::default(),
+            batch_scratch: BatchScratch::default(),
             detect: crate::detect::DetectScratch::default(),
             extractor,
             parts: BTreeMap::new(),
@@ -741,12 +744,7 @@ impl Estimator {
             return (Pose::new(DMat3::IDENTITY, DVec3::ZERO), None, false);
         };
         let measured = if has_mask {
-            median_masked_depth(
-                &self.crop_mm,
-                &self.crops.mask.data,
-                opts.min_depth_px,
-                &mut self.depth_scratch,
-            )
+            self.masked_median_depth(opts.min_depth_px)
         } else if let Ok(set) = part.bank.templates() {
             // No part mask: the matched template's cell mask, scaled to the crop.
             let sh = self.extractor.shape();
@@ -770,6 +768,68 @@ impl Estimator {
         };
         let (pose, used_depth) = self.pose_with_depth(obj_id, template, bbox, k, measured, opts);
         (pose, measured, used_depth)
+    }
+
+    /// The median measured depth under the prepared query's part mask (crop resolution),
+    /// `None` with fewer than `min_px` valid pixels: the same for every template.
+    pub(crate) fn masked_median_depth(&mut self, min_px: usize) -> Option<f64> {
+        median_masked_depth(
+            &self.crop_mm,
+            &self.crops.mask.data,
+            min_px,
+            &mut self.depth_scratch,
+        )
+    }
+
+    /// The prepared query (quantised, cell-major), as every search of it reads it.
+    pub(crate) fn query(&self) -> &[i8] {
+        &self.query
+    }
+
+    /// [`Estimator::search_part`] of several prepared queries at once (`queries`: their
+    /// [`Estimator::query`] buffers back to back): `out[i]` is query `i`'s top `k`, the
+    /// same as one search of it; exact and screened searches read the bank once for all.
+    pub(crate) fn search_part_many(
+        &mut self,
+        obj_id: u32,
+        queries: &[i8],
+        opts: &EstimateOptions,
+        k: usize,
+        out: &mut Vec<TopK>,
+    ) -> Result<(), EstimateError> {
+        let part = self
+            .parts
+            .get(&obj_id)
+            .ok_or_else(|| EstimateError::UnknownPart {
+                obj_id,
+                loaded: self.parts.keys().copied().collect(),
+            })?;
+        let set = part.bank.templates()?;
+        let params = MatchParams {
+            occlusion_threshold: opts.occlusion_threshold,
+        };
+        match opts.search {
+            Search::Exact => match_all_many(queries, &set, &params, k, out)?,
+            Search::Screen { n } => match_screened_many(
+                queries,
+                &set,
+                &part.screen,
+                n,
+                &params,
+                k,
+                &mut self.batch_scratch,
+                out,
+            )?,
+            Search::CoarseToFine { .. } => {
+                out.clear();
+                let len = self.query.len();
+                for q in queries.chunks_exact(len) {
+                    self.query.copy_from_slice(q);
+                    out.push(self.search_part(obj_id, opts, k)?);
+                }
+            }
+        }
+        Ok(())
     }
 
     /// [`Estimator::template_pose`] with the measured median depth already known (it does

@@ -554,6 +554,22 @@ fn detect_finds_every_bracket_without_a_box() {
             "rotation {dr} deg, translation {dt} mm: {inst:?}"
         );
     }
+    // The screened search (every template pooled, 8 rescored exactly) finds the same
+    // instances.
+    let found = |d: &dcspose_engine::detect::Detection| -> Vec<(u32, u32)> {
+        d.instances.iter().map(|i| (i.obj_id, i.template)).collect()
+    };
+    for search in [Search::Screen { n: 8 }] {
+        let o = DetectOptions {
+            estimate: EstimateOptions {
+                search,
+                ..opts.estimate
+            },
+            ..opts.clone()
+        };
+        let d = est.detect(&rgb, &depth, &k, None, &[], &o).unwrap();
+        assert_eq!(found(&d), found(&det), "{search:?}");
+    }
     // The ground-truth-box mode with the same verification.
     let bbox = BBox::of_mask(&mask0).unwrap();
     let (inst, _) = est

@@ -23,10 +23,12 @@
 
 use rayon::prelude::*;
 
+mod batch;
 mod packed;
 mod plan;
 mod screen;
 pub mod simd;
+pub use batch::{match_all_many, match_screened_many, BatchScratch};
 pub use packed::{PackError, PackedFeatures, Span, ALIGN_BYTES};
 pub use plan::SearchPlan;
 pub use screen::{match_screened, pool_cells, Screen, ScreenScratch, POOL};

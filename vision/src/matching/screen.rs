@@ -133,8 +133,32 @@ impl Screen {
         self.packed.feature_bytes()
     }
 
+    /// Side of the full-resolution maps, in cells.
+    pub fn side(&self) -> usize {
+        self.side
+    }
+
+    /// Values of one pooled map (`pooled side^2 * channels`).
+    pub fn pooled_len(&self) -> usize {
+        self.pooled_side * self.pooled_side * self.channels
+    }
+
+    /// Refuses a screen that was not built for a set of `set`'s size and cells.
+    pub(super) fn check_for(&self, set: &TemplateSet<'_>) -> Result<(), MatchError> {
+        if self.len() != set.len() || self.side * self.side != set.cells() {
+            return Err(MatchError::Dims(format!(
+                "screen of {} templates ({} cells) for a set of {} ({} cells)",
+                self.len(),
+                self.side * self.side,
+                set.len(),
+                set.cells()
+            )));
+        }
+        Ok(())
+    }
+
     /// The pooled templates as a set (pooled cells; the full-resolution areas).
-    fn set(&self) -> Result<TemplateSet<'_>, MatchError> {
+    pub(super) fn set(&self) -> Result<TemplateSet<'_>, MatchError> {
         let ps = self.pooled_side;
         TemplateSet::from_packed(
             &self.packed,
@@ -161,14 +185,7 @@ pub fn match_screened(
 ) -> Result<TopK, MatchError> {
     TopK::new(k)?;
     let count = set.len();
-    if screen.len() != count || screen.side * screen.side != set.cells() {
-        return Err(MatchError::Dims(format!(
-            "screen of {} templates ({} cells) for a set of {count} ({} cells)",
-            screen.len(),
-            screen.side * screen.side,
-            set.cells()
-        )));
-    }
+    screen.check_for(set)?;
     let n = n.max(k);
     if n >= count {
         return match_all(query, set, params, k);
@@ -192,16 +209,27 @@ pub fn match_screened(
             }
         });
     let scores = &scratch.scores;
-    let cands = &mut scratch.candidates;
-    cands.clear();
-    cands.extend(0..count as u32);
-    // Best first; ties: lower index first (a total order: scores are finite).
-    cands.select_nth_unstable_by(n - 1, |&a, &b| {
-        scores[b as usize]
-            .total_cmp(&scores[a as usize])
-            .then(a.cmp(&b))
-    });
-    cands.truncate(n);
-    cands.sort_unstable();
-    match_subset(query, set, cands, params, k)
+    ScreenScratch::select_best(&mut scratch.candidates, count, n, |t| scores[t]);
+    match_subset(query, set, &scratch.candidates, params, k)
+}
+
+impl ScreenScratch {
+    /// Writes into `cands` the `n` (< `count`) templates of highest `score`, ties to the
+    /// lower index (a total order: pooled scores are finite), in index order.
+    pub(super) fn select_best(
+        cands: &mut Vec<u32>,
+        count: usize,
+        n: usize,
+        score: impl Fn(usize) -> f32,
+    ) {
+        cands.clear();
+        cands.extend(0..count as u32);
+        cands.select_nth_unstable_by(n - 1, |&a, &b| {
+            score(b as usize)
+                .total_cmp(&score(a as usize))
+                .then(a.cmp(&b))
+        });
+        cands.truncate(n);
+        cands.sort_unstable();
+    }
 }

@@ -409,4 +409,5 @@ mod plan_tests {
     }
 }
 
+mod batch;
 mod screen;
