@@ -559,17 +559,15 @@ fn detect_finds_every_bracket_without_a_box() {
     let found = |d: &dcspose_engine::detect::Detection| -> Vec<(u32, u32)> {
         d.instances.iter().map(|i| (i.obj_id, i.template)).collect()
     };
-    for search in [Search::Screen { n: 8 }] {
-        let o = DetectOptions {
-            estimate: EstimateOptions {
-                search,
-                ..opts.estimate
-            },
-            ..opts.clone()
-        };
-        let d = est.detect(&rgb, &depth, &k, None, &[], &o).unwrap();
-        assert_eq!(found(&d), found(&det), "{search:?}");
-    }
+    let o = DetectOptions {
+        estimate: EstimateOptions {
+            search: Search::Screen { n: 8 },
+            ..opts.estimate
+        },
+        ..opts.clone()
+    };
+    let d = est.detect(&rgb, &depth, &k, None, &[], &o).unwrap();
+    assert_eq!(found(&d), found(&det));
     // The ground-truth-box mode with the same verification.
     let bbox = BBox::of_mask(&mask0).unwrap();
     let (inst, _) = est
