@@ -2,9 +2,10 @@
 # Trigger-to-result latency of the daemon on a full bank (docs/benchmarks.md, "Daemon on a
 # full bank"): the demo's L bracket (obj 5), a full 602 x 36 bank (21,672 templates) of the
 # shipped INT8 model, one replayed PrimeSense-like frame, the ground-truth box given;
-# `dcspose client bench --count N` for each search (exact, coarse-to-fine) with ONNX
+# `dcspose client bench --count N` for each search (exact, coarse-to-fine, screen) with ONNX
 # Runtime's threads spinning or not.
 #   scripts/bench_daemon.sh OUT [COUNT]
+# Environment: SEARCHES (default "exact coarse-to-fine screen"), SPINS ("false true").
 # Needs the release build (cargo build --release -p dcspose-tools -p dcspose-daemon).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,8 +28,8 @@ fi
 box=$(.venv/bin/python tools/bop/gt_box.py "$out/recording/test/000001" 5)
 
 printf '%-16s %-6s %28s %28s %28s %10s\n' search spin "round trip median / p99" "trigger to result" "estimate" "RSS MB"
-for search in exact coarse-to-fine; do
-  for spin in false true; do
+for search in ${SEARCHES:-exact coarse-to-fine screen}; do
+  for spin in ${SPINS:-false true}; do
     cfg=$out/bench_${search}_${spin}.toml
     sock=$abs/bench.sock
     rm -f "$sock"

@@ -4,7 +4,9 @@
 # synthesises the fixed-seed test sets from the TEST half of ../shared/data/parts, builds
 # a bank per test part (default: the full 602 x 36 grid, `2 36`; `0 12` for a quick run),
 # and runs `dcspose estimate` and `dcspose eval` for each row, writing WORK/rows/*.{csv,json,log}
-# and printing a summary. Nothing here is tuned on these sets: every parameter is the
+# and printing a summary. SEARCH="--search screen" (any `dcspose estimate` search options)
+# and ROWS=rows_screen run the same rows with another search into WORK/$ROWS.
+# Nothing here is tuned on these sets: every parameter is the
 # tool's default as chosen on the development sets (docs/results.md).
 # Needs a release build (cargo build --release -p dcspose-tools) and scripts/setup.sh.
 set -euo pipefail
@@ -19,7 +21,8 @@ T=$data/parts
 TEST=$T/1002_tray_bottom.STL,$T/ADIS16480.STL,$T/cycloidal.ply,$T/featuretype.STL,$T/idler_riser.STL,$T/octagonal_pocket.stl,$T/plate_holes.STL,$T/round.stl,$T/soup.stl,$T/torus.STL
 # Parts of the TRAIN half, never configured in these rows: the "only unconfigured parts" set.
 OTHER=$T/angle_block.STL,$T/box.STL,$T/counter.unitsmm.STL,$T/cylinder.stl,$T/fixed_top.ply,$T/multibody.stl
-mkdir -p "$work/rows"
+rows=$work/${ROWS:-rows}
+mkdir -p "$rows"
 
 synth() { # name layout seed scenes images meshes
   [ -d "$work/$1/test" ] && return 0
@@ -43,15 +46,15 @@ done
 run() { # row set extra-args...
   local row=$1 set=$2
   shift 2
-  [ -f "$work/rows/$row.json" ] && return 0
+  [ -f "$rows/$row.json" ] && return 0
   "$bin" estimate --dataset "$work/$set" --banks "$banks" --models "$work/test_tabletop/models" \
-    --out "$work/rows/$row.csv" --threads 2 --no-spin --top-k 20 --refine icp "$@" \
-    >"$work/rows/$row.log" 2>&1
+    --out "$rows/$row.csv" --threads 2 --no-spin --top-k 20 --refine icp ${SEARCH:-} "$@" \
+    >"$rows/$row.log" 2>&1
   if [ "$set" != test_empty ] && [ "$set" != test_other ]; then
-    "$bin" eval --dataset "$work/$set" --results "$work/rows/$row.csv" --json "$work/rows/$row.json" \
-      >>"$work/rows/$row.log" 2>&1
+    "$bin" eval --dataset "$work/$set" --results "$rows/$row.csv" --json "$rows/$row.json" \
+      >>"$rows/$row.log" 2>&1
   else
-    cp "$work/rows/$row.log" "$work/rows/$row.json"
+    cp "$rows/$row.log" "$rows/$row.json"
   fi
 }
 run tabletop_gt test_tabletop --boxes gt --verify
@@ -64,11 +67,11 @@ run other_detect test_other --boxes detect
 echo "== recall (VSD < 0.3) and time, banks $banks"
 for r in tabletop_gt pile_gt tabletop_detect pile_detect; do
   printf '%-16s ' "$r"
-  grep -E "^mean over|VSD recall over all" "$work/rows/$r.log" | tr "\n" " " ; echo
+  grep -E "^mean over|VSD recall over all" "$rows/$r.log" | tr "\n" " " ; echo
 done
 for r in empty_detect other_detect; do
   printf '%-16s ' "$r"
-  grep -iE "ok" "$work/rows/$r.log" | tail -n 1 || echo "(see $work/rows/$r.log)"
+  grep -iE "ok" "$rows/$r.log" | tail -n 1 || echo "(see $rows/$r.log)"
 done
-.venv/bin/python scripts/score_pr.py tabletop-gt="$work/rows/tabletop_gt.json" pile-gt="$work/rows/pile_gt.json" \
-  tabletop-detect="$work/rows/tabletop_detect.json" pile-detect="$work/rows/pile_detect.json" --thresholds 0.5,0.6,0.7
+.venv/bin/python scripts/score_pr.py tabletop-gt="$rows/tabletop_gt.json" pile-gt="$rows/pile_gt.json" \
+  tabletop-detect="$rows/tabletop_detect.json" pile-detect="$rows/pile_detect.json" --thresholds 0.5,0.6,0.7

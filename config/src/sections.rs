@@ -429,8 +429,8 @@ pub const MAX_RESULT_INSTANCES: u32 = 8;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SearchMethod {
-    /// Every template, for now: coarse-to-fine loses recall on new shapes (docs/results.md);
-    /// `auto` will choose it again where it keeps exact search's recall.
+    /// The screened search on banks larger than `screen-n`, the exact search on smaller
+    /// ones; never coarse-to-fine, which loses recall on new shapes (docs/results.md).
     #[default]
     Auto,
     /// Every template.

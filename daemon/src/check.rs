@@ -190,7 +190,7 @@ fn banks(c: &Config, out: &mut Vec<Issue>) {
                 ));
             }
         }
-        if let Err(e) = crate::engine::search_for(c, &p.name, infer_grid(&bank)) {
+        if let Err(e) = crate::engine::search_for(c, &p.name, infer_grid(&bank), bank.len()) {
             out.push(Issue::new("pipeline.search", format!("{e:#}")));
         }
     }

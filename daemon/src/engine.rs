@@ -136,7 +136,8 @@ impl EngineEstimator {
             );
             let name = part_name(&p.name)
                 .with_context(|| format!("part name {:?} is longer than 32 bytes", p.name))?;
-            let search = search_for(config, &p.name, engine.grid(id))?;
+            let templates = engine.bank(id).map_or(0, |b| b.len());
+            let search = search_for(config, &p.name, engine.grid(id), templates)?;
             let roi = p.roi.map(|[x, y, w, h]| BBox {
                 x: x as i32,
                 y: y as i32,
@@ -349,25 +350,29 @@ fn pose_of(p: &dcspose_vision::geometry::Pose) -> Pose {
     }
 }
 
-/// The bank search of part `name` (`[pipeline] search`, `k-coarse`) for a bank on grid
-/// `grid` (`(level, in-plane steps)`, `None` when the bank is not a grid).
+/// The bank search of part `name` (`[pipeline] search`, `k-coarse`, `screen-n`) for a bank
+/// of `templates` templates on grid `grid` (`(level, in-plane steps)`, `None` when the
+/// bank is not a grid).
 pub(crate) fn search_for(
     config: &Config,
     name: &str,
     grid: Option<(u32, u32)>,
+    templates: usize,
 ) -> anyhow::Result<Search> {
     let c2f = Search::CoarseToFine {
         k_coarse: config.pipeline.k_coarse as usize,
     };
     let has_plan = grid.and_then(|(l, s)| plan_for(l, s)).is_some();
-    // Auto is the exact search on every bank: coarse-to-fine lost 4 points of VSD recall
-    // from level 0 to level 1 and 6.3 points on an independent full-bank set (issue 13);
-    // `auto` may choose it again once it keeps recall within 1 point (docs/results.md).
+    // Auto never chooses coarse-to-fine: it lost 4 points of VSD recall from level 0 to
+    // level 1 and 6.3 points on an independent full-bank set (issue 13). It screens banks
+    // larger than `screen-n` (the screened search returned the exact search's poses on
+    // every development and test set, docs/results.md) and searches smaller ones exactly
+    // (where screening would rescore every template anyway).
+    let n = config.pipeline.screen_n as usize;
     Ok(match config.pipeline.search {
         SearchMethod::Exact => Search::Exact,
-        SearchMethod::Screen => Search::Screen {
-            n: config.pipeline.screen_n as usize,
-        },
+        SearchMethod::Screen => Search::Screen { n },
+        SearchMethod::Auto if templates > n => Search::Screen { n },
         SearchMethod::Auto => Search::Exact,
         SearchMethod::CoarseToFine if has_plan => c2f,
         SearchMethod::CoarseToFine => {
@@ -622,21 +627,39 @@ mod tests {
     fn search_follows_the_config_and_the_banks_grid() {
         let c2f = Search::CoarseToFine { k_coarse: 5 };
         let auto = config(SearchMethod::Auto);
+        // Auto: screened on a bank larger than screen-n (512), exact otherwise; never
+        // coarse-to-fine.
+        let screened = Search::Screen { n: 512 };
         assert_eq!(
-            search_for(&auto, "a", Some((2, 36))).unwrap(),
+            search_for(&auto, "a", Some((2, 36)), 21_672).unwrap(),
+            screened
+        );
+        assert_eq!(search_for(&auto, "a", None, 513).unwrap(), screened);
+        assert_eq!(search_for(&auto, "a", Some((1, 4)), 568).unwrap(), screened);
+        assert_eq!(
+            search_for(&auto, "a", Some((0, 12)), 384).unwrap(),
             Search::Exact
         );
-        assert_eq!(search_for(&auto, "a", Some((1, 4))).unwrap(), Search::Exact);
-        assert_eq!(search_for(&auto, "a", Some((0, 6))).unwrap(), Search::Exact);
-        assert_eq!(search_for(&auto, "a", None).unwrap(), Search::Exact);
+        assert_eq!(search_for(&auto, "a", None, 512).unwrap(), Search::Exact);
         let exact = config(SearchMethod::Exact);
         assert_eq!(
-            search_for(&exact, "a", Some((2, 36))).unwrap(),
+            search_for(&exact, "a", Some((2, 36)), 21_672).unwrap(),
             Search::Exact
         );
         let forced = config(SearchMethod::CoarseToFine);
-        assert_eq!(search_for(&forced, "a", Some((2, 36))).unwrap(), c2f);
-        let err = search_for(&forced, "flange", Some((0, 6)))
+        assert_eq!(
+            search_for(&forced, "a", Some((2, 36)), 21_672).unwrap(),
+            c2f
+        );
+        let mut screen = config(SearchMethod::Screen);
+        screen.pipeline.screen_n = 300;
+        for grid in [Some((2, 36)), Some((0, 6)), None] {
+            assert_eq!(
+                search_for(&screen, "a", grid, 100).unwrap(),
+                Search::Screen { n: 300 }
+            );
+        }
+        let err = search_for(&forced, "flange", Some((0, 6)), 72)
             .unwrap_err()
             .to_string();
         assert!(

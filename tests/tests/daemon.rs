@@ -300,7 +300,8 @@ async fn a_parts_roi_selects_the_smaller_of_two_blobs() {
 }
 
 /// `[pipeline] search = "coarse-to-fine"` with a bank on a level-0 grid (no coarser
-/// level) is refused at load, naming the part and the way out; `auto` falls back to exact.
+/// level) is refused at load, naming the part and the way out; `auto` searches that small
+/// bank exactly, and screens it once `screen-n` is below its size.
 #[test]
 fn coarse_to_fine_search_needs_a_bank_with_a_coarse_level() {
     use dcspose_daemon::engine::EngineEstimator;
@@ -320,6 +321,14 @@ fn coarse_to_fine_search_needs_a_bank_with_a_coarse_level() {
     let est = EngineEstimator::load(&cfg).unwrap();
     assert!(
         est.describe().contains("exact search"),
+        "{}",
+        est.describe()
+    );
+    // A bank larger than screen-n is screened by `auto`.
+    cfg.pipeline.screen_n = 10;
+    let est = EngineEstimator::load(&cfg).unwrap();
+    assert!(
+        est.describe().contains("screened search, 10 rescored"),
         "{}",
         est.describe()
     );
