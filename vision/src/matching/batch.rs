@@ -109,8 +109,6 @@ pub fn match_screened_many(
     for (q, p) in qs.iter().zip(scratch.pooled.chunks_exact_mut(plen)) {
         pool_cells(q, screen.side(), set.channels(), p);
     }
-    let pset = screen.set()?;
-    let plain = MatchParams::default();
     scratch.scores.resize(count * nq, 0.0);
     let pooled = &scratch.pooled;
     // Template-major: scores[t * nq + i].
@@ -122,7 +120,7 @@ pub fn match_screened_many(
             for (j, row) in block.chunks_exact_mut(nq).enumerate() {
                 let t = c * CHUNK + j;
                 for (s, pq) in row.iter_mut().zip(pooled.chunks_exact(plen)) {
-                    *s = score_template(pq, &pset, t, &plain);
+                    *s = screen.score(pq, t);
                 }
             }
         });

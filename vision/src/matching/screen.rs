@@ -9,26 +9,29 @@
 //! `4 * mean(q)_b . mean(t)_b` (exact when the query is constant over the block), so it
 //! errs only where the query's features change within a block.
 //!
-//! A [`Screen`] is built once from a [`TemplateSet`] (when a bank is opened); searching
-//! uses a caller-owned [`ScreenScratch`], so that a query allocates nothing once the
-//! scratch has grown to the bank's size.
+//! A [`Screen`] is built once from a [`TemplateSet`] (when a bank is opened) and holds,
+//! per template, the pooled blocks from its first to its last mask block (in block order):
+//! one contiguous run, so that a pooled score is one dot product (the blocks between
+//! that hold no mask cell are zero and add nothing). Searching uses a caller-owned
+//! [`ScreenScratch`], so that a query allocates nothing once the scratch has grown to the
+//! bank's size.
 
 use rayon::prelude::*;
 
-use super::{
-    match_all, match_subset, score_template, MatchError, MatchParams, PackedFeatures, TemplateSet,
-    TopK, CHUNK,
-};
+use super::{dot_i8, match_all, match_subset, MatchError, MatchParams, TemplateSet, TopK, CHUNK};
 
 /// Side of a pooling block, in cells.
 pub const POOL: usize = 2;
 
 /// The pooled copy of a template set: per template, each 2x2 block's mean feature
-/// (INT8, rounded), mask-packed over the blocks that hold a mask cell.
+/// (INT8, rounded), from its first to its last block that holds a mask cell.
 #[derive(Debug, Clone, Default)]
 pub struct Screen {
-    packed: PackedFeatures,
-    masks: Vec<u64>,
+    features: Vec<i8>,
+    /// Template `t`'s run: `features[offsets[t]..offsets[t + 1]]`, starting at block
+    /// `first[t]`.
+    offsets: Vec<usize>,
+    first: Vec<u32>,
     /// The full-resolution mask areas (the pooled score is scaled like the exact one).
     areas: Vec<u32>,
     side: usize,
@@ -80,38 +83,49 @@ impl Screen {
         }
         let ps = side.div_ceil(POOL);
         let pcells = ps * ps;
-        let words = super::mask_words(pcells);
         let mut pooled = vec![0i8; count * pcells * ch];
-        let mut masks = vec![0u64; count * words];
-        let mut areas = vec![0u32; count];
+        let mut runs = vec![(0u32, 0u32); count];
         pooled
             .par_chunks_mut(pcells * ch)
-            .zip(masks.par_chunks_mut(words))
-            .zip(areas.par_iter_mut())
+            .zip(runs.par_iter_mut())
             .enumerate()
             .try_for_each_init(
                 || vec![0i8; cells * ch],
-                |dense, (t, ((out, mask), area))| -> Result<(), MatchError> {
+                |dense, (t, (out, run))| -> Result<(), MatchError> {
                     set.dense_features_into(t, dense)?;
                     pool_cells(dense, side, ch, out);
                     let full = set.mask(t);
+                    let (mut lo, mut hi) = (pcells, 0);
                     for c in 0..cells {
                         if full[c / 64] >> (c % 64) & 1 == 1 {
                             let b = (c / side / POOL) * ps + (c % side) / POOL;
-                            mask[b / 64] |= 1 << (b % 64);
+                            lo = lo.min(b);
+                            hi = hi.max(b + 1);
                         }
                     }
-                    *area = set.area(t);
+                    *run = if lo < hi {
+                        (lo as u32, (hi - lo) as u32)
+                    } else {
+                        (0, 0)
+                    };
                     Ok(())
                 },
             )?;
-        let dense = TemplateSet::new(&pooled, &masks, &areas, pcells, ch)?;
-        let packed = PackedFeatures::from_set(&dense)
-            .map_err(|e| MatchError::Dims(format!("screen: pooled features do not pack: {e}")))?;
+        let total: usize = runs.iter().map(|r| r.1 as usize * ch).sum();
+        let mut features = Vec::with_capacity(total);
+        let mut offsets = Vec::with_capacity(count + 1);
+        offsets.push(0);
+        for (t, &(lo, len)) in runs.iter().enumerate() {
+            let base = t * pcells * ch;
+            let (a, n) = (lo as usize * ch, len as usize * ch);
+            features.extend_from_slice(&pooled[base + a..base + a + n]);
+            offsets.push(features.len());
+        }
         Ok(Self {
-            packed,
-            masks,
-            areas,
+            features,
+            offsets,
+            first: runs.iter().map(|r| r.0).collect(),
+            areas: (0..count).map(|t| set.area(t)).collect(),
             side,
             pooled_side: ps,
             channels: ch,
@@ -130,7 +144,7 @@ impl Screen {
 
     /// Bytes of pooled features read per search (all templates).
     pub fn feature_bytes(&self) -> usize {
-        self.packed.feature_bytes()
+        self.features.len()
     }
 
     /// Side of the full-resolution maps, in cells.
@@ -157,16 +171,17 @@ impl Screen {
         Ok(())
     }
 
-    /// The pooled templates as a set (pooled cells; the full-resolution areas).
-    pub(super) fn set(&self) -> Result<TemplateSet<'_>, MatchError> {
-        let ps = self.pooled_side;
-        TemplateSet::from_packed(
-            &self.packed,
-            &self.masks,
-            &self.areas,
-            ps * ps,
-            self.channels,
-        )
+    /// Template `t`'s pooled score against the pooled query `pq` (`pooled_len` values):
+    /// the integer dot product over its run divided by its full-resolution area (about a
+    /// quarter of the exact score's scale; only the order matters). 0 for an empty mask.
+    pub(super) fn score(&self, pq: &[i8], t: usize) -> f32 {
+        let area = self.areas[t];
+        if area == 0 {
+            return 0.0;
+        }
+        let f = &self.features[self.offsets[t]..self.offsets[t + 1]];
+        let a = self.first[t] as usize * self.channels;
+        dot_i8(&pq[a..a + f.len()], f) as f32 / area as f32
     }
 }
 
@@ -195,8 +210,6 @@ pub fn match_screened(
     let ch = screen.channels;
     scratch.query.resize(ps * ps * ch, 0);
     pool_cells(query, screen.side, ch, &mut scratch.query);
-    let pset = screen.set()?;
-    let plain = MatchParams::default();
     scratch.scores.resize(count, 0.0);
     let pq = &scratch.query;
     scratch
@@ -205,7 +218,7 @@ pub fn match_screened(
         .enumerate()
         .for_each(|(c, out)| {
             for (i, s) in out.iter_mut().enumerate() {
-                *s = score_template(pq, &pset, c * CHUNK + i, &plain);
+                *s = screen.score(pq, c * CHUNK + i);
             }
         });
     let scores = &scratch.scores;

@@ -140,3 +140,20 @@ fn a_screen_of_another_set_or_shape_is_refused() {
     );
     assert!(matches!(err, Err(MatchError::Dims(m)) if m.contains("40 templates")));
 }
+
+#[test]
+fn a_pooled_score_is_the_dot_product_of_the_pooled_maps_over_the_area() {
+    let bank = random_bank(60, 24);
+    let set = TemplateSet::new(&bank.feats, &bank.masks, &bank.areas, CELLS, CH).unwrap();
+    let screen = Screen::build(&set, 28).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let q = quant(&random_map(&mut rng));
+    let mut pq = vec![0i8; screen.pooled_len()];
+    pool_cells(&q, 28, CH, &mut pq);
+    let mut pt = vec![0i8; screen.pooled_len()];
+    for t in 0..60 {
+        pool_cells(set.features(t), 28, CH, &mut pt);
+        let dot: i32 = pq.iter().zip(&pt).map(|(&a, &b)| a as i32 * b as i32).sum();
+        assert_eq!(screen.score(&pq, t), dot as f32 / bank.areas[t] as f32, "{t}");
+    }
+}
