@@ -310,6 +310,17 @@ pub fn plan_for(level: u32, steps: u32) -> Option<SearchPlan> {
     SearchPlan::from_hierarchy(&h, 0, stride, spread, 1).ok()
 }
 
+/// Part `obj_id` of `parts` (a field borrow, so that the estimator's scratch buffers stay
+/// free to borrow mutably), or the error naming the loaded ones.
+fn part_of(parts: &BTreeMap<u32, Part>, obj_id: u32) -> Result<&Part, EstimateError> {
+    parts
+        .get(&obj_id)
+        .ok_or_else(|| EstimateError::UnknownPart {
+            obj_id,
+            loaded: parts.keys().copied().collect(),
+        })
+}
+
 /// The template geometry of bank template `t` (what [`estimate_pose`] needs).
 pub fn template_geometry(bank: &Bank, t: usize) -> TemplateGeometry {
     let p = bank.pose(t);
@@ -592,12 +603,7 @@ impl Estimator {
     }
 
     fn part(&self, obj_id: u32) -> Result<&Part, EstimateError> {
-        self.parts
-            .get(&obj_id)
-            .ok_or_else(|| EstimateError::UnknownPart {
-                obj_id,
-                loaded: self.part_ids(),
-            })
+        part_of(&self.parts, obj_id)
     }
 
     /// What the segmentation and the proposals measure the foreground against.
@@ -659,13 +665,7 @@ impl Estimator {
         opts: &EstimateOptions,
         k: usize,
     ) -> Result<TopK, EstimateError> {
-        let part = self
-            .parts
-            .get(&obj_id)
-            .ok_or_else(|| EstimateError::UnknownPart {
-                obj_id,
-                loaded: self.parts.keys().copied().collect(),
-            })?;
+        let part = part_of(&self.parts, obj_id)?;
         let set = part.bank.templates()?;
         let params = MatchParams {
             occlusion_threshold: opts.occlusion_threshold,
@@ -797,13 +797,7 @@ impl Estimator {
         k: usize,
         out: &mut Vec<TopK>,
     ) -> Result<(), EstimateError> {
-        let part = self
-            .parts
-            .get(&obj_id)
-            .ok_or_else(|| EstimateError::UnknownPart {
-                obj_id,
-                loaded: self.parts.keys().copied().collect(),
-            })?;
+        let part = part_of(&self.parts, obj_id)?;
         let set = part.bank.templates()?;
         let params = MatchParams {
             occlusion_threshold: opts.occlusion_threshold,

@@ -81,6 +81,16 @@ fn reference(q: &[f32], t: &[f32], m: &[u64], threshold: Option<f32>) -> f32 {
     (sum / area as f64) as f32
 }
 
+/// Template `t`'s float map plus uniform noise of +-`amp`, quantised: a query that
+/// should find `t`.
+fn noisy_query(bank: &Bank, t: usize, amp: f32, rng: &mut ChaCha8Rng) -> Vec<i8> {
+    let qf: Vec<f32> = bank.floats[t]
+        .iter()
+        .map(|v| v + rng.random_range(-amp..amp))
+        .collect();
+    quant(&qf)
+}
+
 fn quant(f: &[f32]) -> Vec<i8> {
     let mut q = vec![0i8; CELLS * CH];
     quantize_cells(f, None, CELLS, CH, &mut q).unwrap();
@@ -170,11 +180,7 @@ fn exact_match_finds_planted_template_and_orders_topk() {
     let set = TemplateSet::new(&bank.feats, &bank.masks, &bank.areas, CELLS, CH).unwrap();
     let planted = 517;
     let mut rng = ChaCha8Rng::seed_from_u64(9);
-    let qf: Vec<f32> = bank.floats[planted]
-        .iter()
-        .map(|v| v + rng.random_range(-0.3f32..0.3))
-        .collect();
-    let q = quant(&qf);
+    let q = noisy_query(&bank, planted, 0.3, &mut rng);
     for th in [None, Some(0.2)] {
         let params = MatchParams {
             occlusion_threshold: th,

@@ -6,11 +6,7 @@ fn queries(bank: &Bank, picks: &[usize], seed: u64) -> Vec<i8> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut out = Vec::new();
     for &p in picks {
-        let qf: Vec<f32> = bank.floats[p]
-            .iter()
-            .map(|v| v + rng.random_range(-0.6f32..0.6))
-            .collect();
-        out.extend(quant(&qf));
+        out.extend(noisy_query(bank, p, 0.6, &mut rng));
     }
     // One query unlike any template.
     out.extend(quant(&random_map(&mut rng)));

@@ -47,11 +47,7 @@ fn screening_finds_a_planted_template_and_returns_exact_scores() {
     let mut scratch = ScreenScratch::default();
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     for planted in [3usize, 199, 398] {
-        let qf: Vec<f32> = bank.floats[planted]
-            .iter()
-            .map(|v| v + rng.random_range(-0.3f32..0.3))
-            .collect();
-        let q = quant(&qf);
+        let q = noisy_query(&bank, planted, 0.3, &mut rng);
         for th in [None, Some(0.2)] {
             let params = MatchParams {
                 occlusion_threshold: th,
@@ -154,6 +150,10 @@ fn a_pooled_score_is_the_dot_product_of_the_pooled_maps_over_the_area() {
     for t in 0..60 {
         pool_cells(set.features(t), 28, CH, &mut pt);
         let dot: i32 = pq.iter().zip(&pt).map(|(&a, &b)| a as i32 * b as i32).sum();
-        assert_eq!(screen.score(&pq, t), dot as f32 / bank.areas[t] as f32, "{t}");
+        assert_eq!(
+            screen.score(&pq, t),
+            dot as f32 / bank.areas[t] as f32,
+            "{t}"
+        );
     }
 }
