@@ -152,6 +152,11 @@ pub struct DetectScratch {
     mask: Option<MaskImage>,
     found: Vec<Instance>,
     hypotheses: Vec<Instance>,
+    /// Every proposal's network inputs (RGB planes, depth planes), back to back.
+    rgb_in: Vec<f32>,
+    depth_in: Vec<f32>,
+    /// Their features (channel-major, as the extractor writes them).
+    features: Vec<f32>,
     /// Every proposal's quantised query, back to back.
     queries: Vec<i8>,
     /// Every proposal's median depth under its mask.
@@ -200,18 +205,29 @@ impl Estimator {
             let ids = self.ids_or_all(parts);
             let eo = &opts.estimate;
             let proposer = sc.proposer.as_ref().expect("built above");
-            // Every proposal's query first, so that each bank is read once for all of them.
-            sc.queries.clear();
+            // Every proposal's query first (one batched extraction), so that each bank is
+            // then read once for all of them.
+            sc.rgb_in.clear();
+            sc.depth_in.clear();
             sc.measured.clear();
             for p in &sc.proposals {
                 proposer.mask_into(p, &mut mask);
-                let (tp, te) = self.prepare_query(rgb, depth, p.bbox, Some(&mask), eo.variant)?;
-                tm.preprocess += tp;
-                tm.extract += te;
-                sc.queries.extend_from_slice(self.query());
+                tm.preprocess += self.prepare_crop(rgb, depth, p.bbox, Some(&mask), eo.variant)?;
+                let (r, d) = self.crop_inputs();
+                sc.rgb_in.extend_from_slice(r);
+                sc.depth_in.extend_from_slice(d);
                 let t0 = Instant::now();
                 sc.measured.push(self.masked_median_depth(eo.min_depth_px));
                 tm.pose += t0.elapsed();
+            }
+            if !sc.proposals.is_empty() {
+                tm.extract += self.extract_queries(
+                    sc.proposals.len(),
+                    &sc.rgb_in,
+                    &sc.depth_in,
+                    &mut sc.features,
+                    &mut sc.queries,
+                )?;
             }
             sc.tops.resize_with(ids.len(), Vec::new);
             if !sc.proposals.is_empty() {

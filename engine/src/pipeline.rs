@@ -627,6 +627,27 @@ impl Estimator {
         mask: Option<&MaskImage>,
         variant: DepthVariant,
     ) -> Result<(Duration, Duration), EstimateError> {
+        let t_pre = self.prepare_crop(rgb, depth, bbox, mask, variant)?;
+        let t0 = Instant::now();
+        self.extractor
+            .extract(&self.rgb_in, &self.depth_in, &mut self.features)?;
+        let sh = *self.extractor.shape();
+        let cells = sh.grid * sh.grid;
+        channel_major_to_cell_major(&self.features, cells, sh.channels, &mut self.cell_major);
+        quantize_cells(&self.cell_major, None, cells, sh.channels, &mut self.query)?;
+        Ok((t_pre, t0.elapsed()))
+    }
+
+    /// The first half of [`Estimator::prepare_query`]: the crop (kept for the measured
+    /// depth) and the network's input planes ([`Estimator::crop_inputs`]); returns its time.
+    pub(crate) fn prepare_crop(
+        &mut self,
+        rgb: &RgbImage,
+        depth: &DepthImage,
+        bbox: BBox,
+        mask: Option<&MaskImage>,
+        variant: DepthVariant,
+    ) -> Result<Duration, EstimateError> {
         let t0 = Instant::now();
         let mode = match variant {
             DepthVariant::Basic => DepthMode::Basic,
@@ -647,15 +668,39 @@ impl Estimator {
             &mut self.crop_mm,
         )?;
         to_input_planes(&self.crops, &mut self.rgb_in, &mut self.depth_in)?;
-        let t_pre = t0.elapsed();
+        Ok(t0.elapsed())
+    }
+
+    /// The network inputs (RGB planes, depth planes) of the last [`Estimator::prepare_crop`].
+    pub(crate) fn crop_inputs(&self) -> (&[f32], &[f32]) {
+        (&self.rgb_in, &self.depth_in)
+    }
+
+    /// The second half of [`Estimator::prepare_query`] for `n` crops at once (`rgb` and
+    /// `depth`: their [`Estimator::crop_inputs`] back to back), in one batched run of the
+    /// extractor: writes the `n` quantised queries back to back into `queries` (`features`
+    /// is scratch). Returns the extraction time.
+    pub(crate) fn extract_queries(
+        &mut self,
+        n: usize,
+        rgb: &[f32],
+        depth: &[f32],
+        features: &mut Vec<f32>,
+        queries: &mut Vec<i8>,
+    ) -> Result<Duration, EstimateError> {
         let t0 = Instant::now();
-        self.extractor
-            .extract(&self.rgb_in, &self.depth_in, &mut self.features)?;
+        let ol = self.extractor.output_len();
+        features.resize(n * ol, 0.0);
+        self.extractor.extract_batch(n, rgb, depth, features)?;
         let sh = *self.extractor.shape();
         let cells = sh.grid * sh.grid;
-        channel_major_to_cell_major(&self.features, cells, sh.channels, &mut self.cell_major);
-        quantize_cells(&self.cell_major, None, cells, sh.channels, &mut self.query)?;
-        Ok((t_pre, t0.elapsed()))
+        let ql = cells * sh.channels;
+        queries.resize(n * ql, 0);
+        for (f, q) in features.chunks_exact(ol).zip(queries.chunks_exact_mut(ql)) {
+            channel_major_to_cell_major(f, cells, sh.channels, &mut self.cell_major);
+            quantize_cells(&self.cell_major, None, cells, sh.channels, q)?;
+        }
+        Ok(t0.elapsed())
     }
 
     /// The best `k` templates of part `obj_id` for the prepared query.
@@ -781,13 +826,8 @@ impl Estimator {
         )
     }
 
-    /// The prepared query (quantised, cell-major), as every search of it reads it.
-    pub(crate) fn query(&self) -> &[i8] {
-        &self.query
-    }
-
-    /// [`Estimator::search_part`] of several prepared queries at once (`queries`: their
-    /// [`Estimator::query`] buffers back to back): `out[i]` is query `i`'s top `k`, the
+    /// [`Estimator::search_part`] of several queries at once (`queries`: quantised like the
+    /// prepared query, back to back, e.g. from [`Estimator::extract_queries`]): `out[i]` is query `i`'s top `k`, the
     /// same as one search of it; exact and screened searches read the bank once for all.
     pub(crate) fn search_part_many(
         &mut self,
