@@ -17,6 +17,7 @@ use std::time::{Duration, Instant};
 use dcspose_vision::geometry::{Intrinsics, Pose};
 use dcspose_vision::image::{BBox, DepthImage, MaskImage, RgbImage};
 use dcspose_vision::matching::TopK;
+use dcspose_vision::mesh::Mesh;
 use dcspose_vision::proposals::{Proposal, ProposalParams, Proposer};
 use dcspose_vision::rank::{rank, suppress, Candidate, Strategy};
 use dcspose_vision::verify::{Verification, Verifier, VerifyParams};
@@ -147,7 +148,8 @@ pub struct Detection {
 #[derive(Debug, Default)]
 pub struct DetectScratch {
     proposer: Option<Proposer>,
-    verifier: Option<Verifier>,
+    /// One verifier per thread of rayon's pool (hypotheses are verified in parallel).
+    verifiers: Vec<Verifier>,
     proposals: Vec<Proposal>,
     mask: Option<MaskImage>,
     found: Vec<Instance>,
@@ -239,10 +241,7 @@ impl Estimator {
             }
             for (i, p) in sc.proposals.iter().enumerate() {
                 proposer.mask_into(p, &mut mask);
-                let v = sc
-                    .verifier
-                    .get_or_insert_with(|| Verifier::new(opts.verify));
-                v.params = opts.verify;
+                let v = verifiers(&mut sc.verifiers, opts.verify);
                 let tops = ids.iter().zip(&sc.tops).map(|(&id, t)| (id, &t[i]));
                 let hyp = &mut sc.hypotheses;
                 let found = self.hypothesise(
@@ -305,10 +304,7 @@ impl Estimator {
         self.check_parts(parts)?;
         let mut tm = DetectTimings::default();
         let mut sc = std::mem::take(&mut self.detect);
-        let v = sc
-            .verifier
-            .get_or_insert_with(|| Verifier::new(opts.verify));
-        v.params = opts.verify;
+        let v = verifiers(&mut sc.verifiers, opts.verify);
         let ids = self.ids_or_all(parts);
         let eo = &opts.estimate;
         let r = self
@@ -365,7 +361,7 @@ impl Estimator {
     )]
     fn hypothesise<'t>(
         &mut self,
-        verifier: &mut Verifier,
+        verifiers: &mut [Verifier],
         hyp: &mut Vec<Instance>,
         depth: &DepthImage,
         k: &Intrinsics,
@@ -384,7 +380,6 @@ impl Estimator {
             ..fine
         };
         hyp.clear();
-        verifier.params = coarse;
         // Every part's top-k by match score, then the best `max_hypotheses` of them all;
         // each is posed and verified in place.
         for (id, top) in tops {
@@ -403,33 +398,39 @@ impl Estimator {
             hyp.sort_by(|a, b| b.match_score.total_cmp(&a.match_score));
             hyp.truncate(opts.max_hypotheses);
         }
+        let t0 = Instant::now();
         for h in hyp.iter_mut() {
-            let t0 = Instant::now();
             h.pose = self
                 .pose_with_depth(h.obj_id, h.template, bbox, k, measured, eo)
                 .0;
-            tm.pose += t0.elapsed();
-            let t0 = Instant::now();
-            let mesh = self.mesh(h.obj_id).ok_or(EstimateError::NoMesh(h.obj_id))?;
-            h.verification = verifier.verify(mesh, &h.pose, depth, k, &bbox, Some(mask));
-            h.score = h.verification.score;
-            tm.verify += t0.elapsed();
         }
-        verifier.params = fine;
+        tm.pose += t0.elapsed();
+        let t0 = Instant::now();
+        let frame = Frame {
+            depth,
+            k,
+            bbox: &bbox,
+            mask,
+        };
+        let meshes = hyp
+            .iter()
+            .map(|h| self.mesh(h.obj_id).ok_or(EstimateError::NoMesh(h.obj_id)))
+            .collect::<Result<Vec<_>, _>>()?;
+        verify_all(verifiers, coarse, hyp, &meshes, &frame);
         // Best first; among equal scores the earlier (better matched) hypothesis.
         hyp.sort_by(|a, b| b.score.total_cmp(&a.score));
         if two_stage {
             hyp.truncate(opts.fine_k);
-            for h in hyp.iter_mut() {
-                let mesh = self.mesh(h.obj_id).ok_or(EstimateError::NoMesh(h.obj_id))?;
-                let t0 = Instant::now();
-                let v = verifier.verify(mesh, &h.pose, depth, k, &bbox, Some(mask));
-                tm.verify += t0.elapsed();
-                h.score = v.score;
-                h.verification = v;
-            }
+            let meshes = hyp
+                .iter()
+                .map(|h| self.mesh(h.obj_id).ok_or(EstimateError::NoMesh(h.obj_id)))
+                .collect::<Result<Vec<_>, _>>()?;
+            verify_all(verifiers, fine, hyp, &meshes, &frame);
             hyp.sort_by(|a, b| b.score.total_cmp(&a.score));
         }
+        tm.verify += t0.elapsed();
+        let verifier = &mut verifiers[0];
+        verifier.params = fine;
         let mut best: Option<Instance> = None;
         for (i, h) in hyp.iter().enumerate() {
             // Only each part's best hypothesis is refined.
@@ -463,4 +464,55 @@ impl Estimator {
         }
         Ok(best)
     }
+}
+
+/// What a verification compares against: the measured depth, its camera, the proposal's
+/// box and mask.
+struct Frame<'a> {
+    depth: &'a DepthImage,
+    k: &'a Intrinsics,
+    bbox: &'a BBox,
+    mask: &'a MaskImage,
+}
+
+/// The verifiers of `pool`, one per thread of rayon's current pool (made on first use),
+/// each set to `params`.
+fn verifiers(pool: &mut Vec<Verifier>, params: VerifyParams) -> &mut [Verifier] {
+    let n = rayon::current_num_threads().max(1);
+    pool.truncate(n);
+    while pool.len() < n {
+        pool.push(Verifier::new(params));
+    }
+    for v in pool.iter_mut() {
+        v.params = params;
+    }
+    pool
+}
+
+/// Verifies each hypothesis (`meshes[i]` is hypothesis `i`'s part) at its pose with
+/// `params`, the hypotheses split into one contiguous share per verifier and the shares
+/// run in parallel. Each verification depends only on its own inputs, so the scores are
+/// those of one verifier scoring them all in turn.
+fn verify_all(
+    verifiers: &mut [Verifier],
+    params: VerifyParams,
+    hyp: &mut [Instance],
+    meshes: &[&Mesh],
+    f: &Frame<'_>,
+) {
+    use rayon::prelude::*;
+    if hyp.is_empty() {
+        return;
+    }
+    let share = hyp.len().div_ceil(verifiers.len().max(1));
+    hyp.par_chunks_mut(share)
+        .zip(meshes.par_chunks(share))
+        .zip(verifiers.par_iter_mut())
+        .for_each(|((hs, ms), v)| {
+            v.params = params;
+            for (h, m) in hs.iter_mut().zip(ms) {
+                h.verification = v.verify(m, &h.pose, f.depth, f.k, f.bbox, Some(f.mask));
+                h.score = h.verification.score;
+            }
+        });
 }
