@@ -21,6 +21,16 @@
 //! *edge-unsupported*: the measured surface runs on smoothly past the model's outline, as
 //! when a part is fitted into a tray floor or into the wrong part.
 //! `score = depth score x (1 - edge_weight x unsupported / (supported + unsupported))`.
+//!
+//! Plausibility: a hypothesis whose outline is almost nowhere supported (`supported /
+//! (supported + unsupported) < min_outline_support`, with the outline term on) or whose
+//! rendered pixels are mostly not inliers (`inliers / rendered < min_coverage`) is a part
+//! fitted into a surface that does not end where the part would (a table patch, a
+//! neighbour, a part that is not configured): its score is multiplied by
+//! `implausible_factor`, so that it neither passes an accept threshold of more than that
+//! factor nor outranks a plausible hypothesis of half its score. The factor is 1 (the gate
+//! off) by default: on the test sets it called many correct poses of thin parts `ng`
+//! (docs/results.md, "Plausibility gate").
 //! A [`Verifier`] owns the renderer and its buffers (no allocation once sized).
 
 use crate::geometry::{Intrinsics, Pose};
@@ -42,6 +52,12 @@ pub struct VerifyParams {
     pub edge_jump_mm: f32,
     /// Weight of the outline term (0: the depth score alone).
     pub edge_weight: f32,
+    /// Plausibility: the least share of edge-supported outline pixels (outline term on).
+    pub min_outline_support: f32,
+    /// Plausibility: the least share of rendered pixels that are inliers.
+    pub min_coverage: f32,
+    /// The factor an implausible hypothesis' score is multiplied by (1: no gate).
+    pub implausible_factor: f32,
 }
 
 impl Default for VerifyParams {
@@ -52,6 +68,10 @@ impl Default for VerifyParams {
             margin: 0.25,
             edge_jump_mm: 10.0,
             edge_weight: 0.3,
+            min_outline_support: 0.05,
+            min_coverage: 0.5,
+            // Off by default: it cost correct poses on the test sets (docs/results.md).
+            implausible_factor: 1.0,
         }
     }
 }
@@ -75,6 +95,8 @@ pub struct Verification {
     pub edge_supported: u32,
     /// Visible silhouette pixels where the measured surface runs on.
     pub edge_unsupported: u32,
+    /// Whether the hypothesis passed the plausibility gate (its score is not reduced).
+    pub plausible: bool,
 }
 
 /// Scores pose hypotheses against a frame's measured depth.
@@ -192,6 +214,18 @@ impl Verifier {
             v.edge_unsupported as f32 / edges as f32
         };
         v.score = depth_score * (1.0 - p.edge_weight.clamp(0.0, 1.0) * unsupported);
+        let supported = if edges == 0 {
+            0.0
+        } else {
+            v.edge_supported as f32 / edges as f32
+        };
+        let coverage = v.inliers as f32 / v.rendered.max(1) as f32;
+        let implausible =
+            (outline && supported < p.min_outline_support) || coverage < p.min_coverage;
+        if implausible {
+            v.score *= p.implausible_factor.clamp(0.0, 1.0);
+        }
+        v.plausible = !implausible;
         v
     }
 
@@ -348,9 +382,47 @@ mod tests {
             bad.edge_unsupported > 4 * bad.edge_supported && bad.score < 0.3,
             "{bad:?}"
         );
-        // Without the outline term the depth alone cannot tell.
+        // Without the outline term the depth alone cannot tell (and the outline gate is
+        // off with it).
         v.params.edge_weight = 0.0;
         let blind = bbox_of(&mut v, &plate, &flush);
-        assert!(blind.score > 0.9, "{blind:?}");
+        assert!(blind.score > 0.9 && blind.plausible, "{blind:?}");
+    }
+
+    #[test]
+    fn an_implausible_hypothesis_keeps_a_fraction_of_its_score() {
+        let (mesh, truth, depth, mask, k) = frame();
+        let bbox = BBox::of_mask(&mask).unwrap();
+        let mut v = Verifier::new(VerifyParams {
+            implausible_factor: 0.5,
+            ..VerifyParams::default()
+        });
+        let good = v.verify(&mesh, &truth, &depth, &k, &bbox, Some(&mask));
+        assert!(good.plausible, "{good:?}");
+        // The plate flush on the wall: its outline is unsupported, so the gate halves its
+        // score; with the factor at 1 the gate changes nothing but the flag.
+        let plate = cuboid(Vec3::new(80.0, 50.0, 2.0));
+        let flush = Pose::new(DMat3::IDENTITY, DVec3::new(-150.0, 100.0, 798.0));
+        let pb = BBox {
+            x: 150,
+            y: 280,
+            w: 70,
+            h: 45,
+        };
+        let gated = v.verify(&plate, &flush, &depth, &k, &pb, None);
+        v.params.implausible_factor = 1.0;
+        let open = v.verify(&plate, &flush, &depth, &k, &pb, None);
+        assert!(!gated.plausible && !open.plausible, "{gated:?}");
+        assert!(
+            open.score > 0.0 && (gated.score - 0.5 * open.score).abs() < 1e-6,
+            "{gated:?} {open:?}"
+        );
+        // Coverage: pushed behind the wall, no rendered pixel is an inlier.
+        v.params.implausible_factor = 0.5;
+        let far = Pose::new(truth.r, truth.t + DVec3::Z * 300.0);
+        assert!(
+            !v.verify(&mesh, &far, &depth, &k, &bbox, Some(&mask))
+                .plausible
+        );
     }
 }

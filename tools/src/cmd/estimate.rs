@@ -13,7 +13,7 @@ use dcspose_bop::mesh_file::load_mesh;
 use dcspose_bop::results::{write_results, Estimate as BopEstimate};
 use dcspose_bop::scene::{SceneDir, TestTarget};
 use dcspose_engine::bank::DepthVariant;
-use dcspose_engine::detect::{DetectOptions, DetectTimings};
+use dcspose_engine::detect::{DetectOptions, DetectTimings, Instance};
 use dcspose_engine::pipeline::{EstimateOptions, Estimator, Refine, Search, StageTimings};
 use dcspose_vision::image::{BBox, MaskImage};
 use dcspose_vision::mesh::Units;
@@ -135,6 +135,10 @@ pub struct Args {
     /// Stop after this many targets (for quick runs; with `--boxes detect`: images).
     #[arg(long)]
     pub limit: Option<usize>,
+    /// With `--boxes detect`: write every reported instance's scores and verification
+    /// counts here (CSV, one row per instance, best first within an image).
+    #[arg(long)]
+    pub details: Option<PathBuf>,
     /// Verify the top-k templates by render-and-compare against the depth and keep the
     /// best; the score becomes the verification score (always on with `--boxes detect`).
     #[arg(long)]
@@ -159,6 +163,11 @@ pub struct Args {
     /// Verification sampling step (px; the render is 1/step of the frame).
     #[arg(long, default_value_t = VerifyParams::default().step)]
     pub verify_step: u32,
+    /// Factor of an implausible hypothesis' score (outline almost nowhere supported, or
+    /// rendered pixels mostly not inliers: docs/pose.md); 1 (the default) is the gate off,
+    /// 0.5 the setting measured in docs/results.md.
+    #[arg(long, default_value_t = VerifyParams::default().implausible_factor)]
+    pub implausible_factor: f32,
     /// The accept threshold the summary reports `ok` shares at (the daemon's default).
     #[arg(long, default_value_t = DEFAULT_ACCEPT)]
     pub accept: f32,
@@ -339,6 +348,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             tol_mm: a.verify_tol,
             step: a.verify_step,
             edge_weight: a.verify_edge_weight,
+            implausible_factor: a.implausible_factor,
             ..VerifyParams::default()
         },
         proposals: ProposalParams {
@@ -620,6 +630,7 @@ fn run_detect(
     let mut proposer: Option<Proposer> = None;
     let (mut gt_valid, mut gt_found) = (0usize, 0usize);
     let mut pmask = MaskImage::new(0, 0);
+    let mut details = String::from(DETAILS_HEADER);
     'scenes: for scene_id in scene_ids {
         let dir = SceneDir::new(split.join(format!("{scene_id:06}")));
         let cams = dir.read_camera()?;
@@ -696,6 +707,9 @@ fn run_detect(
                 }
                 write_rgb(&d.join(format!("{scene_id:06}_{im_id:06}.png")), &canvas)?;
             }
+            for (rank, i) in det.instances.iter().enumerate() {
+                details_row(&mut details, scene_id, im_id, rank, i);
+            }
             results.extend(det.instances.iter().map(|i| BopEstimate {
                 scene_id,
                 im_id,
@@ -710,6 +724,9 @@ fn run_detect(
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     write_results(&a.out, &results)?;
+    if let Some(p) = &a.details {
+        std::fs::write(p, &details).with_context(|| format!("writing {}", p.display()))?;
+    }
     let (pm, _) = median_p99_ms(&mut proposals);
     println!(
         "{} instances in {images} images written to {} in {:.1} s; median {pm} proposals per image",
@@ -731,6 +748,37 @@ fn run_detect(
     }
     print_detect_stages(&timings, "images");
     Ok(())
+}
+
+/// Columns of `--details`.
+const DETAILS_HEADER: &str = "scene_id,im_id,rank,obj_id,score,match_score,template,inliers,\
+in_front,occluded,unexplained,rendered,edge_supported,edge_unsupported,refined,x,y,w,h\n";
+
+/// One `--details` row.
+fn details_row(out: &mut String, scene_id: u32, im_id: u32, rank: usize, i: &Instance) {
+    use std::fmt::Write as _;
+    let v = &i.verification;
+    let b = &i.bbox;
+    let _ = writeln!(
+        out,
+        "{scene_id},{im_id},{rank},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        i.obj_id,
+        i.score as f64,
+        i.match_score,
+        i.template,
+        v.inliers,
+        v.in_front,
+        v.occluded,
+        v.unexplained,
+        v.rendered,
+        v.edge_supported,
+        v.edge_unsupported,
+        u8::from(i.refined),
+        b.x,
+        b.y,
+        b.w,
+        b.h
+    );
 }
 
 /// One scene's JSON files.
