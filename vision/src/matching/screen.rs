@@ -71,6 +71,27 @@ pub fn pool_cells(src: &[i8], side: usize, channels: usize, out: &mut [i8]) {
     }
 }
 
+/// The run `lo..hi` of pooled blocks widened to whole 64-byte SIMD blocks where the map
+/// allows (upwards, else downwards; the whole map when it is shorter), as
+/// `(first block, blocks)`. The blocks added hold no mask cell, so their pooled features are
+/// zero and the dot product is unchanged; the SIMD kernels then run without a scalar tail.
+fn widen(lo: usize, hi: usize, pcells: usize, ch: usize) -> (u32, u32) {
+    let mut g = (64usize, ch.max(1));
+    while g.1 != 0 {
+        g = (g.1, g.0 % g.1);
+    }
+    let step = 64 / g.0;
+    let want = (hi - lo).div_ceil(step) * step;
+    let (lo, hi) = if want >= pcells {
+        (0, pcells)
+    } else if lo + want <= pcells {
+        (lo, lo + want)
+    } else {
+        (pcells - want, pcells)
+    };
+    (lo as u32, (hi - lo) as u32)
+}
+
 impl Screen {
     /// The pooled copy of `set`, whose maps are `side` x `side` cells (`side^2` must be the
     /// set's cell count).
@@ -104,7 +125,7 @@ impl Screen {
                         }
                     }
                     *run = if lo < hi {
-                        (lo as u32, (hi - lo) as u32)
+                        widen(lo, hi, pcells, ch)
                     } else {
                         (0, 0)
                     };
@@ -179,9 +200,17 @@ impl Screen {
         if area == 0 {
             return 0.0;
         }
-        let f = &self.features[self.offsets[t]..self.offsets[t + 1]];
-        let a = self.first[t] as usize * self.channels;
+        let (first, f) = self.run(t);
+        let a = first * self.channels;
         dot_i8(&pq[a..a + f.len()], f) as f32 / area as f32
+    }
+
+    /// Template `t`'s pooled run: its first block and its features.
+    pub(super) fn run(&self, t: usize) -> (usize, &[i8]) {
+        (
+            self.first[t] as usize,
+            &self.features[self.offsets[t]..self.offsets[t + 1]],
+        )
     }
 }
 

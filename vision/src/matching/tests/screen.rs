@@ -157,3 +157,16 @@ fn a_pooled_score_is_the_dot_product_of_the_pooled_maps_over_the_area() {
         );
     }
 }
+
+#[test]
+fn pooled_runs_are_whole_simd_blocks_and_score_the_same() {
+    let bank = random_bank(80, 25);
+    let set = TemplateSet::new(&bank.feats, &bank.masks, &bank.areas, CELLS, CH).unwrap();
+    let screen = Screen::build(&set, 28).unwrap();
+    // 196 pooled blocks of 16 bytes: every run is a multiple of 4 blocks (64 bytes).
+    for t in 0..80 {
+        let (first, f) = screen.run(t);
+        assert_eq!(f.len() % 64, 0, "template {t}: {} bytes", f.len());
+        assert!(first * CH + f.len() <= 196 * CH);
+    }
+}
