@@ -139,7 +139,7 @@ async fn plc(b: &BridgeTask, order: WordOrder) -> client::Context {
 }
 
 /// One command in one write (counter, part 1, the box, the flange if given) and its
-/// result's registers.
+/// result's registers, once the bridge is no longer busy.
 async fn command(
     ctx: &mut client::Context,
     order: WordOrder,
@@ -158,10 +158,18 @@ async fn command(
         .await
         .unwrap()
         .unwrap();
-    wait_for(ctx, order, "the result", |v| {
+    // The result, then (as a PLC must before its next command) the end of the bridge's
+    // busy state: it stays busy after publishing until the daemon has signalled the
+    // result and takes triggers again, and a command before that is answered `busy`.
+    let v = wait_for(ctx, order, "the result", |v| {
         v.at(reg::RESULT_CMD) == counter
     })
-    .await
+    .await;
+    wait_for(ctx, order, "not busy", |v| {
+        v.at(reg::STATE) != reg::State::Busy as u16
+    })
+    .await;
+    v
 }
 
 fn runtime() -> tokio::runtime::Runtime {
