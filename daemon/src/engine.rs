@@ -159,7 +159,7 @@ impl EngineEstimator {
             },
             ..EstimateOptions::default()
         };
-        let detect = detecting.then(|| detect_options(config, opts, parts[0].search));
+        let detect = detecting.then(|| detect_options(config, opts, detect_search(&parts)));
         let ranking = if detecting {
             Ranking::from_config(config).map_err(anyhow::Error::msg)?
         } else {
@@ -277,6 +277,18 @@ fn union_roi(parts: &[PartEntry]) -> Option<BBox> {
             }
         }))
     })?
+}
+
+/// The one search a detection runs over every part's bank: the screened search when any
+/// part's is (a screened bank no larger than `n` is searched exactly anyway, so `auto`'s
+/// mix of screened large banks and exact small ones is kept), else the first part's.
+fn detect_search(parts: &[PartEntry]) -> Search {
+    parts
+        .iter()
+        .map(|p| p.search)
+        .find(|s| matches!(s, Search::Screen { .. }))
+        .or_else(|| parts.first().map(|p| p.search))
+        .unwrap_or(Search::Exact)
 }
 
 /// The detection's settings from `[pipeline]`: top-k, max-instances, the proposals'
@@ -609,6 +621,26 @@ mod tests {
             instances_of(&det, &parts, 8, 0.6).unwrap().instances.len(),
             3
         );
+    }
+
+    #[test]
+    fn detection_screens_when_any_part_is_screened() {
+        let with = |search| PartEntry {
+            search,
+            ..entry("a", 1, None)
+        };
+        let screened = Search::Screen { n: 512 };
+        assert_eq!(
+            detect_search(&[with(Search::Exact), with(screened)]),
+            screened
+        );
+        assert_eq!(
+            detect_search(&[with(Search::Exact), with(Search::Exact)]),
+            Search::Exact
+        );
+        let c2f = Search::CoarseToFine { k_coarse: 8 };
+        assert_eq!(detect_search(&[with(c2f), with(c2f)]), c2f);
+        assert_eq!(detect_search(&[]), Search::Exact);
     }
 
     #[test]
