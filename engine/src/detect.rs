@@ -222,6 +222,7 @@ impl Estimator {
                 sc.measured.push(self.masked_median_depth(eo.min_depth_px));
                 tm.pose += t0.elapsed();
             }
+            sc.tops.resize_with(ids.len(), Vec::new);
             if !sc.proposals.is_empty() {
                 tm.extract += self.extract_queries(
                     sc.proposals.len(),
@@ -230,18 +231,15 @@ impl Estimator {
                     &mut sc.features,
                     &mut sc.queries,
                 )?;
-            }
-            sc.tops.resize_with(ids.len(), Vec::new);
-            if !sc.proposals.is_empty() {
                 for (&id, tops) in ids.iter().zip(sc.tops.iter_mut()) {
                     let t0 = Instant::now();
                     self.search_part_many(id, &sc.queries, eo, opts.top_k.clamp(1, 64), tops)?;
                     tm.matching += t0.elapsed();
                 }
             }
+            let v = verifiers(&mut sc.verifiers, opts.verify);
             for (i, p) in sc.proposals.iter().enumerate() {
                 proposer.mask_into(p, &mut mask);
-                let v = verifiers(&mut sc.verifiers, opts.verify);
                 let tops = ids.iter().zip(&sc.tops).map(|(&id, t)| (id, &t[i]));
                 let hyp = &mut sc.hypotheses;
                 let found = self.hypothesise(
@@ -330,6 +328,13 @@ impl Estimator {
         Ok(r?.map(|i| (i, tm)))
     }
 
+    /// Each hypothesis' part mesh, in order.
+    fn meshes_of(&self, hyp: &[Instance]) -> Result<Vec<&Mesh>, EstimateError> {
+        hyp.iter()
+            .map(|h| self.mesh(h.obj_id).ok_or(EstimateError::NoMesh(h.obj_id)))
+            .collect()
+    }
+
     fn ids_or_all(&self, parts: &[u32]) -> Vec<u32> {
         if parts.is_empty() {
             self.part_ids()
@@ -412,19 +417,13 @@ impl Estimator {
             bbox: &bbox,
             mask,
         };
-        let meshes = hyp
-            .iter()
-            .map(|h| self.mesh(h.obj_id).ok_or(EstimateError::NoMesh(h.obj_id)))
-            .collect::<Result<Vec<_>, _>>()?;
+        let meshes = self.meshes_of(hyp)?;
         verify_all(verifiers, coarse, hyp, &meshes, &frame);
         // Best first; among equal scores the earlier (better matched) hypothesis.
         hyp.sort_by(|a, b| b.score.total_cmp(&a.score));
         if two_stage {
             hyp.truncate(opts.fine_k);
-            let meshes = hyp
-                .iter()
-                .map(|h| self.mesh(h.obj_id).ok_or(EstimateError::NoMesh(h.obj_id)))
-                .collect::<Result<Vec<_>, _>>()?;
+            let meshes = self.meshes_of(hyp)?;
             verify_all(verifiers, fine, hyp, &meshes, &frame);
             hyp.sort_by(|a, b| b.score.total_cmp(&a.score));
         }

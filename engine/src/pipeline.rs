@@ -36,7 +36,7 @@ use dcspose_vision::viewpoints::{Hierarchy, TemplateGrid, MAX_LEVEL};
 use glam::{DMat3, DVec3};
 
 use crate::bank::{Bank, BankError, DepthVariant};
-use crate::extractor::{Extractor, ExtractorError};
+use crate::extractor::{Extractor, ExtractorError, ModelShape};
 
 /// How many matches the search keeps (the best is used; the rest are reported).
 pub const TOP_K: usize = 5;
@@ -319,6 +319,19 @@ fn part_of(parts: &BTreeMap<u32, Part>, obj_id: u32) -> Result<&Part, EstimateEr
             obj_id,
             loaded: parts.keys().copied().collect(),
         })
+}
+
+/// One extracted map (channel-major, as the model writes it) as a quantised query
+/// (cell-major INT8 unit vectors) in `out`; `cell_major` is scratch.
+fn to_query(
+    sh: &ModelShape,
+    features: &[f32],
+    cell_major: &mut [f32],
+    out: &mut [i8],
+) -> Result<(), MatchError> {
+    let cells = sh.grid * sh.grid;
+    channel_major_to_cell_major(features, cells, sh.channels, cell_major);
+    quantize_cells(cell_major, None, cells, sh.channels, out).map(|_| ())
 }
 
 /// The template geometry of bank template `t` (what [`estimate_pose`] needs).
@@ -631,10 +644,8 @@ impl Estimator {
         let t0 = Instant::now();
         self.extractor
             .extract(&self.rgb_in, &self.depth_in, &mut self.features)?;
-        let sh = *self.extractor.shape();
-        let cells = sh.grid * sh.grid;
-        channel_major_to_cell_major(&self.features, cells, sh.channels, &mut self.cell_major);
-        quantize_cells(&self.cell_major, None, cells, sh.channels, &mut self.query)?;
+        let sh = self.extractor.shape();
+        to_query(sh, &self.features, &mut self.cell_major, &mut self.query)?;
         Ok((t_pre, t0.elapsed()))
     }
 
@@ -692,13 +703,11 @@ impl Estimator {
         let ol = self.extractor.output_len();
         features.resize(n * ol, 0.0);
         self.extractor.extract_batch(n, rgb, depth, features)?;
-        let sh = *self.extractor.shape();
-        let cells = sh.grid * sh.grid;
-        let ql = cells * sh.channels;
+        let sh = self.extractor.shape();
+        let ql = sh.grid * sh.grid * sh.channels;
         queries.resize(n * ql, 0);
         for (f, q) in features.chunks_exact(ol).zip(queries.chunks_exact_mut(ql)) {
-            channel_major_to_cell_major(f, cells, sh.channels, &mut self.cell_major);
-            quantize_cells(&self.cell_major, None, cells, sh.channels, q)?;
+            to_query(sh, f, &mut self.cell_major, q)?;
         }
         Ok(t0.elapsed())
     }

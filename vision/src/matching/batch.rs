@@ -10,7 +10,7 @@
 
 use rayon::prelude::*;
 
-use super::screen::{pool_cells, Screen, ScreenScratch};
+use super::screen::{pool_cells, Screen};
 use super::{
     match_subset, score_template, Match, MatchError, MatchParams, TemplateSet, TopK, CHUNK,
 };
@@ -24,10 +24,8 @@ pub struct BatchScratch {
     candidates: Vec<u32>,
 }
 
-fn split_queries<'q>(
-    queries: &'q [i8],
-    set: &TemplateSet<'_>,
-) -> Result<std::slice::ChunksExact<'q, i8>, MatchError> {
+/// The length of one query of `set`, after checking that `queries` holds whole ones.
+fn query_len(queries: &[i8], set: &TemplateSet<'_>) -> Result<usize, MatchError> {
     let n = set.cells() * set.channels();
     if queries.is_empty() || !queries.len().is_multiple_of(n) {
         return Err(MatchError::Length {
@@ -36,7 +34,21 @@ fn split_queries<'q>(
             got: queries.len(),
         });
     }
-    Ok(queries.chunks_exact(n))
+    Ok(n)
+}
+
+/// Writes into `cands` the `n` (< `count`) templates of highest `score`, ties to the
+/// lower index (a total order: pooled scores are finite), in index order.
+fn select_best(cands: &mut Vec<u32>, count: usize, n: usize, score: impl Fn(usize) -> f32) {
+    cands.clear();
+    cands.extend(0..count as u32);
+    cands.select_nth_unstable_by(n - 1, |&a, &b| {
+        score(b as usize)
+            .total_cmp(&score(a as usize))
+            .then(a.cmp(&b))
+    });
+    cands.truncate(n);
+    cands.sort_unstable();
 }
 
 /// Exact search of every query in `queries` over `set`: `out[i]` is
@@ -48,17 +60,18 @@ pub fn match_all_many(
     k: usize,
     out: &mut Vec<TopK>,
 ) -> Result<(), MatchError> {
-    let qs: Vec<&[i8]> = split_queries(queries, set)?.collect();
+    let ql = query_len(queries, set)?;
+    let nq = queries.len() / ql;
     let empty = TopK::new(k)?;
     let n = set.len();
     let chunks = n.div_ceil(CHUNK);
     let tops = (0..chunks)
         .into_par_iter()
         .fold(
-            || vec![empty; qs.len()],
+            || vec![empty; nq],
             |mut tops, c| {
                 for t in c * CHUNK..((c + 1) * CHUNK).min(n) {
-                    for (q, top) in qs.iter().zip(tops.iter_mut()) {
+                    for (q, top) in queries.chunks_exact(ql).zip(tops.iter_mut()) {
                         top.push(Match {
                             template: t as u32,
                             score: score_template(q, set, t, params),
@@ -69,7 +82,7 @@ pub fn match_all_many(
             },
         )
         .reduce(
-            || vec![empty; qs.len()],
+            || vec![empty; nq],
             |a, b| a.iter().zip(&b).map(|(x, y)| x.merge(y)).collect(),
         );
     out.clear();
@@ -96,17 +109,20 @@ pub fn match_screened_many(
     out: &mut Vec<TopK>,
 ) -> Result<(), MatchError> {
     TopK::new(k)?;
-    let qs: Vec<&[i8]> = split_queries(queries, set)?.collect();
+    let ql = query_len(queries, set)?;
     let count = set.len();
     screen.check_for(set)?;
     let n = n.max(k);
     if n >= count {
         return match_all_many(queries, set, params, k, out);
     }
-    let nq = qs.len();
+    let nq = queries.len() / ql;
     let plen = screen.pooled_len();
     scratch.pooled.resize(nq * plen, 0);
-    for (q, p) in qs.iter().zip(scratch.pooled.chunks_exact_mut(plen)) {
+    for (q, p) in queries
+        .chunks_exact(ql)
+        .zip(scratch.pooled.chunks_exact_mut(plen))
+    {
         pool_cells(q, screen.side(), set.channels(), p);
     }
     scratch.scores.resize(count * nq, 0.0);
@@ -125,9 +141,9 @@ pub fn match_screened_many(
             }
         });
     out.clear();
-    for (i, q) in qs.iter().enumerate() {
+    for (i, q) in queries.chunks_exact(ql).enumerate() {
         let scores = &scratch.scores;
-        ScreenScratch::select_best(&mut scratch.candidates, count, n, |t| scores[t * nq + i]);
+        select_best(&mut scratch.candidates, count, n, |t| scores[t * nq + i]);
         out.push(match_subset(q, set, &scratch.candidates, params, k)?);
     }
     Ok(())

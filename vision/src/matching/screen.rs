@@ -18,7 +18,8 @@
 
 use rayon::prelude::*;
 
-use super::{dot_i8, match_all, match_subset, MatchError, MatchParams, TemplateSet, TopK, CHUNK};
+use super::batch::{match_screened_many, BatchScratch};
+use super::{dot_i8, MatchError, MatchParams, TemplateSet, TopK};
 
 /// Side of a pooling block, in cells.
 pub const POOL: usize = 2;
@@ -39,13 +40,12 @@ pub struct Screen {
     channels: usize,
 }
 
-/// Reusable buffers of [`match_screened`]: the pooled query, the pooled scores and the
-/// candidates. Empty at first; they grow to the largest bank searched and stay.
+/// Reusable buffers of [`match_screened`] (those of the batched search and its one
+/// result). Empty at first; they grow to the largest bank searched and stay.
 #[derive(Debug, Clone, Default)]
 pub struct ScreenScratch {
-    query: Vec<i8>,
-    scores: Vec<f32>,
-    candidates: Vec<u32>,
+    batch: BatchScratch,
+    out: Vec<TopK>,
 }
 
 /// Pools a `side` x `side` grid of `channels`-vectors (cell-major, as the matcher stores
@@ -216,8 +216,9 @@ impl Screen {
 
 /// Screened search of `query` (quantised, full resolution) over `set` with its `screen`:
 /// pooled scores of every template, the best `n` (at least `k`) rescored exactly with
-/// `params`, the best `k` of those returned (same order and ties as [`match_all`]). With
-/// `n` at or above the set's size it is [`match_all`].
+/// `params`, the best `k` of those returned (same order and ties as [`super::match_all`]).
+/// With `n` at or above the set's size it is [`super::match_all`]. One query of
+/// [`super::match_screened_many`].
 pub fn match_screened(
     query: &[i8],
     set: &TemplateSet<'_>,
@@ -227,51 +228,10 @@ pub fn match_screened(
     k: usize,
     scratch: &mut ScreenScratch,
 ) -> Result<TopK, MatchError> {
-    TopK::new(k)?;
-    let count = set.len();
-    screen.check_for(set)?;
-    let n = n.max(k);
-    if n >= count {
-        return match_all(query, set, params, k);
-    }
     super::check_query(query, set)?;
-    let ps = screen.pooled_side;
-    let ch = screen.channels;
-    scratch.query.resize(ps * ps * ch, 0);
-    pool_cells(query, screen.side, ch, &mut scratch.query);
-    scratch.scores.resize(count, 0.0);
-    let pq = &scratch.query;
-    scratch
-        .scores
-        .par_chunks_mut(CHUNK)
-        .enumerate()
-        .for_each(|(c, out)| {
-            for (i, s) in out.iter_mut().enumerate() {
-                *s = screen.score(pq, c * CHUNK + i);
-            }
-        });
-    let scores = &scratch.scores;
-    ScreenScratch::select_best(&mut scratch.candidates, count, n, |t| scores[t]);
-    match_subset(query, set, &scratch.candidates, params, k)
-}
-
-impl ScreenScratch {
-    /// Writes into `cands` the `n` (< `count`) templates of highest `score`, ties to the
-    /// lower index (a total order: pooled scores are finite), in index order.
-    pub(super) fn select_best(
-        cands: &mut Vec<u32>,
-        count: usize,
-        n: usize,
-        score: impl Fn(usize) -> f32,
-    ) {
-        cands.clear();
-        cands.extend(0..count as u32);
-        cands.select_nth_unstable_by(n - 1, |&a, &b| {
-            score(b as usize)
-                .total_cmp(&score(a as usize))
-                .then(a.cmp(&b))
-        });
-        cands.truncate(n);
-        cands.sort_unstable();
-    }
+    let out = &mut scratch.out;
+    match_screened_many(query, set, screen, n, params, k, &mut scratch.batch, out)?;
+    out.first()
+        .copied()
+        .ok_or_else(|| MatchError::Dims("screened search returned no result".into()))
 }
