@@ -5,7 +5,7 @@
 
 use crate::error::Issue;
 use crate::sections::{
-    BackgroundMethod, CameraBackend, Config, GpioBackend, LocateMethod, RankFrame,
+    AcceptScore, BackgroundMethod, CameraBackend, Config, GpioBackend, LocateMethod, RankFrame,
     SegmentationMethod, MAX_RESULT_INSTANCES,
 };
 use std::collections::BTreeMap;
@@ -89,7 +89,9 @@ impl Config {
         c.range("pipeline.min-score", p.min_score, 0.0, 1.0);
         c.range("pipeline.k-coarse", p.k_coarse, 1, 64);
         c.range("pipeline.screen-n", p.screen_n, 1, 100_000);
-        c.range("pipeline.accept-score", p.accept_score, 0.0, 1.0);
+        if let AcceptScore::Score(v) = p.accept_score {
+            c.range("pipeline.accept-score", v, 0.0, 1.0);
+        }
         c.range(
             "pipeline.max-instances",
             p.max_instances,

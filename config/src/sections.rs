@@ -448,6 +448,79 @@ impl LocateMethod {
     }
 }
 
+/// The confidence a part's calibrated threshold maps to: what `accept-score =
+/// "calibrated"` means (docs/calibration.md).
+pub const CALIBRATED_ACCEPT: f64 = 0.7;
+
+/// `[pipeline] accept-score`: `"calibrated"` (the default: each part's threshold from
+/// `dcspose calibrate accept`, which the reported confidence maps to
+/// [`CALIBRATED_ACCEPT`]) or a number in 0..=1 on the same confidence scale (a part
+/// without a calibration reports its raw verification score on it).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum AcceptScore {
+    /// Each part's calibrated threshold.
+    #[default]
+    Calibrated,
+    /// This confidence.
+    Score(f64),
+}
+
+impl AcceptScore {
+    /// The accept value on the confidence scale.
+    pub fn value(self) -> f64 {
+        match self {
+            AcceptScore::Calibrated => CALIBRATED_ACCEPT,
+            AcceptScore::Score(v) => v,
+        }
+    }
+}
+
+impl std::fmt::Display for AcceptScore {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            AcceptScore::Calibrated => write!(f, "calibrated ({CALIBRATED_ACCEPT})"),
+            AcceptScore::Score(v) => write!(f, "{v}"),
+        }
+    }
+}
+
+impl Serialize for AcceptScore {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            AcceptScore::Calibrated => s.serialize_str("calibrated"),
+            AcceptScore::Score(v) => s.serialize_f64(*v),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for AcceptScore {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = AcceptScore;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("\"calibrated\" or a number in 0..=1")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<AcceptScore, E> {
+                match v {
+                    "calibrated" => Ok(AcceptScore::Calibrated),
+                    _ => Err(E::invalid_value(serde::de::Unexpected::Str(v), &self)),
+                }
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<AcceptScore, E> {
+                Ok(AcceptScore::Score(v))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<AcceptScore, E> {
+                Ok(AcceptScore::Score(v as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<AcceptScore, E> {
+                Ok(AcceptScore::Score(v as f64))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
 /// A source of pose hypotheses in detect mode (`[pipeline] hypotheses`; docs/ppf.md).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -517,8 +590,9 @@ pub struct PipelineConfig {
     /// `auto` (detect when every part has a mesh, else segment), `detect` (every instance,
     /// verified and ranked) or `segment` (one pose).
     pub locate: LocateMethod,
-    /// Detect mode: the best instance's verification score must reach this for `ok`.
-    pub accept_score: f64,
+    /// The best instance's confidence must reach this for `ok` (detect mode, and segment
+    /// mode for parts with a mesh): `"calibrated"` or a number.
+    pub accept_score: AcceptScore,
     /// Detect mode: instances a result carries at most (1 to 8).
     pub max_instances: u32,
     /// Detect mode: templates verified per proposal and part.
@@ -551,7 +625,7 @@ impl Default for PipelineConfig {
             queue_depth: 1,
             min_score: 0.5,
             locate: LocateMethod::Auto,
-            accept_score: 0.7,
+            accept_score: AcceptScore::Calibrated,
             max_instances: MAX_RESULT_INSTANCES,
             top_k: 20,
             hypotheses: vec![HypothesisSource::Templates, HypothesisSource::Ppf],

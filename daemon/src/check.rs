@@ -2,7 +2,8 @@
 //! crate's checks ([`dcspose_config::Config::check`]) plus every check the start would
 //! otherwise fail later with exit 70: part names the results cannot carry (over 32
 //! bytes), banks that do not open or are for another object or another model, a bank
-//! search the bank's grid cannot run, refinement without a mesh, a reference background
+//! search the bank's grid cannot run, an acceptance calibration beside a bank that does
+//! not read or belongs to another bank, refinement without a mesh, a reference background
 //! that does not read as a depth image, an owner or group of the
 //! socket that does not exist, a backend this build lacks. `dcsposed --check-config`,
 //! the daemon's start and `SIGHUP`, and `dcspose validate -c FILE` all run
@@ -238,6 +239,16 @@ fn banks(c: &Config, out: &mut Vec<Issue>) {
         }
         if let Err(e) = crate::engine::search_for(c, &p.name, infer_grid(&bank), bank.len()) {
             out.push(Issue::new("pipeline.search", format!("{e:#}")));
+        }
+        // The acceptance calibration beside the bank, when there is one, must read and
+        // belong to this bank (docs/calibration.md).
+        let cal = dcspose_engine::calibration::path_beside(&p.bank);
+        if cal.exists() {
+            let read = dcspose_engine::calibration::Calibration::read(&cal)
+                .and_then(|k| k.check_bank(&cal, &bank));
+            if let Err(e) = read {
+                out.push(Issue::new(format!("parts[{i}].bank"), error_chain(&e)));
+            }
         }
     }
 }

@@ -122,6 +122,7 @@ impl EngineEstimator {
                 unverified.join(", ")
             );
         }
+        let mut uncalibrated = Vec::new();
         for p in &config.parts {
             // A configured mesh is always loaded: detect mode needs it, and segment mode
             // verifies (and refines) the pose of every part that has one.
@@ -149,6 +150,14 @@ impl EngineEstimator {
                 p.bank.display(),
                 p.obj_id
             );
+            let calibration = dcspose_engine::calibration::path_beside(&p.bank);
+            if calibration.exists() {
+                engine.load_calibration(id, &calibration).with_context(|| {
+                    format!("part {}: loading its acceptance calibration", p.name)
+                })?;
+            } else {
+                uncalibrated.push(p.name.as_str());
+            }
             let name = part_name(&p.name)
                 .with_context(|| format!("part name {:?} is longer than 32 bytes", p.name))?;
             let templates = engine.bank(id).map_or(0, |b| b.len());
@@ -165,6 +174,15 @@ impl EngineEstimator {
                 roi,
                 search,
             });
+        }
+        if !uncalibrated.is_empty() {
+            tracing::warn!(
+                "parts without an acceptance calibration ({}) report their raw verification \
+                 score against accept-score {}; `dcspose calibrate accept` writes one beside \
+                 each bank (docs/calibration.md)",
+                uncalibrated.join(", "),
+                config.pipeline.accept_score
+            );
         }
         let opts = policy::estimate_options(&config.pipeline);
         // Detect mode searches every bank with the configured search (`auto` resolved
@@ -186,7 +204,18 @@ impl EngineEstimator {
             parts.len(),
             parts
                 .iter()
-                .map(|p| format!("{}=obj {} ({})", p.name, p.obj_id, p.search.describe()))
+                .map(|p| {
+                    let accept = engine.calibration(p.obj_id).map_or_else(
+                        || "raw scores".to_string(),
+                        |c| format!("calibrated threshold {:.3}", c.threshold),
+                    );
+                    format!(
+                        "{}=obj {} ({}, {accept})",
+                        p.name,
+                        p.obj_id,
+                        p.search.describe()
+                    )
+                })
                 .collect::<Vec<_>>()
                 .join(", "),
             in_force(config, &params, &opts, detect.as_ref())
@@ -201,7 +230,7 @@ impl EngineEstimator {
             roi_is_box: config.pipeline.segmentation.method == SegmentationMethod::Roi,
             detect,
             ids,
-            accept_score: config.pipeline.accept_score as f32,
+            accept_score: config.pipeline.accept_score.value() as f32,
             verify: DetectOptions::default().verify,
             ranking,
             fallbacks: FallbackLog::default(),
@@ -380,7 +409,7 @@ fn in_force(
         out += &format!(
             "; detect: accept {}, top-k {}, max {} instances, hypotheses {}, proposals \
              (max depth {} mm, min area {} px), rank {rank}",
-            p.accept_score as f32,
+            p.accept_score,
             o.top_k,
             o.max_instances,
             hypotheses.join("+"),
@@ -602,7 +631,8 @@ impl Estimator<RgbdFrame> for EngineEstimator {
                     warn_trigger(format_args!("verifying part {}: {e:#}", part.name));
                     Self::failure(&e)
                 })?;
-            (v.score, Some(self.accept_score))
+            let confidence = self.engine.confidence(part.obj_id, v.score);
+            (confidence, Some(self.accept_score))
         } else {
             (est.score, None)
         };

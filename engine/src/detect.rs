@@ -88,7 +88,8 @@ pub struct Instance {
     pub obj_id: u32,
     /// Model-to-camera pose (mm).
     pub pose: Pose,
-    /// The verification score (0..1): the result's confidence.
+    /// The verification score (0..1), reported as the part's calibrated confidence when
+    /// it has a calibration (`crate::calibration`): the result's confidence.
     pub score: f32,
     /// The matched template's similarity (mean cosine).
     pub match_score: f32,
@@ -327,6 +328,10 @@ impl Engine {
         if !opts.pool.joint {
             suppress(&mut sc.found, opts.nms_iou, opts.nms_dist_mm);
         }
+        // One scale for every part before ranking: calibrated parts report confidences.
+        for i in sc.found.iter_mut() {
+            i.score = self.confidence(i.obj_id, i.score);
+        }
         rank(&mut sc.found, opts.strategy);
         let mut instances = heapless::Vec::new();
         for i in sc.found.iter().take(opts.max_instances.min(MAX_INSTANCES)) {
@@ -417,7 +422,10 @@ impl Engine {
             });
         self.detect = sc;
         tm.total = t_start.elapsed();
-        Ok(r?.map(|i| (i, tm)))
+        Ok(r?.map(|i| {
+            let score = self.confidence(i.obj_id, i.score);
+            (Instance { score, ..i }, tm)
+        }))
     }
 
     /// The verification score of one pose of part `obj_id` (segment mode's pose), on the

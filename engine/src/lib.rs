@@ -6,6 +6,8 @@
 //! - [`bank`]: the per-object template bank file: builder, a validated reader that reads
 //!   the file whole into memory (no memory map: docs/engine.md), and the borrowed
 //!   [`dcspose_vision::matching::TemplateSet`] the matcher runs over.
+//! - [`calibration`]: a part's acceptance calibrated by simulation (the file beside its
+//!   bank) and the one confidence scale of the reported scores.
 //! - [`build`]: building a bank (render the grid's templates, extract, write).
 //! - [`estimate`]: crop-match-pose end to end ([`estimate::Engine`]); the bank searches
 //!   and the rule of `Search::Auto`.
@@ -22,6 +24,7 @@
 
 pub mod bank;
 pub mod build;
+pub mod calibration;
 pub mod detect;
 pub mod estimate;
 pub mod extractor;

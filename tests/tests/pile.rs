@@ -231,7 +231,7 @@ async fn a_pile_in_a_taught_tray_gives_verified_ranked_instances_an_empty_tray_e
     // The pile: ok from the best, ranked, verified.
     let res = c.trigger(2).await;
     assert_eq!(res["status"], "ok", "{res}");
-    assert_pile(&res, &truths, cfg.pipeline.accept_score);
+    assert_pile(&res, &truths, cfg.pipeline.accept_score.value());
     let (ok, ng, n) = lines_since(&h, n);
     assert!(ok && !ng, "{:?}", h.gpio.log());
 

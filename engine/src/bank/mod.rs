@@ -423,6 +423,13 @@ impl Bank {
         }
     }
 
+    /// The bank's identity: the SHA-256 (hex) of its 256-byte header, which holds the
+    /// checksums of header and payload and the extractor's hash (what a calibration file
+    /// is bound to).
+    pub fn fingerprint(&self) -> String {
+        hex(&Sha256::digest(&self.map[..HEADER_SIZE]))
+    }
+
     /// Header information.
     pub fn info(&self) -> &BankInfo {
         &self.info

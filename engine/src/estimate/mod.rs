@@ -62,6 +62,8 @@ struct Part {
     mesh: Option<Mesh>,
     /// The point-pair model (built from the mesh when the bank is added with one).
     ppf: Option<dcspose_vision::ppf::PpfModel>,
+    /// The acceptance calibration (the reported scores are its confidences).
+    calibration: Option<crate::calibration::Calibration>,
 }
 
 /// Part `obj_id` of `parts` (a field borrow, so that the estimator's scratch buffers stay
@@ -199,9 +201,44 @@ impl Engine {
                 screen,
                 mesh,
                 ppf,
+                calibration: None,
             },
         );
         Ok(id)
+    }
+
+    /// Reads the acceptance calibration of part `obj_id` from `path` (docs/calibration.md)
+    /// and checks that it belongs to the part's bank; from then on the part's reported
+    /// scores are confidences ([`crate::calibration::confidence`]).
+    pub fn load_calibration(
+        &mut self,
+        obj_id: u32,
+        path: &Path,
+    ) -> Result<(), crate::calibration::CalibrationError> {
+        let c = crate::calibration::Calibration::read(path)?;
+        let Some(part) = self.parts.get_mut(&obj_id) else {
+            return Err(crate::calibration::CalibrationError::Invalid {
+                path: path.to_path_buf(),
+                what: format!("part {obj_id} has no bank loaded"),
+            });
+        };
+        c.check_bank(path, &part.bank)?;
+        part.calibration = Some(c);
+        Ok(())
+    }
+
+    /// The calibration of a loaded part, when it has one.
+    pub fn calibration(&self, obj_id: u32) -> Option<&crate::calibration::Calibration> {
+        self.parts.get(&obj_id).and_then(|p| p.calibration.as_ref())
+    }
+
+    /// The reported score of a raw verification score of part `obj_id`: its confidence
+    /// when the part is calibrated, else the raw score.
+    pub fn confidence(&self, obj_id: u32, raw: f32) -> f32 {
+        match self.calibration(obj_id) {
+            Some(c) => c.confidence(raw),
+            None => raw,
+        }
     }
 
     /// The loaded part ids.

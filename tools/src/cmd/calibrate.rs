@@ -1,4 +1,5 @@
-//! `dcspose calibrate hand-eye`: hand-eye calibration from pose pairs (docs/robot.md
+//! `dcspose calibrate`: hand-eye calibration (`hand-eye`, here) and a part's accept threshold
+//! (`accept`, in `calibrate_accept.rs`). `hand-eye`: calibration from pose pairs (docs/robot.md
 //! "Hand-eye calibration"). Reads the robot's flange poses with the camera's
 //! observations of one calibration part, solves `AX = XB` (dcspose-robot), prints the
 //! per-sample residuals and the verdict, and writes the `[robot]` section.
@@ -35,6 +36,9 @@ pub struct Args {
 pub enum What {
     /// Camera to robot: writes the `[robot]` section.
     HandEye(HandEyeArgs),
+    /// A part's accept threshold from rendered positives and negatives: writes
+    /// `obj_XXXXXX.accept.toml` beside its bank (docs/calibration.md).
+    Accept(super::calibrate_accept::AcceptArgs),
 }
 
 /// Arguments of `dcspose calibrate hand-eye`.
@@ -80,6 +84,7 @@ pub struct HandEyeArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.what {
         What::HandEye(a) => hand_eye(a),
+        What::Accept(a) => super::calibrate_accept::accept(a),
     }
 }
 

@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 pub mod bank;
 pub mod calibrate;
+pub mod calibrate_accept;
 pub mod client;
 pub mod estimate;
 pub mod eval;
@@ -54,7 +55,8 @@ pub enum Command {
     Validate(validate::Args),
     /// Overlays of estimated poses on their frames, a contact sheet, score and cycle plots.
     Inspect(inspect::Args),
-    /// Calibrations: `dcspose calibrate hand-eye` writes the `[robot]` section.
+    /// Calibrations: `dcspose calibrate hand-eye` writes the `[robot]` section,
+    /// `dcspose calibrate accept` a part's accept threshold.
     Calibrate(calibrate::Args),
 }
 

@@ -23,7 +23,7 @@ use anyhow::{bail, Context};
 use dcspose_bop::eval::read_targets;
 use dcspose_bop::mesh_file::load_mesh;
 use dcspose_bop::results::{write_results, ResultRow};
-use dcspose_config::{HypothesisSource, PipelineConfig, SearchMethod};
+use dcspose_config::{AcceptScore, HypothesisSource, PipelineConfig, SearchMethod};
 use dcspose_engine::bank::DepthVariant;
 use dcspose_engine::detect::DetectOptions;
 use dcspose_engine::estimate::{Engine, EstimateOptions};
@@ -195,10 +195,14 @@ pub struct Args {
     /// Exponent of the verification's coverage factor (inliers / rendered; 0: off).
     #[arg(long, default_value_t = VerifyParams::default().coverage_exp)]
     pub verify_coverage_exp: f32,
-    /// The accept threshold the summary reports `ok` shares at [default: `[pipeline]
-    /// accept-score`].
+    /// The accept value (`calibrated` or a number, on the confidence scale) at which the
+    /// summary and `--details` call an instance `ok` [default: `[pipeline] accept-score`].
+    #[arg(long, value_parser = parse_accept)]
+    pub accept: Option<AcceptScore>,
+    /// Ignore the acceptance calibrations beside the banks (`obj_XXXXXX.accept.toml`):
+    /// report raw verification scores (what `dcspose calibrate accept` measures).
     #[arg(long)]
-    pub accept: Option<f64>,
+    pub raw_scores: bool,
     /// Meshes `obj_XXXXXX.ply` for verification, ICP and overlays (default: the
     /// dataset's `models/`).
     #[arg(long)]
@@ -433,7 +437,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let meshes = load_banks(&a, &mut est, &obj_ids, need_mesh)?;
     let opts = estimate_options(&a, &p);
     let dopts = detect_options(&a, &p, opts);
-    let accept = p.accept_score as f32;
+    let accept = p.accept_score.value() as f32;
     if detect {
         return detect::run_detect(&a, &split, &mut est, &meshes, &dopts, accept);
     }
@@ -484,8 +488,23 @@ fn load_banks(
             "bank {} is for object {got}, not {id}",
             bank.display()
         );
+        let cal = dcspose_engine::calibration::path_beside(&bank);
+        if !a.raw_scores && cal.exists() {
+            est.load_calibration(id, &cal)?;
+        }
     }
     Ok(meshes)
+}
+
+/// `--accept`: `calibrated` or a number in 0..=1.
+fn parse_accept(s: &str) -> Result<AcceptScore, String> {
+    if s == "calibrated" {
+        return Ok(AcceptScore::Calibrated);
+    }
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(AcceptScore::Score(v)),
+        _ => Err(format!("{s:?}: expected `calibrated` or a number in 0..=1")),
+    }
 }
 
 /// The object ids of the banks `obj_XXXXXX.bank` in `dir`, ascending.
@@ -561,8 +580,15 @@ mod tests {
         .unwrap();
         assert_eq!(p.search, SearchMethod::CoarseToFine);
         assert_eq!((p.k_coarse, p.screen_n, p.top_k), (3, 40, 7));
-        assert_eq!((p.accept_score, p.refine), (0.25, true));
+        assert_eq!((p.accept_score, p.refine), (AcceptScore::Score(0.25), true));
         assert_eq!(p.hypotheses, [HypothesisSource::Ppf]);
+        let p = pipeline(&parse(&["--accept", "calibrated"])).unwrap();
+        assert_eq!(p.accept_score, AcceptScore::Calibrated);
+        assert!(parse_accept("calibrate")
+            .unwrap_err()
+            .contains("calibrated"));
+        assert!(parse_accept("1.5").is_err());
+        assert_eq!(parse_accept("0.6"), Ok(AcceptScore::Score(0.6)));
     }
 
     /// `--config` takes the daemon's `[pipeline]`; a flag still overrides its key.
@@ -580,7 +606,7 @@ mod tests {
         let a = parse(&["--config", cfg]);
         let p = pipeline(&a).unwrap();
         assert_eq!((p.search, p.screen_n), (SearchMethod::Screen, 64));
-        assert_eq!(p.accept_score, 0.4);
+        assert_eq!(p.accept_score, AcceptScore::Score(0.4));
         assert_eq!(policy::segment_params(&p).min_area_px, 77);
         let d = detect_options(&a, &p, estimate_options(&a, &p));
         assert_eq!(d.proposals.segment.min_area_px, 77);

@@ -1,0 +1,370 @@
+//! `dcspose calibrate accept`: a part's accept threshold calibrated by simulation, not by
+//! training (docs/calibration.md). Renders scenes with the part's own mesh and with
+//! shapes that are not the part, runs the detection on them exactly as `dcspose
+//! estimate --boxes detect` does (raw scores), labels every reported instance by the
+//! evaluator (a correct pose of the part under the headline VSD setting, or not), and
+//! writes the least raw score that reaches the target precision beside the bank
+//! (`obj_XXXXXX.accept.toml`, [`dcspose_engine::calibration`]).
+//!
+//! The scenes (all with the default sensor model, seeds from `--seed`):
+//! - positives: tabletops of the part among five other shapes (the part in most), piles
+//!   of the part with two other shapes (repeats, touching, stacked, in a tray);
+//! - negatives: tabletops of six other shapes (no part), empty tables and trays.
+//!
+//! Every instance of the positives' scenes that is not a correct pose (a wrong pose of
+//! the part, a pose on another shape, a near-symmetric flip that VSD rejects) is a
+//! negative too.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{ensure, Context};
+use clap::Parser;
+use dcspose_bop::mesh_file::{load_mesh, write_ply};
+use dcspose_engine::bank::Bank;
+use dcspose_engine::calibration::{
+    choose_threshold, path_beside, Calibration, Evidence, ANCHOR, FORMAT,
+};
+use dcspose_vision::mesh::Units;
+use rand::seq::SliceRandom;
+use serde_json::Value;
+
+use super::bank::{DEFAULT_MODEL, DEFAULT_ORT_LIB};
+
+/// Arguments of `dcspose calibrate accept`.
+#[derive(Debug, clap::Args)]
+pub struct AcceptArgs {
+    /// The part's bank.
+    #[arg(long)]
+    pub bank: PathBuf,
+    /// The part's mesh: the file the bank was built from (PLY or STL).
+    #[arg(long)]
+    pub mesh: PathBuf,
+    /// Units of the mesh file.
+    #[arg(long, default_value = "mm")]
+    pub units: Units,
+    /// A folder of shapes that are not the part (PLY in mm), e.g.
+    /// `../shared/data/random_shapes`.
+    #[arg(long)]
+    pub negatives: PathBuf,
+    /// Tabletop scenes of each kind (piles: half as many, empty work areas: a quarter).
+    #[arg(long, default_value_t = 20)]
+    pub scenes: u32,
+    /// Seed of the shapes chosen and of the scenes.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The precision the accepted instances must reach.
+    #[arg(long, default_value_t = 0.995)]
+    pub target_precision: f32,
+    /// The threshold is never below this raw score.
+    #[arg(long, default_value_t = 0.5)]
+    pub floor: f32,
+    /// Where to write the calibration [default: beside the bank, `obj_XXXXXX.accept.toml`].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Keep the rendered scenes and results here (default: a temporary folder, removed).
+    #[arg(long)]
+    pub work: Option<PathBuf>,
+    /// The ONNX extractor the bank was built with.
+    #[arg(long, default_value = DEFAULT_MODEL)]
+    pub model: PathBuf,
+    /// The ONNX Runtime library.
+    #[arg(long, default_value = DEFAULT_ORT_LIB)]
+    pub ort_lib: PathBuf,
+    /// Threads of the detection.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+}
+
+/// One set of scenes: its name, the ids placed, the layout, scenes, whether it can hold
+/// the part.
+struct Set {
+    name: &'static str,
+    ids: Vec<u32>,
+    layout: &'static str,
+    scenes: u32,
+    positive: bool,
+}
+
+/// Runs the calibration and writes the file.
+pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
+    let bank =
+        Bank::open(&a.bank, None).with_context(|| format!("opening {}", a.bank.display()))?;
+    let id = bank.info().object_id;
+    let tmp;
+    let work = match &a.work {
+        Some(w) => w.clone(),
+        None => {
+            tmp = tempfile::tempdir().context("making a temporary folder")?;
+            tmp.path().to_path_buf()
+        }
+    };
+    let models = work.join("models");
+    std::fs::create_dir_all(&models).with_context(|| format!("creating {}", models.display()))?;
+    let mesh =
+        load_mesh(&a.mesh, a.units).with_context(|| format!("loading {}", a.mesh.display()))?;
+    write_ply(&models.join(format!("obj_{id:06}.ply")), &mesh)?;
+    let shapes = pick_shapes(&a.negatives, 13, a.seed)?;
+    let mut neg_ids = Vec::new();
+    for (i, s) in shapes.iter().enumerate() {
+        let nid = id.wrapping_add(1 + i as u32);
+        let m =
+            load_mesh(s, Units::Millimetre).with_context(|| format!("loading {}", s.display()))?;
+        write_ply(&models.join(format!("obj_{nid:06}.ply")), &m)?;
+        neg_ids.push(nid);
+    }
+    let banks = work.join("banks");
+    std::fs::create_dir_all(&banks)?;
+    let link = banks.join(format!("obj_{id:06}.bank"));
+    let _ = std::fs::remove_file(&link);
+    let target = std::fs::canonicalize(&a.bank)?;
+    std::os::unix::fs::symlink(&target, &link)
+        .with_context(|| format!("linking {}", link.display()))?;
+    let n = a.scenes.max(2);
+    let with = |extra: &[u32]| [&[id][..], extra].concat();
+    let sets = [
+        Set {
+            name: "pos_tabletop",
+            ids: with(&neg_ids[0..5]),
+            layout: "tabletop",
+            scenes: n,
+            positive: true,
+        },
+        Set {
+            name: "pos_pile",
+            ids: with(&neg_ids[5..7]),
+            layout: "pile",
+            scenes: n.div_ceil(2),
+            positive: true,
+        },
+        Set {
+            name: "neg_tabletop",
+            ids: neg_ids[7..13].to_vec(),
+            layout: "tabletop",
+            scenes: n,
+            positive: false,
+        },
+        Set {
+            name: "neg_empty",
+            ids: vec![neg_ids[0]],
+            layout: "empty",
+            scenes: n.div_ceil(4),
+            positive: false,
+        },
+    ];
+    let mut samples: Vec<(f32, bool)> = Vec::new();
+    let mut images = 0;
+    for (k, set) in sets.iter().enumerate() {
+        let dir = work.join(set.name);
+        let ids = set
+            .ids
+            .iter()
+            .map(u32::to_string)
+            .collect::<Vec<_>>()
+            .join(",");
+        let seed = (a.seed.wrapping_mul(7919).wrapping_add(k as u64)).to_string();
+        let scenes = set.scenes.to_string();
+        tool(&[
+            "synth",
+            "--models",
+            s(&models),
+            "--obj-ids",
+            &ids,
+            "--layout",
+            set.layout,
+            "--scenes",
+            &scenes,
+            "--images-per-scene",
+            "1",
+            "--seed",
+            &seed,
+            "--out",
+            s(&dir),
+        ])?;
+        images += set.scenes;
+        let csv = work.join(format!("{}.csv", set.name));
+        let threads = a.threads.to_string();
+        tool(&[
+            "estimate",
+            "--dataset",
+            s(&dir),
+            "--banks",
+            s(&banks),
+            "--models",
+            s(&models),
+            "--out",
+            s(&csv),
+            "--boxes",
+            "detect",
+            "--raw-scores",
+            "--refine",
+            "icp",
+            "--threads",
+            &threads,
+            "--no-spin",
+            "--model",
+            s(&a.model),
+            "--ort-lib",
+            s(&a.ort_lib),
+        ])?;
+        let correct = if set.positive {
+            let json = work.join(format!("{}.json", set.name));
+            tool(&[
+                "eval",
+                "--dataset",
+                s(&dir),
+                "--results",
+                s(&csv),
+                "--json",
+                s(&json),
+            ])?;
+            correct_keys(&json)?
+        } else {
+            Vec::new()
+        };
+        for (key, score) in result_rows(&csv)? {
+            let ok = correct
+                .iter()
+                .any(|(k, sc)| *k == key && (sc - score).abs() < 1e-5);
+            samples.push((score, ok));
+        }
+    }
+    let positives = samples.iter().filter(|x| x.1).count() as u32;
+    let negatives = samples.len() as u32 - positives;
+    ensure!(
+        positives > 0,
+        "no correct pose of part {id} among {} reported instances in {images} images: the \
+         part cannot be calibrated (is --mesh the bank's mesh, in --units?)",
+        samples.len()
+    );
+    let threshold = choose_threshold(&samples, a.target_precision, a.floor).with_context(|| {
+        format!(
+            "no raw score reaches precision {} on part {id}",
+            a.target_precision
+        )
+    })?;
+    let highest_negative = samples
+        .iter()
+        .filter(|x| !x.1)
+        .map(|x| x.0)
+        .fold(0.0f32, f32::max);
+    let count = |correct: bool| {
+        samples
+            .iter()
+            .filter(|x| x.1 == correct && x.0 >= threshold)
+            .count() as u32
+    };
+    let cal = Calibration {
+        format: FORMAT,
+        obj_id: id,
+        bank_fingerprint: bank.fingerprint(),
+        threshold,
+        target_precision: a.target_precision,
+        evidence: Evidence {
+            images,
+            positives,
+            negatives,
+            positives_accepted: count(true),
+            negatives_accepted: count(false),
+            highest_negative,
+            seed: a.seed,
+            rule: format!(
+                "least raw score with precision >= {} over the instances at or above it, \
+                 raised halfway to the next negative below, floor {}",
+                a.target_precision, a.floor
+            ),
+        },
+    };
+    let out = a.out.clone().unwrap_or_else(|| path_beside(&a.bank));
+    cal.write(&out)?;
+    println!(
+        "part {id}: threshold {threshold:.3} (confidence {ANCHOR}) from {images} images: \
+         {positives} correct instances ({} accepted), {negatives} others ({} accepted, \
+         highest {highest_negative:.3}); wrote {}",
+        cal.evidence.positives_accepted,
+        cal.evidence.negatives_accepted,
+        out.display()
+    );
+    Ok(())
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap_or_default()
+}
+
+/// Runs one `dcspose` subcommand in this process.
+fn tool(args: &[&str]) -> anyhow::Result<()> {
+    let argv = std::iter::once("dcspose").chain(args.iter().copied());
+    let cli = super::Cli::try_parse_from(argv).map_err(|e| anyhow::anyhow!("{e}"))?;
+    super::run(cli).with_context(|| format!("dcspose {}", args[0]))
+}
+
+/// `count` shape files (`*.ply`) of `dir`, chosen by `seed`.
+fn pick_shapes(dir: &Path, count: usize, seed: u64) -> anyhow::Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("ply")))
+        .collect();
+    files.sort();
+    ensure!(
+        files.len() >= count,
+        "{}: {} PLY shapes, the calibration needs {count}",
+        dir.display(),
+        files.len()
+    );
+    let mut rng = dcspose_synth::seeded_rng(seed, 0xCA11, 0);
+    files.shuffle(&mut rng);
+    files.truncate(count);
+    Ok(files)
+}
+
+/// `(scene, image, object)` of an estimate.
+type Key = (u64, u64, u64);
+
+/// The rows `(key, score)` of a BOP results CSV.
+fn result_rows(csv: &Path) -> anyhow::Result<Vec<(Key, f32)>> {
+    let text =
+        std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
+    let mut rows = Vec::new();
+    for (n, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let parse = || -> Option<(Key, f32)> {
+            Some((
+                (
+                    f.first()?.parse().ok()?,
+                    f.get(1)?.parse().ok()?,
+                    f.get(2)?.parse().ok()?,
+                ),
+                f.get(3)?.parse().ok()?,
+            ))
+        };
+        rows.push(
+            parse().with_context(|| {
+                format!("{} line {}: not a BOP result row", csv.display(), n + 1)
+            })?,
+        );
+    }
+    Ok(rows)
+}
+
+/// The estimates `dcspose eval` matched to a ground-truth instance (`scored[].correct`).
+fn correct_keys(json: &Path) -> anyhow::Result<Vec<(Key, f32)>> {
+    let text =
+        std::fs::read_to_string(json).with_context(|| format!("reading {}", json.display()))?;
+    let v: Value =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", json.display()))?;
+    let list = v["scored"]
+        .as_array()
+        .with_context(|| format!("{}: no `scored` list", json.display()))?;
+    Ok(list
+        .iter()
+        .filter(|e| e["correct"].as_bool() == Some(true))
+        .filter_map(|e| {
+            let u = |k: &str| e[k].as_u64();
+            Some((
+                (u("scene_id")?, u("im_id")?, u("obj_id")?),
+                e["score"].as_f64()? as f32,
+            ))
+        })
+        .collect())
+}
