@@ -631,8 +631,9 @@ impl Estimator<RgbdFrame> for EngineEstimator {
                     warn_trigger(format_args!("verifying part {}: {e:#}", part.name));
                     Self::failure(&e)
                 })?;
-            let confidence = self.engine.confidence(part.obj_id, v.score);
-            (confidence, Some(self.accept_score))
+            // Raw: a calibration is measured on detect mode's joint scale, which segment
+            // mode's single-pose verification is not (docs/calibration.md).
+            (v.score, Some(self.accept_score))
         } else {
             (est.score, None)
         };

@@ -309,3 +309,62 @@ fn capture_limits_and_dir_are_checked() {
     let out = f.check(&c);
     assert!(out.status.success(), "{}", stderr(&out));
 }
+
+/// The acceptance calibration beside a bank (docs/calibration.md): one of this bank
+/// passes; one of a rebuilt bank, another part's or a corrupt file is refused by both,
+/// naming the bank's key and the file; `accept-score` takes `"calibrated"` or a number.
+#[test]
+fn a_calibration_beside_the_bank_must_belong_to_it() {
+    use dcspose_engine::bank::Bank;
+    use dcspose_engine::calibration::{path_beside, Calibration, Evidence, FORMAT};
+    let f = Fixture::new(1);
+    let part = "name = \"a\"\nobj-id = 1";
+    let bank = Bank::open(&f.path("a.bank"), None).unwrap();
+    let cal = path_beside(&f.path("a.bank"));
+    let mut c = Calibration {
+        format: FORMAT,
+        obj_id: 1,
+        bank_fingerprint: bank.fingerprint(),
+        threshold: 0.6,
+        target_precision: 0.995,
+        evidence: Evidence {
+            images: 1,
+            positives: 1,
+            negatives: 0,
+            positives_accepted: 1,
+            negatives_accepted: 0,
+            highest_negative: 0.0,
+            seed: 1,
+            rule: "test".into(),
+        },
+    };
+    c.write(&cal).unwrap();
+    for accept in [
+        "",
+        "[pipeline]\naccept-score = \"calibrated\"",
+        "[pipeline]\naccept-score = 0.8",
+    ] {
+        let out = f.check(&f.config(part, accept));
+        assert!(out.status.success(), "{accept}: {}", stderr(&out));
+    }
+    let typo = f.config(part, "[pipeline]\naccept-score = \"calibrate\"");
+    refused_by_both(&f, &typo, "accept-score", "\"calibrated\" or a number");
+    let high = f.config(part, "[pipeline]\naccept-score = 1.5");
+    refused_by_both(&f, &high, "pipeline.accept-score", "out of range");
+
+    let config = f.config(part, "");
+    c.bank_fingerprint = "00".repeat(32);
+    c.write(&cal).unwrap();
+    refused_by_both(
+        &f,
+        &config,
+        "parts[0].bank",
+        "the bank was rebuilt after calibration",
+    );
+    c.bank_fingerprint = bank.fingerprint();
+    c.obj_id = 2;
+    c.write(&cal).unwrap();
+    refused_by_both(&f, &config, "parts[0].bank", "it calibrates part 2");
+    std::fs::write(&cal, "format = 1\nthreshold = \"high\"\n").unwrap();
+    refused_by_both(&f, &config, "parts[0].bank", "a.accept.toml");
+}

@@ -318,7 +318,8 @@ impl Engine {
             }
             if opts.pool.joint {
                 let t0 = Instant::now();
-                self.joint_select(v, &mut sc.found, depth, k, opts, &mut sc.claimed)?;
+                let fg = sc.fg.as_ref().filter(|_| opts.pool.sources.ppf);
+                self.joint_select(v, &mut sc.found, depth, k, fg, opts, &mut sc.claimed)?;
                 tm.verify += t0.elapsed();
             }
             Ok(())

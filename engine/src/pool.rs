@@ -63,6 +63,13 @@ pub struct PoolOptions {
     /// A candidate sharing more than this share of its explained pixels with better
     /// ones is dropped.
     pub max_shared: f32,
+    /// The joint selection's outline counts the work area's edge (foreground next to
+    /// background) as support ([`Verifier::verify_claiming`])...
+    pub foreground_outline: bool,
+    /// ...and then weighs the outline by this (the verification's `edge_weight`): with
+    /// the resting line supported, an outline that runs on into measured surface is the
+    /// mark of a part fitted into something else (a stranger, a neighbour).
+    pub joint_edge_weight: f32,
 }
 
 impl Default for PoolOptions {
@@ -75,6 +82,9 @@ impl Default for PoolOptions {
             refine_per_part: 16,
             joint: true,
             max_shared: 0.3,
+            // Chosen on the development sets (docs/ppf.md "Verification").
+            foreground_outline: true,
+            joint_edge_weight: 0.9,
         }
     }
 }
@@ -212,20 +222,32 @@ impl Engine {
 
     /// Joint selection over `cands` (see the module header), in place: the survivors,
     /// best first, with their scores on the common scale.
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "one frame's inputs and the shared scratch"
+    )]
     pub(crate) fn joint_select(
         &self,
         verifiers: &mut [Verifier],
         cands: &mut Vec<Instance>,
         depth: &DepthImage,
         k: &Intrinsics,
+        foreground: Option<&MaskImage>,
         opts: &DetectOptions,
         claimed: &mut Vec<u8>,
     ) -> Result<(), EstimateError> {
+        let fg = foreground.filter(|_| opts.pool.foreground_outline);
         let meshes: Vec<&Mesh> = cands
             .iter()
             .map(|c| self.mesh(c.obj_id).ok_or(EstimateError::NoMesh(c.obj_id)))
             .collect::<Result<_, _>>()?;
-        let params = opts.verify;
+        let params = match fg {
+            Some(_) => VerifyParams {
+                edge_weight: opts.pool.joint_edge_weight,
+                ..opts.verify
+            },
+            None => opts.verify,
+        };
         let share = cands.len().div_ceil(verifiers.len().max(1)).max(1);
         let mut claims: Vec<Vec<u32>> = vec![Vec::new(); cands.len()];
         cands
@@ -237,7 +259,7 @@ impl Engine {
                 v.params = params;
                 for ((c, list), m) in cs.iter_mut().zip(cl.iter_mut()).zip(ms) {
                     c.verification =
-                        v.verify_claiming(m, &c.pose, depth, k, &c.bbox, None, Some(list));
+                        v.verify_claiming(m, &c.pose, depth, k, &c.bbox, None, fg, Some(list));
                     c.score = c.verification.score;
                 }
             });

@@ -10,13 +10,17 @@
 //!   different bracket, the top-level pose the first's, and GPIO ok;
 //! - parts that are not configured (a shaft and a corner plate) in the tray give no `ok`
 //!   and GPIO ng;
-//! - in segment mode (verified: the part has its mesh) no frame gives a wrong `ok`.
+//! - in segment mode (verified: the part has its mesh) no frame gives a wrong `ok`;
+//! - with the part's acceptance calibration beside its bank the instances are the same
+//!   and their scores are the calibration's confidences of the raw scores.
 
 use std::path::Path;
 
 use dcspose_bop::images::{write_depth, write_rgb};
 use dcspose_bop::mesh_file::write_ply;
 use dcspose_bop::scene::{write_json, CameraEntry, SceneCamera};
+use dcspose_engine::bank::Bank;
+use dcspose_engine::calibration::{confidence, path_beside, Calibration, Evidence, FORMAT};
 use dcspose_hal::Signal;
 use dcspose_tests::{
     checked_config, make_bank, ort_library, part_mesh, pose_of, replay_scene, start, tiny_model,
@@ -173,6 +177,30 @@ fn lines_since(h: &dcspose_tests::Harness, from: usize) -> (bool, bool, usize) {
     (on(Signal::Ok), on(Signal::Ng), log.len())
 }
 
+/// Writes the acceptance calibration of `bank` (its part, its fingerprint) at `threshold`.
+fn write_calibration(bank: &Path, threshold: f32) {
+    let b = Bank::open(bank, None).unwrap();
+    Calibration {
+        format: FORMAT,
+        obj_id: OBJ,
+        bank_fingerprint: b.fingerprint(),
+        threshold,
+        target_precision: 0.995,
+        evidence: Evidence {
+            images: 0,
+            positives: 0,
+            negatives: 0,
+            positives_accepted: 0,
+            negatives_accepted: 0,
+            highest_negative: 0.0,
+            seed: 0,
+            rule: "fixed by tests/tests/pile.rs".into(),
+        },
+    }
+    .write(&path_beside(bank))
+    .unwrap();
+}
+
 /// The pile's instances: every one at or above the threshold is a different bracket
 /// (within 3 degrees and 8 mm), at least two are, they come nearest first, and the
 /// top-level pose is the first's.
@@ -215,6 +243,19 @@ async fn a_pile_in_a_taught_tray_gives_verified_ranked_instances_an_empty_tray_e
     let mut settings = dcspose_daemon::settings::Settings::from_config(&cfg);
     settings.pipeline.pulse =
         dcspose_daemon::settings::ResultPulse::both(std::time::Duration::from_millis(1));
+
+    // Without a calibration the pile's instances carry their raw verification scores.
+    let h = start(&settings, replay_scene(dir.path()), &cfg).await;
+    let mut c = Client::subscriber(&h.socket).await;
+    c.trigger(1).await; // the replay's first frame: the empty tray
+    let raw = c.trigger(2).await;
+    h.running.stop().await;
+
+    // The installation's acceptance calibration beside the bank (a fixed threshold here:
+    // `dcspose calibrate accept` needs the full extractor; docs/calibration.md): the
+    // daemon reports each instance's confidence, the threshold mapped to the accept value.
+    let threshold = 0.6;
+    write_calibration(&bank, threshold);
     let h = start(&settings, replay_scene(dir.path()), &cfg).await;
     let mut c = Client::subscriber(&h.socket).await;
 
@@ -232,6 +273,23 @@ async fn a_pile_in_a_taught_tray_gives_verified_ranked_instances_an_empty_tray_e
     let res = c.trigger(2).await;
     assert_eq!(res["status"], "ok", "{res}");
     assert_pile(&res, &truths, cfg.pipeline.accept_score.value());
+    let (cal, raw) = (
+        res["instances"].as_array().unwrap(),
+        raw["instances"].as_array().unwrap(),
+    );
+    assert_eq!(cal.len(), raw.len(), "{res}\n{raw:?}");
+    for (c, r) in cal.iter().zip(raw) {
+        assert_eq!(
+            c["pose"], r["pose"],
+            "the same instances, in the same order"
+        );
+        let want = confidence(r["score"].as_f64().unwrap() as f32, threshold);
+        let got = c["score"].as_f64().unwrap() as f32;
+        assert!(
+            (got - want).abs() < 1e-3,
+            "confidence {got}, want {want}: {c}"
+        );
+    }
     let (ok, ng, n) = lines_since(&h, n);
     assert!(ok && !ng, "{:?}", h.gpio.log());
 

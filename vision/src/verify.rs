@@ -144,16 +144,22 @@ impl Verifier {
         bbox: &BBox,
         mask: Option<&MaskImage>,
     ) -> Verification {
-        self.verify_claiming(mesh, pose, depth, k, bbox, mask, None)
+        self.verify_claiming(mesh, pose, depth, k, bbox, mask, None, None)
     }
 
     /// [`Self::verify`], also writing into `claims` (cleared first) the frame pixels the
     /// hypothesis explains (its inliers), each snapped to the `step` grid of the frame
     /// (`x - x % step`, `y - y % step`) so that the claims of hypotheses with different
     /// windows can be compared (joint selection).
+    ///
+    /// `foreground` (frame-sized, non-zero = above the support plane or the taught
+    /// reference) adds the work area's own outline evidence: an outline sample that is
+    /// foreground is edge-supported also where its outside neighbour is not (the part
+    /// ends where the table or tray begins, as along the line where a part rests on the
+    /// table and the depth runs on without a step).
     #[expect(
         clippy::too_many_arguments,
-        reason = "verify's inputs and the claims list"
+        reason = "verify's inputs, the foreground and the claims list"
     )]
     pub fn verify_claiming(
         &mut self,
@@ -163,8 +169,12 @@ impl Verifier {
         k: &Intrinsics,
         bbox: &BBox,
         mask: Option<&MaskImage>,
+        foreground: Option<&MaskImage>,
         mut claims: Option<&mut Vec<u32>>,
     ) -> Verification {
+        let fg = foreground
+            .filter(|f| f.width == k.width && f.height == k.height)
+            .map(|f| f.data.as_slice());
         if let Some(c) = claims.as_deref_mut() {
             c.clear();
         }
@@ -224,6 +234,7 @@ impl Verifier {
                             if outline {
                                 self.count_outline(
                                     depth,
+                                    fg,
                                     (x0, y0, s, fw),
                                     (lx, ly, lw, lh),
                                     m,
@@ -279,12 +290,16 @@ impl Verifier {
     fn count_outline(
         &self,
         depth: &DepthImage,
+        fg: Option<&[u8]>,
         frame: (i32, i32, i32, usize),
         (lx, ly, lw, lh): (i32, i32, i32, i32),
         m: f32,
         v: &mut Verification,
     ) {
         let (x0, y0, s, fw) = frame;
+        let at = |x: i32, y: i32| (y0 + s * y) as usize * fw + (x0 + s * x) as usize;
+        // A foreground sample whose neighbour is background ends where the work area does.
+        let fg = fg.filter(|f| f[at(lx, ly)] != 0);
         let (mut outside, mut steps) = (0, 0);
         for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
             let (nx, ny) = (lx + dx, ly + dy);
@@ -295,8 +310,9 @@ impl Verifier {
                 continue;
             }
             outside += 1;
-            let n = depth.data[(y0 + s * ny) as usize * fw + (x0 + s * nx) as usize];
-            if n <= 0.0 || n > m + self.params.edge_jump_mm {
+            let i = at(nx, ny);
+            let n = depth.data[i];
+            if n <= 0.0 || n > m + self.params.edge_jump_mm || fg.is_some_and(|f| f[i] == 0) {
                 steps += 1;
             }
         }

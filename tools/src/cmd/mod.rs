@@ -38,7 +38,7 @@ pub enum Command {
     /// Template banks: `dcspose bank build`.
     Bank(bank::Args),
     /// Crop-match-pose on every target of a BOP dataset, written as BOP CSV.
-    Estimate(estimate::Args),
+    Estimate(Box<estimate::Args>),
     /// Write a dataset's ground truth as BOP CSV results (checks the evaluator).
     GtResults(gt_results::Args),
     /// Generate the project's procedural demo parts as PLY meshes.
@@ -66,7 +66,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Bank(a) => bank::run(a),
-        Command::Estimate(a) => estimate::run(a),
+        Command::Estimate(a) => estimate::run(*a),
         Command::GtResults(a) => gt_results::run(a),
         Command::Parts(a) => parts::run(a),
         Command::FrameStats(a) => stats::run(a),

@@ -59,6 +59,12 @@ pub struct PpfParams {
     /// At most this many scene points a reference pairs with (every n-th on larger
     /// clouds).
     pub max_partners: usize,
+    /// At most this many model pairs per feature key (0: no cap): a key that many
+    /// pairs share (a part's flat faces, its long parallel edges) says little about
+    /// where a scene pair lies on the part, and each of its scene pairs would cast that
+    /// many votes; an evenly spaced subset is kept (the voting's cost is bounded by
+    /// `max_partners x max_per_key` per reference).
+    pub max_per_key: u32,
 }
 
 impl Default for PpfParams {
@@ -75,6 +81,7 @@ impl Default for PpfParams {
             max_hypotheses: 12,
             max_refs: 400,
             max_partners: 2500,
+            max_per_key: 0,
         }
     }
 }
@@ -198,6 +205,7 @@ impl PpfModel {
             entries[*at as usize] = e;
             *at += 1;
         }
+        let (offsets, entries) = cap_per_key(offsets, entries, params.max_per_key);
         Ok(Self {
             params,
             diameter,
@@ -359,6 +367,29 @@ impl PpfModel {
             })
             .collect()
     }
+}
+
+/// The CSR table with at most `cap` entries per key (0: unchanged): an evenly spaced
+/// subset of a longer key's entries, in their order.
+fn cap_per_key(offsets: Vec<u32>, entries: Vec<Entry>, cap: u32) -> (Vec<u32>, Vec<Entry>) {
+    if cap == 0 || offsets.windows(2).all(|w| w[1] - w[0] <= cap) {
+        return (offsets, entries);
+    }
+    let mut out_off = Vec::with_capacity(offsets.len());
+    let mut out = Vec::with_capacity(entries.len());
+    out_off.push(0u32);
+    for w in offsets.windows(2) {
+        let list = &entries[w[0] as usize..w[1] as usize];
+        let n = list.len();
+        if n <= cap as usize {
+            out.extend_from_slice(list);
+        } else {
+            let c = cap as usize;
+            out.extend((0..c).map(|i| list[i * n / c]));
+        }
+        out_off.push(out.len() as u32);
+    }
+    (out_off, out)
 }
 
 fn check(p: &PpfParams, diameter: f64) -> Result<(), PpfError> {

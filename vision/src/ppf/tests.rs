@@ -54,10 +54,15 @@ fn scene(with_box: bool) -> (Mesh, Pose, Vec<u8>, crate::image::DepthImage, Intr
 
 #[test]
 fn the_true_pose_is_found_alone_and_in_clutter() {
-    for with_box in [false, true] {
+    // With and without the per-key cap.
+    for (with_box, max_per_key) in [(false, 0), (true, 0), (false, 24), (true, 24)] {
         let (part, truth, fg, depth, k) = scene(with_box);
         let d = mesh_info(&part).unwrap().diameter;
-        let model = PpfModel::build(&part, d, PpfParams::default()).unwrap();
+        let params = PpfParams {
+            max_per_key,
+            ..PpfParams::default()
+        };
+        let model = PpfModel::build(&part, d, params).unwrap();
         assert!(model.points().len() > 50 && model.pairs() > 1000);
         let params = SceneCloudParams {
             step: model.sample_step(),
@@ -72,7 +77,7 @@ fn the_true_pose_is_found_alone_and_in_clutter() {
         let rank = hyps.iter().position(|h| close(&h.pose, &truth, 10.0, 15.0));
         assert!(
             rank.is_some_and(|r| r < 4),
-            "with_box {with_box}: {:?} {:?}",
+            "with_box {with_box}, cap {max_per_key}: {:?} {:?}",
             rank,
             hyps.iter()
                 .map(|h| (
@@ -140,4 +145,37 @@ fn settings_out_of_range_are_refused() {
         PpfModel::build(&m, f64::NAN, PpfParams::default()),
         Err(PpfError::Params(_))
     ));
+}
+
+#[test]
+fn the_per_key_cap_keeps_an_even_subset_and_the_pose() {
+    let mesh = l_bracket(70.0, 50.0, 8.0, 40.0);
+    let d = mesh_info(&mesh).unwrap().diameter;
+    let full = PpfModel::build(&mesh, d, PpfParams::default()).unwrap();
+    let cap = 16;
+    let capped = PpfModel::build(
+        &mesh,
+        d,
+        PpfParams {
+            max_per_key: cap,
+            ..PpfParams::default()
+        },
+    )
+    .unwrap();
+    assert!(
+        capped.pairs() < full.pairs(),
+        "{} !< {}",
+        capped.pairs(),
+        full.pairs()
+    );
+    assert!(capped.offsets.windows(2).all(|w| w[1] - w[0] <= cap));
+    // Keys under the cap keep every entry.
+    for (a, b) in full.offsets.windows(2).zip(capped.offsets.windows(2)) {
+        if a[1] - a[0] <= cap {
+            assert_eq!(
+                full.entries[a[0] as usize..a[1] as usize],
+                capped.entries[b[0] as usize..b[1] as usize]
+            );
+        }
+    }
 }

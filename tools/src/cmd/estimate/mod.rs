@@ -249,6 +249,17 @@ pub struct Args {
     /// Point-pair hypotheses refined per part.
     #[arg(long, default_value_t = PoolOptions::default().refine_per_part)]
     pub ppf_refine: usize,
+    /// Joint selection: the work area's edge (foreground next to background) does not
+    /// support an outline, and the outline weighs `--verify-edge-weight` (the session-8
+    /// scoring; docs/ppf.md "Verification").
+    #[arg(long)]
+    pub no_foreground_outline: bool,
+    /// Joint selection: the outline's weight when the work area's edge supports it.
+    #[arg(long, default_value_t = PoolOptions::default().joint_edge_weight)]
+    pub joint_edge_weight: f32,
+    /// Point-pair model: at most this many model pairs per feature key (0: no cap).
+    #[arg(long, default_value_t = PpfParams::default().max_per_key)]
+    pub ppf_max_per_key: u32,
 }
 
 /// The point-pair settings of the command line.
@@ -258,6 +269,7 @@ fn ppf_params(a: &Args) -> PpfParams {
         max_hypotheses: a.ppf_max_hypotheses,
         spread: !a.ppf_no_spread,
         sample_step_rel: a.ppf_sample_step,
+        max_per_key: a.ppf_max_per_key,
         ..PpfParams::default()
     }
 }
@@ -385,6 +397,8 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             ppf: ppf_params(a),
             refine_per_part: a.ppf_refine,
             joint: !a.no_joint,
+            foreground_outline: !a.no_foreground_outline,
+            joint_edge_weight: a.joint_edge_weight,
             ..base.pool
         },
         ..base
