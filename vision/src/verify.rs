@@ -473,6 +473,35 @@ mod tests {
         assert!(blind.score > 0.9 && blind.plausible, "{blind:?}");
     }
 
+    /// The work area's outline: with depth steps not counted (a part resting on a surface
+    /// that runs on in depth), an outline is supported where the foreground ends, and not
+    /// where the hypothesis sits inside a larger foreground (a part fitted into another).
+    #[test]
+    fn the_foreground_edge_supports_an_outline_only_where_the_foreground_ends() {
+        let (mesh, truth, depth, mask, k) = frame();
+        let bbox = BBox::of_mask(&mask).unwrap();
+        let mut v = Verifier::new(VerifyParams {
+            edge_jump_mm: 1e6,
+            ..VerifyParams::default()
+        });
+        let none = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, None, None);
+        assert!(
+            none.edge_supported == 0 && none.edge_unsupported > 20,
+            "{none:?}"
+        );
+        let own = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, Some(&mask), None);
+        assert!(own.edge_unsupported * 10 < own.edge_supported, "{own:?}");
+        assert!(own.score > none.score, "{own:?} vs {none:?}");
+        let mut all = mask.clone();
+        all.data.iter_mut().for_each(|m| *m = 1);
+        let inside = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, Some(&all), None);
+        assert_eq!(inside.edge_supported, 0, "{inside:?}");
+        // A foreground of another size is ignored.
+        let small = MaskImage::new(4, 4);
+        let other = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, Some(&small), None);
+        assert_eq!(other, none);
+    }
+
     #[test]
     fn an_implausible_hypothesis_keeps_a_fraction_of_its_score() {
         let (mesh, truth, depth, mask, k) = frame();
