@@ -202,6 +202,23 @@ pub fn confidence(raw: f32, threshold: f32) -> f32 {
 /// below it (the samples are few: an unseen negative slightly above the ones seen should
 /// not pass), never below `floor`. `None` when no positive reaches the target precision.
 pub fn choose_threshold(samples: &[(f32, bool)], target: f32, floor: f32) -> Option<f32> {
+    precision_threshold(samples, target, floor)
+}
+
+/// The threshold when [`choose_threshold`] finds none (a negative outscores every
+/// positive that would reach the target): halfway from the highest negative to 1, so
+/// that nothing seen wrong passes (the part is then rarely `ok`: precision before
+/// recall), at most 0.99 and at least `floor`.
+pub fn strict_threshold(samples: &[(f32, bool)], floor: f32) -> f32 {
+    let top = samples
+        .iter()
+        .filter(|x| !x.1 && x.0.is_finite())
+        .map(|x| x.0)
+        .fold(0.0f32, f32::max);
+    (0.5 * (top + 1.0)).max(floor).min(0.99)
+}
+
+fn precision_threshold(samples: &[(f32, bool)], target: f32, floor: f32) -> Option<f32> {
     let mut s: Vec<(f32, bool)> = samples
         .iter()
         .copied()
@@ -281,6 +298,12 @@ mod tests {
         // The floor holds; no positive: none.
         assert_eq!(choose_threshold(&s, 0.75, 0.7), Some(0.7));
         assert_eq!(choose_threshold(&[(0.9, false)], 0.9, 0.3), None);
+        // A negative above every positive: no precision threshold; the strict one lies
+        // above that negative.
+        let s = [(0.9, false), (0.85, true), (0.5, false)];
+        assert_eq!(choose_threshold(&s, 0.995, 0.3), None);
+        assert!((strict_threshold(&s, 0.3) - 0.95).abs() < 1e-6);
+        assert_eq!(strict_threshold(&[(0.999, false)], 0.3), 0.99);
         // No negative at all: the lowest positive.
         assert_eq!(
             choose_threshold(&[(0.9, true), (0.6, true)], 0.99, 0.3),

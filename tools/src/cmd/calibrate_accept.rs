@@ -22,7 +22,7 @@ use clap::Parser;
 use dcspose_bop::mesh_file::{load_mesh, write_ply};
 use dcspose_engine::bank::Bank;
 use dcspose_engine::calibration::{
-    choose_threshold, path_beside, Calibration, Evidence, ANCHOR, FORMAT,
+    choose_threshold, path_beside, strict_threshold, Calibration, Evidence, ANCHOR, FORMAT,
 };
 use dcspose_vision::mesh::Units;
 use rand::seq::SliceRandom;
@@ -236,12 +236,33 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
          part cannot be calibrated (is --mesh the bank's mesh, in --units?)",
         samples.len()
     );
-    let threshold = choose_threshold(&samples, a.target_precision, a.floor).with_context(|| {
-        format!(
-            "no raw score reaches precision {} on part {id}",
-            a.target_precision
-        )
-    })?;
+    let (threshold, rule) = match choose_threshold(&samples, a.target_precision, a.floor) {
+        Some(t) => (
+            t,
+            format!(
+                "least raw score with precision >= {} over the instances at or above it, \
+                 raised halfway to the next negative below, floor {}",
+                a.target_precision, a.floor
+            ),
+        ),
+        None => {
+            let t = strict_threshold(&samples, a.floor);
+            eprintln!(
+                "dcspose: warning: part {id}: no raw score reaches precision {} (a wrong \
+                 pose outscores the correct ones); the threshold {t:.3} lies above every \
+                 negative seen, so the part will rarely be ok",
+                a.target_precision
+            );
+            (
+                t,
+                format!(
+                    "precision {} not reachable: halfway from the highest negative to 1, \
+                     floor {}",
+                    a.target_precision, a.floor
+                ),
+            )
+        }
+    };
     let highest_negative = samples
         .iter()
         .filter(|x| !x.1)
@@ -267,11 +288,7 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             negatives_accepted: count(false),
             highest_negative,
             seed: a.seed,
-            rule: format!(
-                "least raw score with precision >= {} over the instances at or above it, \
-                 raised halfway to the next negative below, floor {}",
-                a.target_precision, a.floor
-            ),
+            rule,
         },
     };
     let out = a.out.clone().unwrap_or_else(|| path_beside(&a.bank));
