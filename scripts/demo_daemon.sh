@@ -18,6 +18,14 @@ fi
 echo "== template bank for the L bracket (obj 5): level 1 grid, 142 views x 18 in-plane = 2,556 templates"
 $bin bank build --mesh "$out/parts/models/obj_000005.ply" --obj-id 5 --out "$out/bracket.bank" \
   --model "$model" --level 1 --inplane 18 --quiet
+shapes="$(shared_data_dir || true)/random_shapes"
+if [ -d "$shapes" ]; then
+  echo "== the bracket's accept threshold by simulation (docs/calibration.md): rendered brackets and other shapes"
+  $bin calibrate accept --bank "$out/bracket.bank" --mesh "$out/parts/models/obj_000005.ply" \
+    --negatives "$shapes" --model "$model" --scenes 8 --work "$out/calibration" | tail -n 1
+else
+  echo "(no ../shared/data/random_shapes: the bracket stays uncalibrated, raw scores against 0.7)"
+fi
 echo "== a recorded sequence: one PrimeSense-like frame of brackets on a table (seed 5)"
 $bin synth --models "$out/parts/models" --obj-ids 5 --out "$out/recording" --scenes 1 \
   --images-per-scene 1 --seed 5 >/dev/null
@@ -34,7 +42,8 @@ threads = 2
 
 # The default locate mode, "detect": every bracket in the frame from point-pair voting and
 # crop-match-pose, each verified against the depth by rendering its mesh; ok only for a
-# verified pose (accept-score 0.7), else an honest ng or empty.
+# verified pose whose confidence reaches the bracket's calibrated threshold (accept-score
+# "calibrated", the default), else an honest ng or empty.
 [pipeline]
 locate = "detect"
 
