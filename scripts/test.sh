@@ -63,7 +63,7 @@ systemd/verify.sh target/debug/dcsposed
 step "pymodbus as the PLC (scripts/plc_test.sh: overlapping commands at 100 and 500 ms polling)"
 scripts/plc_test.sh target/debug
 
-step "OPC UA server: shipped config, unit (exposure <= 2.0), a real client (Python asyncua) through the real dcsposed"
+step "OPC UA server: shipped config, unit (exposure <= 2.0), a real client (Python asyncua) through the real dcsposed, the 60 s soak of 8 clients, 1.5 s channel renewals"
 target/debug/dcspose-opcua check -c opcua/opcua.example.toml --no-file-checks
 target/debug/dcspose-opcua check -c packaging/opcua.toml --no-file-checks
 systemd/dcspose-opcua-verify.sh target/debug/dcspose-opcua

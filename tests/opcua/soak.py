@@ -5,8 +5,11 @@ missed event). The server's resident memory (VmRSS of --server-pid) is sampled e
 and printed, and must stay within two bounds (docs/opcua.md "Tests"): over the whole run
 it grows by at most --rss-growth-kb from the first sample (taken with every client
 connected and subscribed); from --warm-s on (the result store, `model.results-kept` = 64
-at one job a second, is full by then) by at most --rss-late-growth-kb. Run by
-tests/tests/opcua.rs (soak test, ignored; docs/benchmarks.md)."""
+at one job a second, is full by then) by at most --rss-late-growth-kb. With
+--token-lifetime-ms every client asks for that secure channel token lifetime (asyncua
+renews at 75 % of it), and --min-renewals fails the run unless every client renewed its
+channel that often (its last token id, printed, is one more than its renewals). Run by
+tests/tests/opcua.rs (the soak and the renewal test, ignored; docs/benchmarks.md)."""
 
 import argparse
 import asyncio
@@ -17,6 +20,15 @@ from asyncua import Client, ua
 
 MV = "http://opcfoundation.org/UA/MachineVision"
 OWN = "urn:dcspose:vision-system"
+
+
+def token_id(c):
+    """The client's current secure channel token id: the server numbers a channel's tokens
+    1, 2, .. (async-opcua), so this is one more than the renewals it has made."""
+    try:
+        return c.uaclient.protocol._connection.security_token.TokenId
+    except AttributeError:
+        return -1
 
 
 def rss_kb(pid):
@@ -43,6 +55,10 @@ class Seen:
 
 async def connect(args):
     c = Client(args.url, timeout=10)
+    if args.token_lifetime_ms:
+        # The secure channel token lifetime the client asks for (asyncua's default is an
+        # hour, which the server revises to its 300 s); asyncua renews at 75 % of it.
+        c.secure_channel_timeout = args.token_lifetime_ms
     c.application_uri = args.client_uri
     c.set_user(args.user)
     c.set_password(args.password)
@@ -108,11 +124,20 @@ async def main(args):
     print(f"SOAK clients={args.clients} jobs={len(started)} seconds={args.seconds} "
           f"missed={sum(len(m) for m in missed)} rss_first_kb={rss[0][1]} rss_max_kb={max(k for _, k in rss)} "
           f"rss_last_kb={rss[-1][1]}", flush=True)
-    for c, _ in subs:
-        await c.disconnect()
-    await d.disconnect()
+    clients = [c for c, _ in subs] + [d]
+    tokens = [token_id(c) for c in clients]
+    print(f"TOKENS ids={tokens} (renewals = id - 1; subscribers, then the job client)", flush=True)
+    for c in clients:
+        try:
+            await c.disconnect()
+        except Exception as e:  # a channel the server closed: reported by the checks below
+            print(f"disconnect: {e!r}", file=sys.stderr)
     if any(missed):
         print(f"missed: {missed}", file=sys.stderr)
+        sys.exit(1)
+    if args.min_renewals and min(tokens) - 1 < args.min_renewals:
+        print(f"a client renewed its channel fewer than {args.min_renewals} times: {tokens}",
+              file=sys.stderr)
         sys.exit(1)
     if growth > args.rss_growth_kb or late_growth > args.rss_late_growth_kb:
         print(f"memory grew beyond its bound: {rss}", file=sys.stderr)
@@ -133,4 +158,8 @@ if __name__ == "__main__":
     p.add_argument("--rss-growth-kb", type=int, default=4096)
     p.add_argument("--rss-late-growth-kb", type=int, default=1024)
     p.add_argument("--warm-s", type=int, default=120)
+    p.add_argument("--token-lifetime-ms", type=int, default=0,
+                   help="secure channel token lifetime to request (0: asyncua's default)")
+    p.add_argument("--min-renewals", type=int, default=0,
+                   help="fail unless every client renewed its channel at least this often")
     asyncio.run(main(p.parse_args()))

@@ -7,10 +7,11 @@
 //! and restarts the daemon when the script asks, and checks that the script finished.
 //!
 //! Ignored in `cargo test --workspace` (they need the venv's asyncua); scripts/test.sh runs
-//! the first as its own step. `DCSPOSE_OPCUA_LATENCY_JOBS=n` makes its script time n more
-//! jobs from `StartSingleJob` to `ResultReady` and print the figures; the soak test
-//! (`tests/opcua/soak.py`: 8 subscribed clients, 1 job/s for `DCSPOSE_OPCUA_SOAK_S`
-//! seconds, default 60) is run by hand (docs/benchmarks.md).
+//! them all (`--ignored`) as its own step. `DCSPOSE_OPCUA_LATENCY_JOBS=n` makes the first's
+//! script time n more jobs from `StartSingleJob` to `ResultReady` and print the figures;
+//! the soak (`tests/opcua/soak.py`: 8 subscribed clients, 1 job/s for
+//! `DCSPOSE_OPCUA_SOAK_S` seconds, default 60; 600 by hand, docs/benchmarks.md) and the
+//! same soak with a secure channel renewal every 1.5 s (30 s) follow.
 
 use dcspose_tests::{repo_root, Setup, PART};
 use std::io::{BufRead, BufReader, Write};
@@ -238,14 +239,14 @@ fn a_python_asyncua_client_runs_a_job_through_the_vision_system() {
     assert_eq!(rejected.len(), 1, "pki/rejected: {rejected:?}");
 }
 
-#[test]
-#[ignore = "a soak of minutes; run by hand (docs/benchmarks.md)"]
-fn soak_eight_subscribed_clients_one_job_per_second() {
+/// `tests/opcua/soak.py`: 8 subscribed clients, one job a second for `seconds`, with
+/// `extra` arguments; fails on a missed event, a memory bound or a failed renewal count.
+fn soak(seconds: &str, extra: &[&str]) {
     let cell = Cell::start(10);
-    let seconds = std::env::var("DCSPOSE_OPCUA_SOAK_S").unwrap_or_else(|_| "60".into());
     let out = cell
         .python("soak.py")
-        .args(["--clients", "8", "--seconds", &seconds])
+        .args(["--clients", "8", "--seconds", seconds])
+        .args(extra)
         .arg("--server-pid")
         .arg(cell.server.0.id().to_string())
         .output()
@@ -257,5 +258,27 @@ fn soak_eight_subscribed_clients_one_job_per_second() {
         "soak failed: {}\n{}",
         String::from_utf8_lossy(&out.stderr),
         cell.server_log()
+    );
+}
+
+#[test]
+#[ignore = "needs Python asyncua in .venv; scripts/test.sh runs it (60 s; 600 s by hand)"]
+fn soak_eight_subscribed_clients_one_job_per_second() {
+    let seconds = std::env::var("DCSPOSE_OPCUA_SOAK_S").unwrap_or_else(|_| "60".into());
+    soak(&seconds, &[]);
+}
+
+/// Regression test for the secure channel renewal that lost a client's channel in the
+/// 10-minute soak (docs/opcua.md "Known limits"): a 2 s token lifetime, so every client
+/// renews its channel every 1.5 s (at least 12 times in the 30 s of jobs) and must lose
+/// no event. Fails without the patched async-opcua-server (vendor/README.md): from the
+/// second renewal on, a request the client secured with the previous token while its
+/// renewal was in flight found no keys and closed the connection.
+#[test]
+#[ignore = "needs Python asyncua in .venv; scripts/test.sh runs it"]
+fn secure_channel_renewals_every_1_5_s_lose_no_event() {
+    soak(
+        "30",
+        &["--token-lifetime-ms", "2000", "--min-renewals", "12"],
     );
 }
