@@ -146,12 +146,15 @@ def main():
         for d in nodes[i]["deps"]:
             if any(k["kind"] in (None, "build") for k in d["dep_kinds"]):
                 todo.append(d["pkg"])
-    crates = sorted((pkgs[i] for i in seen if pkgs[i]["source"]), key=lambda p: (p["name"], p["version"]))
+    # Every linked crate that is not ours: the registry's, and a vendored (patched) copy.
+    members = set(meta["workspace_members"])
+    crates = sorted((pkgs[i] for i in seen if i not in members), key=lambda p: (p["name"], p["version"]))
     extra = {}  # licence name -> (crate, file) for crates without an MIT/Apache option
     lines = []
     for p in crates:
         lic = (p.get("license") or "").replace("/", " OR ")
-        lines.append(f" {p['name']} {p['version']}: {lic or 'see its licence file'}")
+        vendored = "" if p["source"] else " (vendored and patched: vendor/README.md)"
+        lines.append(f" {p['name']} {p['version']}: {lic or 'see its licence file'}{vendored}")
         options = [o.strip(" ()") for o in lic.split(" OR ")]
         if any(o in ("MIT", "Apache-2.0") for o in options) and " AND " not in lic:
             continue
