@@ -507,6 +507,23 @@ fn load_banks(
             est.load_calibration(id, &cal)?;
         }
     }
+    let raw: Vec<String> = obj_ids
+        .iter()
+        .filter(|&&id| est.calibration(id).is_none())
+        .map(u32::to_string)
+        .collect();
+    if !obj_ids.is_empty() {
+        println!(
+            "acceptance calibrations: {} of {} parts{}",
+            obj_ids.len() - raw.len(),
+            obj_ids.len(),
+            if raw.is_empty() {
+                String::new()
+            } else {
+                format!(" (raw scores: {})", raw.join(", "))
+            }
+        );
+    }
     Ok(meshes)
 }
 
