@@ -423,10 +423,10 @@ impl Engine {
             });
         self.detect = sc;
         tm.total = t_start.elapsed();
-        Ok(r?.map(|i| {
-            let score = self.confidence(i.obj_id, i.score);
-            (Instance { score, ..i }, tm)
-        }))
+        // Raw: this verification counts the given mask's unexplained pixels and has no
+        // work-area outline, another scale than the joint selection's that a calibration
+        // is measured on (docs/calibration.md).
+        Ok(r?.map(|i| (i, tm)))
     }
 
     /// The verification score of one pose of part `obj_id` (segment mode's pose), on the
