@@ -98,6 +98,13 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             tmp.path().to_path_buf()
         }
     };
+    for p in [&work, &a.model, &a.ort_lib, &a.bank] {
+        ensure!(
+            p.to_str().is_some(),
+            "{}: the path must be UTF-8",
+            p.display()
+        );
+    }
     let models = work.join("models");
     std::fs::create_dir_all(&models).with_context(|| format!("creating {}", models.display()))?;
     let mesh =
@@ -304,6 +311,7 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A path as an argument (checked to be UTF-8 at the start).
 fn s(p: &Path) -> &str {
     p.to_str().unwrap_or_default()
 }
