@@ -1,0 +1,123 @@
+//! `dcspose calibrate accept` end to end (docs/calibration.md): the project's L bracket,
+//! a bank built with the tiny fixture extractor, the random shapes of the shared data as
+//! negatives, a few scenes. The command must render, detect, label and write a
+//! calibration that the engine reads and binds to the bank, with evidence that adds up;
+//! a rebuilt bank must then refuse it.
+//!
+//! Needs the ONNX Runtime library and the shared data (the two gates of
+//! `dcspose_engine::testing`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use dcspose_bop::data::shared_data_dir;
+use dcspose_engine::bank::Bank;
+use dcspose_engine::calibration::{path_beside, Calibration, CalibrationError};
+use dcspose_engine::testing::{ort_or_skip, shared_data_or_skip};
+
+const BIN: &str = env!("CARGO_BIN_EXE_dcspose");
+
+fn model() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/data/models/tiny_extractor.onnx")
+}
+
+fn run(args: &[&str]) -> String {
+    let out = Command::new(BIN).args(args).output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "dcspose {args:?}:\n{text}");
+    text
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+#[test]
+fn calibrate_accept_writes_a_threshold_bound_to_its_bank() {
+    let test = "calibrate_accept_writes_a_threshold_bound_to_its_bank";
+    let Some(ort) = ort_or_skip(test) else { return };
+    let Some(data) = shared_data_or_skip(test, shared_data_dir()) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    run(&["parts", "--out", p(&d.join("parts"))]);
+    let mesh = d.join("parts/models/obj_000005.ply");
+    let bank = d.join("obj_000005.bank");
+    let model = model();
+    let build = [
+        "bank",
+        "build",
+        "--mesh",
+        p(&mesh),
+        "--obj-id",
+        "5",
+        "--out",
+        p(&bank),
+        "--model",
+        p(&model),
+        "--ort-lib",
+        p(&ort),
+        "--level",
+        "0",
+        "--inplane",
+        "6",
+        "--quiet",
+    ];
+    run(&build);
+    let shapes = data.join("random_shapes");
+    let out = run(&[
+        "calibrate",
+        "accept",
+        "--bank",
+        p(&bank),
+        "--mesh",
+        p(&mesh),
+        "--negatives",
+        p(&shapes),
+        "--scenes",
+        "4",
+        "--model",
+        p(&model),
+        "--ort-lib",
+        p(&ort),
+        "--work",
+        p(&d.join("work")),
+    ]);
+    assert!(out.contains("part 5: threshold"), "{out}");
+
+    let file = path_beside(&bank);
+    let c = Calibration::read(&file).unwrap();
+    c.check_bank(&file, &Bank::open(&bank, None).unwrap())
+        .unwrap();
+    assert_eq!(c.obj_id, 5);
+    assert!((0.5..=0.99).contains(&c.threshold), "{c:?}");
+    let e = &c.evidence;
+    // 4 tabletops with the part, 2 piles, 4 tabletops without, 1 empty work area.
+    assert_eq!(e.images, 11, "{c:?}");
+    assert!(e.positives > 0 && e.negatives > 0, "{c:?}");
+    assert!(e.positives_accepted <= e.positives && e.negatives_accepted <= e.negatives);
+    // The rule holds on what it saw: at most the target's share of the accepted is wrong,
+    // or (the strict rule) the threshold lies above every negative.
+    let accepted = e.positives_accepted + e.negatives_accepted;
+    let precise =
+        accepted > 0 && e.positives_accepted as f32 / accepted as f32 >= c.target_precision;
+    assert!(precise || c.threshold > e.highest_negative, "{c:?}");
+    // The rendered sets and the evaluator's labels were kept with --work.
+    for set in ["pos_tabletop", "pos_pile", "neg_tabletop", "neg_empty"] {
+        assert!(d.join(format!("work/{set}.csv")).is_file(), "{set}");
+    }
+
+    // A rebuilt bank (another in-plane grid) no longer matches the calibration.
+    let mut rebuilt = build;
+    rebuilt[15] = "4";
+    run(&rebuilt);
+    let err = c
+        .check_bank(&file, &Bank::open(&bank, None).unwrap())
+        .unwrap_err();
+    assert!(matches!(err, CalibrationError::OtherBank { .. }), "{err}");
+}
