@@ -463,6 +463,7 @@ fn instances_of(
             continue;
         };
         let b = i.bbox;
+        let (visible, pickable) = crate::rank::pick(&i.verification, i.score >= accept);
         // Never full here (checked above).
         let _ = out.push(Instance {
             part: p.name.clone(),
@@ -470,6 +471,8 @@ fn instances_of(
             score: i.score,
             match_score: i.match_score,
             bbox: [b.x, b.y, b.w, b.h],
+            visible,
+            pickable,
         });
     }
     let best = out.first().ok_or(Failure::NotFound)?;

@@ -1,4 +1,5 @@
-//! Owns detect mode's ranking frame (`[pipeline] rank`, `rank-direction`, `rank-frame`):
+//! Owns detect mode's ranking frame (`[pipeline] rank`, `rank-direction`, `rank-frame`)
+//! and each instance's `pickable` flag ([`pick`]):
 //! turns `rank = "highest"` along a direction given in the camera frame or in the robot
 //! base frame into the engine's camera-frame [`Strategy`] for one trigger.
 //!
@@ -148,6 +149,29 @@ impl FallbackLog {
     }
 }
 
+/// An instance's pick is free when at least this share of its surface facing the camera
+/// is measured...
+pub const PICK_MIN_VISIBLE: f32 = 0.8;
+/// ...and at most this share of it lies behind something measured nearer (a part on top
+/// of it, along the camera's line of sight).
+pub const PICK_MAX_COVERED: f32 = 0.05;
+
+/// `(visible, pickable)` of an instance from its verification counts: the share of its
+/// rendered surface the measurement shows (inliers), and whether it is accepted, that
+/// visible, and at most [`PICK_MAX_COVERED`] of it covered (occluded: measured nearer).
+pub fn pick(v: &dcspose_vision::verify::Verification, accepted: bool) -> (f32, bool) {
+    if v.rendered == 0 {
+        return (0.0, false);
+    }
+    let n = v.rendered as f32;
+    let visible = v.inliers as f32 / n;
+    let covered = v.occluded as f32 / n;
+    (
+        visible,
+        accepted && visible >= PICK_MIN_VISIBLE && covered <= PICK_MAX_COVERED,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -275,5 +299,23 @@ mod tests {
             Ranking::from_config(&score).unwrap(),
             Ranking::Fixed(Strategy::Nearest)
         ));
+    }
+
+    #[test]
+    fn an_instance_is_pickable_when_accepted_visible_and_uncovered() {
+        use dcspose_vision::verify::Verification;
+        let v = |inliers, occluded| Verification {
+            inliers,
+            occluded,
+            rendered: 100,
+            ..Verification::default()
+        };
+        assert_eq!(pick(&v(90, 2), true), (0.9, true));
+        // Not accepted, too little seen, something on top: not pickable.
+        assert!(!pick(&v(90, 2), false).1);
+        assert!(!pick(&v(70, 2), true).1);
+        let (visible, ok) = pick(&v(85, 10), true);
+        assert!((visible - 0.85).abs() < 1e-6 && !ok);
+        assert_eq!(pick(&Verification::default(), true), (0.0, false));
     }
 }

@@ -320,6 +320,7 @@ mod tests {
             score: 0.9,
             match_score: 0.7,
             bbox: [1, 2, 3, 4],
+            ..Default::default()
         };
         r.instances = [inst.clone(), inst].into_iter().collect();
         let back = decode(&encode(&r)).unwrap();

@@ -150,29 +150,38 @@ pub const MAX_INSTANCES: usize = 8;
 pub type Instances = heapless::Vec<Instance, MAX_INSTANCES>;
 
 /// One instance found by detect mode (JSON: `{part, pose {R, t}, score, match_score,
-/// box}`).
+/// box, visible, pickable}`).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Instance {
     /// The part.
     pub part: PartName,
     /// Model-to-camera pose, as the top-level pose.
     pub pose: Pose,
-    /// Verification score (render-and-compare, 0..1): compared with `accept-score`.
+    /// Confidence (render-and-compare, 0..1; calibrated where the part is): compared
+    /// with `accept-score`.
     pub score: f32,
     /// The matched template's similarity (mean cosine).
     pub match_score: f32,
     /// The instance's box in pixels.
     pub bbox: RoiBox,
+    /// Share of the part's surface facing the camera that the measurement shows (0..1;
+    /// the rest is hidden behind something nearer or unmeasured).
+    pub visible: f32,
+    /// Accepted, mostly visible, and nothing measured above it along the camera's line of
+    /// sight (docs/daemon.md "Picks"). Results of older daemons read as `false`.
+    pub pickable: bool,
 }
 
 impl Serialize for Instance {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let mut m = s.serialize_map(Some(5))?;
+        let mut m = s.serialize_map(Some(7))?;
         m.serialize_entry("part", self.part.as_str())?;
         m.serialize_entry("pose", &self.pose)?;
         m.serialize_entry("score", &short_float(self.score))?;
         m.serialize_entry("match_score", &short_float(self.match_score))?;
         m.serialize_entry("box", &self.bbox)?;
+        m.serialize_entry("visible", &short_float(self.visible))?;
+        m.serialize_entry("pickable", &self.pickable)?;
         m.end()
     }
 }
@@ -185,6 +194,10 @@ struct WireInstance {
     match_score: f32,
     #[serde(rename = "box")]
     bbox: RoiBox,
+    #[serde(default)]
+    visible: f32,
+    #[serde(default)]
+    pickable: bool,
 }
 
 impl<'de> Deserialize<'de> for Instance {
@@ -202,6 +215,8 @@ impl<'de> Deserialize<'de> for Instance {
             score: w.score,
             match_score: w.match_score,
             bbox: w.bbox,
+            visible: w.visible,
+            pickable: w.pickable,
         })
     }
 }
@@ -541,6 +556,8 @@ mod tests {
             score,
             match_score: 0.7,
             bbox: [10, 20, 30, 40],
+            visible: 0.9,
+            pickable: z < 620.0,
         };
         r.outcome = Outcome::Pose {
             pose: inst("a", 600.0, 0.4).pose,
@@ -563,7 +580,21 @@ mod tests {
             v["instances"][1]["pose"]["t"],
             serde_json::json!([0.0, 0.0, 650.0])
         );
+        assert_eq!(v["instances"][0]["pickable"], true);
+        assert_eq!(v["instances"][1]["pickable"], false);
         assert_eq!(serde_json::from_value::<PoseResult>(v.clone()).unwrap(), r);
+        // An older daemon's instance (no visible, no pickable) reads as not pickable.
+        let mut older = v.clone();
+        for i in older["instances"].as_array_mut().unwrap() {
+            let o = i.as_object_mut().unwrap();
+            o.remove("visible");
+            o.remove("pickable");
+        }
+        let back = serde_json::from_value::<PoseResult>(older).unwrap();
+        assert!(back
+            .instances
+            .iter()
+            .all(|i| !i.pickable && i.visible == 0.0));
         // An older result (no instances) reads as none.
         let mut old = v.clone();
         old.as_object_mut().unwrap().remove("instances");

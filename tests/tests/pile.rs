@@ -202,8 +202,9 @@ fn write_calibration(bank: &Path, threshold: f32) {
 }
 
 /// The pile's instances: every one at or above the threshold is a different bracket
-/// (within 3 degrees and 8 mm), at least two are, they come nearest first, and the
-/// top-level pose is the first's.
+/// (within 3 degrees and 8 mm), at least two are, they come nearest first, the
+/// top-level pose is the first's, and at least one is pickable (each pickable one
+/// accepted and at least 80 % visible).
 fn assert_pile(res: &Value, truths: &[Pose], accept: f64) {
     let inst = res["instances"]
         .as_array()
@@ -229,6 +230,14 @@ fn assert_pile(res: &Value, truths: &[Pose], accept: f64) {
     }
     let n = found.iter().filter(|&&f| f).count();
     assert!(n >= 2, "{n} of 3 brackets accepted: {res}");
+    // Picks: a pickable instance is accepted and mostly visible; the pile has one.
+    let mut picks = 0;
+    for i in inst.iter().filter(|i| i["pickable"] == true) {
+        picks += 1;
+        assert!(i["score"].as_f64().unwrap() >= accept, "{i}");
+        assert!(i["visible"].as_f64().unwrap() >= 0.8, "{i}");
+    }
+    assert!(picks >= 1, "no pickable instance: {res}");
     assert_eq!(res["pose"], inst[0]["pose"], "{res}");
 }
 
