@@ -202,23 +202,6 @@ pub fn confidence(raw: f32, threshold: f32) -> f32 {
 /// below it (the samples are few: an unseen negative slightly above the ones seen should
 /// not pass), never below `floor`. `None` when no positive reaches the target precision.
 pub fn choose_threshold(samples: &[(f32, bool)], target: f32, floor: f32) -> Option<f32> {
-    precision_threshold(samples, target, floor)
-}
-
-/// The threshold when [`choose_threshold`] finds none (a negative outscores every
-/// positive that would reach the target): halfway from the highest negative to 1, so
-/// that nothing seen wrong passes (the part is then rarely `ok`: precision before
-/// recall), at most 0.99 and at least `floor`.
-pub fn strict_threshold(samples: &[(f32, bool)], floor: f32) -> f32 {
-    let top = samples
-        .iter()
-        .filter(|x| !x.1 && x.0.is_finite())
-        .map(|x| x.0)
-        .fold(0.0f32, f32::max);
-    (0.5 * (top + 1.0)).max(floor).min(0.99)
-}
-
-fn precision_threshold(samples: &[(f32, bool)], target: f32, floor: f32) -> Option<f32> {
     let mut s: Vec<(f32, bool)> = samples
         .iter()
         .copied()
@@ -255,6 +238,25 @@ fn precision_threshold(samples: &[(f32, bool)], target: f32, floor: f32) -> Opti
         t
     };
     Some(t.max(floor).min(0.99))
+}
+
+/// The threshold when [`choose_threshold`] finds none (a negative outscores every
+/// positive that would reach the target): halfway from the highest negative to 1, so
+/// that nothing seen wrong passes (the part is then rarely `ok`: precision before
+/// recall), at most 0.99 and at least `floor`.
+pub fn strict_threshold(samples: &[(f32, bool)], floor: f32) -> f32 {
+    (0.5 * (highest_negative(samples) + 1.0))
+        .max(floor)
+        .min(0.99)
+}
+
+/// The highest score of a negative (0 when there is none).
+pub fn highest_negative(samples: &[(f32, bool)]) -> f32 {
+    samples
+        .iter()
+        .filter(|x| !x.1 && x.0.is_finite())
+        .map(|x| x.0)
+        .fold(0.0f32, f32::max)
 }
 
 #[cfg(test)]

@@ -307,9 +307,7 @@ impl Fixture {
 
     /// The daemon settings of the config, with short result pulses.
     pub fn settings(&self) -> Settings {
-        let mut s = Settings::from_config(&self.config);
-        s.pipeline.pulse = dcspose_daemon::settings::ResultPulse::both(Duration::from_millis(1));
-        s
+        fast_settings(&self.config)
     }
 
     /// The recording, replayed as fast as asked, looping.
@@ -441,6 +439,27 @@ pub struct Harness {
     pub gpio: SimHandle<MonotonicClock>,
     /// The socket path.
     pub socket: PathBuf,
+}
+
+impl Harness {
+    /// Which of ok / ng went active in the GPIO log since entry `from`, and its length.
+    pub fn lines_since(&self, from: usize) -> (bool, bool, usize) {
+        let log = self.gpio.log();
+        let on = |s| log[from..].iter().any(|t| t.signal == s && t.active);
+        (
+            on(dcspose_hal::Signal::Ok),
+            on(dcspose_hal::Signal::Ng),
+            log.len(),
+        )
+    }
+}
+
+/// The daemon settings of `cfg` with 1 ms result pulses (a test's triggers follow each
+/// other at once).
+pub fn fast_settings(cfg: &dcspose_config::Config) -> Settings {
+    let mut s = Settings::from_config(cfg);
+    s.pipeline.pulse = dcspose_daemon::settings::ResultPulse::both(Duration::from_millis(1));
+    s
 }
 
 /// Starts the daemon core on `camera` with the engine of `cfg` and hal's simulated GPIO.

@@ -52,10 +52,9 @@ async fn an_ng_pose_is_captured_and_its_capture_replays_through_the_engine_to_th
     let mut cfg = fx.config.clone();
     cfg.camera.path = Some(scene.clone());
     cfg.capture.enabled = false;
-    let mut s = dcspose_daemon::settings::Settings::from_config(&cfg);
+    let mut s = dcspose_tests::fast_settings(&cfg);
     s.socket.path = fx.dir.path().join("replay.sock");
     s.journal.path = fx.dir.path().join("state/replay.bin");
-    s.pipeline.pulse = dcspose_daemon::settings::ResultPulse::both(Duration::from_millis(1));
     let camera = ReplayCamera::open(&scene, ReplaySettings::default()).unwrap();
     let h = start(&s, camera, &cfg).await;
     let mut sub = Client::subscriber(&h.socket).await;

@@ -13,10 +13,9 @@ use std::path::Path;
 
 use dcspose_bop::mesh_file::write_ply;
 use dcspose_bop::scene::{write_json, SceneCamera};
-use dcspose_hal::Signal;
 use dcspose_tests::{
-    checked_config, make_bank, ort_library, part_mesh, pose_of, replay_scene, start, tiny_model,
-    write_frame, Client, OBJ, PART,
+    checked_config, fast_settings, make_bank, ort_library, part_mesh, pose_of, replay_scene, start,
+    tiny_model, write_frame, Client, OBJ, PART,
 };
 use dcspose_vision::geometry::rotation_angle_deg;
 use dcspose_vision::mesh::primitives::cuboid;
@@ -125,13 +124,6 @@ fn assert_instances(res: &Value, truths: &[Pose], order: [usize; 2]) {
     assert_eq!(res["part"], PART);
 }
 
-/// Which of ok / ng went active in the GPIO log since entry `from`.
-fn lines_since(h: &dcspose_tests::Harness, from: usize) -> (bool, bool, usize) {
-    let log = h.gpio.log();
-    let on = |s| log[from..].iter().any(|t| t.signal == s && t.active);
-    (on(Signal::Ok), on(Signal::Ng), log.len())
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn detect_mode_ranks_instances_and_drives_gpio_from_the_best() {
     let Some(lib) = ort_library() else { return };
@@ -142,9 +134,7 @@ async fn detect_mode_ranks_instances_and_drives_gpio_from_the_best() {
 
     // Nearest first: the bracket at 650 mm, then the one at 720 mm; ok on the GPIO.
     let cfg = config(dir.path(), &lib, &bank, "rank = \"nearest\"");
-    let mut settings = dcspose_daemon::settings::Settings::from_config(&cfg);
-    settings.pipeline.pulse =
-        dcspose_daemon::settings::ResultPulse::both(std::time::Duration::from_millis(1));
+    let settings = fast_settings(&cfg);
     let h = start(&settings, replay_scene(dir.path()), &cfg).await;
     let mut c = Client::subscriber(&h.socket).await;
     let res = c.trigger(1).await;
@@ -158,7 +148,7 @@ async fn detect_mode_ranks_instances_and_drives_gpio_from_the_best() {
         .iter()
         .map(|i| i["score"].as_f64().unwrap())
         .fold(0.0, f64::max);
-    let (ok, ng, n) = lines_since(&h, 0);
+    let (ok, ng, n) = h.lines_since(0);
     assert!(ok && !ng, "{:?}", h.gpio.log());
     // The board alone: nothing proposed, `empty`, ng.
     let res = c.trigger(2).await;
@@ -168,7 +158,7 @@ async fn detect_mode_ranks_instances_and_drives_gpio_from_the_best() {
         "{res}"
     );
     assert!(res.get("instances").is_none(), "{res}");
-    let (ok, ng, _) = lines_since(&h, n);
+    let (ok, ng, _) = h.lines_since(n);
     assert!(ng && !ok, "{:?}", h.gpio.log());
     h.running.stop().await;
 
@@ -185,7 +175,7 @@ async fn detect_mode_ranks_instances_and_drives_gpio_from_the_best() {
     let res = c.trigger(3).await;
     assert_eq!(res["status"], "ng", "{res}");
     assert_instances(&res, &truths, [1, 0]);
-    let (ok, ng, _) = lines_since(&h, 0);
+    let (ok, ng, _) = h.lines_since(0);
     assert!(ng && !ok, "{:?}", h.gpio.log());
     h.running.stop().await;
 

@@ -21,10 +21,9 @@ use dcspose_bop::mesh_file::write_ply;
 use dcspose_bop::scene::{write_json, CameraEntry, SceneCamera};
 use dcspose_engine::bank::Bank;
 use dcspose_engine::calibration::{confidence, path_beside, Calibration, Evidence, FORMAT};
-use dcspose_hal::Signal;
 use dcspose_tests::{
-    checked_config, make_bank, ort_library, part_mesh, pose_of, replay_scene, start, tiny_model,
-    Client,
+    checked_config, fast_settings, make_bank, ort_library, part_mesh, pose_of, replay_scene, start,
+    tiny_model, Client,
 };
 use dcspose_tests::{OBJ, PART};
 use dcspose_vision::geometry::rotation_angle_deg;
@@ -170,13 +169,6 @@ fn config(dir: &Path, lib: &Path, bank: &Path, pipeline: &str) -> dcspose_config
     checked_config(dir, &text)
 }
 
-/// Which of ok / ng went active in the GPIO log since entry `from`, and its length.
-fn lines_since(h: &dcspose_tests::Harness, from: usize) -> (bool, bool, usize) {
-    let log = h.gpio.log();
-    let on = |s| log[from..].iter().any(|t| t.signal == s && t.active);
-    (on(Signal::Ok), on(Signal::Ng), log.len())
-}
-
 /// Writes the acceptance calibration of `bank` (its part, its fingerprint) at `threshold`.
 fn write_calibration(bank: &Path, threshold: f32) {
     let b = Bank::open(bank, None).unwrap();
@@ -249,9 +241,7 @@ async fn a_pile_in_a_taught_tray_gives_verified_ranked_instances_an_empty_tray_e
     let truths = record(dir.path(), &grid);
     let bank = make_bank(dir.path(), &grid, &lib);
     let cfg = config(dir.path(), &lib, &bank, "");
-    let mut settings = dcspose_daemon::settings::Settings::from_config(&cfg);
-    settings.pipeline.pulse =
-        dcspose_daemon::settings::ResultPulse::both(std::time::Duration::from_millis(1));
+    let settings = fast_settings(&cfg);
 
     // Without a calibration the pile's instances carry their raw verification scores.
     let h = start(&settings, replay_scene(dir.path()), &cfg).await;
@@ -275,7 +265,7 @@ async fn a_pile_in_a_taught_tray_gives_verified_ranked_instances_an_empty_tray_e
         (&"failed".into(), &"empty".into()),
         "{res}"
     );
-    let (ok, ng, n) = lines_since(&h, 0);
+    let (ok, ng, n) = h.lines_since(0);
     assert!(ng && !ok, "{:?}", h.gpio.log());
 
     // The pile: ok from the best, ranked, verified.
@@ -299,13 +289,13 @@ async fn a_pile_in_a_taught_tray_gives_verified_ranked_instances_an_empty_tray_e
             "confidence {got}, want {want}: {c}"
         );
     }
-    let (ok, ng, n) = lines_since(&h, n);
+    let (ok, ng, n) = h.lines_since(n);
     assert!(ok && !ng, "{:?}", h.gpio.log());
 
     // Parts that are not configured: never ok.
     let res = c.trigger(3).await;
     assert_ne!(res["status"], "ok", "{res}");
-    let (ok, ng, _) = lines_since(&h, n);
+    let (ok, ng, _) = h.lines_since(n);
     assert!(ng && !ok, "{:?}", h.gpio.log());
     h.running.stop().await;
 

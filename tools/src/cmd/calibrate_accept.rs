@@ -22,7 +22,8 @@ use clap::Parser;
 use dcspose_bop::mesh_file::{load_mesh, write_ply};
 use dcspose_engine::bank::Bank;
 use dcspose_engine::calibration::{
-    choose_threshold, path_beside, strict_threshold, Calibration, Evidence, ANCHOR, FORMAT,
+    choose_threshold, highest_negative, path_beside, strict_threshold, Calibration, Evidence,
+    ANCHOR, FORMAT,
 };
 use dcspose_vision::mesh::Units;
 use rand::seq::SliceRandom;
@@ -270,11 +271,7 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             )
         }
     };
-    let highest_negative = samples
-        .iter()
-        .filter(|x| !x.1)
-        .map(|x| x.0)
-        .fold(0.0f32, f32::max);
+    let highest_negative = highest_negative(&samples);
     let count = |correct: bool| {
         samples
             .iter()
@@ -346,30 +343,15 @@ fn pick_shapes(dir: &Path, count: usize, seed: u64) -> anyhow::Result<Vec<PathBu
 /// `(scene, image, object)` of an estimate.
 type Key = (u64, u64, u64);
 
-/// The rows `(key, score)` of a BOP results CSV.
+/// The rows `(key, score)` of a BOP results CSV (the project's reader).
 fn result_rows(csv: &Path) -> anyhow::Result<Vec<(Key, f32)>> {
-    let text =
-        std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
-    let mut rows = Vec::new();
-    for (n, line) in text.lines().enumerate().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        let parse = || -> Option<(Key, f32)> {
-            Some((
-                (
-                    f.first()?.parse().ok()?,
-                    f.get(1)?.parse().ok()?,
-                    f.get(2)?.parse().ok()?,
-                ),
-                f.get(3)?.parse().ok()?,
-            ))
-        };
-        rows.push(
-            parse().with_context(|| {
-                format!("{} line {}: not a BOP result row", csv.display(), n + 1)
-            })?,
-        );
-    }
-    Ok(rows)
+    Ok(dcspose_bop::results::read_results(csv)?
+        .into_iter()
+        .map(|r| {
+            let key = (r.scene_id as u64, r.im_id as u64, r.obj_id as u64);
+            (key, r.score as f32)
+        })
+        .collect())
 }
 
 /// The estimates `dcspose eval` matched to a ground-truth instance (`scored[].correct`).
