@@ -15,6 +15,7 @@ checks, as a PLC programmer would rely on:
   * an overlapping command is answered busy (reason 1) by the bridge: origin 2 and
     sequence number 0xFFFFFFFF, never 0; the measured command keeps its result block
     (110 = its counter, status ok, its slot) so its pose can still be read.
+  * slot 0's picks are in range: flags (+18) use bit 0 only, visible (+19) is 0..1000.
 Exits non-zero with a message on the first violation. Used by scripts/plc_test.sh.
 """
 
@@ -142,6 +143,10 @@ def run(plc, poll_ms, n_back, n_overlap, delay_ms):
         got = (block[RESULT_CMD - ACK], block[STATUS - ACK], block[ORIGIN - ACK], block[COUNT - ACK])
         if got != (first, OK, ORIGIN_DAEMON, a["count"]) or a["count"] < 1:
             fail(f"the result block does not hold command {first}'s result: (110, 107, 112, 109) = {got}")
+        # Slot 0's picks: flags with only bit 0 (pickable) in use, visible per mille.
+        flags, visible = block[SLOTS - ACK + 18], block[SLOTS - ACK + 19]
+        if flags & ~1 or visible > 1000:
+            fail(f"slot 0's picks (+18 flags, +19 visible) out of range: {flags}, {visible}")
         if block[ACK - ACK] != second:
             fail(f"acknowledge {block[0]} after both commands, expected {second}")
         pairs.append((first, second))

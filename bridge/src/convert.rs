@@ -101,6 +101,8 @@ impl Converter {
                     .and_then(|n| self.parts.iter().position(|p| p == n))
                     .map_or(0, |i| i as u16 + 1),
                 grasp,
+                pickable: inst.pickable,
+                visible: inst.visible,
             });
         }
         let status = if reason.is_some() {

@@ -6,7 +6,7 @@
 //! in-process fake behind the same trait.
 
 use dcspose_protocol::reply::DecodeError;
-use dcspose_protocol::result::part_name;
+use dcspose_protocol::result::{part_name, Pose as WirePose};
 use dcspose_protocol::{
     Command, Event, Flange, Message, Outcome, Phase, PoseResult, Reply, Request, RobotFrame,
     RobotInfo, TriggerRequest,
@@ -85,6 +85,11 @@ pub struct Instance {
     /// The daemon's base pose and grasps, or why there are none (`None`: the daemon has
     /// no `[robot]` section).
     pub robot: Option<RobotFrame>,
+    /// The daemon's `visible` share, 0..1 (0 when it gives none: segment mode, older
+    /// daemons).
+    pub visible: f32,
+    /// The daemon's `pickable` (false when it gives none).
+    pub pickable: bool,
 }
 
 /// A result as the bridge needs it.
@@ -118,20 +123,35 @@ pub trait DaemonConn: Send + 'static {
     fn result(&mut self, seq: u64) -> impl Future<Output = Result<DaemonResult, LinkError>> + Send;
 }
 
-/// The bridge's view of a daemon result (one instance: the daemon reports one pose, with
-/// its robot frame as the daemon computed it).
+/// The bridge's view of a daemon result, its instances in the daemon's order (slot 0 is
+/// the daemon's first). The first is the top-level pose, with the robot frame the
+/// daemon computed for it and the first entry of `instances` for its picks; the further
+/// entries of `instances` (detect mode) follow only when the daemon has no `[robot]`
+/// section: the daemon gives a base pose for its first instance alone, and the bridge
+/// computes none, so a base-frame result has one instance.
 pub fn from_wire(r: &PoseResult) -> DaemonResult {
     let (reason, instances) = match r.outcome {
         Outcome::Pose { pose, score, .. } => {
-            let rm: [f64; 9] = pose.r.map(f64::from);
-            let t: [f64; 3] = pose.t.map(f64::from);
-            let inst = Instance {
+            let first = r.instances.first();
+            let mut v = vec![Instance {
                 part: r.part.as_ref().map(|p| p.to_string()),
-                pose: Pose::from_bop(&rm, &t),
+                pose: camera_pose(&pose),
                 score: score as f64,
                 robot: r.robot.clone(),
-            };
-            (None, vec![inst])
+                visible: first.map_or(0.0, |i| i.visible),
+                pickable: first.is_some_and(|i| i.pickable),
+            }];
+            if r.robot.is_none() {
+                v.extend(r.instances.iter().skip(1).map(|i| Instance {
+                    part: Some(i.part.to_string()),
+                    pose: camera_pose(&i.pose),
+                    score: i.score as f64,
+                    robot: None,
+                    visible: i.visible,
+                    pickable: i.pickable,
+                }));
+            }
+            (None, v)
         }
         Outcome::Failed(f) => {
             let name = serde_json::to_value(f)
@@ -146,6 +166,13 @@ pub fn from_wire(r: &PoseResult) -> DaemonResult {
         reason,
         instances,
     }
+}
+
+/// A wire pose (row-major `R`, `t` in mm) as `camera_from_object`.
+fn camera_pose(p: &WirePose) -> Pose {
+    let rm: [f64; 9] = p.r.map(f64::from);
+    let t: [f64; 3] = p.t.map(f64::from);
+    Pose::from_bop(&rm, &t)
 }
 
 /// The daemon over its Unix socket.

@@ -70,7 +70,7 @@ pub const BRIDGE_SEQ: u32 = u32::MAX;
 pub const KEPT_ANSWERS: usize = 100;
 /// The first instance slot.
 pub const SLOTS: u16 = 120;
-/// Registers per slot: x, y, z, o1..o4 (f32), score (f32), part, grasp, 2 spare.
+/// Registers per slot: x, y, z, o1..o4 (f32), score (f32), part, grasp, flags, visible.
 pub const SLOT_LEN: u16 = 20;
 /// Offset of the score in a slot.
 pub const SLOT_SCORE: u16 = 14;
@@ -78,6 +78,15 @@ pub const SLOT_SCORE: u16 = 14;
 pub const SLOT_PART: u16 = 16;
 /// Offset of the grasp number in a slot (0: the object pose; n: grasp n).
 pub const SLOT_GRASP: u16 = 17;
+/// Offset of the flags in a slot (a bit field: [`FLAG_PICKABLE`]; the other bits are
+/// reserved and 0).
+pub const SLOT_FLAGS: u16 = 18;
+/// Offset of the visible share in a slot, per mille (0..1000; 0 when the daemon gives
+/// none).
+pub const SLOT_VISIBLE: u16 = 19;
+/// Flags bit 0: the daemon's `pickable` (accepted, mostly visible, nothing measured on
+/// top of it). A PLC picks the first slot with this bit set.
+pub const FLAG_PICKABLE: u16 = 1;
 /// The most slots a bridge may have (the vision block stays one 125-register read).
 pub const MAX_SLOTS: u16 = 16;
 
@@ -274,6 +283,30 @@ pub struct Slot {
     pub part: u16,
     /// 0: `pose` is the object's; n: it is the tool pose of the part's grasp n.
     pub grasp: u16,
+    /// The daemon's `pickable` (flags bit 0).
+    pub pickable: bool,
+    /// The daemon's `visible` share, 0..1 (0 when it gives none).
+    pub visible: f32,
+}
+
+impl Slot {
+    /// The flags register: [`FLAG_PICKABLE`] when pickable, the other bits 0.
+    pub fn flags(&self) -> u16 {
+        if self.pickable {
+            FLAG_PICKABLE
+        } else {
+            0
+        }
+    }
+
+    /// The visible share in per mille, rounded, 0..1000 (0 for a value that is not a
+    /// number).
+    pub fn visible_per_mille(&self) -> u16 {
+        if self.visible.is_nan() {
+            return 0;
+        }
+        (self.visible.clamp(0.0, 1.0) * 1000.0).round() as u16
+    }
 }
 
 /// A complete result to publish.
@@ -553,6 +586,8 @@ impl Registers {
                 }
                 self.set(base + SLOT_PART, s.part);
                 self.set(base + SLOT_GRASP, s.grasp);
+                self.set(base + SLOT_FLAGS, s.flags());
+                self.set(base + SLOT_VISIBLE, s.visible_per_mille());
             }
         }
         let e = LOG_ENTRY as usize;

@@ -3,11 +3,14 @@
 //! and the daemon's own base pose and grasps copied into the slot.
 
 use dcspose_bridge::convert::{camera_numbers, Converter};
-use dcspose_bridge::link::{DaemonResult, Instance, Trigger};
+use dcspose_bridge::link::{from_wire, DaemonResult, Instance, Trigger};
 use dcspose_bridge::registers::{Command, Reason, Status};
-use dcspose_protocol::result::Pose as WirePose;
+use dcspose_protocol::result::{part_name, Instance as WireInstance, Pose as WirePose};
 use dcspose_protocol::robot::Numbers;
-use dcspose_protocol::{BaseError, BasePose, Flange, GraspPose, RobotFrame, RobotInfo};
+use dcspose_protocol::{
+    BaseError, BasePose, Flange, GraspPose, Outcome, PoseResult, RobotFrame, RobotInfo, Source,
+    TriggerRequest,
+};
 use dcspose_robot::Pose;
 use glam::{DMat3, DVec3};
 
@@ -90,6 +93,8 @@ fn result(robot: Option<RobotFrame>) -> DaemonResult {
             ),
             score: 0.9,
             robot,
+            visible: 0.93,
+            pickable: true,
         }],
     }
 }
@@ -119,6 +124,7 @@ fn slots_carry_the_daemons_grasp_or_base_pose_or_the_camera_pose() {
     );
     let s = out.slots[0];
     assert_eq!((s.part, s.grasp, s.score), (2, 2, 0.9));
+    assert_eq!((s.pickable, s.visible), (true, 0.93), "the daemon's picks");
     assert_eq!(s.pose, [500.0, 10.0, 100.0, -10.0, 0.0, 180.0, 0.0]);
     // No grasp: the object's base pose, grasp number 0.
     let s = c.publish(&result(Some(located(&[])))).slots[0];
@@ -159,4 +165,87 @@ fn slots_carry_the_daemons_grasp_or_base_pose_or_the_camera_pose() {
         (out.status, out.reason, out.slots.len()),
         (Some(Status::Failed), Some(Reason::NotFound), 0)
     );
+}
+
+/// A detect-mode result on the wire: instances at x = 10, 20, 30 mm (identity rotation),
+/// the daemon's order, with the given picks; the top level is the first instance's.
+fn detect_result(picks: &[(bool, f32)], robot: Option<RobotFrame>) -> PoseResult {
+    let mut r = PoseResult::failed(
+        4,
+        0,
+        Source::Socket,
+        &TriggerRequest::default(),
+        dcspose_protocol::Failure::NotFound,
+    );
+    let pose_at = |x: f32| WirePose {
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        t: [x, 5.0, 600.0],
+    };
+    for (k, &(pickable, visible)) in picks.iter().enumerate() {
+        let inst = WireInstance {
+            part: part_name(if k == 1 { "bolt" } else { "nut" }).unwrap(),
+            pose: pose_at(10.0 * (k + 1) as f32),
+            score: 0.9 - 0.1 * k as f32,
+            match_score: 0.8,
+            bbox: [0, 0, 10, 10],
+            visible,
+            pickable,
+        };
+        r.instances.push(inst).unwrap();
+    }
+    let first = r.instances[0].clone();
+    r.part = Some(first.part);
+    r.outcome = Outcome::Pose {
+        pose: first.pose,
+        score: first.score,
+        accepted: true,
+    };
+    r.robot = robot;
+    r
+}
+
+#[test]
+fn slots_follow_the_daemons_instance_order_with_their_picks() {
+    let c = conv();
+    let picks = [(false, 0.71), (true, 0.96), (true, 0.85)];
+    // Camera frame (no [robot]): every instance, slot k = the daemon's instance k.
+    let wire = detect_result(&picks, None);
+    let out = c.publish(&from_wire(&wire));
+    assert_eq!((out.status, out.base_frame), (Some(Status::Ok), false));
+    assert_eq!(out.slots.len(), 3);
+    for (k, (s, w)) in out.slots.iter().zip(&wire.instances).enumerate() {
+        assert_eq!((s.pickable, s.visible), picks[k], "slot {k}");
+        assert_eq!(s.pose[..3], w.pose.t, "slot {k}");
+        assert_eq!(s.score, w.score, "slot {k}");
+        let part = c.parts.iter().position(|p| p == w.part.as_str()).unwrap();
+        assert_eq!(s.part as usize, part + 1, "slot {k}");
+    }
+    // The PLC's pick: the first pickable slot is the daemon's first pickable instance.
+    assert_eq!(out.slots.iter().position(|s| s.pickable), Some(1));
+
+    // Base frame: the daemon's base pose is its first instance's only, so one slot, with
+    // that instance's picks (never a camera-frame pose under frame 1).
+    let base = BasePose {
+        pose: WirePose::default(),
+        robot: Numbers::new([500.0, 10.0, 95.0], &[-10.0, 0.0, 180.0]),
+    };
+    let located = RobotFrame::Located {
+        base,
+        grasps: Default::default(),
+    };
+    let out = c.publish(&from_wire(&detect_result(&picks, Some(located))));
+    assert!(out.base_frame);
+    assert_eq!(out.slots.len(), 1);
+    let s = out.slots[0];
+    assert_eq!(
+        (s.pose, s.pickable, s.visible),
+        (base.robot.slot(), false, 0.71)
+    );
+
+    // Segment mode (no instances): the top-level pose, not pickable, visible 0.
+    let mut seg = detect_result(&picks, None);
+    seg.instances.clear();
+    let out = c.publish(&from_wire(&seg));
+    assert_eq!(out.slots.len(), 1);
+    assert_eq!((out.slots[0].pickable, out.slots[0].visible), (false, 0.0));
 }

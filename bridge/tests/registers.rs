@@ -2,7 +2,8 @@
 //! exception codes of bad reads and writes, word order, a result that appears whole
 //! with one data-ready step, overlapping commands (answers in command order, the
 //! acknowledge counter never going back, `busy` in the answer log only, bridge-made
-//! answers marked), and a register code for every reason the daemon gives.
+//! answers marked), the picks in each slot's flags and visible registers, and a register
+//! code for every reason the daemon gives.
 
 use dcspose_bridge::registers::*;
 use tokio_modbus::ExceptionCode;
@@ -93,6 +94,7 @@ fn results_appear_whole_with_one_data_ready_step_in_either_word_order() {
             score: 0.875,
             part: 2,
             grasp: 1,
+            ..Slot::default()
         };
         r.finish(
             1,
@@ -191,6 +193,121 @@ fn busy_and_fault_answer_at_once_and_every_command_gets_one_result() {
     assert_eq!(at(&r, HEARTBEAT), h.wrapping_add(1));
 }
 
+/// Takes command `counter` and answers it with the daemon's result `seq` and `slots`.
+fn measure(r: &mut Registers, counter: u16, seq: u32, slots: Vec<Slot>) {
+    let cmd = r.write(CMD, &[counter]).unwrap().unwrap();
+    r.begin(&cmd).unwrap();
+    r.finish(
+        counter,
+        &Published {
+            seq: Some(seq),
+            status: Some(Status::Ok),
+            slots,
+            ..Published::default()
+        },
+    );
+}
+
+#[test]
+fn picks_land_in_each_slots_flags_and_visible_registers_in_the_daemons_order() {
+    for order in [WordOrder::HighFirst, WordOrder::LowFirst] {
+        let mut r = idle(4, order);
+        let at_pose = |x: f32| [x, 2.0, 600.0, 10.0, 20.0, 30.0, 0.0];
+        // The daemon's order: not pickable, pickable, pickable (the PLC takes slot 1).
+        let picks = [(false, 0.71f32), (true, 0.96), (true, 0.8004)];
+        let slots: Vec<Slot> = picks
+            .iter()
+            .enumerate()
+            .map(|(k, &(pickable, visible))| Slot {
+                pose: at_pose(k as f32),
+                score: 0.9,
+                part: 1,
+                grasp: 0,
+                pickable,
+                visible,
+            })
+            .collect();
+        measure(&mut r, 1, 3, slots.clone());
+        assert_eq!(at(&r, COUNT), 3);
+        let want = [(0, 710), (1, 960), (1, 800), (0, 0)];
+        for (k, (flags, per_mille)) in want.into_iter().enumerate() {
+            let b = SLOTS + k as u16 * SLOT_LEN;
+            let w = r.read(b, SLOT_LEN).unwrap();
+            assert_eq!((w[18], w[19]), (flags, per_mille), "slot {k}");
+            assert_eq!(at(&r, b + SLOT_FLAGS) & FLAG_PICKABLE, flags, "slot {k}");
+            assert_eq!(at(&r, b + SLOT_VISIBLE), per_mille, "slot {k}");
+            if k < 3 {
+                // The slot's order is the daemon's: its x says which instance it is.
+                assert_eq!(f32_at(&r, b, order), k as f32, "slot {k}");
+            }
+        }
+        // The PLC's rule: the first slot with bit 0 set.
+        let flags_of = |k: u16| at(&r, SLOTS + k * SLOT_LEN + SLOT_FLAGS);
+        let first = (0..at(&r, COUNT)).find(|&k| flags_of(k) & 1 == 1);
+        assert_eq!(first, Some(1));
+
+        // The picks change nothing else of a slot: the same instance without them reads
+        // the same 18 registers, and 0 in +18 and +19.
+        let mut plain = idle(4, order);
+        let bare: Vec<Slot> = slots
+            .iter()
+            .map(|s| Slot {
+                pickable: false,
+                visible: 0.0,
+                ..*s
+            })
+            .collect();
+        measure(&mut plain, 1, 3, bare);
+        for k in 0..4 {
+            let b = SLOTS + k * SLOT_LEN;
+            let (a, p) = (
+                r.read(b, SLOT_LEN).unwrap(),
+                plain.read(b, SLOT_LEN).unwrap(),
+            );
+            assert_eq!(a[..18], p[..18], "slot {k}");
+            assert_eq!(p[18..], [0, 0], "slot {k}");
+        }
+        assert_eq!(r.read(ACK, SLOTS - ACK), plain.read(ACK, SLOTS - ACK));
+
+        // The next result with fewer instances clears the slots it no longer uses.
+        measure(&mut r, 2, 4, vec![slots[2]]);
+        let w = r.read(SLOTS, 2 * SLOT_LEN).unwrap();
+        assert_eq!((w[18], w[19]), (1, 800));
+        assert!(w[20..].iter().all(|v| *v == 0), "{w:?}");
+    }
+}
+
+#[test]
+fn the_visible_share_is_rounded_per_mille_within_0_to_1000() {
+    for (visible, want) in [
+        (0.0f32, 0),
+        (0.0004, 0),
+        (0.0006, 1),
+        (0.5, 500),
+        (0.9996, 1000),
+        (1.0, 1000),
+        (1.2, 1000),
+        (-0.1, 0),
+        (f32::NAN, 0),
+    ] {
+        let s = Slot {
+            visible,
+            ..Slot::default()
+        };
+        assert_eq!(s.visible_per_mille(), want, "{visible}");
+    }
+    let flags = |pickable| {
+        Slot {
+            pickable,
+            ..Slot::default()
+        }
+        .flags()
+    };
+    assert_eq!((flags(false), flags(true)), (0, FLAG_PICKABLE));
+    assert_eq!(FLAG_PICKABLE, 1, "bit 0 (docs/modbus.md)");
+    assert_eq!((SLOT_FLAGS, SLOT_VISIBLE, SLOT_LEN), (18, 19, 20));
+}
+
 /// Answer log entry `k` (0: newest).
 fn log(r: &Registers, k: u16) -> Vec<u16> {
     r.read(LOG + k * LOG_ENTRY, LOG_ENTRY).unwrap()
@@ -205,6 +322,7 @@ fn overlapping_commands_are_answered_in_order_and_the_measured_poses_stay() {
         score: 0.9,
         part: 1,
         grasp: 0,
+        ..Slot::default()
     };
     let ok = Published {
         seq: Some(0),

@@ -1,6 +1,7 @@
 //! The bridge over real Modbus/TCP (tokio-modbus's client on loopback) against an
 //! in-process fake daemon behind the [`Daemon`] trait: a trigger through registers (with
-//! the flange pose) gives the fake's base-frame grasp in the slot, the heartbeat moves, a daemon outage shows
+//! the flange pose) gives the fake's base-frame grasp and its picks (flags, visible) in
+//! the slot, the heartbeat moves, a daemon outage shows
 //! `fault` and recovers, bad requests get exception codes, and a client outside the
 //! allow-list is refused.
 
@@ -83,10 +84,15 @@ impl DaemonConn for FakeConn {
                     base: BasePose::default(),
                     grasps: [grasp()].into_iter().collect(),
                 }),
+                visible: PICK_VISIBLE,
+                pickable: true,
             }],
         })
     }
 }
+
+/// The fake daemon's instance's visible share (it is pickable).
+const PICK_VISIBLE: f32 = 0.873;
 
 /// The fake daemon's grasp (its robot frame is the daemon's: the bridge copies it).
 fn grasp() -> GraspPose {
@@ -184,6 +190,12 @@ async fn trigger_through_registers_gives_the_daemons_base_frame_grasp() {
         for (i, w) in grasp().robot.slot().iter().enumerate() {
             assert_eq!(v.pose_value(0, i as u16), *w, "{i}");
         }
+        // Its picks: flags bit 0 set, the visible share per mille; the second slot empty.
+        assert_eq!(v.at(reg::SLOTS + reg::SLOT_FLAGS), reg::FLAG_PICKABLE);
+        assert_eq!(v.at(reg::SLOTS + reg::SLOT_VISIBLE), 873, "{PICK_VISIBLE}");
+        let second = reg::SLOTS + reg::SLOT_LEN;
+        assert_eq!(v.at(second + reg::SLOT_FLAGS), 0);
+        assert_eq!(v.at(second + reg::SLOT_VISIBLE), 0);
         let t = r.fake.triggers.lock().unwrap().clone();
         assert_eq!(
             t,
