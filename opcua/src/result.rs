@@ -1,9 +1,9 @@
 //! Owns the mapping of a daemon result (docs/protocol.md "Result object") to OPC 40100-1:
 //! the `ResultDataType` that `GetResultById` returns and `ResultReady` carries, its
 //! `ResultState`, and its `ResultContent`: one string, the daemon's own JSON of the result
-//! (every instance with part, pose in the camera frame, base pose and grasps when the
-//! daemon has a `[robot]` section, score, status and reason), so that nothing is lost or
-//! converted twice. Also the bounded store of recent results with what their job asked.
+//! (every instance with part, pose in the camera frame, score, `visible` and `pickable`;
+//! base pose and grasps when the daemon has a `[robot]` section; status and reason), so
+//! that nothing is lost or converted twice. Also the bounded store of recent results with what their job asked.
 
 use crate::types::{
     ConfigurationId, JobId, MeasId, PartId, ProcessingTimes, ProductId, RecipeIdExternal,
@@ -181,6 +181,47 @@ mod tests {
             utc(1_700_000_000_000).to_rfc3339(),
             "2023-11-14T22:13:20.000Z"
         );
+    }
+
+    #[test]
+    fn the_content_carries_every_instances_picks() {
+        use dcspose_protocol::result::{part_name, Instance};
+        let mut r = failed(8, Failure::Busy);
+        r.outcome = Outcome::Pose {
+            pose: Default::default(),
+            score: 0.9,
+            accepted: true,
+        };
+        let picks = [(false, 0.71f32), (true, 0.96), (true, 0.5)];
+        for (k, &(pickable, visible)) in picks.iter().enumerate() {
+            let inst = Instance {
+                part: part_name("bracket").unwrap(),
+                score: 0.9 - 0.1 * k as f32,
+                visible,
+                pickable,
+                ..Instance::default()
+            };
+            r.instances.push(inst).unwrap();
+        }
+        let d = to_result_data(&r, &JobMeta::default(), "est");
+        let Some(Variant::String(s)) = d.result_content.flatten().and_then(|c| c.first().cloned())
+        else {
+            panic!("content is one string");
+        };
+        let v: serde_json::Value = serde_json::from_str(s.as_ref()).unwrap();
+        let got = v["instances"].as_array().expect("instances in the content");
+        assert_eq!(got.len(), picks.len());
+        for (k, (i, &(pickable, visible))) in got.iter().zip(&picks).enumerate() {
+            assert_eq!(i["pickable"], pickable, "instance {k}");
+            let seen = i["visible"].as_f64().expect("visible is a number");
+            assert!(
+                (seen - f64::from(visible)).abs() < 1e-3,
+                "instance {k}: {seen}"
+            );
+        }
+        // The daemon's order: the first pickable is the second instance.
+        let first = got.iter().position(|i| i["pickable"] == true);
+        assert_eq!(first, Some(1));
     }
 
     #[test]
