@@ -188,8 +188,9 @@ fn camera_pose(r: &PoseResult) -> Pose {
     Pose::from_bop(&pose.r.map(f64::from), &pose.t.map(f64::from))
 }
 
-/// The slot equals the socket's result: status, sequence number, score, frame flag, and
-/// the first grasp's (else the base pose's) numbers bit for bit. Returns the base pose.
+/// The slot equals the socket's result: status, sequence number, score, frame flag, the
+/// first grasp's (else the base pose's) numbers bit for bit, and the first instance's
+/// picks. Returns the base pose.
 fn assert_slot_is_the_socket_result(v: &Vision, r: &PoseResult, what: &str) -> Pose {
     let dcspose_protocol::Outcome::Pose { score, .. } = r.outcome else {
         panic!("{what}: no pose: {r:?}")
@@ -208,6 +209,18 @@ fn assert_slot_is_the_socket_result(v: &Vision, r: &PoseResult, what: &str) -> P
     assert_eq!(v.at(reg::SLOTS + reg::SLOT_GRASP), id, "{what}");
     let got: Vec<f32> = (0..7).map(|i| v.pose_value(0, i)).collect();
     assert_eq!(got, want, "{what}: registers vs socket");
+    // The picks of the daemon's first instance (none in segment mode: flags and visible 0).
+    let first = r.instances.first();
+    let flags = first.is_some_and(|i| i.pickable) as u16 * reg::FLAG_PICKABLE;
+    let visible = first.map_or(0, |i| (i.visible * 1000.0).round() as u16);
+    assert_eq!(
+        (
+            v.at(reg::SLOTS + reg::SLOT_FLAGS),
+            v.at(reg::SLOTS + reg::SLOT_VISIBLE)
+        ),
+        (flags, visible),
+        "{what}: picks"
+    );
     Pose::from_bop(&base.pose.r.map(f64::from), &base.pose.t.map(f64::from))
 }
 
