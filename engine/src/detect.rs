@@ -14,13 +14,14 @@
 
 use std::time::{Duration, Instant};
 
+use dcspose_vision::edges::{rgb_edges, EdgeScratch};
 use dcspose_vision::geometry::{Intrinsics, Pose};
 use dcspose_vision::image::{BBox, DepthImage, MaskImage, RgbImage};
 use dcspose_vision::matching::TopK;
 use dcspose_vision::mesh::Mesh;
 use dcspose_vision::proposals::{drop_small_components, Proposal, ProposalParams, Proposer};
 use dcspose_vision::rank::{rank, suppress, Candidate, Strategy};
-use dcspose_vision::verify::{Verification, Verifier, VerifyParams};
+use dcspose_vision::verify::{OutlineEvidence, Verification, Verifier, VerifyParams};
 use glam::DVec3;
 
 use crate::estimate::{guarded_icp, Engine, EstimateError, EstimateOptions, Refine};
@@ -172,6 +173,9 @@ pub struct DetectScratch {
     measured: Vec<Option<f64>>,
     /// The frame's foreground (the point-pair source's scene).
     fg: Option<MaskImage>,
+    /// The colour frame's intensity edges (the joint selection's outline evidence).
+    edges: Option<MaskImage>,
+    edge_scratch: EdgeScratch,
     /// Joint selection's claimed pixels.
     claimed: Vec<u8>,
     /// The foreground's blob filter's scratch (pixels of one blob, its search stack).
@@ -318,8 +322,18 @@ impl Engine {
             }
             if opts.pool.joint {
                 let t0 = Instant::now();
-                let fg = sc.fg.as_ref().filter(|_| opts.pool.sources.ppf);
-                self.joint_select(v, &mut sc.found, depth, k, fg, opts, &mut sc.claimed)?;
+                let edges = if opts.pool.rgb_edges && rgb.width == w && rgb.height == h {
+                    let e = sc.edges.get_or_insert_with(|| MaskImage::new(w, h));
+                    rgb_edges(rgb, &opts.pool.edges, e, &mut sc.edge_scratch);
+                    Some(&*e)
+                } else {
+                    None
+                };
+                let evidence = OutlineEvidence {
+                    foreground: sc.fg.as_ref().filter(|_| opts.pool.sources.ppf),
+                    edges,
+                };
+                self.joint_select(v, &mut sc.found, depth, k, evidence, opts, &mut sc.claimed)?;
                 tm.verify += t0.elapsed();
             }
             Ok(())

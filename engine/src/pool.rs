@@ -14,11 +14,12 @@
 
 use std::time::Instant;
 
+use dcspose_vision::edges::EdgeParams;
 use dcspose_vision::geometry::{Intrinsics, Pose};
 use dcspose_vision::image::{BBox, DepthImage, MaskImage};
 use dcspose_vision::mesh::Mesh;
 use dcspose_vision::ppf::{scene_cloud, Oriented, PpfModel, PpfParams, SceneCloudParams};
-use dcspose_vision::verify::{Verification, Verifier, VerifyParams};
+use dcspose_vision::verify::{OutlineEvidence, Verification, Verifier, VerifyParams};
 use rayon::prelude::*;
 
 use crate::detect::{DetectOptions, DetectTimings, Instance};
@@ -70,6 +71,13 @@ pub struct PoolOptions {
     /// the resting line supported, an outline that runs on into measured surface is the
     /// mark of a part fitted into something else (a stranger, a neighbour).
     pub joint_edge_weight: f32,
+    /// The joint selection's outline also counts the colour frame's intensity edges as
+    /// support (thin parts, whose outline barely steps the depth)... Off by default: on
+    /// the development sets it found more correct poses but let a disc on a stranger
+    /// cylinder's top pass its calibrated threshold (docs/ppf.md "RGB edges").
+    pub rgb_edges: bool,
+    /// ...found with these settings.
+    pub edges: EdgeParams,
 }
 
 impl Default for PoolOptions {
@@ -85,6 +93,8 @@ impl Default for PoolOptions {
             // Chosen on the development sets (docs/ppf.md "Verification").
             foreground_outline: true,
             joint_edge_weight: 0.9,
+            rgb_edges: false,
+            edges: EdgeParams::default(),
         }
     }
 }
@@ -232,21 +242,25 @@ impl Engine {
         cands: &mut Vec<Instance>,
         depth: &DepthImage,
         k: &Intrinsics,
-        foreground: Option<&MaskImage>,
+        evidence: OutlineEvidence<'_>,
         opts: &DetectOptions,
         claimed: &mut Vec<u8>,
     ) -> Result<(), EstimateError> {
-        let fg = foreground.filter(|_| opts.pool.foreground_outline);
+        let evidence = OutlineEvidence {
+            foreground: evidence.foreground.filter(|_| opts.pool.foreground_outline),
+            edges: evidence.edges.filter(|_| opts.pool.rgb_edges),
+        };
         let meshes: Vec<&Mesh> = cands
             .iter()
             .map(|c| self.mesh(c.obj_id).ok_or(EstimateError::NoMesh(c.obj_id)))
             .collect::<Result<_, _>>()?;
-        let params = match fg {
-            Some(_) => VerifyParams {
+        let params = if evidence.foreground.is_some() || evidence.edges.is_some() {
+            VerifyParams {
                 edge_weight: opts.pool.joint_edge_weight,
                 ..opts.verify
-            },
-            None => opts.verify,
+            }
+        } else {
+            opts.verify
         };
         let share = cands.len().div_ceil(verifiers.len().max(1)).max(1);
         let mut claims: Vec<Vec<u32>> = vec![Vec::new(); cands.len()];
@@ -258,8 +272,16 @@ impl Engine {
             .for_each(|(((cs, cl), ms), v)| {
                 v.params = params;
                 for ((c, list), m) in cs.iter_mut().zip(cl.iter_mut()).zip(ms) {
-                    c.verification =
-                        v.verify_claiming(m, &c.pose, depth, k, &c.bbox, None, fg, Some(list));
+                    c.verification = v.verify_claiming(
+                        m,
+                        &c.pose,
+                        depth,
+                        k,
+                        &c.bbox,
+                        None,
+                        evidence,
+                        Some(list),
+                    );
                     c.score = c.verification.score;
                 }
             });

@@ -13,6 +13,7 @@
 //! - [`refine`]: point-to-plane ICP refinement against the measured depth.
 //! - [`segment`]: locating the part from depth (ROI, reference or fitted plane, largest component).
 //! - [`proposals`]: instance proposals without a box (foreground, depth-edge and crease cuts, components).
+//! - [`edges`]: intensity edges of the colour frame (outline evidence for thin parts).
 //! - [`verify`]: render-and-compare scoring of a pose hypothesis against the measured depth.
 //! - [`rank`]: one result per physical instance (overlap suppression) and ranking strategies.
 //! - [`template`]: rendering and preprocessing one template (bank builder, training data).
@@ -29,6 +30,7 @@
 //! `unsafe` is denied everywhere except [`matching::simd`] (runtime-detected SIMD kernels).
 #![deny(unsafe_code)]
 
+pub mod edges;
 pub mod geometry;
 pub mod image;
 pub mod matching;

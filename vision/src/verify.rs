@@ -67,7 +67,16 @@ pub struct VerifyParams {
     /// mostly hidden behind measured surface (sunk into the table or a neighbour) keeps
     /// a high depth score from the few pixels it explains; this term takes it down.
     pub coverage_exp: f32,
+    /// An intensity edge ([`OutlineEvidence::edges`]) supports an outline sample only
+    /// where the measured depth's slope along the outline's normal differs by at most
+    /// this (mm per pixel) between its two sides, each measured over
+    /// [`EDGE_SLOPE_BASE`] pixels: outside from the neighbour outwards, inside from
+    /// that far inwards on (past a thin part's side band); 0: any edge supports.
+    pub edge_slope_tol: f32,
 }
+
+/// The baseline (frame pixels) of the slopes that [`VerifyParams::edge_slope_tol`] compares.
+pub const EDGE_SLOPE_BASE: i32 = 3;
 
 impl Default for VerifyParams {
     fn default() -> Self {
@@ -83,6 +92,7 @@ impl Default for VerifyParams {
             implausible_factor: 1.0,
             // Chosen on the development sets (docs/ppf.md, "Verification").
             coverage_exp: 1.0,
+            edge_slope_tol: 0.6,
         }
     }
 }
@@ -108,6 +118,21 @@ pub struct Verification {
     pub edge_unsupported: u32,
     /// Whether the hypothesis passed the plausibility gate (its score is not reduced).
     pub plausible: bool,
+}
+
+/// Outline evidence beyond the depth step, each map frame-sized (a map of another size is
+/// ignored); an outline sample is edge-supported where any of them says so.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct OutlineEvidence<'a> {
+    /// Non-zero = above the support plane or the taught reference: an outline sample that
+    /// is foreground is supported where its outside neighbour is not (the part ends where
+    /// the table or tray begins, as along the line where a part rests on the table and
+    /// the depth runs on without a step).
+    pub foreground: Option<&'a MaskImage>,
+    /// Non-zero = an intensity edge of the colour frame ([`crate::edges::rgb_edges`]): an
+    /// outline sample is supported where it or its outside neighbour is one (a thin part
+    /// whose outline barely steps the depth).
+    pub edges: Option<&'a MaskImage>,
 }
 
 /// Scores pose hypotheses against a frame's measured depth.
@@ -144,7 +169,16 @@ impl Verifier {
         bbox: &BBox,
         mask: Option<&MaskImage>,
     ) -> Verification {
-        self.verify_claiming(mesh, pose, depth, k, bbox, mask, None, None)
+        self.verify_claiming(
+            mesh,
+            pose,
+            depth,
+            k,
+            bbox,
+            mask,
+            OutlineEvidence::default(),
+            None,
+        )
     }
 
     /// [`Self::verify`], also writing into `claims` (cleared first) the frame pixels the
@@ -152,14 +186,10 @@ impl Verifier {
     /// (`x - x % step`, `y - y % step`) so that the claims of hypotheses with different
     /// windows can be compared (joint selection).
     ///
-    /// `foreground` (frame-sized, non-zero = above the support plane or the taught
-    /// reference) adds the work area's own outline evidence: an outline sample that is
-    /// foreground is edge-supported also where its outside neighbour is not (the part
-    /// ends where the table or tray begins, as along the line where a part rests on the
-    /// table and the depth runs on without a step).
+    /// `evidence` adds outline evidence beyond the depth step ([`OutlineEvidence`]).
     #[expect(
         clippy::too_many_arguments,
-        reason = "verify's inputs, the foreground and the claims list"
+        reason = "verify's inputs, the outline evidence and the claims list"
     )]
     pub fn verify_claiming(
         &mut self,
@@ -169,12 +199,18 @@ impl Verifier {
         k: &Intrinsics,
         bbox: &BBox,
         mask: Option<&MaskImage>,
-        foreground: Option<&MaskImage>,
+        evidence: OutlineEvidence<'_>,
         mut claims: Option<&mut Vec<u32>>,
     ) -> Verification {
-        let fg = foreground
-            .filter(|f| f.width == k.width && f.height == k.height)
+        let frame_sized = |m: &&MaskImage| m.width == k.width && m.height == k.height;
+        let fg = evidence
+            .foreground
+            .filter(frame_sized)
             .map(|f| f.data.as_slice());
+        let edges = evidence
+            .edges
+            .filter(frame_sized)
+            .map(|e| e.data.as_slice());
         if let Some(c) = claims.as_deref_mut() {
             c.clear();
         }
@@ -234,7 +270,7 @@ impl Verifier {
                             if outline {
                                 self.count_outline(
                                     depth,
-                                    fg,
+                                    (fg, edges),
                                     (x0, y0, s, fw),
                                     (lx, ly, lw, lh),
                                     m,
@@ -290,7 +326,7 @@ impl Verifier {
     fn count_outline(
         &self,
         depth: &DepthImage,
-        fg: Option<&[u8]>,
+        (fg, edges): (Option<&[u8]>, Option<&[u8]>),
         frame: (i32, i32, i32, usize),
         (lx, ly, lw, lh): (i32, i32, i32, i32),
         m: f32,
@@ -299,7 +335,38 @@ impl Verifier {
         let (x0, y0, s, fw) = frame;
         let at = |x: i32, y: i32| (y0 + s * y) as usize * fw + (x0 + s * x) as usize;
         // A foreground sample whose neighbour is background ends where the work area does.
-        let fg = fg.filter(|f| f[at(lx, ly)] != 0);
+        let here = at(lx, ly);
+        let fg = fg.filter(|f| f[here] != 0);
+        let edge = |i: usize| edges.is_some_and(|e| e[i] != 0 || e[here] != 0);
+        let (fx, fy) = (x0 + s * lx, y0 + s * ly);
+        let (w, h) = (fw as i32, (depth.data.len() / fw.max(1)) as i32);
+        let d = |x: i32, y: i32| {
+            if x < 0 || y < 0 || x >= w || y >= h {
+                0.0
+            } else {
+                depth.data[y as usize * fw + x as usize]
+            }
+        };
+        let (k, tol) = (EDGE_SLOPE_BASE, self.params.edge_slope_tol);
+        // An intensity edge is the part's outline only where the measured surfaces on its
+        // two sides are parallel (a plate on a table: the same slope, a small step) and
+        // the outside one is not nearer; across a crease of a larger surface (the rim of
+        // a cylinder's top, a box's edge) the slope changes.
+        let parallel = |dx: i32, dy: i32| {
+            let (ox, oy) = (fx + s * dx, fy + s * dy);
+            // Inside, the slope is taken past the outline's own band (a thin part's side).
+            let (a, b) = (
+                d(fx - k * dx, fy - k * dy),
+                d(fx - 2 * k * dx, fy - 2 * k * dy),
+            );
+            let (c, e) = (d(ox, oy), d(ox + k * dx, oy + k * dy));
+            a > 0.0
+                && b > 0.0
+                && c > 0.0
+                && e > 0.0
+                && c >= m - self.params.tol_mm
+                && ((a - b) - (e - c)).abs() <= tol * k as f32
+        };
         let (mut outside, mut steps) = (0, 0);
         for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
             let (nx, ny) = (lx + dx, ly + dy);
@@ -312,7 +379,11 @@ impl Verifier {
             outside += 1;
             let i = at(nx, ny);
             let n = depth.data[i];
-            if n <= 0.0 || n > m + self.params.edge_jump_mm || fg.is_some_and(|f| f[i] == 0) {
+            if n <= 0.0
+                || n > m + self.params.edge_jump_mm
+                || fg.is_some_and(|f| f[i] == 0)
+                || (edge(i) && (tol <= 0.0 || parallel(dx, dy)))
+            {
                 steps += 1;
             }
         }
@@ -484,22 +555,146 @@ mod tests {
             edge_jump_mm: 1e6,
             ..VerifyParams::default()
         });
-        let none = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, None, None);
+        let fg = |m| OutlineEvidence {
+            foreground: Some(m),
+            edges: None,
+        };
+        let none = v.verify(&mesh, &truth, &depth, &k, &bbox, None);
         assert!(
             none.edge_supported == 0 && none.edge_unsupported > 20,
             "{none:?}"
         );
-        let own = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, Some(&mask), None);
+        let own = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, fg(&mask), None);
         assert!(own.edge_unsupported * 10 < own.edge_supported, "{own:?}");
         assert!(own.score > none.score, "{own:?} vs {none:?}");
         let mut all = mask.clone();
         all.data.iter_mut().for_each(|m| *m = 1);
-        let inside = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, Some(&all), None);
+        let inside = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, fg(&all), None);
         assert_eq!(inside.edge_supported, 0, "{inside:?}");
         // A foreground of another size is ignored.
         let small = MaskImage::new(4, 4);
-        let other = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, Some(&small), None);
+        let other = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, fg(&small), None);
         assert_eq!(other, none);
+    }
+
+    /// Intensity edges: with depth steps not counted, an outline is supported where the
+    /// colour frame has an edge on it, and edges elsewhere change nothing.
+    #[test]
+    fn an_intensity_edge_on_the_outline_supports_it_and_one_elsewhere_does_not() {
+        let (mesh, truth, depth, mask, k) = frame();
+        let bbox = BBox::of_mask(&mask).unwrap();
+        let mut v = Verifier::new(VerifyParams {
+            edge_jump_mm: 1e6,
+            edge_slope_tol: 0.0,
+            ..VerifyParams::default()
+        });
+        let none = v.verify(&mesh, &truth, &depth, &k, &bbox, None);
+        let w = k.width as usize;
+        let outline = boundary(&mask);
+        let ev = |m| OutlineEvidence {
+            foreground: None,
+            edges: Some(m),
+        };
+        let on = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, ev(&outline), None);
+        assert!(on.edge_unsupported * 10 < on.edge_supported, "{on:?}");
+        assert!(on.score > none.score, "{on:?} vs {none:?}");
+        // A column of edges well left of the part.
+        let mut far = MaskImage::new(k.width, k.height);
+        let x = (bbox.x - 40).max(0) as usize;
+        for y in 0..k.height as usize {
+            far.data[y * w + x] = 1;
+        }
+        let off = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, ev(&far), None);
+        assert_eq!(off, none);
+    }
+
+    /// The boundary of `mask` (a pixel with a 4-neighbour outside), grown by one.
+    fn boundary(mask: &MaskImage) -> MaskImage {
+        let w = mask.width as usize;
+        let mut out = MaskImage::new(mask.width, mask.height);
+        for y in 1..mask.height as usize - 1 {
+            for x in 1..w - 1 {
+                let inside = |i: usize| mask.data[i] != 0;
+                let i = y * w + x;
+                if inside(i) && [i - 1, i + 1, i - w, i + w].into_iter().any(|j| !inside(j)) {
+                    for j in [i, i - 1, i + 1, i - w, i + w] {
+                        out.data[j] = 1;
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// The parallel-surface rule: an intensity edge on a thin plate's outline is support
+    /// where the plate lies on a table (the same slope outside), not where the same
+    /// plate is hypothesised on top of a box of its footprint, whose near outline runs
+    /// over the box's crease onto its side.
+    #[test]
+    fn an_intensity_edge_supports_a_plate_on_a_table_more_than_one_on_a_box() {
+        let k = Intrinsics::primesense_vga();
+        let eye = DVec3::new(300.0, -250.0, 450.0);
+        let r = look_at(eye, DVec3::ZERO, DVec3::Z);
+        let at = |p: DVec3| Pose::new(r, r * p - r * eye);
+        let plate = cuboid(Vec3::new(80.0, 50.0, 4.0));
+        let block = cuboid(Vec3::new(80.0, 50.0, 40.0));
+        let table = cuboid(Vec3::new(2000.0, 2000.0, 10.0));
+        let obj = |mesh, p| RenderObject {
+            mesh,
+            pose: at(p),
+            albedo: 1.0,
+        };
+        let table_o = obj(&table, DVec3::new(0.0, 0.0, -5.0));
+        let light = Light::default();
+        let on_table = at(DVec3::new(0.0, 0.0, 2.0));
+        let on_box = at(DVec3::new(0.0, 0.0, 38.0));
+        let scene_a = render(
+            &[obj(&plate, DVec3::new(0.0, 0.0, 2.0)), table_o],
+            &k,
+            &light,
+        );
+        let scene_b = render(
+            &[obj(&block, DVec3::new(0.0, 0.0, 20.0)), table_o],
+            &k,
+            &light,
+        );
+        let hyp_mask = |pose| {
+            render(
+                &[RenderObject {
+                    mesh: &plate,
+                    pose,
+                    albedo: 1.0,
+                }],
+                &k,
+                &light,
+            )
+            .mask_of(0)
+        };
+        let mut v = Verifier::new(VerifyParams {
+            edge_jump_mm: 1e6,
+            ..VerifyParams::default()
+        });
+        let share = |v: &mut Verifier, pose: Pose, depth: &DepthImage| {
+            let m = hyp_mask(pose);
+            let e = boundary(&m);
+            let ev = OutlineEvidence {
+                foreground: None,
+                edges: Some(&e),
+            };
+            let bbox = BBox::of_mask(&m).unwrap();
+            let r = v.verify_claiming(&plate, &pose, depth, &k, &bbox, None, ev, None);
+            r.edge_supported as f32 / (r.edge_supported + r.edge_unsupported).max(1) as f32
+        };
+        let table_share = share(&mut v, on_table, &scene_a.depth);
+        let box_share = share(&mut v, on_box, &scene_b.depth);
+        assert!(table_share > 0.9, "plate on the table: {table_share}");
+        assert!(
+            box_share < table_share - 0.2,
+            "on the box {box_share}, table {table_share}"
+        );
+        // Any edge (the rule off) supports both alike.
+        v.params.edge_slope_tol = 0.0;
+        assert!(share(&mut v, on_box, &scene_b.depth) > 0.9);
     }
 
     #[test]

@@ -29,6 +29,7 @@ use dcspose_engine::detect::DetectOptions;
 use dcspose_engine::estimate::{Engine, EstimateOptions};
 use dcspose_engine::policy;
 use dcspose_engine::pool::{PoolOptions, Sources};
+use dcspose_vision::edges::EdgeParams;
 use dcspose_vision::mesh::Units;
 use dcspose_vision::pose::TranslationMode;
 use dcspose_vision::ppf::PpfParams;
@@ -257,6 +258,21 @@ pub struct Args {
     /// Joint selection: the outline's weight when the work area's edge supports it.
     #[arg(long, default_value_t = PoolOptions::default().joint_edge_weight)]
     pub joint_edge_weight: f32,
+    /// Joint selection: the colour frame's intensity edges support an outline too, where
+    /// the measured surfaces on both sides are parallel (off by default; docs/ppf.md
+    /// "RGB edges"). A part's calibration must be made with the same setting.
+    #[arg(long)]
+    pub rgb_edges: bool,
+    /// Joint selection: the least intensity gradient of an edge (grey levels per pixel).
+    #[arg(long, default_value_t = EdgeParams::default().min_gradient)]
+    pub edge_gradient: f32,
+    /// Joint selection: intensity edges are grown by this many pixels.
+    #[arg(long, default_value_t = EdgeParams::default().grow)]
+    pub edge_grow: u32,
+    /// Joint selection: an intensity edge supports an outline only where the measured
+    /// slopes on its two sides differ by at most this (mm per pixel; 0: any edge).
+    #[arg(long, default_value_t = VerifyParams::default().edge_slope_tol)]
+    pub edge_slope_tol: f32,
     /// Point-pair model: at most this many model pairs per feature key (0: no cap).
     #[arg(long, default_value_t = PpfParams::default().max_per_key)]
     pub ppf_max_per_key: u32,
@@ -378,6 +394,7 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             edge_weight: a.verify_edge_weight,
             implausible_factor: a.implausible_factor,
             coverage_exp: a.verify_coverage_exp,
+            edge_slope_tol: a.edge_slope_tol,
             ..VerifyParams::default()
         },
         proposals: ProposalParams {
@@ -399,6 +416,11 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             joint: !a.no_joint,
             foreground_outline: !a.no_foreground_outline,
             joint_edge_weight: a.joint_edge_weight,
+            rgb_edges: a.rgb_edges,
+            edges: EdgeParams {
+                min_gradient: a.edge_gradient,
+                grow: a.edge_grow,
+            },
             ..base.pool
         },
         ..base
