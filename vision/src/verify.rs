@@ -73,6 +73,10 @@ pub struct VerifyParams {
     /// [`EDGE_SLOPE_BASE`] pixels: outside from the neighbour outwards, inside from
     /// that far inwards on (past a thin part's side band); 0: any edge supports.
     pub edge_slope_tol: f32,
+    /// The work area's outline ([`OutlineEvidence::foreground`]) also supports an outline
+    /// sample that is not foreground itself when the pixel this far inwards (frame
+    /// pixels, against the outside neighbour's direction) is (0: the sample only).
+    pub fg_inward: u32,
 }
 
 /// The baseline (frame pixels) of the slopes that [`VerifyParams::edge_slope_tol`] compares.
@@ -93,6 +97,7 @@ impl Default for VerifyParams {
             // Chosen on the development sets (docs/ppf.md, "Verification").
             coverage_exp: 1.0,
             edge_slope_tol: 0.6,
+            fg_inward: 4,
         }
     }
 }
@@ -334,12 +339,27 @@ impl Verifier {
     ) {
         let (x0, y0, s, fw) = frame;
         let at = |x: i32, y: i32| (y0 + s * y) as usize * fw + (x0 + s * x) as usize;
-        // A foreground sample whose neighbour is background ends where the work area does.
         let here = at(lx, ly);
-        let fg = fg.filter(|f| f[here] != 0);
         let edge = |i: usize| edges.is_some_and(|e| e[i] != 0 || e[here] != 0);
         let (fx, fy) = (x0 + s * lx, y0 + s * ly);
         let (w, h) = (fw as i32, (depth.data.len() / fw.max(1)) as i32);
+        // An outline sample whose neighbour is background ends where the work area does,
+        // when it is foreground itself or, with `fg_inward` > 0, the pixel that far
+        // inwards is: a thin part's lower rim lies below the foreground's least height,
+        // its top face above it.
+        let inward = self.params.fg_inward as i32;
+        let fg_inside = |dx: i32, dy: i32| {
+            fg.is_some_and(|f| {
+                let (ix, iy) = (fx - inward * dx, fy - inward * dy);
+                f[here] != 0
+                    || (inward > 0
+                        && ix >= 0
+                        && iy >= 0
+                        && ix < w
+                        && iy < h
+                        && f[iy as usize * fw + ix as usize] != 0)
+            })
+        };
         let d = |x: i32, y: i32| {
             if x < 0 || y < 0 || x >= w || y >= h {
                 0.0
@@ -381,7 +401,7 @@ impl Verifier {
             let n = depth.data[i];
             if n <= 0.0
                 || n > m + self.params.edge_jump_mm
-                || fg.is_some_and(|f| f[i] == 0)
+                || (fg_inside(dx, dy) && fg.is_some_and(|f| f[i] == 0))
                 || (edge(i) && (tol <= 0.0 || parallel(dx, dy)))
             {
                 steps += 1;
@@ -575,6 +595,54 @@ mod tests {
         let small = MaskImage::new(4, 4);
         let other = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, fg(&small), None);
         assert_eq!(other, none);
+    }
+
+    /// A thin part's lower rim lies below the foreground's least height: with the
+    /// foreground shrunk by 2 pixels, the outline is supported where the foreground
+    /// begins a few pixels inwards, and not when only the sample itself may count.
+    #[test]
+    fn the_foreground_edge_reaches_a_rim_below_the_foreground() {
+        let (mesh, truth, depth, mask, k) = frame();
+        let bbox = BBox::of_mask(&mask).unwrap();
+        let w = k.width as usize;
+        let mut shrunk = mask.clone();
+        for _ in 0..2 {
+            let prev = shrunk.clone();
+            for y in 1..k.height as usize - 1 {
+                for x in 1..w - 1 {
+                    let i = y * w + x;
+                    if [i - 1, i + 1, i - w, i + w]
+                        .into_iter()
+                        .any(|j| prev.data[j] == 0)
+                    {
+                        shrunk.data[i] = 0;
+                    }
+                }
+            }
+        }
+        let ev = OutlineEvidence {
+            foreground: Some(&shrunk),
+            edges: None,
+        };
+        let share = |p: VerifyParams| {
+            let mut v = Verifier::new(p);
+            let r = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, ev, None);
+            r.edge_supported as f32 / (r.edge_supported + r.edge_unsupported).max(1) as f32
+        };
+        let base = VerifyParams {
+            edge_jump_mm: 1e6,
+            ..VerifyParams::default()
+        };
+        let sample_only = share(VerifyParams {
+            fg_inward: 0,
+            ..base
+        });
+        let reaching = share(VerifyParams {
+            fg_inward: 4,
+            ..base
+        });
+        assert!(sample_only < 0.1, "{sample_only}");
+        assert!(reaching > 0.9, "{reaching}");
     }
 
     /// Intensity edges: with depth steps not counted, an outline is supported where the

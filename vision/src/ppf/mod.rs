@@ -65,6 +65,11 @@ pub struct PpfParams {
     /// many votes; an evenly spaced subset is kept (the voting's cost is bounded by
     /// `max_partners x max_per_key` per reference).
     pub max_per_key: u32,
+    /// A reference casts a (feature key, scene angle bin) only once (Vidal et al. 2018):
+    /// the many scene pairs of a flat face that fall on one key with one angle would each
+    /// cast that key's votes again; voting is cheaper and flat faces do not outvote the
+    /// part's shape.
+    pub skip_repeats: bool,
 }
 
 impl Default for PpfParams {
@@ -82,6 +87,7 @@ impl Default for PpfParams {
             max_refs: 400,
             max_partners: 2500,
             max_per_key: 0,
+            skip_repeats: true,
         }
     }
 }
@@ -258,6 +264,7 @@ impl PpfModel {
             max_hypotheses: voting.max_hypotheses,
             max_refs: voting.max_refs,
             max_partners: voting.max_partners,
+            skip_repeats: voting.skip_repeats,
             ..self.params
         };
         let q = Quant::new(p, self.diameter);
@@ -275,9 +282,13 @@ impl PpfModel {
         let peaks: Vec<Option<(Pose, f32, u32)>> = refs
             .par_iter()
             .map_init(
-                || (vec![0u16; cells], vec![0u32; cells], 0u32),
-                |(acc, stamp, gen), &r| {
+                || {
+                    let seen = Seen::new(if p.skip_repeats { q.n_keys() } else { 0 });
+                    (vec![0u16; cells], vec![0u32; cells], 0u32, seen)
+                },
+                |(acc, stamp, gen, seen), &r| {
                     acc.iter_mut().for_each(|v| *v = 0);
+                    seen.next_reference();
                     let s = &scene[r];
                     let rs = to_x(s.n);
                     let mut n_pairs = 0u32;
@@ -293,6 +304,7 @@ impl PpfModel {
                             *gen = 1;
                         }
                         let alpha_s = turn16(angle_about_x(&rs, t.p - s.p));
+                        let alpha_bin = (alpha_s as usize * n_alpha) >> 16;
                         let bins = q.bins(&f);
                         let entries = |key: usize| {
                             let (a, b) = (self.offsets[key], self.offsets[key + 1]);
@@ -306,6 +318,9 @@ impl PpfModel {
                             // Neighbouring bins may hold the same model pair's cell: one
                             // vote per scene pair and cell.
                             q.spread(&f, bins, &mut |key| {
+                                if p.skip_repeats && !seen.first(key, alpha_bin) {
+                                    return;
+                                }
                                 for e in entries(key) {
                                     let c = cell(e);
                                     if stamp[c] != *gen {
@@ -315,7 +330,11 @@ impl PpfModel {
                                 }
                             });
                         } else {
-                            for e in entries(q.key(bins)) {
+                            let key = q.key(bins);
+                            if p.skip_repeats && !seen.first(key, alpha_bin) {
+                                continue;
+                            }
+                            for e in entries(key) {
                                 let c = cell(e);
                                 acc[c] = acc[c].saturating_add(1);
                             }
@@ -366,6 +385,45 @@ impl PpfModel {
                 strength,
             })
             .collect()
+    }
+}
+
+/// Which (feature key, scene angle bin) one reference has cast ([`PpfParams::
+/// skip_repeats`]): a bit per angle bin (at most 32 bins; more share bits), reset per
+/// reference by a generation stamp per key.
+struct Seen {
+    bits: Vec<u32>,
+    stamp: Vec<u32>,
+    gen: u32,
+}
+
+impl Seen {
+    fn new(keys: usize) -> Self {
+        Self {
+            bits: vec![0; keys],
+            stamp: vec![0; keys],
+            gen: 0,
+        }
+    }
+
+    fn next_reference(&mut self) {
+        self.gen = self.gen.wrapping_add(1);
+        if self.gen == 0 {
+            self.stamp.iter_mut().for_each(|v| *v = u32::MAX);
+            self.gen = 1;
+        }
+    }
+
+    /// Whether `(key, bin)` is new for this reference (and marks it).
+    fn first(&mut self, key: usize, bin: usize) -> bool {
+        if self.stamp[key] != self.gen {
+            self.stamp[key] = self.gen;
+            self.bits[key] = 0;
+        }
+        let bit = 1u32 << (bin % 32);
+        let new = self.bits[key] & bit == 0;
+        self.bits[key] |= bit;
+        new
     }
 }
 

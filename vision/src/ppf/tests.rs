@@ -54,12 +54,21 @@ fn scene(with_box: bool) -> (Mesh, Pose, Vec<u8>, crate::image::DepthImage, Intr
 
 #[test]
 fn the_true_pose_is_found_alone_and_in_clutter() {
-    // With and without the per-key cap.
-    for (with_box, max_per_key) in [(false, 0), (true, 0), (false, 24), (true, 24)] {
+    // With and without the per-key cap, and repeated (key, angle) votes cast or skipped.
+    let cases = [
+        (false, 0, true),
+        (true, 0, true),
+        (false, 24, true),
+        (true, 24, true),
+        (false, 0, false),
+        (true, 0, false),
+    ];
+    for (with_box, max_per_key, skip_repeats) in cases {
         let (part, truth, fg, depth, k) = scene(with_box);
         let d = mesh_info(&part).unwrap().diameter;
         let params = PpfParams {
             max_per_key,
+            skip_repeats,
             ..PpfParams::default()
         };
         let model = PpfModel::build(&part, d, params).unwrap();
@@ -77,7 +86,7 @@ fn the_true_pose_is_found_alone_and_in_clutter() {
         let rank = hyps.iter().position(|h| close(&h.pose, &truth, 10.0, 15.0));
         assert!(
             rank.is_some_and(|r| r < 4),
-            "with_box {with_box}, cap {max_per_key}: {:?} {:?}",
+            "with_box {with_box}, cap {max_per_key}, skip {skip_repeats}: {:?} {:?}",
             rank,
             hyps.iter()
                 .map(|h| (
@@ -178,4 +187,18 @@ fn the_per_key_cap_keeps_an_even_subset_and_the_pose() {
             );
         }
     }
+}
+
+#[test]
+fn a_reference_casts_each_key_and_angle_once() {
+    let mut seen = Seen::new(8);
+    seen.next_reference();
+    assert!(seen.first(3, 5));
+    assert!(!seen.first(3, 5), "a repeat of the same reference");
+    assert!(
+        seen.first(3, 6) && seen.first(4, 5),
+        "another angle, another key"
+    );
+    seen.next_reference();
+    assert!(seen.first(3, 5), "a new reference starts afresh");
 }

@@ -244,6 +244,10 @@ pub struct Args {
     /// Point-pair voting: no votes into the neighbouring feature bins.
     #[arg(long)]
     pub ppf_no_spread: bool,
+    /// Point-pair voting: a reference casts a repeated (feature key, angle bin) again
+    /// (the voting before session 10).
+    #[arg(long)]
+    pub ppf_keep_repeats: bool,
     /// Point-pair model sampling step, a fraction of the diameter.
     #[arg(long, default_value_t = PpfParams::default().sample_step_rel)]
     pub ppf_sample_step: f64,
@@ -273,6 +277,10 @@ pub struct Args {
     /// slopes on its two sides differ by at most this (mm per pixel; 0: any edge).
     #[arg(long, default_value_t = VerifyParams::default().edge_slope_tol)]
     pub edge_slope_tol: f32,
+    /// Joint selection: the work area's edge supports an outline sample whose pixel this
+    /// far inwards is foreground (a thin part's lower rim; 0: the sample itself only).
+    #[arg(long, default_value_t = VerifyParams::default().fg_inward)]
+    pub fg_inward: u32,
     /// Point-pair model: at most this many model pairs per feature key (0: no cap).
     #[arg(long, default_value_t = PpfParams::default().max_per_key)]
     pub ppf_max_per_key: u32,
@@ -286,6 +294,7 @@ fn ppf_params(a: &Args) -> PpfParams {
         spread: !a.ppf_no_spread,
         sample_step_rel: a.ppf_sample_step,
         max_per_key: a.ppf_max_per_key,
+        skip_repeats: !a.ppf_keep_repeats,
         ..PpfParams::default()
     }
 }
@@ -395,6 +404,7 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             implausible_factor: a.implausible_factor,
             coverage_exp: a.verify_coverage_exp,
             edge_slope_tol: a.edge_slope_tol,
+            fg_inward: a.fg_inward,
             ..VerifyParams::default()
         },
         proposals: ProposalParams {
