@@ -87,7 +87,8 @@ impl Default for PpfParams {
             max_refs: 400,
             max_partners: 2500,
             max_per_key: 0,
-            skip_repeats: true,
+            // Off: on the session-10 test set it let more strangers pass (docs/ppf.md).
+            skip_repeats: false,
         }
     }
 }

@@ -244,10 +244,10 @@ pub struct Args {
     /// Point-pair voting: no votes into the neighbouring feature bins.
     #[arg(long)]
     pub ppf_no_spread: bool,
-    /// Point-pair voting: a reference casts a repeated (feature key, angle bin) again
-    /// (the voting before session 10).
+    /// Point-pair voting: a reference casts each (feature key, angle bin) once (Vidal;
+    /// off by default, docs/ppf.md "Session 10").
     #[arg(long)]
-    pub ppf_keep_repeats: bool,
+    pub ppf_skip_repeats: bool,
     /// Point-pair model sampling step, a fraction of the diameter.
     #[arg(long, default_value_t = PpfParams::default().sample_step_rel)]
     pub ppf_sample_step: f64,
@@ -278,7 +278,8 @@ pub struct Args {
     #[arg(long, default_value_t = VerifyParams::default().edge_slope_tol)]
     pub edge_slope_tol: f32,
     /// Joint selection: the work area's edge supports an outline sample whose pixel this
-    /// far inwards is foreground (a thin part's lower rim; 0: the sample itself only).
+    /// far inwards is foreground (a thin part's lower rim; 0, the default: the sample
+    /// itself only; docs/ppf.md "Session 10").
     #[arg(long, default_value_t = VerifyParams::default().fg_inward)]
     pub fg_inward: u32,
     /// Point-pair model: at most this many model pairs per feature key (0: no cap).
@@ -294,7 +295,7 @@ fn ppf_params(a: &Args) -> PpfParams {
         spread: !a.ppf_no_spread,
         sample_step_rel: a.ppf_sample_step,
         max_per_key: a.ppf_max_per_key,
-        skip_repeats: !a.ppf_keep_repeats,
+        skip_repeats: a.ppf_skip_repeats,
         ..PpfParams::default()
     }
 }
