@@ -407,12 +407,16 @@ fn in_force(
     if let Some(o) = detect {
         let pr = &o.proposals.segment;
         out += &format!(
-            "; detect: accept {}, top-k {}, max {} instances, hypotheses {}, proposals \
+            "; detect: accept {}, top-k {}, max {} instances, hypotheses {}, {} poses, proposals \
              (max depth {} mm, min area {} px), rank {rank}",
             p.accept_score,
             o.top_k,
             o.max_instances,
             hypotheses.join("+"),
+            match o.estimate.refine {
+                dcspose_engine::estimate::Refine::None => "unrefined",
+                dcspose_engine::estimate::Refine::Icp(_) => "ICP-refined",
+            },
             pr.max_depth_mm,
             pr.min_area_px,
         );

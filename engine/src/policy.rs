@@ -98,10 +98,18 @@ pub fn estimate_options(p: &PipelineConfig) -> EstimateOptions {
 /// proposals' depth range and minimum area from `[pipeline.segmentation]` (their
 /// foreground height stays the proposals' own), the hypothesis sources. The ranking is
 /// set per trigger by the caller.
+///
+/// Detect mode always refines by ICP, whatever `refine` says (every part has its mesh):
+/// point-pair poses are coarse (12-degree bins), and the acceptance calibration and every
+/// detect figure of docs/results.md are measured on refined poses, so an unrefined
+/// detection would be judged on another scale than its threshold's.
 pub fn detect_options(p: &PipelineConfig) -> DetectOptions {
     let base = ProposalParams::default();
     DetectOptions {
-        estimate: estimate_options(p),
+        estimate: EstimateOptions {
+            refine: Refine::Icp(Default::default()),
+            ..estimate_options(p)
+        },
         top_k: p.top_k as usize,
         max_instances: p.max_instances as usize,
         proposals: ProposalParams {
@@ -132,6 +140,22 @@ mod tests {
             search,
             k_coarse: 5,
             ..PipelineConfig::default()
+        }
+    }
+
+    #[test]
+    fn detect_mode_refines_whatever_refine_says() {
+        for refine in [false, true] {
+            let p = PipelineConfig {
+                refine,
+                ..PipelineConfig::default()
+            };
+            assert!(matches!(detect_options(&p).estimate.refine, Refine::Icp(_)));
+            assert_eq!(
+                matches!(estimate_options(&p).refine, Refine::Icp(_)),
+                refine,
+                "segment and box queries follow `refine`"
+            );
         }
     }
 
