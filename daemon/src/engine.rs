@@ -218,7 +218,7 @@ impl EngineEstimator {
                 })
                 .collect::<Vec<_>>()
                 .join(", "),
-            in_force(config, &params, &opts, detect.as_ref())
+            crate::describe::in_force(config, &params, &opts, detect.as_ref())
         );
         let names = parts.iter().map(|p| p.name.clone()).collect();
         let ids = parts.iter().map(|p| p.obj_id).collect();
@@ -336,92 +336,6 @@ pub(crate) fn read_reference(
         ));
     }
     Ok(depth)
-}
-
-/// What the estimator was built with, for `status` (it follows `SIGHUP` with the
-/// estimator): each estimator-side `[pipeline]` key as the engine got it.
-fn in_force(
-    config: &Config,
-    seg: &dcspose_vision::segment::SegmentParams,
-    opts: &EstimateOptions,
-    detect: Option<&DetectOptions>,
-) -> String {
-    let p = &config.pipeline;
-    let refine = match opts.refine {
-        dcspose_engine::estimate::Refine::None => "none",
-        dcspose_engine::estimate::Refine::Icp(_) => "icp",
-    };
-    let method = match p.segmentation.method {
-        SegmentationMethod::Depth => "depth",
-        SegmentationMethod::Roi => "roi",
-    };
-    let background = format!(
-        "{} (reference {}, x{} mm)",
-        match p.segmentation.background {
-            BackgroundMethod::Plane => "plane",
-            BackgroundMethod::Reference => "reference",
-        },
-        p.segmentation
-            .reference
-            .as_ref()
-            .map_or("none".into(), |r| r.display().to_string()),
-        p.segmentation.reference_depth_scale
-    );
-    let mut out = format!(
-        "[pipeline] locate {}, search {}, k-coarse {}, refine {refine}, segmentation {method} \
-         (table margin {} mm, max depth {} mm, min area {} px, background {background})",
-        if detect.is_some() {
-            "detect"
-        } else {
-            "segment"
-        },
-        opts.search.describe(),
-        p.k_coarse,
-        seg.min_height_mm,
-        seg.max_depth_mm,
-        seg.min_area_px,
-    );
-    let d = &p.rank_direction;
-    let frame = match p.rank_frame {
-        dcspose_config::RankFrame::Camera => "camera",
-        dcspose_config::RankFrame::Base => "base",
-    };
-    let rank = match p.rank {
-        dcspose_config::RankMethod::Score => "score".to_string(),
-        dcspose_config::RankMethod::Nearest => "nearest".to_string(),
-        dcspose_config::RankMethod::Highest => {
-            format!(
-                "highest along [{}, {}, {}] ({frame} frame)",
-                d[0], d[1], d[2]
-            )
-        }
-    };
-    let hypotheses: Vec<&str> = p
-        .hypotheses
-        .iter()
-        .map(|h| match h {
-            dcspose_config::HypothesisSource::Templates => "templates",
-            dcspose_config::HypothesisSource::Ppf => "ppf",
-        })
-        .collect();
-    if let Some(o) = detect {
-        let pr = &o.proposals.segment;
-        out += &format!(
-            "; detect: accept {}, top-k {}, max {} instances, hypotheses {}, {} poses, proposals \
-             (max depth {} mm, min area {} px), rank {rank}",
-            p.accept_score,
-            o.top_k,
-            o.max_instances,
-            hypotheses.join("+"),
-            match o.estimate.refine {
-                dcspose_engine::estimate::Refine::None => "unrefined",
-                dcspose_engine::estimate::Refine::Icp(_) => "ICP-refined",
-            },
-            pr.max_depth_mm,
-            pr.min_area_px,
-        );
-    }
-    out
 }
 
 /// The union of every part's roi; `None` (the whole frame) if a part has none.

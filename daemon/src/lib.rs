@@ -7,7 +7,8 @@
 //! - [`journal`]: the bounded on-disk results journal and in-memory history; [`owner`]:
 //!   the state lock (one daemon per journal).
 //! - [`worker`]: the estimator thread (a `hal::Camera`, hal's `FramePool`) and the
-//!   [`worker::Estimator`] seam; [`engine`]: the crop-match-pose engine behind it;
+//!   [`worker::Estimator`] seam; [`engine`]: the crop-match-pose engine behind it
+//!   (`describe`: its line in `status`);
 //!   [`fake`]: a fake hal camera and estimator; [`rank`]: detect mode's ranking frame
 //!   (camera or robot base).
 //! - GPIO: hal's `TriggerInput` / `SignalOutputs` (cdev, or hal's simulator) and hal's
@@ -26,6 +27,7 @@ pub mod check;
 pub mod cli;
 pub mod controller;
 pub mod daemon;
+mod describe;
 pub mod engine;
 pub mod fake;
 pub mod journal;
