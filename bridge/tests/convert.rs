@@ -190,6 +190,7 @@ fn detect_result(picks: &[(bool, f32)], robot: Option<RobotFrame>) -> PoseResult
             bbox: [0, 0, 10, 10],
             visible,
             pickable,
+            robot: None,
         };
         r.instances.push(inst).unwrap();
     }

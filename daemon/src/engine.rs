@@ -462,17 +462,17 @@ fn instances_of(
         let Some(p) = parts.iter().find(|p| p.obj_id == i.obj_id) else {
             continue;
         };
-        let b = i.bbox;
         let (visible, pickable) = crate::rank::pick(&i.verification, i.score >= accept);
-        // Never full here (checked above).
+        // Never full here (checked above). The robot frames are the controller's.
         let _ = out.push(Instance {
             part: p.name.clone(),
             pose: pose_of(&i.pose),
             score: i.score,
             match_score: i.match_score,
-            bbox: [b.x, b.y, b.w, b.h],
+            bbox: [i.bbox.x, i.bbox.y, i.bbox.w, i.bbox.h],
             visible,
             pickable,
+            robot: None,
         });
     }
     let best = out.first().ok_or(Failure::NotFound)?;

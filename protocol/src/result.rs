@@ -8,7 +8,7 @@
 use serde::ser::SerializeMap;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-use crate::robot::{BaseError, BasePose, Flange, GraspPose, RobotFrame, MAX_GRASPS};
+use crate::robot::{serialize_frame, Flange, RobotFrame, WireFrame};
 
 /// Longest part name, in bytes.
 pub const PART_NAME_MAX: usize = 32;
@@ -150,7 +150,8 @@ pub const MAX_INSTANCES: usize = 8;
 pub type Instances = heapless::Vec<Instance, MAX_INSTANCES>;
 
 /// One instance found by detect mode (JSON: `{part, pose {R, t}, score, match_score,
-/// box, visible, pickable}`).
+/// box, visible, pickable}`, with a `[robot]` section then `base, grasps, base_error` as
+/// the result's own).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Instance {
     /// The part.
@@ -170,11 +171,15 @@ pub struct Instance {
     /// Accepted, mostly visible, and nothing measured above it along the camera's line of
     /// sight (docs/daemon.md "Picks"). Results of older daemons read as `false`.
     pub pickable: bool,
+    /// With a `[robot]` section: this instance's pose in the robot base frame and its
+    /// grasps, or why there is none (the first instance's is the result's `robot`).
+    /// `None` without a `[robot]` section and in results of daemons older than it.
+    pub robot: Option<RobotFrame>,
 }
 
 impl Serialize for Instance {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let mut m = s.serialize_map(Some(7))?;
+        let mut m = s.serialize_map(None)?;
         m.serialize_entry("part", self.part.as_str())?;
         m.serialize_entry("pose", &self.pose)?;
         m.serialize_entry("score", &short_float(self.score))?;
@@ -182,6 +187,7 @@ impl Serialize for Instance {
         m.serialize_entry("box", &self.bbox)?;
         m.serialize_entry("visible", &short_float(self.visible))?;
         m.serialize_entry("pickable", &self.pickable)?;
+        serialize_frame(&mut m, self.robot.as_ref())?;
         m.end()
     }
 }
@@ -198,6 +204,8 @@ struct WireInstance {
     visible: f32,
     #[serde(default)]
     pickable: bool,
+    #[serde(flatten)]
+    robot: WireFrame,
 }
 
 impl<'de> Deserialize<'de> for Instance {
@@ -205,6 +213,10 @@ impl<'de> Deserialize<'de> for Instance {
         use serde::de::Error;
         let w = WireInstance::deserialize(d)?;
         Ok(Self {
+            robot: w
+                .robot
+                .frame()
+                .map_err(|e| D::Error::custom(format!("instance {:?}: {e}", w.part)))?,
             part: part_name(&w.part).ok_or_else(|| {
                 D::Error::custom(format!(
                     "instance part {:?}: 1 to {PART_NAME_MAX} bytes",
@@ -338,19 +350,7 @@ impl Serialize for PoseResult {
                 m.serialize_entry("reason", &None::<Failure>)?;
                 m.serialize_entry("pose", &pose)?;
                 m.serialize_entry("score", &short_float(score))?;
-                match &self.robot {
-                    None => {}
-                    Some(RobotFrame::Located { base, grasps }) => {
-                        m.serialize_entry("base", base)?;
-                        m.serialize_entry("grasps", grasps.as_slice())?;
-                        m.serialize_entry("base_error", &None::<BaseError>)?;
-                    }
-                    Some(RobotFrame::Unavailable(e)) => {
-                        m.serialize_entry("base", &None::<BasePose>)?;
-                        m.serialize_entry("grasps", &[] as &[GraspPose])?;
-                        m.serialize_entry("base_error", e)?;
-                    }
-                }
+                serialize_frame(&mut m, self.robot.as_ref())?;
                 if !self.instances.is_empty() {
                     m.serialize_entry("instances", self.instances.as_slice())?;
                 }
@@ -379,12 +379,8 @@ struct WireResult {
     reason: Option<Failure>,
     pose: Option<Pose>,
     score: Option<f32>,
-    #[serde(default)]
-    base: Option<BasePose>,
-    #[serde(default)]
-    grasps: Option<Vec<GraspPose>>,
-    #[serde(default)]
-    base_error: Option<BaseError>,
+    #[serde(flatten)]
+    robot: WireFrame,
     #[serde(default)]
     instances: Vec<Instance>,
     #[serde(rename = "timings_us")]
@@ -415,33 +411,18 @@ impl<'de> Deserialize<'de> for PoseResult {
                 )))
             }
         };
-        let robot = match (w.base, w.grasps, w.base_error) {
-            (None, None, None) => None,
-            (Some(base), grasps, None) if matches!(outcome, Outcome::Pose { .. }) => {
-                let grasps = grasps.unwrap_or_default();
-                if grasps.len() > MAX_GRASPS {
-                    return Err(D::Error::custom(format!(
-                        "result {}: {} grasps; at most {MAX_GRASPS}",
-                        w.seq,
-                        grasps.len()
-                    )));
-                }
-                Some(RobotFrame::Located {
-                    base,
-                    grasps: grasps.into_iter().collect(),
-                })
-            }
-            (None, g, Some(e)) if g.as_ref().is_none_or(|g| g.is_empty()) => {
-                Some(RobotFrame::Unavailable(e))
-            }
-            _ => {
-                return Err(D::Error::custom(format!(
-                    "result {}: base, grasps and base_error do not agree (a base pose needs \
-                     a pose and no base_error; base_error no base and no grasps)",
-                    w.seq
-                )))
-            }
-        };
+        let robot = w
+            .robot
+            .frame()
+            .map_err(|e| D::Error::custom(format!("result {}: {e}", w.seq)))?;
+        if matches!(robot, Some(RobotFrame::Located { .. }))
+            && !matches!(outcome, Outcome::Pose { .. })
+        {
+            return Err(D::Error::custom(format!(
+                "result {}: a base pose on a failed result",
+                w.seq
+            )));
+        }
         if w.instances.len() > MAX_INSTANCES
             || (!w.instances.is_empty() && !matches!(outcome, Outcome::Pose { .. }))
         {
@@ -468,6 +449,7 @@ impl<'de> Deserialize<'de> for PoseResult {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::robot::{BaseError, BasePose, GraspPose, MAX_GRASPS};
 
     #[test]
     fn failure_codes_round_trip() {
@@ -558,6 +540,7 @@ mod tests {
             bbox: [10, 20, 30, 40],
             visible: 0.9,
             pickable: z < 620.0,
+            robot: None,
         };
         r.outcome = Outcome::Pose {
             pose: inst("a", 600.0, 0.4).pose,
@@ -673,5 +656,104 @@ mod tests {
         both["base_error"] = "no_flange".into();
         let e = serde_json::from_value::<PoseResult>(both).unwrap_err();
         assert!(e.to_string().contains("base_error"), "{e}");
+    }
+
+    #[test]
+    fn instance_robot_frames_round_trip_and_older_instances_have_none() {
+        use crate::robot::Numbers;
+        let located = |x: f32| RobotFrame::Located {
+            base: BasePose {
+                pose: Pose {
+                    r: [1., 0., 0., 0., 1., 0., 0., 0., 1.],
+                    t: [x, 20.0, 30.0],
+                },
+                robot: Numbers::new([x, 20.0, 30.0], &[0.0, 0.0, 180.0]),
+            },
+            grasps: [GraspPose {
+                id: 2,
+                priority: 1,
+                robot: Numbers::new([x, 20.0, 18.0], &[0.0, 0.0, 90.0]),
+                approach: [0.0, 0.0, -1.0],
+                ..GraspPose::default()
+            }]
+            .into_iter()
+            .collect(),
+        };
+        let inst = |x: f32, robot| Instance {
+            part: part_name("bracket").unwrap(),
+            pose: Pose {
+                r: [1., 0., 0., 0., 1., 0., 0., 0., 1.],
+                t: [x, 0.0, 600.0],
+            },
+            score: 0.9,
+            match_score: 0.7,
+            bbox: [1, 2, 3, 4],
+            visible: 0.95,
+            pickable: true,
+            robot,
+        };
+        let mut r = PoseResult::failed(
+            8,
+            1,
+            Source::Socket,
+            &TriggerRequest::default(),
+            Failure::Empty,
+        );
+        r.outcome = Outcome::Pose {
+            pose: inst(10.0, None).pose,
+            score: 0.9,
+            accepted: true,
+        };
+        r.robot = Some(located(110.0));
+        r.instances = [
+            inst(10.0, Some(located(110.0))),
+            inst(-40.0, Some(located(60.0))),
+            inst(5.0, Some(RobotFrame::Unavailable(BaseError::BadFlange))),
+        ]
+        .into_iter()
+        .collect();
+        let v = serde_json::to_value(&r).unwrap();
+        let i = &v["instances"];
+        assert_eq!(
+            i[1]["base"]["t"],
+            serde_json::json!([60.0, 20.0, 30.0]),
+            "{v}"
+        );
+        assert_eq!(i[1]["base"]["position"][0].as_f64(), Some(60.0));
+        assert_eq!(i[1]["grasps"][0]["id"], 2);
+        assert!(i[1]["base_error"].is_null());
+        assert_eq!(i[2]["base_error"], "bad_flange");
+        assert!(i[2]["base"].is_null());
+        assert_eq!(i[2]["grasps"], serde_json::json!([]));
+        assert_eq!(serde_json::from_value::<PoseResult>(v.clone()).unwrap(), r);
+        // Without an instance's fields (an older daemon): no robot frame there; the
+        // result's own stays.
+        let mut older = v.clone();
+        for i in older["instances"].as_array_mut().unwrap() {
+            for k in ["base", "grasps", "base_error"] {
+                i.as_object_mut().unwrap().remove(k);
+            }
+        }
+        let back = serde_json::from_value::<PoseResult>(older).unwrap();
+        assert!(back.instances.iter().all(|i| i.robot.is_none()));
+        assert_eq!(back.robot, r.robot);
+        assert_eq!(back.instances[1].pose, r.instances[1].pose);
+        // Without a [robot] section nothing is written per instance.
+        r.instances[0].robot = None;
+        let v0 = serde_json::to_value(&r.instances[0]).unwrap();
+        assert!(
+            v0.get("base").is_none() && v0.get("grasps").is_none(),
+            "{v0}"
+        );
+        // Contradictions in an instance are refused, as in the result.
+        let mut both = v.clone();
+        both["instances"][1]["base_error"] = "no_flange".into();
+        let e = serde_json::from_value::<PoseResult>(both).unwrap_err();
+        assert!(e.to_string().contains("base_error"), "{e}");
+        let mut many = v;
+        let g = many["instances"][1]["grasps"][0].clone();
+        many["instances"][1]["grasps"] = serde_json::Value::Array(vec![g; MAX_GRASPS + 1]);
+        let e = serde_json::from_value::<PoseResult>(many).unwrap_err();
+        assert!(e.to_string().contains("5 grasps"), "{e}");
     }
 }

@@ -1,8 +1,9 @@
 //! Owns the robot-frame parts of protocol v1 (docs/protocol.md "Robot frame"), added
 //! without breaking v1 (old clients ignore the new fields): the trigger's `flange` pose
-//! ([`Flange`]), a result's pose in the robot base frame and its grasps ([`RobotFrame`]),
-//! the reason a result has no base pose ([`BaseError`]), and what `status` says about the
-//! cell ([`RobotInfo`]).
+//! ([`Flange`]), the pose in the robot base frame and the grasps of a result and of each
+//! of its detect-mode instances ([`RobotFrame`], and its `base, grasps, base_error`
+//! fields), the reason there is no base pose ([`BaseError`]), and what `status` says
+//! about the cell ([`RobotInfo`]).
 //!
 //! Numbers are the robot's own: positions in the configured length unit, orientations in
 //! the configured convention and angle unit (3 numbers, or 4 for a quaternion; the
@@ -295,6 +296,67 @@ impl<'de> Deserialize<'de> for GraspPose {
             robot: numbers(w.position, &w.orientation)?,
             approach: w.approach,
         })
+    }
+}
+
+/// The robot frame's fields (`base, grasps, base_error`: docs/protocol.md "Robot
+/// frame"), of a result or of one instance; none without a frame.
+pub(crate) fn serialize_frame<M: SerializeMap>(
+    m: &mut M,
+    robot: Option<&RobotFrame>,
+) -> Result<(), M::Error> {
+    match robot {
+        None => {}
+        Some(RobotFrame::Located { base, grasps }) => {
+            m.serialize_entry("base", base)?;
+            m.serialize_entry("grasps", grasps.as_slice())?;
+            m.serialize_entry("base_error", &None::<BaseError>)?;
+        }
+        Some(RobotFrame::Unavailable(e)) => {
+            m.serialize_entry("base", &None::<BasePose>)?;
+            m.serialize_entry("grasps", &[] as &[GraspPose])?;
+            m.serialize_entry("base_error", e)?;
+        }
+    }
+    Ok(())
+}
+
+/// The robot frame's fields as read back: absent, a base pose (with at most
+/// [`MAX_GRASPS`] grasps, no `base_error`), or a `base_error` (no base, no grasps).
+#[derive(Deserialize)]
+pub(crate) struct WireFrame {
+    #[serde(default)]
+    base: Option<BasePose>,
+    #[serde(default)]
+    grasps: Option<Vec<GraspPose>>,
+    #[serde(default)]
+    base_error: Option<BaseError>,
+}
+
+impl WireFrame {
+    /// The frame these fields give; `Err` says what does not agree.
+    pub(crate) fn frame(self) -> Result<Option<RobotFrame>, String> {
+        match (self.base, self.grasps, self.base_error) {
+            (None, None, None) => Ok(None),
+            (Some(base), grasps, None) => {
+                let grasps = grasps.unwrap_or_default();
+                if grasps.len() > MAX_GRASPS {
+                    return Err(format!("{} grasps; at most {MAX_GRASPS}", grasps.len()));
+                }
+                Ok(Some(RobotFrame::Located {
+                    base,
+                    grasps: grasps.into_iter().collect(),
+                }))
+            }
+            (None, g, Some(e)) if g.as_ref().is_none_or(|g| g.is_empty()) => {
+                Ok(Some(RobotFrame::Unavailable(e)))
+            }
+            _ => Err(
+                "base, grasps and base_error do not agree (a base pose needs no \
+                      base_error; base_error no base and no grasps)"
+                    .into(),
+            ),
+        }
     }
 }
 
