@@ -4,7 +4,7 @@
 //!
 //! It holds the robot cell in force (`[robot]`) and the busy policy and `min-score` in
 //! force ([`TriggerPolicy`]): each pose result is judged and located in the base frame
-//! with them when its job finishes. A reload swaps them through the estimator thread's
+//! (each of its detect-mode instances too) with them when its job finishes. A reload swaps them through the estimator thread's
 //! events ([`WorkerEvent::Reloaded`]), in order with the jobs' results, so a job that
 //! runs during a reload finishes with the old ones and the next one gets the new ones.
 //!
@@ -452,15 +452,12 @@ impl<O: SignalOutputs> Controller<O> {
         };
         timings.total_us = job.accepted.elapsed().as_micros().min(u32::MAX as u128) as u32;
         let (part, outcome, robot, instances) = match result {
-            Ok(est) => {
+            Ok(mut est) => {
                 let accepted = est.score >= est.threshold.unwrap_or(self.settings.policy.min_score);
+                let flange = job.request.flange.as_ref();
                 let robot = self.cell.as_deref().map(|cell| {
-                    crate::robot_frame::locate(
-                        cell,
-                        &est.part,
-                        &est.pose,
-                        job.request.flange.as_ref(),
-                    )
+                    crate::robot_frame::locate_instances(cell, &mut est.instances, flange);
+                    crate::robot_frame::locate(cell, &est.part, &est.pose, flange)
                 });
                 (
                     Some(est.part),

@@ -2,8 +2,9 @@
 //! `[robot]` cell (dcspose-robot's [`Cell`]) and the trigger's flange pose, the object in
 //! the robot base frame and its grasps as tool poses, in the robot's convention and
 //! units (docs/robot.md); or the reason there is none (`no_flange`, `bad_flange`). The
-//! controller calls [`locate`] once per pose result, so the socket, the journal's
-//! in-memory history and the Modbus bridge all see the same numbers.
+//! controller calls [`locate`] once per pose result, and [`locate_instances`] for each
+//! of its detect-mode instances, so the socket, the journal's in-memory history and the
+//! Modbus bridge all see the same numbers.
 //!
 //! Nothing here allocates: the grasps are chosen over the part's symmetry set in place
 //! and the best [`MAX_GRASPS`] kept in a fixed-capacity list.
@@ -14,7 +15,7 @@ use dcspose_protocol::robot::{
 };
 use dcspose_robot::{Cell, Pose as Rigid};
 
-use crate::result::Pose;
+use crate::result::{Instances, Pose};
 
 /// The robot frame of a pose of `part` (`camera_from_object`) for a trigger with
 /// `flange` (eye-in-hand cells need it; eye-to-hand cells ignore it).
@@ -70,6 +71,15 @@ pub fn locate(cell: &Cell, part: &str, camera: &Pose, flange: Option<&Flange>) -
             robot: numbers(cell, &base),
         },
         grasps: best.into_iter().map(|(_, _, g)| g).collect(),
+    }
+}
+
+/// Locates every instance of a detect-mode result (its own part and camera pose, the
+/// same cell and `flange`) into its `robot`: cheap arithmetic per instance, no vision,
+/// no allocation.
+pub fn locate_instances(cell: &Cell, instances: &mut Instances, flange: Option<&Flange>) {
+    for i in instances.iter_mut() {
+        i.robot = Some(locate(cell, &i.part, &i.pose, flange));
     }
 }
 

@@ -539,3 +539,146 @@ async fn a_reload_swaps_the_robot_cell_between_triggers_or_keeps_it_when_it_fail
     assert!(c.call(r#"{"v":1,"cmd":"status"}"#).await["status"]["robot"].is_null());
     h.running.stop().await;
 }
+
+/// A detect-mode stand-in: three instances of `obj_05` at fixed camera poses (the second
+/// turned 90 degrees about the camera's z), ranked as listed.
+struct Pile;
+
+/// The camera poses [`Pile`] finds.
+fn pile_poses() -> [dcspose_daemon::result::Pose; 3] {
+    use dcspose_daemon::result::Pose;
+    let id = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+    let turned = [0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+    [
+        Pose {
+            r: id,
+            t: [-80.0, 20.0, 650.0],
+        },
+        Pose {
+            r: turned,
+            t: [110.0, 40.0, 720.0],
+        },
+        Pose {
+            r: id,
+            t: [5.0, -60.0, 690.0],
+        },
+    ]
+}
+
+impl dcspose_daemon::worker::Estimator<dcspose_hal::RgbdFrame> for Pile {
+    fn parts(&self) -> &[dcspose_daemon::result::PartName] {
+        &[]
+    }
+
+    fn describe(&self) -> String {
+        "pile of three".into()
+    }
+
+    fn estimate(
+        &mut self,
+        _: &dcspose_hal::RgbdFrame,
+        _: &dcspose_daemon::result::TriggerRequest,
+    ) -> Result<dcspose_daemon::result::PartPose, dcspose_daemon::result::Failure> {
+        use dcspose_daemon::result::{part_name, Instance, PartPose};
+        let part = part_name("obj_05").unwrap();
+        let instances = pile_poses()
+            .into_iter()
+            .enumerate()
+            .map(|(k, pose)| Instance {
+                part: part.clone(),
+                pose,
+                score: 0.9 - 0.1 * k as f32,
+                pickable: k != 0,
+                ..Instance::default()
+            })
+            .collect();
+        Ok(PartPose {
+            part,
+            pose: pile_poses()[0],
+            score: 0.9,
+            threshold: Some(0.5),
+            instances,
+        })
+    }
+}
+
+/// Issue 18 item 5: with a `[robot]` section every instance of a detect-mode result
+/// carries its own base pose (what `locate` gives for its camera pose, and the cell's
+/// transform composed with it), the result's own being the first's; an eye-in-hand
+/// trigger without a flange says `no_flange` for each.
+#[tokio::test]
+async fn every_instance_of_a_detect_result_is_located_in_the_base_frame() {
+    use dcspose_config::robot::{HandEyeMode, RobotConfig, RobotPoseConfig};
+    use dcspose_daemon::result::PoseResult;
+    use dcspose_daemon::robot_frame::locate;
+    use dcspose_protocol::{Flange, RobotFrame};
+    let in_hand = std::sync::Arc::new(
+        dcspose_robot::Cell::from_config(&RobotConfig {
+            mode: HandEyeMode::EyeInHand,
+            transform: RobotPoseConfig {
+                position: [0.0, 30.0, 80.0],
+                orientation: vec![90.0, 0.0, 0.0],
+            },
+            ..RobotConfig::default()
+        })
+        .expect("a cell"),
+    );
+    let flange = Flange::new([500.0, -100.0, 400.0], &[0.0, 0.0, 180.0]).unwrap();
+    let cases = [
+        (
+            down_cell(400.0),
+            r#"{"v":1,"cmd":"trigger","wait":true}"#.to_owned(),
+            None,
+        ),
+        (
+            in_hand.clone(),
+            format!(
+                r#"{{"v":1,"cmd":"trigger","wait":true,"flange":{}}}"#,
+                flange.to_json()
+            ),
+            Some(flange),
+        ),
+        (
+            in_hand,
+            r#"{"v":1,"cmd":"trigger","wait":true}"#.to_owned(),
+            None,
+        ),
+    ];
+    for (cell, trigger, flange) in cases {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = settings(dir.path());
+        s.pipeline.robot = Some(cell.clone());
+        let factory: dcspose_daemon::worker::EstimatorFactory<_> =
+            Box::new(|| Ok(Box::new(Pile) as _));
+        let h = start_with(&s, factory).await;
+        let mut c = Client::connect(&h.socket).await;
+        let v = c.call(&trigger).await["result"].clone();
+        let r: PoseResult =
+            serde_json::from_value(v.clone()).unwrap_or_else(|e| panic!("{e}: {v}"));
+        assert_eq!(r.instances.len(), 3, "{v}");
+        let mut located = 0;
+        for (k, (inst, camera)) in r.instances.iter().zip(pile_poses()).enumerate() {
+            assert_eq!(inst.pose, camera, "{k}");
+            let want = locate(&cell, "obj_05", &camera, flange.as_ref());
+            assert_eq!(inst.robot.as_ref(), Some(&want), "instance {k}: {v}");
+            if let Some(RobotFrame::Located { .. }) = &inst.robot {
+                located += 1;
+                if flange.is_none() {
+                    // Eye-to-hand: the cell's transform composed with the camera pose.
+                    let off = base_offset(&v["instances"][k], &cell);
+                    assert!(off.iter().all(|d| d.abs() < 1e-3), "instance {k}: {off:?}");
+                }
+            } else {
+                assert_eq!(v["instances"][k]["base_error"], "no_flange", "{v}");
+            }
+        }
+        let in_hand_no_flange = cell.mode == HandEyeMode::EyeInHand && flange.is_none();
+        assert_eq!(located, if in_hand_no_flange { 0 } else { 3 }, "{v}");
+        if located > 0 {
+            // The base poses differ: the result's own is the first instance's.
+            assert_ne!(r.instances[0].robot, r.instances[1].robot);
+        }
+        assert_eq!(r.robot, r.instances[0].robot, "{v}");
+        h.running.stop().await;
+    }
+}
