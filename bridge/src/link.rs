@@ -126,9 +126,11 @@ pub trait DaemonConn: Send + 'static {
 /// The bridge's view of a daemon result, its instances in the daemon's order (slot 0 is
 /// the daemon's first). The first is the top-level pose, with the robot frame the
 /// daemon computed for it and the first entry of `instances` for its picks; the further
-/// entries of `instances` (detect mode) follow only when the daemon has no `[robot]`
-/// section: the daemon gives a base pose for its first instance alone, and the bridge
-/// computes none, so a base-frame result has one instance.
+/// entries of `instances` (detect mode) follow, each with its own robot frame, when the
+/// daemon has no `[robot]` section (camera frame) or gives every instance its base pose.
+/// A daemon older than per-instance base poses gives one for its first instance alone,
+/// and the bridge computes none, so its base-frame result has one instance: never a
+/// camera-frame pose beside base-frame ones.
 pub fn from_wire(r: &PoseResult) -> DaemonResult {
     let (reason, instances) = match r.outcome {
         Outcome::Pose { pose, score, .. } => {
@@ -141,12 +143,13 @@ pub fn from_wire(r: &PoseResult) -> DaemonResult {
                 visible: first.map_or(0.0, |i| i.visible),
                 pickable: first.is_some_and(|i| i.pickable),
             }];
-            if r.robot.is_none() {
+            let base_frame = r.robot.is_some();
+            if !base_frame || r.instances.iter().all(|i| i.robot.is_some()) {
                 v.extend(r.instances.iter().skip(1).map(|i| Instance {
                     part: Some(i.part.to_string()),
                     pose: camera_pose(&i.pose),
                     score: i.score as f64,
-                    robot: None,
+                    robot: if base_frame { i.robot.clone() } else { None },
                     visible: i.visible,
                     pickable: i.pickable,
                 }));

@@ -224,8 +224,67 @@ fn slots_follow_the_daemons_instance_order_with_their_picks() {
     // The PLC's pick: the first pickable slot is the daemon's first pickable instance.
     assert_eq!(out.slots.iter().position(|s| s.pickable), Some(1));
 
-    // Base frame: the daemon's base pose is its first instance's only, so one slot, with
-    // that instance's picks (never a camera-frame pose under frame 1).
+    // Base frame, a daemon that locates every instance: slot k is instance k's own base
+    // pose (or its first grasp's tool pose), with its picks.
+    let frame_at = |x: f32, grasp: Option<u16>| RobotFrame::Located {
+        base: BasePose {
+            pose: WirePose::default(),
+            robot: Numbers::new([x, 10.0, 95.0], &[-10.0, 0.0, 180.0]),
+        },
+        grasps: grasp
+            .map(|id| GraspPose {
+                id,
+                robot: Numbers::new([x, 10.0, 80.0], &[90.0, 0.0, 180.0]),
+                approach: [0.0, 0.0, -1.0],
+                ..GraspPose::default()
+            })
+            .into_iter()
+            .collect(),
+    };
+    let frames = [
+        frame_at(500.0, None),
+        frame_at(620.0, Some(2)),
+        frame_at(710.0, None),
+    ];
+    let mut wire = detect_result(&picks, Some(frames[0].clone()));
+    for (i, f) in wire.instances.iter_mut().zip(&frames) {
+        i.robot = Some(f.clone());
+    }
+    let out = c.publish(&from_wire(&wire));
+    assert_eq!((out.status, out.base_frame), (Some(Status::Ok), true));
+    assert_eq!(out.slots.len(), 3);
+    for (k, (s, f)) in out.slots.iter().zip(&frames).enumerate() {
+        let RobotFrame::Located { base, grasps } = f else {
+            unreachable!()
+        };
+        let (pose, grasp) = grasps
+            .first()
+            .map_or((base.robot.slot(), 0), |g| (g.robot.slot(), g.id));
+        assert_eq!((s.pose, s.grasp), (pose, grasp), "slot {k}");
+        assert_ne!(s.pose, camera_numbers(&from_wire(&wire).instances[k].pose));
+        assert_eq!((s.pickable, s.visible), picks[k], "slot {k}");
+        assert_eq!(s.score, wire.instances[k].score, "slot {k}");
+    }
+    // The PLC's pick: slot 1, the tool pose of instance 1's grasp 2.
+    let pick = out.slots.iter().position(|s| s.pickable).unwrap();
+    assert_eq!((pick, out.slots[pick].grasp), (1, 2));
+    assert_eq!(out.slots[pick].pose[..3], [620.0, 10.0, 80.0]);
+    // An eye-in-hand trigger without a flange: no instance has a base pose, so the
+    // result fails with the reason and no slot holds a camera-frame pose.
+    let mut no_flange = wire.clone();
+    no_flange.robot = Some(RobotFrame::Unavailable(BaseError::NoFlange));
+    for i in no_flange.instances.iter_mut() {
+        i.robot = no_flange.robot.clone();
+    }
+    let out = c.publish(&from_wire(&no_flange));
+    assert_eq!(
+        (out.status, out.reason, out.slots.len()),
+        (Some(Status::Failed), Some(Reason::NoFlangePose), 0)
+    );
+
+    // Base frame, an older daemon (a base pose for its first instance only, none per
+    // instance): one slot, with that instance's picks (never a camera-frame pose under
+    // frame 1).
     let base = BasePose {
         pose: WirePose::default(),
         robot: Numbers::new([500.0, 10.0, 95.0], &[-10.0, 0.0, 180.0]),
