@@ -7,7 +7,8 @@
 //! gives `failed`/`empty` and ng. Both the `empty` and the `ng` trigger are captured, the
 //! `ng` one with a BOP results row per instance. `rank-frame = "base"` with an
 //! eye-to-hand `[robot]` cell ranks along the base's up, the opposite order of the same
-//! direction read in the camera frame.
+//! direction read in the camera frame; with the cell every instance carries its own base
+//! pose (issue 18, item 5).
 
 use std::path::Path;
 
@@ -221,13 +222,20 @@ async fn detect_mode_ranks_instances_and_drives_gpio_from_the_best() {
         let res = c.trigger(4).await;
         assert_ne!(res["status"], "failed", "{frame}: {res}");
         assert_instances(&res, &truths, want);
-        // The top-level base pose is the first instance's: base z = 800 - camera x.
-        let z = res["base"]["t"][2].as_f64().unwrap();
-        let want_z = 800.0 - truths[want[0]].t.x;
-        assert!(
-            (z - want_z).abs() < 6.0,
-            "{frame}: base z {z}, want {want_z}: {res}"
-        );
+        // Every instance has its own base pose (base z = 800 - camera x), the top-level
+        // one being the first instance's.
+        for (k, &truth) in want.iter().enumerate() {
+            let inst = &res["instances"][k];
+            let z = inst["base"]["t"][2]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{res}"));
+            let want_z = 800.0 - truths[truth].t.x;
+            assert!(
+                (z - want_z).abs() < 6.0,
+                "{frame}: instance {k} base z {z}, want {want_z}: {res}"
+            );
+        }
+        assert_eq!(res["base"], res["instances"][0]["base"], "{frame}: {res}");
         h.running.stop().await;
     }
 }
