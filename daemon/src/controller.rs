@@ -4,9 +4,10 @@
 //!
 //! It holds the robot cell in force (`[robot]`) and the busy policy and `min-score` in
 //! force ([`TriggerPolicy`]): each pose result is judged and located in the base frame
-//! (each of its detect-mode instances too) with them when its job finishes. A reload swaps them through the estimator thread's
-//! events ([`WorkerEvent::Reloaded`]), in order with the jobs' results, so a job that
-//! runs during a reload finishes with the old ones and the next one gets the new ones.
+//! (each of its detect-mode instances too) with them when its job finishes. A reload
+//! swaps them through the estimator thread's events ([`WorkerEvent::Reloaded`]), in
+//! order with the jobs' results, so a job that runs during a reload finishes with the old
+//! ones and the next one gets the new ones.
 //!
 //! Every number is journalled (an accepted record) before it is given out, and results
 //! are published strictly in sequence order: a `busy` rejection waits behind the lower
