@@ -1,0 +1,385 @@
+//! The verifier on rendered frames: true and wrong poses, coverage, the outline's
+//! evidence (depth steps, the work area's edge, intensity edges).
+
+use super::*;
+use crate::geometry::look_at;
+use crate::mesh::primitives::cuboid;
+use crate::render::{render, Light};
+use glam::{DMat3, DQuat, DVec3, Vec3};
+
+fn frame() -> (Mesh, Pose, DepthImage, MaskImage, Intrinsics) {
+    let k = Intrinsics::primesense_vga();
+    let mesh = cuboid(Vec3::new(80.0, 50.0, 35.0));
+    let r = look_at(DVec3::new(300.0, -250.0, 400.0), DVec3::ZERO, DVec3::Z);
+    let pose = Pose::new(r, DVec3::new(20.0, -10.0, 650.0));
+    let wall = cuboid(Vec3::new(2000.0, 2000.0, 1.0));
+    let out = render(
+        &[
+            RenderObject {
+                mesh: &mesh,
+                pose,
+                albedo: 1.0,
+            },
+            RenderObject {
+                mesh: &wall,
+                pose: Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 800.0)),
+                albedo: 1.0,
+            },
+        ],
+        &k,
+        &Light::default(),
+    );
+    (mesh, pose, out.depth.clone(), out.mask_of(0), k)
+}
+
+#[test]
+fn the_true_pose_scores_high_and_wrong_ones_low() {
+    let (mesh, truth, depth, mask, k) = frame();
+    let bbox = BBox::of_mask(&mask).unwrap();
+    let mut v = Verifier::new(VerifyParams::default());
+    let good = v.verify(&mesh, &truth, &depth, &k, &bbox, Some(&mask));
+    assert!(good.score > 0.97, "{good:?}");
+    // 30 degrees off: part of the model lies in front of the wall or misses the part.
+    let turn = DMat3::from_quat(DQuat::from_axis_angle(DVec3::Y, 30f64.to_radians()));
+    let turned = Pose::new(turn * truth.r, truth.t);
+    let bad = v.verify(&mesh, &turned, &depth, &k, &bbox, Some(&mask));
+    assert!(bad.score < 0.75, "{bad:?}");
+    // 40 mm nearer: everything in front of the measurement.
+    let near = Pose::new(truth.r, truth.t - DVec3::Z * 40.0);
+    let n = v.verify(&mesh, &near, &depth, &k, &bbox, Some(&mask));
+    assert!(n.score < 0.05 && n.in_front > n.inliers, "{n:?}");
+    // Pushed behind the wall: occluded, nothing explained.
+    let far = Pose::new(truth.r, truth.t + DVec3::Z * 300.0);
+    let f = v.verify(&mesh, &far, &depth, &k, &bbox, Some(&mask));
+    assert!(f.score < 0.05, "{f:?}");
+}
+
+#[test]
+fn a_mostly_hidden_hypothesis_loses_its_score_to_coverage() {
+    let (mesh, truth, mut depth, mask, k) = frame();
+    let bbox = BBox::of_mask(&mask).unwrap();
+    // Something 30 mm nearer covers the left 70 % of the part: the model's surface
+    // there is behind the measurement (occluded, neutral in the depth score).
+    let cut = bbox.x + (bbox.w * 7) / 10;
+    for y in bbox.y..=bbox.y + bbox.h {
+        for x in bbox.x..=cut {
+            let i = y as usize * 640 + x as usize;
+            depth.data[i] -= 30.0;
+        }
+    }
+    let mut v = Verifier::new(VerifyParams {
+        coverage_exp: 0.0,
+        ..VerifyParams::default()
+    });
+    let off = v.verify(&mesh, &truth, &depth, &k, &bbox, None);
+    v.params.coverage_exp = 1.0;
+    let on = v.verify(&mesh, &truth, &depth, &k, &bbox, None);
+    assert!(off.occluded > off.inliers && off.score > 0.8, "{off:?}");
+    assert!(on.score < 0.5 * off.score, "{on:?} vs {off:?}");
+}
+
+#[test]
+fn unexplained_foreground_lowers_the_score() {
+    let (mesh, truth, depth, mask, k) = frame();
+    let bbox = BBox::of_mask(&mask).unwrap();
+    // A mask twice as wide as the part: the right half is foreground the model lacks.
+    let mut wide = mask.clone();
+    for y in bbox.y..=bbox.y + bbox.h {
+        for x in bbox.x..=(bbox.x + 2 * bbox.w).min(639) {
+            wide.data[y as usize * 640 + x as usize] = 1;
+        }
+    }
+    let mut v = Verifier::new(VerifyParams::default());
+    let exact = v.verify(&mesh, &truth, &depth, &k, &bbox, Some(&mask));
+    let partial = v.verify(&mesh, &truth, &depth, &k, &bbox, Some(&wide));
+    assert!(
+        partial.unexplained > exact.unexplained + 100,
+        "{partial:?} vs {exact:?}"
+    );
+    assert!(
+        partial.score < exact.score - 0.2,
+        "{partial:?} vs {exact:?}"
+    );
+}
+
+#[test]
+fn an_outline_inside_a_smooth_surface_is_unsupported() {
+    let (mesh, truth, depth, _mask, k) = frame();
+    let params = VerifyParams {
+        edge_weight: 1.0,
+        ..VerifyParams::default()
+    };
+    let mut v = Verifier::new(params);
+    let bbox_of = |v: &mut Verifier, m: &Mesh, pose: &Pose| {
+        let r = crate::render::render(
+            &[RenderObject {
+                mesh: m,
+                pose: *pose,
+                albedo: 1.0,
+            }],
+            &k,
+            &crate::render::Light::default(),
+        );
+        let b = BBox::of_mask(&r.mask_of(0)).unwrap();
+        v.verify(m, pose, &depth, &k, &b, None)
+    };
+    // The true pose: its outline is the measured depth's outline.
+    let good = bbox_of(&mut v, &mesh, &truth);
+    assert!(
+        good.edge_supported > 4 * good.edge_unsupported && good.score > 0.8,
+        "{good:?}"
+    );
+    // A thin plate lying flush on the wall: every pixel agrees in depth, but the
+    // wall runs on past the plate's outline.
+    let plate = cuboid(Vec3::new(80.0, 50.0, 2.0));
+    let flush = Pose::new(DMat3::IDENTITY, DVec3::new(-150.0, 100.0, 798.0));
+    let bad = bbox_of(&mut v, &plate, &flush);
+    assert!(bad.inliers > 100 && bad.in_front == 0, "{bad:?}");
+    assert!(
+        bad.edge_unsupported > 4 * bad.edge_supported && bad.score < 0.3,
+        "{bad:?}"
+    );
+    // Without the outline term the depth alone cannot tell (and the outline gate is
+    // off with it).
+    v.params.edge_weight = 0.0;
+    let blind = bbox_of(&mut v, &plate, &flush);
+    assert!(blind.score > 0.9 && blind.plausible, "{blind:?}");
+}
+
+/// The work area's outline: with depth steps not counted (a part resting on a surface
+/// that runs on in depth), an outline is supported where the foreground ends, and not
+/// where the hypothesis sits inside a larger foreground (a part fitted into another).
+#[test]
+fn the_foreground_edge_supports_an_outline_only_where_the_foreground_ends() {
+    let (mesh, truth, depth, mask, k) = frame();
+    let bbox = BBox::of_mask(&mask).unwrap();
+    let mut v = Verifier::new(VerifyParams {
+        edge_jump_mm: 1e6,
+        ..VerifyParams::default()
+    });
+    let fg = |m| OutlineEvidence {
+        foreground: Some(m),
+        edges: None,
+    };
+    let none = v.verify(&mesh, &truth, &depth, &k, &bbox, None);
+    assert!(
+        none.edge_supported == 0 && none.edge_unsupported > 20,
+        "{none:?}"
+    );
+    let own = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, fg(&mask), None);
+    assert!(own.edge_unsupported * 10 < own.edge_supported, "{own:?}");
+    assert!(own.score > none.score, "{own:?} vs {none:?}");
+    let mut all = mask.clone();
+    all.data.iter_mut().for_each(|m| *m = 1);
+    let inside = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, fg(&all), None);
+    assert_eq!(inside.edge_supported, 0, "{inside:?}");
+    // A foreground of another size is ignored.
+    let small = MaskImage::new(4, 4);
+    let other = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, fg(&small), None);
+    assert_eq!(other, none);
+}
+
+/// A thin part's lower rim lies below the foreground's least height: with the
+/// foreground shrunk by 2 pixels, the outline is supported where the foreground
+/// begins a few pixels inwards, and not when only the sample itself may count.
+#[test]
+fn the_foreground_edge_reaches_a_rim_below_the_foreground() {
+    let (mesh, truth, depth, mask, k) = frame();
+    let bbox = BBox::of_mask(&mask).unwrap();
+    let w = k.width as usize;
+    let mut shrunk = mask.clone();
+    for _ in 0..2 {
+        let prev = shrunk.clone();
+        for y in 1..k.height as usize - 1 {
+            for x in 1..w - 1 {
+                let i = y * w + x;
+                if [i - 1, i + 1, i - w, i + w]
+                    .into_iter()
+                    .any(|j| prev.data[j] == 0)
+                {
+                    shrunk.data[i] = 0;
+                }
+            }
+        }
+    }
+    let ev = OutlineEvidence {
+        foreground: Some(&shrunk),
+        edges: None,
+    };
+    let share = |p: VerifyParams| {
+        let mut v = Verifier::new(p);
+        let r = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, ev, None);
+        r.edge_supported as f32 / (r.edge_supported + r.edge_unsupported).max(1) as f32
+    };
+    let base = VerifyParams {
+        edge_jump_mm: 1e6,
+        ..VerifyParams::default()
+    };
+    let sample_only = share(VerifyParams {
+        fg_inward: 0,
+        ..base
+    });
+    let reaching = share(VerifyParams {
+        fg_inward: 4,
+        ..base
+    });
+    assert!(sample_only < 0.1, "{sample_only}");
+    assert!(reaching > 0.9, "{reaching}");
+}
+
+/// Intensity edges: with depth steps not counted, an outline is supported where the
+/// colour frame has an edge on it, and edges elsewhere change nothing.
+#[test]
+fn an_intensity_edge_on_the_outline_supports_it_and_one_elsewhere_does_not() {
+    let (mesh, truth, depth, mask, k) = frame();
+    let bbox = BBox::of_mask(&mask).unwrap();
+    let mut v = Verifier::new(VerifyParams {
+        edge_jump_mm: 1e6,
+        edge_slope_tol: 0.0,
+        ..VerifyParams::default()
+    });
+    let none = v.verify(&mesh, &truth, &depth, &k, &bbox, None);
+    let w = k.width as usize;
+    let outline = boundary(&mask);
+    let ev = |m| OutlineEvidence {
+        foreground: None,
+        edges: Some(m),
+    };
+    let on = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, ev(&outline), None);
+    assert!(on.edge_unsupported * 10 < on.edge_supported, "{on:?}");
+    assert!(on.score > none.score, "{on:?} vs {none:?}");
+    // A column of edges well left of the part.
+    let mut far = MaskImage::new(k.width, k.height);
+    let x = (bbox.x - 40).max(0) as usize;
+    for y in 0..k.height as usize {
+        far.data[y * w + x] = 1;
+    }
+    let off = v.verify_claiming(&mesh, &truth, &depth, &k, &bbox, None, ev(&far), None);
+    assert_eq!(off, none);
+}
+
+/// The boundary of `mask` (a pixel with a 4-neighbour outside), grown by one.
+fn boundary(mask: &MaskImage) -> MaskImage {
+    let w = mask.width as usize;
+    let mut out = MaskImage::new(mask.width, mask.height);
+    for y in 1..mask.height as usize - 1 {
+        for x in 1..w - 1 {
+            let inside = |i: usize| mask.data[i] != 0;
+            let i = y * w + x;
+            if inside(i) && [i - 1, i + 1, i - w, i + w].into_iter().any(|j| !inside(j)) {
+                for j in [i, i - 1, i + 1, i - w, i + w] {
+                    out.data[j] = 1;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The parallel-surface rule: an intensity edge on a thin plate's outline is support
+/// where the plate lies on a table (the same slope outside), not where the same
+/// plate is hypothesised on top of a box of its footprint, whose near outline runs
+/// over the box's crease onto its side.
+#[test]
+fn an_intensity_edge_supports_a_plate_on_a_table_more_than_one_on_a_box() {
+    let k = Intrinsics::primesense_vga();
+    let eye = DVec3::new(300.0, -250.0, 450.0);
+    let r = look_at(eye, DVec3::ZERO, DVec3::Z);
+    let at = |p: DVec3| Pose::new(r, r * p - r * eye);
+    let plate = cuboid(Vec3::new(80.0, 50.0, 4.0));
+    let block = cuboid(Vec3::new(80.0, 50.0, 40.0));
+    let table = cuboid(Vec3::new(2000.0, 2000.0, 10.0));
+    let obj = |mesh, p| RenderObject {
+        mesh,
+        pose: at(p),
+        albedo: 1.0,
+    };
+    let table_o = obj(&table, DVec3::new(0.0, 0.0, -5.0));
+    let light = Light::default();
+    let on_table = at(DVec3::new(0.0, 0.0, 2.0));
+    let on_box = at(DVec3::new(0.0, 0.0, 38.0));
+    let scene_a = render(
+        &[obj(&plate, DVec3::new(0.0, 0.0, 2.0)), table_o],
+        &k,
+        &light,
+    );
+    let scene_b = render(
+        &[obj(&block, DVec3::new(0.0, 0.0, 20.0)), table_o],
+        &k,
+        &light,
+    );
+    let hyp_mask = |pose| {
+        render(
+            &[RenderObject {
+                mesh: &plate,
+                pose,
+                albedo: 1.0,
+            }],
+            &k,
+            &light,
+        )
+        .mask_of(0)
+    };
+    let mut v = Verifier::new(VerifyParams {
+        edge_jump_mm: 1e6,
+        ..VerifyParams::default()
+    });
+    let share = |v: &mut Verifier, pose: Pose, depth: &DepthImage| {
+        let m = hyp_mask(pose);
+        let e = boundary(&m);
+        let ev = OutlineEvidence {
+            foreground: None,
+            edges: Some(&e),
+        };
+        let bbox = BBox::of_mask(&m).unwrap();
+        let r = v.verify_claiming(&plate, &pose, depth, &k, &bbox, None, ev, None);
+        r.edge_supported as f32 / (r.edge_supported + r.edge_unsupported).max(1) as f32
+    };
+    let table_share = share(&mut v, on_table, &scene_a.depth);
+    let box_share = share(&mut v, on_box, &scene_b.depth);
+    assert!(table_share > 0.9, "plate on the table: {table_share}");
+    assert!(
+        box_share < table_share - 0.2,
+        "on the box {box_share}, table {table_share}"
+    );
+    // Any edge (the rule off) supports both alike.
+    v.params.edge_slope_tol = 0.0;
+    assert!(share(&mut v, on_box, &scene_b.depth) > 0.9);
+}
+
+#[test]
+fn an_implausible_hypothesis_keeps_a_fraction_of_its_score() {
+    let (mesh, truth, depth, mask, k) = frame();
+    let bbox = BBox::of_mask(&mask).unwrap();
+    let mut v = Verifier::new(VerifyParams {
+        implausible_factor: 0.5,
+        ..VerifyParams::default()
+    });
+    let good = v.verify(&mesh, &truth, &depth, &k, &bbox, Some(&mask));
+    assert!(good.plausible, "{good:?}");
+    // The plate flush on the wall: its outline is unsupported, so the gate halves its
+    // score; with the factor at 1 the gate changes nothing but the flag.
+    let plate = cuboid(Vec3::new(80.0, 50.0, 2.0));
+    let flush = Pose::new(DMat3::IDENTITY, DVec3::new(-150.0, 100.0, 798.0));
+    let pb = BBox {
+        x: 150,
+        y: 280,
+        w: 70,
+        h: 45,
+    };
+    let gated = v.verify(&plate, &flush, &depth, &k, &pb, None);
+    v.params.implausible_factor = 1.0;
+    let open = v.verify(&plate, &flush, &depth, &k, &pb, None);
+    assert!(!gated.plausible && !open.plausible, "{gated:?}");
+    assert!(
+        open.score > 0.0 && (gated.score - 0.5 * open.score).abs() < 1e-6,
+        "{gated:?} {open:?}"
+    );
+    // Coverage: pushed behind the wall, no rendered pixel is an inlier.
+    v.params.implausible_factor = 0.5;
+    let far = Pose::new(truth.r, truth.t + DVec3::Z * 300.0);
+    assert!(
+        !v.verify(&mesh, &far, &depth, &k, &bbox, Some(&mask))
+            .plausible
+    );
+}
