@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use dcspose_bop::images::{read_depth, read_mask, read_rgb, write_rgb};
 use dcspose_bop::results::ResultRow;
-use dcspose_bop::scene::{GtInfoEntry, SceneDir};
+use dcspose_bop::scene::{GtInfoEntry, SceneDir, SceneGt};
 use dcspose_engine::detect::{DetectOptions, DetectTimings, Instance};
 use dcspose_engine::estimate::Engine;
 use dcspose_protocol::percentile::median_p99;
@@ -85,6 +85,13 @@ pub(super) fn run_detect(
         let dir = SceneDir::new(split.join(format!("{scene_id:06}")));
         let cams = dir.read_camera()?;
         let infos = dir.read_gt_info()?;
+        // `--parts-present`: each image searches only the banks of the parts its ground
+        // truth holds (the timing condition), not every bank given.
+        let present = if a.parts_present {
+            parts_present(&dir.read_gt()?, |id| meshes.contains_key(&id))
+        } else {
+            BTreeMap::new()
+        };
         for (&im_id, cam) in &cams {
             if a.limit.is_some_and(|l| images >= l) {
                 break 'scenes;
@@ -118,7 +125,13 @@ pub(super) fn run_detect(
                 continue;
             }
             let t0 = Instant::now();
-            let det = match est.detect(&rgb, &depth, &k, None, &[], opts) {
+            let parts = match present.get(&im_id) {
+                // No configured part in the image: nothing to search.
+                Some(ids) if ids.is_empty() => continue,
+                Some(ids) => ids.as_slice(),
+                None => &[],
+            };
+            let det = match est.detect(&rgb, &depth, &k, None, parts, opts) {
                 Ok(d) => d,
                 Err(err) => {
                     *failures.entry(err.to_string()).or_default() += 1;
@@ -283,5 +296,44 @@ impl Recall {
         }
         self.proposals.push(props.len() as f64);
         Ok((counted, found))
+    }
+}
+
+/// Per image of a scene's ground truth, the configured parts it holds (each once, in id
+/// order): what `--parts-present` searches.
+fn parts_present(gt: &SceneGt, configured: impl Fn(u32) -> bool) -> BTreeMap<u32, Vec<u32>> {
+    gt.iter()
+        .map(|(&im, es)| {
+            let mut ids: Vec<u32> = es
+                .iter()
+                .map(|e| e.obj_id)
+                .filter(|&id| configured(id))
+                .collect();
+            ids.sort_unstable();
+            ids.dedup();
+            (im, ids)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dcspose_bop::scene::GtEntry;
+
+    #[test]
+    fn an_image_searches_the_configured_parts_it_holds_once_each() {
+        let e = |obj_id| GtEntry {
+            cam_r_m2c: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            cam_t_m2c: [0.0, 0.0, 500.0],
+            obj_id,
+        };
+        let gt: SceneGt = [(0, vec![e(7), e(3), e(7), e(9)]), (1, vec![e(9)])].into();
+        let present = parts_present(&gt, |id| id != 9);
+        assert_eq!(present[&0], vec![3, 7]);
+        assert!(
+            present[&1].is_empty(),
+            "an image of unconfigured parts only"
+        );
     }
 }

@@ -262,6 +262,11 @@ pub struct Args {
     /// Joint selection: the outline's weight when the work area's edge supports it.
     #[arg(long, default_value_t = PoolOptions::default().joint_edge_weight)]
     pub joint_edge_weight: f32,
+    /// With `--boxes detect`: each image searches only the banks of the parts its ground
+    /// truth holds (the issue's timing condition: "with the banks of the parts
+    /// present"), not every bank in `--banks`. A measurement mode: it reads the answer.
+    #[arg(long)]
+    pub parts_present: bool,
     /// Joint selection: the colour frame's intensity edges support an outline too, where
     /// the measured surfaces on both sides are parallel (off by default; docs/ppf.md
     /// "RGB edges"). A part's calibration must be made with the same setting.
