@@ -42,6 +42,7 @@ pub struct EdgeScratch {
     grey: Vec<f32>,
     blur: Vec<f32>,
     raw: Vec<u8>,
+    rows: Vec<u8>,
 }
 
 /// Writes the edge map of `rgb` into `out` (resized to the frame; 1 = edge, 0 = not).
@@ -97,17 +98,25 @@ pub fn rgb_edges(rgb: &RgbImage, params: &EdgeParams, out: &mut MaskImage, s: &m
             }
         }
     }
-    grow(&s.raw, w, h, params.grow as usize, &mut out.data);
+    grow(
+        &s.raw,
+        w,
+        h,
+        params.grow as usize,
+        &mut s.rows,
+        &mut out.data,
+    );
 }
 
-/// `out` = `raw` grown by `r` pixels (a square): a horizontal pass into `out`'s rows by
-/// running counts, then a vertical one.
-fn grow(raw: &[u8], w: usize, h: usize, r: usize, out: &mut [u8]) {
+/// `out` = `raw` grown by `r` pixels (a square): a horizontal pass into `rows` (scratch)
+/// by the distance to the nearest set pixel of the row, then a vertical one into `out`.
+fn grow(raw: &[u8], w: usize, h: usize, r: usize, rows: &mut Vec<u8>, out: &mut [u8]) {
     if r == 0 {
         out.copy_from_slice(raw);
         return;
     }
-    let mut rows = vec![0u8; w * h];
+    rows.clear();
+    rows.resize(w * h, 0);
     for y in 0..h {
         let src = &raw[y * w..(y + 1) * w];
         let dst = &mut rows[y * w..(y + 1) * w];

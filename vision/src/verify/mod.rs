@@ -344,7 +344,11 @@ impl Verifier {
         let here = at(lx, ly);
         let edge = |i: usize| edges.is_some_and(|e| e[i] != 0 || e[here] != 0);
         let (fx, fy) = (x0 + s * lx, y0 + s * ly);
-        let (w, h) = (fw as i32, (depth.data.len() / fw.max(1)) as i32);
+        // A frame pixel's index, `None` outside the frame.
+        let (w, h) = (depth.width as i32, depth.height as i32);
+        let index = |x: i32, y: i32| {
+            (x >= 0 && y >= 0 && x < w && y < h).then(|| y as usize * fw + x as usize)
+        };
         // An outline sample whose neighbour is background ends where the work area does,
         // when it is foreground itself or, with `fg_inward` > 0, the pixel that far
         // inwards is: a thin part's lower rim lies below the foreground's least height,
@@ -352,23 +356,12 @@ impl Verifier {
         let inward = self.params.fg_inward as i32;
         let fg_inside = |dx: i32, dy: i32| {
             fg.is_some_and(|f| {
-                let (ix, iy) = (fx - inward * dx, fy - inward * dy);
                 f[here] != 0
                     || (inward > 0
-                        && ix >= 0
-                        && iy >= 0
-                        && ix < w
-                        && iy < h
-                        && f[iy as usize * fw + ix as usize] != 0)
+                        && index(fx - inward * dx, fy - inward * dy).is_some_and(|i| f[i] != 0))
             })
         };
-        let d = |x: i32, y: i32| {
-            if x < 0 || y < 0 || x >= w || y >= h {
-                0.0
-            } else {
-                depth.data[y as usize * fw + x as usize]
-            }
-        };
+        let d = |x: i32, y: i32| index(x, y).map_or(0.0, |i| depth.data[i]);
         let (k, tol) = (EDGE_SLOPE_BASE, self.params.edge_slope_tol);
         // An intensity edge is the part's outline only where the measured surfaces on its
         // two sides are parallel (a plate on a table: the same slope, a small step) and
