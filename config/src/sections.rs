@@ -527,8 +527,12 @@ impl<'de> Deserialize<'de> for AcceptScore {
 pub enum HypothesisSource {
     /// Crop-match-pose on the proposals' boxes (the templates of the bank).
     Templates,
-    /// Point-pair voting on the depth (no segmentation needed).
+    /// Point-pair voting on the depth of the whole work area (no segmentation needed).
     Ppf,
+    /// Point-pair voting within each proposal's blob as well: its votes compete only
+    /// with those of its own blob, so a part beside a larger or busier neighbour keeps
+    /// its peaks (docs/ppf.md "Session 11").
+    PpfProposals,
 }
 
 /// The order of the instances in detect mode (`[pipeline] rank`).
@@ -597,7 +601,8 @@ pub struct PipelineConfig {
     pub max_instances: u32,
     /// Detect mode: templates verified per proposal and part.
     pub top_k: u32,
-    /// Detect mode: the hypothesis sources (`["templates", "ppf"]`; at least one).
+    /// Detect mode: the hypothesis sources (`["templates", "ppf", "ppf-proposals"]`; at
+    /// least one).
     pub hypotheses: Vec<HypothesisSource>,
     /// Detect mode: the order of the instances.
     pub rank: RankMethod,
@@ -628,7 +633,11 @@ impl Default for PipelineConfig {
             accept_score: AcceptScore::Calibrated,
             max_instances: MAX_RESULT_INSTANCES,
             top_k: 20,
-            hypotheses: vec![HypothesisSource::Templates, HypothesisSource::Ppf],
+            hypotheses: vec![
+                HypothesisSource::Templates,
+                HypothesisSource::Ppf,
+                HypothesisSource::PpfProposals,
+            ],
             rank: RankMethod::Score,
             rank_direction: [0.0, 0.0, -1.0],
             rank_frame: RankFrame::Camera,

@@ -70,6 +70,7 @@ pub(crate) fn in_force(
         .map(|h| match h {
             dcspose_config::HypothesisSource::Templates => "templates",
             dcspose_config::HypothesisSource::Ppf => "ppf",
+            dcspose_config::HypothesisSource::PpfProposals => "ppf-proposals",
         })
         .collect();
     if let Some(o) = detect {

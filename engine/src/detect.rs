@@ -289,6 +289,26 @@ impl Engine {
                     }
                 }
             }
+            if opts.pool.sources.ppf_proposals {
+                // Each blob's own votes: its clusters do not compete with a larger or
+                // busier neighbour's.
+                let blob_opts = opts.pool.in_proposals(opts);
+                for p in &sc.proposals {
+                    proposer.mask_into(p, &mut mask);
+                    self.ppf_candidates(
+                        v,
+                        depth,
+                        k,
+                        &mask,
+                        Some(p.bbox),
+                        &ids,
+                        None,
+                        &blob_opts,
+                        &mut tm,
+                        &mut sc.found,
+                    )?;
+                }
+            }
             if opts.pool.sources.ppf {
                 let mut fg = sc.fg.take().unwrap_or_else(|| MaskImage::new(w, h));
                 fg.width = w;

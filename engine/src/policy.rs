@@ -124,6 +124,7 @@ pub fn detect_options(p: &PipelineConfig) -> DetectOptions {
             sources: Sources {
                 templates: p.hypotheses.contains(&HypothesisSource::Templates),
                 ppf: p.hypotheses.contains(&HypothesisSource::Ppf),
+                ppf_proposals: p.hypotheses.contains(&HypothesisSource::PpfProposals),
             },
             ..Default::default()
         },

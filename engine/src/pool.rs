@@ -33,8 +33,12 @@ pub const NO_TEMPLATE: u32 = u32::MAX;
 pub struct Sources {
     /// Crop-match-pose on the proposals' boxes (the paper's method).
     pub templates: bool,
-    /// Point-pair voting on the scene's depth.
+    /// Point-pair voting on the depth of the whole work area's foreground.
     pub ppf: bool,
+    /// Point-pair voting within each proposal's blob (its mask and box) as well: the
+    /// votes of a blob compete only among themselves, so each blob keeps its own best
+    /// clusters of every part (docs/ppf.md "Session 11").
+    pub ppf_proposals: bool,
 }
 
 impl Default for Sources {
@@ -42,6 +46,7 @@ impl Default for Sources {
         Self {
             templates: true,
             ppf: true,
+            ppf_proposals: true,
         }
     }
 }
@@ -78,6 +83,22 @@ pub struct PoolOptions {
     pub rgb_edges: bool,
     /// ...found with these settings.
     pub edges: EdgeParams,
+    /// Point-pair voting within each proposal's blob ([`Sources::ppf_proposals`]):
+    /// clusters kept per part and blob...
+    pub proposal_hypotheses: usize,
+    /// ...and of them refined per part and blob.
+    pub proposal_refine: usize,
+}
+
+impl PoolOptions {
+    /// `opts` with the point-pair source's cluster and refinement counts of the voting
+    /// within one proposal's blob.
+    pub fn in_proposals(&self, opts: &DetectOptions) -> DetectOptions {
+        let mut o = opts.clone();
+        o.pool.ppf.max_hypotheses = self.proposal_hypotheses;
+        o.pool.refine_per_part = self.proposal_refine;
+        o
+    }
 }
 
 impl Default for PoolOptions {
@@ -95,6 +116,9 @@ impl Default for PoolOptions {
             joint_edge_weight: 0.9,
             rgb_edges: false,
             edges: EdgeParams::default(),
+            // Chosen on the development sets (docs/ppf.md "Session 11").
+            proposal_hypotheses: 12,
+            proposal_refine: 16,
         }
     }
 }

@@ -487,10 +487,14 @@ fn bank_build_then_estimate_gives_a_csv_that_eval_scores() {
 /// `Engine::detect` with no box: two brackets (grid poses) in front of a dark backdrop
 /// plane are proposed, verified and returned as two instances at their true poses, with
 /// high verification scores, ranked nearest first on request; the backdrop alone gives
-/// no instance. The same verification in the ground-truth-box mode picks the true template.
+/// no instance. The same verification in the ground-truth-box mode picks the true
+/// template. Point-pair voting within each proposal's blob finds both where voting over
+/// the whole frame, held to one cluster, finds one.
 #[test]
 fn detect_finds_every_bracket_without_a_box() {
     use dcspose_engine::detect::DetectOptions;
+    use dcspose_engine::pool::{PoolOptions, Sources};
+    use dcspose_vision::ppf::PpfParams;
     use dcspose_vision::rank::Strategy;
     let Some(lib) = ort_or_skip("detect_finds_every_bracket_without_a_box") else {
         return;
@@ -576,6 +580,44 @@ fn detect_finds_every_bracket_without_a_box() {
         .unwrap();
     assert_eq!(inst.template, 37);
     assert!(inst.score > 0.8, "{inst:?}");
+    // Point pairs alone, one cluster and one refinement per part and vote: over the whole
+    // frame the two brackets' votes compete and one instance comes out; within each
+    // proposal's blob each bracket keeps its own peak, and both are found.
+    let ppf_only = |scene: bool, blobs: bool| DetectOptions {
+        pool: PoolOptions {
+            sources: Sources {
+                templates: false,
+                ppf: scene,
+                ppf_proposals: blobs,
+            },
+            ppf: PpfParams {
+                max_hypotheses: 1,
+                ..PpfParams::default()
+            },
+            refine_per_part: 1,
+            proposal_hypotheses: 1,
+            proposal_refine: 1,
+            ..PoolOptions::default()
+        },
+        estimate: EstimateOptions {
+            refine: Refine::Icp(IcpParams::default()),
+            ..opts.estimate
+        },
+        ..opts.clone()
+    };
+    let whole = est
+        .detect(&rgb, &depth, &k, None, &[], &ppf_only(true, false))
+        .unwrap();
+    assert_eq!(whole.instances.len(), 1, "{:?}", whole.instances);
+    let blobs = est
+        .detect(&rgb, &depth, &k, None, &[], &ppf_only(false, true))
+        .unwrap();
+    assert_eq!(blobs.instances.len(), 2, "{:?}", blobs.instances);
+    for (inst, truth) in blobs.instances.iter().zip(&truths) {
+        let dr = rotation_angle_deg(&inst.pose.r, &truth.r);
+        let dt = (inst.pose.t - truth.t).length();
+        assert!(dr < 2.0 && dt < 5.0, "{dr} deg, {dt} mm: {inst:?}");
+    }
     let (rgb, depth, _) = scene(false);
     let det = est.detect(&rgb, &depth, &k, None, &[], &opts).unwrap();
     assert!(det.instances.is_empty(), "{:?}", det.instances);

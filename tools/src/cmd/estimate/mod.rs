@@ -228,7 +228,8 @@ pub struct Args {
     #[arg(long, default_value_t = ProposalParams::default().concave_mm)]
     pub crease_mm: f32,
     /// With `--boxes detect`: the hypothesis sources (comma-separated: `templates`,
-    /// `ppf`; docs/ppf.md) [default: `[pipeline] hypotheses`, i.e. both].
+    /// `ppf`, `ppf-proposals`; docs/ppf.md) [default: `[pipeline] hypotheses`, i.e. all
+    /// three].
     #[arg(long, value_delimiter = ',')]
     pub hypotheses: Vec<HypothesisArg>,
     /// With `--boxes detect`: the older box and distance suppression instead of joint
@@ -254,6 +255,13 @@ pub struct Args {
     /// Point-pair hypotheses refined per part.
     #[arg(long, default_value_t = PoolOptions::default().refine_per_part)]
     pub ppf_refine: usize,
+    /// Point-pair voting within each proposal's blob (`ppf-proposals`): clusters per part
+    /// and blob.
+    #[arg(long, default_value_t = PoolOptions::default().proposal_hypotheses)]
+    pub ppf_blob_hypotheses: usize,
+    /// Point-pair voting within each proposal's blob: of them refined per part and blob.
+    #[arg(long, default_value_t = PoolOptions::default().proposal_refine)]
+    pub ppf_blob_refine: usize,
     /// Joint selection: the work area's edge (foreground next to background) does not
     /// support an outline, and the outline weighs `--verify-edge-weight` (the session-8
     /// scoring; docs/ppf.md "Verification").
@@ -310,8 +318,10 @@ fn ppf_params(a: &Args) -> PpfParams {
 pub enum HypothesisArg {
     /// Crop-match-pose on the proposals' boxes.
     Templates,
-    /// Point-pair voting.
+    /// Point-pair voting on the whole work area.
     Ppf,
+    /// Point-pair voting within each proposal's blob.
+    PpfProposals,
 }
 
 /// The `[pipeline]` section this run follows: `--config`'s (or the config crate's
@@ -348,6 +358,7 @@ fn pipeline(a: &Args) -> anyhow::Result<PipelineConfig> {
             .map(|h| match h {
                 HypothesisArg::Templates => HypothesisSource::Templates,
                 HypothesisArg::Ppf => HypothesisSource::Ppf,
+                HypothesisArg::PpfProposals => HypothesisSource::PpfProposals,
             })
             .collect();
     }
@@ -426,9 +437,12 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             sources: Sources {
                 templates: p.hypotheses.contains(&HypothesisSource::Templates),
                 ppf: p.hypotheses.contains(&HypothesisSource::Ppf),
+                ppf_proposals: p.hypotheses.contains(&HypothesisSource::PpfProposals),
             },
             ppf: ppf_params(a),
             refine_per_part: a.ppf_refine,
+            proposal_hypotheses: a.ppf_blob_hypotheses,
+            proposal_refine: a.ppf_blob_refine,
             joint: !a.no_joint,
             foreground_outline: !a.no_foreground_outline,
             joint_edge_weight: a.joint_edge_weight,
