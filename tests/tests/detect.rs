@@ -163,18 +163,27 @@ async fn detect_mode_ranks_instances_and_drives_gpio_from_the_best() {
     assert!(ng && !ok, "{:?}", h.gpio.log());
     h.running.stop().await;
 
-    // Highest along +x first (the farther bracket, at x = 110), and a threshold above the
-    // best's score: ng with the instances listed.
-    let pipeline = format!(
-        "rank = \"highest\"\nrank-direction = [1.0, 0.0, 0.0]\naccept-score = {}",
-        (best + 1e-3).min(1.0)
-    );
+    // Highest along +x first (the farther bracket, at x = 110), and a threshold above
+    // every instance's score: ng with the instances listed. The point pairs find these
+    // noise-free brackets exactly (score 1.0, the scale's top, which no threshold
+    // exceeds), so this run takes the templates' poses alone, a hair below it.
+    assert!(best > 0.6, "{best}");
+    let pipeline = "rank = \"highest\"\nrank-direction = [1.0, 0.0, 0.0]\n\
+                    hypotheses = [\"templates\"]\naccept-score = 1.0";
     let cfg = config(dir.path(), &lib, &bank, &pipeline);
     let settings = dcspose_daemon::settings::Settings::from_config(&cfg);
     let h = start(&settings, replay_scene(dir.path()), &cfg).await;
     let mut c = Client::subscriber(&h.socket).await;
     let res = c.trigger(3).await;
     assert_eq!(res["status"], "ng", "{res}");
+    assert!(
+        res["instances"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|i| i["score"].as_f64().unwrap() < 1.0),
+        "{res}"
+    );
     assert_instances(&res, &truths, [1, 0]);
     let (ok, ng, _) = h.lines_since(0);
     assert!(ng && !ok, "{:?}", h.gpio.log());
