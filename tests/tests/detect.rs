@@ -170,7 +170,7 @@ async fn detect_mode_ranks_instances_and_drives_gpio_from_the_best() {
     assert!(best > 0.6, "{best}");
     let pipeline = "rank = \"highest\"\nrank-direction = [1.0, 0.0, 0.0]\n\
                     hypotheses = [\"templates\"]\naccept-score = 1.0";
-    let cfg = config(dir.path(), &lib, &bank, &pipeline);
+    let cfg = config(dir.path(), &lib, &bank, pipeline);
     let settings = dcspose_daemon::settings::Settings::from_config(&cfg);
     let h = start(&settings, replay_scene(dir.path()), &cfg).await;
     let mut c = Client::subscriber(&h.socket).await;
