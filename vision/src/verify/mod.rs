@@ -78,6 +78,11 @@ pub struct VerifyParams {
     /// pixels, against the outside neighbour's direction) is (0, the default: the sample
     /// only; docs/ppf.md "Session 10").
     pub fg_inward: u32,
+    /// An outline sample is edge-supported when the measured depth steps away (or the work
+    /// area ends) at its outside neighbour or up to this many samples farther out (1: the
+    /// neighbour only), so that a silhouette a pixel or two off the measured edge
+    /// (sensor edge noise, a refined pose's residual) still finds its step.
+    pub edge_reach: u32,
 }
 
 /// The baseline (frame pixels) of the slopes that [`VerifyParams::edge_slope_tol`] compares.
@@ -100,6 +105,9 @@ impl Default for VerifyParams {
             edge_slope_tol: 0.6,
             // Off: on the session-10 test set it let more strangers pass (docs/ppf.md).
             fg_inward: 0,
+            // 2 found more correct poses on the development sets but let wrong ones score
+            // higher (docs/ppf.md "Session 11"): off.
+            edge_reach: 1,
         }
     }
 }
@@ -399,6 +407,19 @@ impl Verifier {
                 || (fg_inside(dx, dy) && fg.is_some_and(|f| f[i] == 0))
                 || (edge(i) && (tol <= 0.0 || parallel(dx, dy)))
             {
+                steps += 1;
+                continue;
+            }
+            // Farther out along the same direction (frame pixels, `s` apart).
+            let far = (2..=self.params.edge_reach as i32).any(|j| {
+                index(fx + j * s * dx, fy + j * s * dy).is_some_and(|i| {
+                    let n = depth.data[i];
+                    n <= 0.0
+                        || n > m + self.params.edge_jump_mm
+                        || (fg_inside(dx, dy) && fg.is_some_and(|f| f[i] == 0))
+                })
+            });
+            if far {
                 steps += 1;
             }
         }

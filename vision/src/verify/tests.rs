@@ -383,3 +383,50 @@ fn an_implausible_hypothesis_keeps_a_fraction_of_its_score() {
             .plausible
     );
 }
+
+/// A silhouette a pixel or two off the measured edge: the measurement runs on past the
+/// outline at the part's depth for `halo` pixels, then steps to the wall. The outside
+/// neighbour alone (reach 1) finds no step; reaching two samples out finds it when the
+/// halo is 2 pixels, and not when it is 6 (a surface that runs on is still unsupported).
+#[test]
+fn the_outline_finds_a_step_a_sample_farther_out_within_its_reach() {
+    let (mesh, truth, depth, mask, k) = frame();
+    let bbox = BBox::of_mask(&mask).unwrap();
+    let w = k.width as usize;
+    let haloed = |halo: usize| {
+        let (mut d, mut m) = (depth.clone(), mask.clone());
+        for _ in 0..halo {
+            let (pd, pm) = (d.clone(), m.clone());
+            for y in 1..k.height as usize - 1 {
+                for x in 1..w - 1 {
+                    let i = y * w + x;
+                    if pm.data[i] != 0 {
+                        continue;
+                    }
+                    if let Some(j) = [i - 1, i + 1, i - w, i + w]
+                        .into_iter()
+                        .find(|&j| pm.data[j] != 0)
+                    {
+                        d.data[i] = pd.data[j];
+                        m.data[i] = 1;
+                    }
+                }
+            }
+        }
+        d
+    };
+    let share = |depth: &DepthImage, reach: u32| {
+        let mut v = Verifier::new(VerifyParams {
+            edge_reach: reach,
+            ..VerifyParams::default()
+        });
+        let r = v.verify(&mesh, &truth, depth, &k, &bbox, None);
+        r.edge_supported as f32 / (r.edge_supported + r.edge_unsupported).max(1) as f32
+    };
+    let near = haloed(2);
+    assert!(share(&depth, 1) > 0.9, "{}", share(&depth, 1));
+    assert!(share(&near, 1) < 0.2, "{}", share(&near, 1));
+    assert!(share(&near, 2) > 0.9, "{}", share(&near, 2));
+    let far = haloed(6);
+    assert!(share(&far, 2) < 0.2, "{}", share(&far, 2));
+}

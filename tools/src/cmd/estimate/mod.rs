@@ -295,6 +295,10 @@ pub struct Args {
     /// itself only; docs/ppf.md "Session 10").
     #[arg(long, default_value_t = VerifyParams::default().fg_inward)]
     pub fg_inward: u32,
+    /// Verification: an outline sample finds its depth step or the work area's edge up to
+    /// this many samples out (1: its neighbour only; docs/ppf.md "Session 11").
+    #[arg(long, default_value_t = VerifyParams::default().edge_reach)]
+    pub verify_edge_reach: u32,
     /// Point-pair model: at most this many model pairs per feature key (0: no cap).
     #[arg(long, default_value_t = PpfParams::default().max_per_key)]
     pub ppf_max_per_key: u32,
@@ -422,6 +426,7 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             coverage_exp: a.verify_coverage_exp,
             edge_slope_tol: a.edge_slope_tol,
             fg_inward: a.fg_inward,
+            edge_reach: a.verify_edge_reach,
             ..VerifyParams::default()
         },
         proposals: ProposalParams {
