@@ -4,8 +4,11 @@
 //! (template rotation, measured-depth translation), scores it by render-and-compare
 //! ([`Verifier`]; a quarter-resolution pass over every hypothesis, then the best
 //! `fine_k` again at full resolution), refines each part's best (guarded ICP) and
-//! re-scores it, keeps one hypothesis per proposal, suppresses duplicates and ranks the
-//! survivors ([`dcspose_vision::rank`]). [`Engine::estimate_verified`] does the same
+//! re-scores it and keeps one hypothesis per proposal. The point-pair source
+//! (`crate::pool`) adds its candidates, voted over the work area and within each
+//! proposal's blob; the joint selection (or, without it, the box and distance
+//! suppression) keeps one per instance, and the survivors are ranked
+//! ([`dcspose_vision::rank`]). [`Engine::estimate_verified`] does the same
 //! for one given box and mask (the ground-truth-box mode): the verification picks among
 //! the top-k and is the confidence.
 //!

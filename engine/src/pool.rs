@@ -3,9 +3,10 @@
 //!
 //! - [`Sources`]: which sources fill the pool (`[pipeline] hypotheses`).
 //! - Point pairs ([`Engine::ppf_candidates`]): the scene cloud of the ROI's foreground
-//!   (support plane or reference removed) is voted on by every part's
-//!   [`PpfModel`]; each part's clusters are verified coarsely, the best refined by the
-//!   guarded ICP and verified at the full step.
+//!   (support plane or reference removed), and with [`Sources::ppf_proposals`] that of
+//!   each proposal's blob too, is voted on by every part's [`PpfModel`]; each part's
+//!   clusters are verified coarsely, the best refined by the guarded ICP and verified at
+//!   the full step.
 //! - Joint selection ([`joint_select`]): every candidate of every source is verified once
 //!   more on one scale (no proposal mask: surface agreement, free space, outline) while
 //!   recording the measured pixels it explains; best first, a candidate that explains
