@@ -295,7 +295,7 @@ impl Engine {
             if opts.pool.sources.ppf_proposals {
                 // Each blob's own votes: its clusters do not compete with a larger or
                 // busier neighbour's.
-                let blob_opts = opts.pool.in_proposals(opts);
+                let blob_opts = opts.for_blobs();
                 for p in &sc.proposals {
                     proposer.mask_into(p, &mut mask);
                     self.ppf_candidates(

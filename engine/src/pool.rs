@@ -91,13 +91,13 @@ pub struct PoolOptions {
     pub proposal_refine: usize,
 }
 
-impl PoolOptions {
-    /// `opts` with the point-pair source's cluster and refinement counts of the voting
-    /// within one proposal's blob.
-    pub fn in_proposals(&self, opts: &DetectOptions) -> DetectOptions {
-        let mut o = opts.clone();
-        o.pool.ppf.max_hypotheses = self.proposal_hypotheses;
-        o.pool.refine_per_part = self.proposal_refine;
+impl DetectOptions {
+    /// These options with the point-pair source's cluster and refinement counts set to
+    /// those of the voting within one proposal's blob.
+    pub fn for_blobs(&self) -> DetectOptions {
+        let mut o = self.clone();
+        o.pool.ppf.max_hypotheses = self.pool.proposal_hypotheses;
+        o.pool.refine_per_part = self.pool.proposal_refine;
         o
     }
 }
@@ -427,6 +427,28 @@ mod tests {
         // A reduced score under the minimum is dropped too.
         let kept = select(&[0.9, 0.0, 0.1, 0.0], &claims, 200, 0.3, 0.09, &mut scratch);
         assert_eq!(kept.iter().map(|k| k.0).collect::<Vec<_>>(), vec![0]);
+    }
+
+    #[test]
+    fn the_blobs_vote_with_their_own_counts_and_nothing_else_changes() {
+        let mut o = DetectOptions::default();
+        o.pool.proposal_hypotheses = 5;
+        o.pool.proposal_refine = 3;
+        o.top_k = 7;
+        let b = o.for_blobs();
+        assert_eq!((b.pool.ppf.max_hypotheses, b.pool.refine_per_part), (5, 3));
+        let back = DetectOptions {
+            pool: PoolOptions {
+                ppf: PpfParams {
+                    max_hypotheses: o.pool.ppf.max_hypotheses,
+                    ..b.pool.ppf
+                },
+                refine_per_part: o.pool.refine_per_part,
+                ..b.pool
+            },
+            ..b
+        };
+        assert_eq!(back, o);
     }
 
     #[test]
