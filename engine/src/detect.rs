@@ -28,7 +28,7 @@ use dcspose_vision::verify::{OutlineEvidence, Verification, Verifier, VerifyPara
 use glam::DVec3;
 
 use crate::estimate::{guarded_icp, Engine, EstimateError, EstimateOptions, Refine};
-use crate::pool::PoolOptions;
+use crate::pool::{best_matched, PoolOptions};
 
 /// The most instances one detection returns.
 pub const MAX_INSTANCES: usize = 32;
@@ -296,15 +296,22 @@ impl Engine {
                 // Each blob's own votes: its clusters do not compete with a larger or
                 // busier neighbour's.
                 let blob_opts = opts.for_blobs();
-                for p in &sc.proposals {
+                let only = opts.pool.proposal_parts;
+                let pick = templates && only > 0 && only < ids.len();
+                let mut blob_ids: Vec<u32> = Vec::new();
+                for (i, p) in sc.proposals.iter().enumerate() {
                     proposer.mask_into(p, &mut mask);
+                    if pick {
+                        let best = sc.tops.iter().map(|t| t[i].best().map(|m| m.score));
+                        best_matched(&ids, best, only, &mut blob_ids);
+                    }
                     self.ppf_candidates(
                         v,
                         depth,
                         k,
                         &mask,
                         Some(p.bbox),
-                        &ids,
+                        if pick { &blob_ids } else { &ids },
                         None,
                         &blob_opts,
                         &mut tm,

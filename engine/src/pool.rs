@@ -89,6 +89,9 @@ pub struct PoolOptions {
     pub proposal_hypotheses: usize,
     /// ...and of them refined per part and blob.
     pub proposal_refine: usize,
+    /// A blob votes only for this many parts, those whose templates matched its crop
+    /// best (0: every part; the templates' source must run, else every part votes).
+    pub proposal_parts: usize,
 }
 
 impl DetectOptions {
@@ -120,6 +123,7 @@ impl Default for PoolOptions {
             // Chosen on the development sets (docs/ppf.md "Session 11").
             proposal_hypotheses: 12,
             proposal_refine: 16,
+            proposal_parts: 0,
         }
     }
 }
@@ -328,6 +332,25 @@ impl Engine {
     }
 }
 
+/// The `n` parts of `ids` whose best template match (`best[j]` for `ids[j]`; `None`: no
+/// match) is highest, best first (ties keep `ids`' order), into `out`: the parts one
+/// blob votes for when [`PoolOptions::proposal_parts`] limits them.
+pub fn best_matched(
+    ids: &[u32],
+    best: impl Iterator<Item = Option<f32>>,
+    n: usize,
+    out: &mut Vec<u32>,
+) {
+    let mut ranked: Vec<(f32, u32)> = ids
+        .iter()
+        .zip(best)
+        .map(|(&id, s)| (s.unwrap_or(f32::NEG_INFINITY), id))
+        .collect();
+    ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
+    out.clear();
+    out.extend(ranked.iter().take(n).map(|r| r.1));
+}
+
 /// The greedy joint selection: candidates `scores[i]` explaining the pixels `claims[i]`
 /// (indices below `n_px`), best first; one sharing more than `max_shared` of its pixels
 /// with those already chosen is dropped, the others keep `score x (1 - shared)` when that
@@ -449,6 +472,16 @@ mod tests {
             ..b
         };
         assert_eq!(back, o);
+    }
+
+    #[test]
+    fn a_blob_votes_for_the_parts_its_templates_matched_best() {
+        let mut out = vec![99];
+        let best = [Some(0.2), None, Some(0.7), Some(0.5), Some(0.7)];
+        best_matched(&[1, 2, 3, 4, 5], best.into_iter(), 3, &mut out);
+        assert_eq!(out, [3, 5, 4]);
+        best_matched(&[1, 2], [None, Some(-0.1)].into_iter(), 5, &mut out);
+        assert_eq!(out, [2, 1]);
     }
 
     #[test]

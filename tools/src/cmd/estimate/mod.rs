@@ -262,6 +262,10 @@ pub struct Args {
     /// Point-pair voting within each proposal's blob: of them refined per part and blob.
     #[arg(long, default_value_t = PoolOptions::default().proposal_refine)]
     pub ppf_blob_refine: usize,
+    /// Point-pair voting within each proposal's blob: only for this many parts, those
+    /// whose templates matched the blob's crop best (0: every part).
+    #[arg(long, default_value_t = PoolOptions::default().proposal_parts)]
+    pub ppf_blob_parts: usize,
     /// Joint selection: the work area's edge (foreground next to background) does not
     /// support an outline, and the outline weighs `--verify-edge-weight` (the session-8
     /// scoring; docs/ppf.md "Verification").
@@ -448,6 +452,7 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             refine_per_part: a.ppf_refine,
             proposal_hypotheses: a.ppf_blob_hypotheses,
             proposal_refine: a.ppf_blob_refine,
+            proposal_parts: a.ppf_blob_parts,
             joint: !a.no_joint,
             foreground_outline: !a.no_foreground_outline,
             joint_edge_weight: a.joint_edge_weight,
