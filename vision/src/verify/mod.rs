@@ -390,6 +390,14 @@ impl Verifier {
                 && c >= m - self.params.tol_mm
                 && ((a - b) - (e - c)).abs() <= tol * k as f32
         };
+        // The measurement ends at frame pixel `i` (outside the sample along `(dx, dy)`):
+        // no return, a step away, or the work area's edge.
+        let ends = |i: usize, dx: i32, dy: i32| {
+            let n = depth.data[i];
+            n <= 0.0
+                || n > m + self.params.edge_jump_mm
+                || (fg_inside(dx, dy) && fg.is_some_and(|f| f[i] == 0))
+        };
         let (mut outside, mut steps) = (0, 0);
         for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
             let (nx, ny) = (lx + dx, ly + dy);
@@ -401,25 +409,13 @@ impl Verifier {
             }
             outside += 1;
             let i = at(nx, ny);
-            let n = depth.data[i];
-            if n <= 0.0
-                || n > m + self.params.edge_jump_mm
-                || (fg_inside(dx, dy) && fg.is_some_and(|f| f[i] == 0))
-                || (edge(i) && (tol <= 0.0 || parallel(dx, dy)))
-            {
-                steps += 1;
-                continue;
-            }
             // Farther out along the same direction (frame pixels, `s` apart).
-            let far = (2..=self.params.edge_reach as i32).any(|j| {
-                index(fx + j * s * dx, fy + j * s * dy).is_some_and(|i| {
-                    let n = depth.data[i];
-                    n <= 0.0
-                        || n > m + self.params.edge_jump_mm
-                        || (fg_inside(dx, dy) && fg.is_some_and(|f| f[i] == 0))
-                })
-            });
-            if far {
+            let far =
+                |j: i32| index(fx + j * s * dx, fy + j * s * dy).is_some_and(|i| ends(i, dx, dy));
+            if ends(i, dx, dy)
+                || (edge(i) && (tol <= 0.0 || parallel(dx, dy)))
+                || (2..=self.params.edge_reach as i32).any(far)
+            {
                 steps += 1;
             }
         }
