@@ -231,7 +231,7 @@ impl EngineEstimator {
             detect,
             ids,
             accept_score: config.pipeline.accept_score.value() as f32,
-            verify: DetectOptions::default().verify,
+            verify: policy::verify_params(&config.pipeline),
             ranking,
             fallbacks: FallbackLog::default(),
             describe,

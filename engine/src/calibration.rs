@@ -196,12 +196,25 @@ pub fn confidence(raw: f32, threshold: f32) -> f32 {
     }
 }
 
+/// How far above the highest negative scoring below it a threshold lies at least
+/// ([`choose_threshold`]): a change as small as rendering the part with a coarser mesh
+/// moves raw scores by about 0.01, and the halfway rule had left thresholds 0.003 above
+/// a negative, so that an unseen shape scoring 0.585 passed a threshold of 0.581 (docs/
+/// calibration.md, "Session 12").
+pub const NEGATIVE_MARGIN: f32 = 0.02;
+
 /// The threshold rule of `dcspose calibrate accept` over labelled raw scores
 /// `(score, correct)`: the least score `s` such that the instances scoring at least `s`
-/// are at least `target` correct, then moved up halfway to the highest negative scoring
-/// below it (the samples are few: an unseen negative slightly above the ones seen should
-/// not pass), never below `floor`. `None` when no positive reaches the target precision.
-pub fn choose_threshold(samples: &[(f32, bool)], target: f32, floor: f32) -> Option<f32> {
+/// are at least `target` correct, then moved down halfway to the highest negative
+/// scoring below it, but never within `margin` of that negative (the samples are few: an
+/// unseen negative slightly above the ones seen should not pass), never below `floor`.
+/// `None` when no positive reaches the target precision.
+pub fn choose_threshold(
+    samples: &[(f32, bool)],
+    target: f32,
+    floor: f32,
+    margin: f32,
+) -> Option<f32> {
     let mut s: Vec<(f32, bool)> = samples
         .iter()
         .copied()
@@ -233,7 +246,7 @@ pub fn choose_threshold(samples: &[(f32, bool)], target: f32, floor: f32) -> Opt
         .map(|x| x.0)
         .fold(f32::NEG_INFINITY, f32::max);
     let t = if below.is_finite() {
-        0.5 * (t + below)
+        (0.5 * (t + below)).max(below + margin)
     } else {
         t
     };
@@ -292,25 +305,35 @@ mod tests {
             (0.5, false),
         ];
         // 99.5 %: only the three above 0.7 qualify; halfway to the negative at 0.7.
-        let t = choose_threshold(&s, 0.995, 0.3).unwrap();
+        let t = choose_threshold(&s, 0.995, 0.3, 0.0).unwrap();
         assert!((t - 0.75).abs() < 1e-6, "{t}");
         // 75 %: 4 of 5 at 0.6 (80 %), 4 of 6 at 0.5 (67 %): 0.6, halfway to 0.5.
-        let t = choose_threshold(&s, 0.75, 0.3).unwrap();
+        let t = choose_threshold(&s, 0.75, 0.3, 0.0).unwrap();
         assert!((t - 0.55).abs() < 1e-6, "{t}");
         // The floor holds; no positive: none.
-        assert_eq!(choose_threshold(&s, 0.75, 0.7), Some(0.7));
-        assert_eq!(choose_threshold(&[(0.9, false)], 0.9, 0.3), None);
+        assert_eq!(choose_threshold(&s, 0.75, 0.7, 0.0), Some(0.7));
+        assert_eq!(choose_threshold(&[(0.9, false)], 0.9, 0.3, 0.0), None);
         // A negative above every positive: no precision threshold; the strict one lies
         // above that negative.
         let s = [(0.9, false), (0.85, true), (0.5, false)];
-        assert_eq!(choose_threshold(&s, 0.995, 0.3), None);
+        assert_eq!(choose_threshold(&s, 0.995, 0.3, 0.0), None);
         assert!((strict_threshold(&s, 0.3) - 0.95).abs() < 1e-6);
         assert_eq!(strict_threshold(&[(0.999, false)], 0.3), 0.99);
         // No negative at all: the lowest positive.
         assert_eq!(
-            choose_threshold(&[(0.9, true), (0.6, true)], 0.99, 0.3),
+            choose_threshold(&[(0.9, true), (0.6, true)], 0.99, 0.3, NEGATIVE_MARGIN),
             Some(0.6)
         );
+        // The margin: halfway between a positive at 0.71 and a negative at 0.70 would
+        // be 0.705; with the margin the threshold stays 0.02 above the negative, and
+        // that positive is not accepted (precision first). A wide gap keeps halfway.
+        let close = [(0.9, true), (0.71, true), (0.7, false)];
+        let t = choose_threshold(&close, 0.995, 0.3, 0.0).unwrap();
+        assert!((t - 0.705).abs() < 1e-6, "{t}");
+        let t = choose_threshold(&close, 0.995, 0.3, NEGATIVE_MARGIN).unwrap();
+        assert!((t - 0.72).abs() < 1e-6, "{t}");
+        let t = choose_threshold(&s[1..], 0.995, 0.3, NEGATIVE_MARGIN).unwrap();
+        assert!((t - 0.675).abs() < 1e-6, "{t}");
     }
 
     #[test]

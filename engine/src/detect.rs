@@ -174,8 +174,11 @@ pub struct DetectScratch {
     queries: Vec<i8>,
     /// Every proposal's median depth under its mask.
     measured: Vec<Option<f64>>,
-    /// The frame's foreground (the point-pair source's scene).
+    /// The frame's foreground (the whole-frame voting's scene, the joint selection's
+    /// outline evidence)...
     fg: Option<MaskImage>,
+    /// ...computed for this frame.
+    fg_valid: bool,
     /// The colour frame's intensity edges (the joint selection's outline evidence).
     edges: Option<MaskImage>,
     edge_scratch: EdgeScratch,
@@ -319,8 +322,13 @@ impl Engine {
                     )?;
                 }
             }
-            if opts.pool.sources.ppf {
-                let mut fg = sc.fg.take().unwrap_or_else(|| MaskImage::new(w, h));
+            // The work area's foreground: the whole-frame voting's scene and the joint
+            // selection's outline evidence, whichever sources fill the pool (so that a
+            // pool without the whole-frame voting is scored on the same scale).
+            let use_fg = opts.pool.sources.ppf || opts.pool.joint;
+            sc.fg_valid = use_fg;
+            if use_fg {
+                let fg = sc.fg.get_or_insert_with(|| MaskImage::new(w, h));
                 fg.width = w;
                 fg.height = h;
                 fg.data.clear();
@@ -335,6 +343,9 @@ impl Engine {
                     &mut sc.blob,
                     &mut sc.blob_stack,
                 );
+            }
+            if opts.pool.sources.ppf {
+                let fg = sc.fg.take().expect("computed above");
                 let r = self.ppf_candidates(
                     v,
                     depth,
@@ -360,7 +371,7 @@ impl Engine {
                     None
                 };
                 let evidence = OutlineEvidence {
-                    foreground: sc.fg.as_ref().filter(|_| opts.pool.sources.ppf),
+                    foreground: sc.fg.as_ref().filter(|_| sc.fg_valid),
                     edges,
                 };
                 self.joint_select(v, &mut sc.found, depth, k, evidence, opts, &mut sc.claimed)?;

@@ -15,6 +15,7 @@
 use dcspose_config::{HypothesisSource, PipelineConfig, SearchMethod};
 use dcspose_vision::proposals::ProposalParams;
 use dcspose_vision::segment::SegmentParams;
+use dcspose_vision::verify::VerifyParams;
 
 use crate::detect::DetectOptions;
 use crate::estimate::{plan_for, EstimateOptions, Refine, Search};
@@ -96,7 +97,8 @@ pub fn estimate_options(p: &PipelineConfig) -> EstimateOptions {
 
 /// The detection of detect mode: [`estimate_options`], `top-k`, `max-instances`, the
 /// proposals' depth range and minimum area from `[pipeline.segmentation]` (their
-/// foreground height stays the proposals' own), the hypothesis sources. The ranking is
+/// foreground height stays the proposals' own), the hypothesis sources. The minimum area
+/// is also the verification's least rendered area ([`verify_params`]). The ranking is
 /// set per trigger by the caller.
 ///
 /// Detect mode always refines by ICP, whatever `refine` says (every part has its mesh):
@@ -128,7 +130,18 @@ pub fn detect_options(p: &PipelineConfig) -> DetectOptions {
             },
             ..Default::default()
         },
+        verify: verify_params(p),
         ..DetectOptions::default()
+    }
+}
+
+/// The verification's settings (detect mode's, and segment mode's for parts with a mesh):
+/// the vision library's defaults, with `[pipeline.segmentation] min-area-px` as the least
+/// area a hypothesis must cover to be scored, the cell's one least part area.
+pub fn verify_params(p: &PipelineConfig) -> VerifyParams {
+    VerifyParams {
+        min_rendered_px: p.segmentation.min_area_px,
+        ..VerifyParams::default()
     }
 }
 
@@ -225,6 +238,8 @@ mod tests {
             ProposalParams::default().segment.min_height_mm
         );
         assert!(d.pool.sources.ppf && !d.pool.sources.templates);
+        assert_eq!(d.verify.min_rendered_px, 321);
+        assert_eq!(verify_params(&p), d.verify);
         assert_eq!(d.estimate.search, Search::Auto { n: 512 });
         p.refine = false;
         assert_eq!(estimate_options(&p).refine, Refine::None);

@@ -16,7 +16,7 @@
 use std::time::Instant;
 
 use dcspose_vision::edges::EdgeParams;
-use dcspose_vision::geometry::{Intrinsics, Pose};
+use dcspose_vision::geometry::{rotation_angle_deg, Intrinsics, Pose};
 use dcspose_vision::image::{BBox, DepthImage, MaskImage};
 use dcspose_vision::mesh::Mesh;
 use dcspose_vision::ppf::{scene_cloud, Oriented, PpfModel, PpfParams, SceneCloudParams};
@@ -92,6 +92,13 @@ pub struct PoolOptions {
     /// A blob votes only for this many parts, those whose templates matched its crop
     /// best (0: every part; the templates' source must run, else every part votes).
     pub proposal_parts: usize,
+    /// A point-pair hypothesis within the voting's own cluster distance and angle of a
+    /// candidate of the same part already in the pool (an earlier blob's, the templates',
+    /// a voting that found it too) is dropped before ICP: the pool holds that pose
+    /// already, refined and verified. Off by default: ICP from the second start reaches a
+    /// better pose often enough that it cost 2-3 points of development tabletop recall
+    /// (docs/ppf.md "Session 12").
+    pub skip_known: bool,
 }
 
 impl DetectOptions {
@@ -124,16 +131,19 @@ impl Default for PoolOptions {
             proposal_hypotheses: 12,
             proposal_refine: 16,
             proposal_parts: 0,
+            // Off: it cost recall on the development sets (docs/ppf.md "Session 12").
+            skip_known: false,
         }
     }
 }
 
-/// Builds a part's point-pair model from its mesh (the diameter from the mesh itself).
-pub fn build_model(mesh: &Mesh, params: PpfParams) -> Result<PpfModel, EstimateError> {
-    let d = dcspose_vision::mesh::info::mesh_info(mesh)
-        .map(|i| i.diameter)
-        .unwrap_or(0.0);
-    PpfModel::build(mesh, d, params).map_err(EstimateError::Ppf)
+/// Builds a part's point-pair model from its mesh, whose diameter is `diameter` (mm).
+pub fn build_model(
+    mesh: &Mesh,
+    diameter: f64,
+    params: PpfParams,
+) -> Result<PpfModel, EstimateError> {
+    PpfModel::build(mesh, diameter, params).map_err(EstimateError::Ppf)
 }
 
 /// The box (BOP rule) of `points` (model frame) seen at `pose` by `k`, clamped to the
@@ -234,6 +244,16 @@ impl Engine {
             verify_each(verifiers, coarse, &mut hyp, mesh, depth, k, known);
             tm.verify += t0.elapsed();
             hyp.retain(|h| h.score >= po.coarse_keep);
+            if po.skip_known {
+                let (near, turn) = (
+                    po.ppf.cluster_dist_rel * model.diameter(),
+                    po.ppf.cluster_angle_deg,
+                );
+                hyp.retain(|h| {
+                    !out.iter()
+                        .any(|o| o.obj_id == id && same_pose(&o.pose, &h.pose, near, turn))
+                });
+            }
             hyp.sort_by(|a, b| b.score.total_cmp(&a.score));
             hyp.truncate(po.refine_per_part);
             if let Refine::Icp(p) = opts.estimate.refine {
@@ -330,6 +350,12 @@ impl Engine {
             .collect();
         Ok(())
     }
+}
+
+/// Whether `a` and `b` are one pose to the voting's clustering: centres within `near`
+/// (mm) and rotations within `turn` degrees.
+pub fn same_pose(a: &Pose, b: &Pose, near: f64, turn: f64) -> bool {
+    a.t.distance(b.t) <= near && rotation_angle_deg(&a.r, &b.r) <= turn
 }
 
 /// The `n` parts of `ids` whose best template match (`best[j]` for `ids[j]`; `None`: no
@@ -472,6 +498,20 @@ mod tests {
             ..b
         };
         assert_eq!(back, o);
+    }
+
+    #[test]
+    fn one_pose_is_within_the_clusterings_distance_and_angle() {
+        let a = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 600.0));
+        let turned = |deg: f64, dx: f64| {
+            Pose::new(
+                DMat3::from_rotation_z(deg.to_radians()),
+                DVec3::new(dx, 0.0, 600.0),
+            )
+        };
+        assert!(same_pose(&a, &turned(29.0, 9.0), 10.0, 30.0));
+        assert!(!same_pose(&a, &turned(31.0, 0.0), 10.0, 30.0));
+        assert!(!same_pose(&a, &turned(0.0, 11.0), 10.0, 30.0));
     }
 
     #[test]

@@ -31,6 +31,7 @@ use dcspose_vision::matching::{
     channel_major_to_cell_major, quantize_cells, BatchScratch, MatchError, Screen, ScreenScratch,
     SearchPlan,
 };
+use dcspose_vision::mesh::simplify::cluster_vertices;
 use dcspose_vision::mesh::Mesh;
 #[cfg(doc)]
 use dcspose_vision::pose::estimate_pose;
@@ -51,6 +52,33 @@ pub use types::{
     EstimateError, EstimateOptions, IcpOutcome, MatchedPose, Refine, StageTimings,
     ICP_MAX_TURN_DEG, TOP_K,
 };
+
+/// The cell (mm) of the vertex clustering that gives a part's rendering mesh by default:
+/// 0, the mesh as loaded. 1 mm renders a finely modelled part several times faster, but
+/// moved enough scores to cost correct `ok` on the development sets (docs/ppf.md
+/// "Session 12"), so it is an option (`dcspose estimate --render-cell-mm`).
+pub const RENDER_CELL_MM: f32 = 0.0;
+
+/// The mesh a part is rendered with for verification and ICP: `mesh` with its vertices
+/// clustered ([`cluster_vertices`]) in cells of `cell_mm`, at most 1/100 of the part's
+/// diameter (a small part keeps its detail), when that removes faces; else `mesh`. At
+/// 1 mm a part modelled finely (84,000 faces) renders at the verifier's resolution with
+/// 4,900, and no surface point moves by more than the cell's diagonal (under 2 mm, within
+/// the verification's 8 mm tolerance and under a pixel at working distance). Its
+/// point-pair model is built from the mesh as loaded. 0: the mesh as loaded. `diameter`
+/// is the part's (mm).
+pub fn render_mesh(mesh: Mesh, cell_mm: f32, diameter: f64) -> Mesh {
+    let cell = cell_mm.min(diameter as f32 / 100.0);
+    if cell.is_nan() || cell <= 0.0 {
+        return mesh;
+    }
+    let coarse = cluster_vertices(&mesh, cell);
+    if coarse.faces.len() < mesh.faces.len() && !coarse.faces.is_empty() {
+        coarse
+    } else {
+        mesh
+    }
+}
 
 /// One part: its bank, search plan and (optionally) mesh.
 #[derive(Debug)]
@@ -114,6 +142,9 @@ pub struct Engine {
     batch_scratch: BatchScratch,
     pub(crate) detect: crate::detect::DetectScratch,
     ppf_params: dcspose_vision::ppf::PpfParams,
+    /// The cell (mm) of the vertex clustering that gives a part's rendering mesh
+    /// ([`Self::set_render_cell`]).
+    render_cell_mm: f32,
 }
 
 impl Engine {
@@ -138,6 +169,7 @@ impl Engine {
             batch_scratch: BatchScratch::default(),
             detect: crate::detect::DetectScratch::default(),
             ppf_params: dcspose_vision::ppf::PpfParams::default(),
+            render_cell_mm: RENDER_CELL_MM,
             extractor,
             parts: BTreeMap::new(),
             segment_params: segment,
@@ -187,9 +219,13 @@ impl Engine {
             }
         }
         let screen = Screen::build(&bank.templates()?, info.grid as usize)?;
-        let ppf = match &mesh {
-            Some(m) => Some(crate::pool::build_model(m, self.ppf_params)?),
-            None => None,
+        let (ppf, mesh) = match mesh {
+            Some(m) => {
+                let d = dcspose_vision::mesh::info::mesh_info(&m).map_or(0.0, |i| i.diameter);
+                let model = crate::pool::build_model(&m, d, self.ppf_params)?;
+                (Some(model), Some(render_mesh(m, self.render_cell_mm, d)))
+            }
+            None => (None, None),
         };
         let id = info.object_id;
         self.parts.insert(
@@ -417,7 +453,14 @@ impl Engine {
         self.ppf_params = params;
     }
 
-    /// The mesh of a loaded part, when it was loaded with one.
+    /// The cell (mm) of the vertex clustering that gives the rendering mesh of the parts
+    /// added from now on (0: the mesh as loaded). See [`render_mesh`].
+    pub fn set_render_cell(&mut self, cell_mm: f32) {
+        self.render_cell_mm = cell_mm;
+    }
+
+    /// The mesh a loaded part is rendered with (verification, ICP), when it was loaded
+    /// with one: [`render_mesh`] of the loaded mesh.
     pub fn mesh(&self, obj_id: u32) -> Option<&Mesh> {
         self.parts.get(&obj_id).and_then(|p| p.mesh.as_ref())
     }
@@ -551,5 +594,33 @@ mod tests {
             assert_eq!(s.for_bank(21_672), s);
             assert_eq!(s.for_bank(3), s);
         }
+    }
+
+    /// At 1 mm a finely modelled part renders with far fewer faces, a small part keeps its
+    /// detail (the cell is at most 1/100 of its diameter), a coarse one and cell 0 (the
+    /// default) are unchanged.
+    #[test]
+    fn a_fine_mesh_renders_coarser_and_a_coarse_or_small_one_as_loaded() {
+        use dcspose_vision::mesh::primitives::{cuboid, uv_sphere};
+        // 100 mm across (1 mm cells), rings 0.5 mm apart: about 180,000 faces.
+        let fine = uv_sphere(50.0, 300, 300);
+        let coarse = render_mesh(fine.clone(), 1.0, 100.0);
+        assert!(
+            coarse.faces.len() * 2 < fine.faces.len(),
+            "{}",
+            coarse.faces.len()
+        );
+        assert_eq!(render_mesh(fine.clone(), RENDER_CELL_MM, 100.0), fine);
+        let boxed = cuboid(glam::Vec3::new(80.0, 50.0, 35.0));
+        assert_eq!(render_mesh(boxed.clone(), 1.0, 102.0), boxed);
+        // A 10 mm sphere: cells of 0.1 mm, finer than its 0.16 mm rings, so it keeps
+        // most of its faces.
+        let small = uv_sphere(5.0, 100, 100);
+        let kept = render_mesh(small.clone(), 1.0, 10.0);
+        assert!(
+            kept.faces.len() * 2 > small.faces.len(),
+            "{}",
+            kept.faces.len()
+        );
     }
 }

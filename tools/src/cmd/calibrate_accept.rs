@@ -23,7 +23,7 @@ use dcspose_bop::mesh_file::{load_mesh, write_ply};
 use dcspose_engine::bank::Bank;
 use dcspose_engine::calibration::{
     choose_threshold, highest_negative, path_beside, strict_threshold, Calibration, Evidence,
-    ANCHOR, FORMAT,
+    ANCHOR, FORMAT, NEGATIVE_MARGIN,
 };
 use dcspose_vision::mesh::Units;
 use rand::seq::SliceRandom;
@@ -59,6 +59,9 @@ pub struct AcceptArgs {
     /// The threshold is never below this raw score.
     #[arg(long, default_value_t = 0.5)]
     pub floor: f32,
+    /// The threshold lies at least this far above the highest negative scoring below it.
+    #[arg(long, default_value_t = NEGATIVE_MARGIN)]
+    pub margin: f32,
     /// Where to write the calibration [default: beside the bank, `obj_XXXXXX.accept.toml`].
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -244,13 +247,15 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
          part cannot be calibrated (is --mesh the bank's mesh, in --units?)",
         samples.len()
     );
-    let (threshold, rule) = match choose_threshold(&samples, a.target_precision, a.floor) {
+    let (threshold, rule) = match choose_threshold(&samples, a.target_precision, a.floor, a.margin)
+    {
         Some(t) => (
             t,
             format!(
                 "least raw score with precision >= {} over the instances at or above it, \
-                 raised halfway to the next negative below, floor {}",
-                a.target_precision, a.floor
+                 moved halfway to the next negative below but at least {} above it, \
+                 floor {}",
+                a.target_precision, a.margin, a.floor
             ),
         ),
         None => {

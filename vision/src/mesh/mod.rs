@@ -8,6 +8,7 @@
 //! - [`stl`]: STL binary and ASCII, with vertex welding.
 //! - [`info`]: BOP `models_info` numbers (exact diameter, bounding box).
 //! - [`primitives`]: analytic boxes, spheres, cylinders.
+//! - [`simplify`]: vertex clustering, a coarser copy for rendering at low resolution.
 //! - [`error`]: [`MeshError`], naming the mesh and what is wrong with it.
 //!
 //! [`parse_mesh`] picks the format from the content, [`Units`] scales to millimetres,
@@ -17,6 +18,7 @@ pub mod error;
 pub mod info;
 pub mod ply;
 pub mod primitives;
+pub mod simplify;
 pub mod stl;
 
 pub use error::MeshError;

@@ -35,6 +35,14 @@
 //! hypothesis mostly hidden behind measured surface (occluded pixels are otherwise
 //! neutral) cannot score high from the few pixels it explains.
 //!
+//! Resolution: a hypothesis that covers fewer than `min_rendered_px` frame pixels
+//! (rendered samples x step^2) scores 0 and is implausible: too little of the part is in
+//! view to tell it from what the measurement holds anyway (a rod two pixels wide at 2 m
+//! on a curtain's fold, whose 13 samples are all outline and all "supported" by the
+//! sensor's 14 mm depth quantisation there). The default is the proposals' least blob
+//! area (`[pipeline.segmentation] min-area-px`, 200), so that the cell's one least area
+//! holds for what it segments and what it accepts.
+//!
 //! A [`Verifier`] owns the renderer and its buffers (no allocation once sized).
 
 use crate::geometry::{Intrinsics, Pose};
@@ -83,6 +91,9 @@ pub struct VerifyParams {
     /// neighbour only), so that a silhouette a pixel or two off the measured edge
     /// (sensor edge noise, a refined pose's residual) still finds its step.
     pub edge_reach: u32,
+    /// The least area (frame pixels: rendered samples x `step`^2) a hypothesis must cover
+    /// to be scored; a smaller one scores 0 and is implausible (0: no least area).
+    pub min_rendered_px: u32,
 }
 
 /// The baseline (frame pixels) of the slopes that [`VerifyParams::edge_slope_tol`] compares.
@@ -108,6 +119,8 @@ impl Default for VerifyParams {
             // 2 found more correct poses on the development sets but let wrong ones score
             // higher (docs/ppf.md "Session 11"): off.
             edge_reach: 1,
+            // The proposals' least blob area (`[pipeline.segmentation] min-area-px`).
+            min_rendered_px: 200,
         }
     }
 }
@@ -331,7 +344,11 @@ impl Verifier {
         if implausible {
             v.score *= p.implausible_factor.clamp(0.0, 1.0);
         }
-        v.plausible = !implausible;
+        let unresolved = u64::from(v.rendered) * ((s * s) as u64) < u64::from(p.min_rendered_px);
+        if unresolved {
+            v.score = 0.0;
+        }
+        v.plausible = !implausible && !unresolved;
         v
     }
 

@@ -430,3 +430,49 @@ fn the_outline_finds_a_step_a_sample_farther_out_within_its_reach() {
     let far = haloed(6);
     assert!(share(&far, 2) < 0.2, "{}", share(&far, 2));
 }
+
+/// A rod 8 mm thick and 100 mm long in front of the wall, at its true pose: near, it covers
+/// enough pixels to be judged and scores high; at 2 m it covers fewer than
+/// `min_rendered_px` and scores 0, implausible; with no least area it scores high there
+/// too (the evidence a two-pixel strip gives is all outline).
+#[test]
+fn a_hypothesis_smaller_than_the_least_area_scores_zero() {
+    let k = Intrinsics::primesense_vga();
+    let rod = cuboid(Vec3::new(100.0, 8.0, 8.0));
+    let judge = |z: f64, min_rendered_px: u32| {
+        let pose = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, z));
+        let wall = cuboid(Vec3::new(4000.0, 4000.0, 1.0));
+        let out = render(
+            &[
+                RenderObject {
+                    mesh: &rod,
+                    pose,
+                    albedo: 1.0,
+                },
+                RenderObject {
+                    mesh: &wall,
+                    pose: Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, z + 150.0)),
+                    albedo: 1.0,
+                },
+            ],
+            &k,
+            &Light::default(),
+        );
+        let mask = out.mask_of(0);
+        let bbox = BBox::of_mask(&mask).unwrap();
+        let mut v = Verifier::new(VerifyParams {
+            min_rendered_px,
+            ..VerifyParams::default()
+        });
+        v.verify(&rod, &pose, &out.depth, &k, &bbox, Some(&mask))
+    };
+    let least = VerifyParams::default().min_rendered_px;
+    let near = judge(650.0, least);
+    assert!(near.score > 0.9 && near.plausible, "{near:?}");
+    let far = judge(2000.0, least);
+    assert!(far.rendered > 0, "{far:?}");
+    assert!(far.rendered * 4 < least, "{far:?}");
+    assert!(far.score == 0.0 && !far.plausible, "{far:?}");
+    let open = judge(2000.0, 0);
+    assert!(open.score > 0.9 && open.plausible, "{open:?}");
+}

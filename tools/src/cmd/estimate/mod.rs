@@ -303,6 +303,21 @@ pub struct Args {
     /// this many samples out (1: its neighbour only; docs/ppf.md "Session 11").
     #[arg(long, default_value_t = VerifyParams::default().edge_reach)]
     pub verify_edge_reach: u32,
+    /// Verification: the least area (frame pixels) a hypothesis must cover to be scored; a
+    /// smaller one scores 0 [default: `[pipeline.segmentation] min-area-px`, 200].
+    #[arg(long)]
+    pub verify_min_area: Option<u32>,
+    /// Verification and ICP render each part with its vertices clustered in cells of at
+    /// most this many mm (and 1/100 of its diameter); 0, the default: the mesh as loaded
+    /// (1 is faster on finely modelled parts and cost correct `ok` on the development
+    /// sets; docs/ppf.md "Session 12").
+    #[arg(long, default_value_t = dcspose_engine::estimate::RENDER_CELL_MM)]
+    pub render_cell_mm: f32,
+    /// Point pairs: drop a hypothesis before ICP when the pool holds a candidate of the
+    /// same part within the voting's cluster distance and angle (off by default: it cost
+    /// recall; docs/ppf.md "Session 12").
+    #[arg(long)]
+    pub ppf_skip_known: bool,
     /// Point-pair model: at most this many model pairs per feature key (0: no cap).
     #[arg(long, default_value_t = PpfParams::default().max_per_key)]
     pub ppf_max_per_key: u32,
@@ -431,6 +446,7 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             edge_slope_tol: a.edge_slope_tol,
             fg_inward: a.fg_inward,
             edge_reach: a.verify_edge_reach,
+            min_rendered_px: a.verify_min_area.unwrap_or(p.segmentation.min_area_px),
             ..VerifyParams::default()
         },
         proposals: ProposalParams {
@@ -453,6 +469,7 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             proposal_hypotheses: a.ppf_blob_hypotheses,
             proposal_refine: a.ppf_blob_refine,
             proposal_parts: a.ppf_blob_parts,
+            skip_known: a.ppf_skip_known,
             joint: !a.no_joint,
             foreground_outline: !a.no_foreground_outline,
             joint_edge_weight: a.joint_edge_weight,
@@ -510,6 +527,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     obj_ids.sort_unstable();
     obj_ids.dedup();
     est.set_ppf_params(ppf_params(&a));
+    est.set_render_cell(a.render_cell_mm);
     let meshes = load_banks(&a, &mut est, &obj_ids, need_mesh)?;
     let opts = estimate_options(&a, &p);
     let dopts = detect_options(&a, &p, opts);
@@ -564,6 +582,16 @@ fn load_banks(
             "bank {} is for object {got}, not {id}",
             bank.display()
         );
+        if let (Some(m), Some(r)) = (meshes.get(&id), est.mesh(id)) {
+            if r.faces.len() != m.faces.len() {
+                println!(
+                    "part {id}: verification and ICP render {} of its {} faces \
+                     (vertex clustering, --render-cell-mm)",
+                    r.faces.len(),
+                    m.faces.len()
+                );
+            }
+        }
         let cal = dcspose_engine::calibration::path_beside(&bank);
         if !a.raw_scores && cal.exists() {
             est.load_calibration(id, &cal)?;
