@@ -99,6 +99,12 @@ pub struct PoolOptions {
     /// better pose often enough that it cost 2-3 points of development tabletop recall
     /// (docs/ppf.md "Session 12").
     pub skip_known: bool,
+    /// The joint selection verifies each candidate in the box of its part at its pose
+    /// (with the box it came with), not only in the box it came with (a template
+    /// hypothesis': its proposal's). Off by default: on the development sets it found 4
+    /// more correct `ok`, but the calibration's negatives fell with it, three parts'
+    /// thresholds fell to the floor, and a stranger passed (docs/ppf.md "Session 12").
+    pub joint_own_box: bool,
 }
 
 impl DetectOptions {
@@ -133,6 +139,8 @@ impl Default for PoolOptions {
             proposal_parts: 0,
             // Off: it cost recall on the development sets (docs/ppf.md "Session 12").
             skip_known: false,
+            // Off: a stranger passed on the development sets (docs/ppf.md "Session 12").
+            joint_own_box: false,
         }
     }
 }
@@ -303,6 +311,19 @@ impl Engine {
             .iter()
             .map(|c| self.mesh(c.obj_id).ok_or(EstimateError::NoMesh(c.obj_id)))
             .collect::<Result<_, _>>()?;
+        // With `joint_own_box`, each candidate is judged in a window around the part at
+        // its pose, not only around the box it came with: a template hypothesis carries
+        // its proposal's box, and a part larger than that box fills the whole window, so
+        // that it has no outline to check (docs/ppf.md "Session 12").
+        let windows: Vec<BBox> = cands
+            .iter()
+            .map(|c| {
+                self.ppf_model(c.obj_id)
+                    .filter(|_| opts.pool.joint_own_box)
+                    .and_then(|m| projected_box(m.points(), &c.pose, k))
+                    .map_or(c.bbox, |b| union(&b, &c.bbox))
+            })
+            .collect();
         let params = if evidence.foreground.is_some() || evidence.edges.is_some() {
             VerifyParams {
                 edge_weight: opts.pool.joint_edge_weight,
@@ -317,20 +338,13 @@ impl Engine {
             .par_chunks_mut(share)
             .zip(claims.par_chunks_mut(share))
             .zip(meshes.par_chunks(share))
+            .zip(windows.par_chunks(share))
             .zip(verifiers.par_iter_mut())
-            .for_each(|(((cs, cl), ms), v)| {
+            .for_each(|((((cs, cl), ms), ws), v)| {
                 v.params = params;
-                for ((c, list), m) in cs.iter_mut().zip(cl.iter_mut()).zip(ms) {
-                    c.verification = v.verify_claiming(
-                        m,
-                        &c.pose,
-                        depth,
-                        k,
-                        &c.bbox,
-                        None,
-                        evidence,
-                        Some(list),
-                    );
+                for (((c, list), m), w) in cs.iter_mut().zip(cl.iter_mut()).zip(ms).zip(ws) {
+                    c.verification =
+                        v.verify_claiming(m, &c.pose, depth, k, w, None, evidence, Some(list));
                     c.score = c.verification.score;
                 }
             });
@@ -349,6 +363,18 @@ impl Engine {
             .map(|(i, score)| Instance { score, ..cands[i] })
             .collect();
         Ok(())
+    }
+}
+
+/// The smallest box holding `a` and `b`.
+pub fn union(a: &BBox, b: &BBox) -> BBox {
+    let (x0, y0) = (a.x.min(b.x), a.y.min(b.y));
+    let (x1, y1) = ((a.x + a.w).max(b.x + b.w), (a.y + a.h).max(b.y + b.h));
+    BBox {
+        x: x0,
+        y: y0,
+        w: x1 - x0,
+        h: y1 - y0,
     }
 }
 
@@ -498,6 +524,25 @@ mod tests {
             ..b
         };
         assert_eq!(back, o);
+    }
+
+    #[test]
+    fn the_union_holds_both_boxes() {
+        let a = BBox {
+            x: 10,
+            y: 20,
+            w: 5,
+            h: 5,
+        };
+        let b = BBox {
+            x: 12,
+            y: 5,
+            w: 30,
+            h: 10,
+        };
+        let u = union(&a, &b);
+        assert_eq!((u.x, u.y, u.w, u.h), (10, 5, 32, 20));
+        assert_eq!(union(&a, &a), a);
     }
 
     #[test]

@@ -313,6 +313,11 @@ pub struct Args {
     /// sets; docs/ppf.md "Session 12").
     #[arg(long, default_value_t = dcspose_engine::estimate::RENDER_CELL_MM)]
     pub render_cell_mm: f32,
+    /// Joint selection: verify each candidate in its part's box at its pose as well as in
+    /// the box it came with (a template hypothesis: its proposal's); off by default: a
+    /// stranger passed on the development sets (docs/ppf.md "Session 12").
+    #[arg(long)]
+    pub joint_own_box: bool,
     /// Point pairs: drop a hypothesis before ICP when the pool holds a candidate of the
     /// same part within the voting's cluster distance and angle (off by default: it cost
     /// recall; docs/ppf.md "Session 12").
@@ -470,6 +475,7 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             proposal_refine: a.ppf_blob_refine,
             proposal_parts: a.ppf_blob_parts,
             skip_known: a.ppf_skip_known,
+            joint_own_box: a.joint_own_box,
             joint: !a.no_joint,
             foreground_outline: !a.no_foreground_outline,
             joint_edge_weight: a.joint_edge_weight,
