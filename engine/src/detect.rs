@@ -175,10 +175,8 @@ pub struct DetectScratch {
     /// Every proposal's median depth under its mask.
     measured: Vec<Option<f64>>,
     /// The frame's foreground (the whole-frame voting's scene, the joint selection's
-    /// outline evidence)...
+    /// outline evidence).
     fg: Option<MaskImage>,
-    /// ...computed for this frame.
-    fg_valid: bool,
     /// The colour frame's intensity edges (the joint selection's outline evidence).
     edges: Option<MaskImage>,
     edge_scratch: EdgeScratch,
@@ -325,9 +323,7 @@ impl Engine {
             // The work area's foreground: the whole-frame voting's scene and the joint
             // selection's outline evidence, whichever sources fill the pool (so that a
             // pool without the whole-frame voting is scored on the same scale).
-            let use_fg = opts.pool.sources.ppf || opts.pool.joint;
-            sc.fg_valid = use_fg;
-            if use_fg {
+            if opts.pool.sources.ppf || opts.pool.joint {
                 let fg = sc.fg.get_or_insert_with(|| MaskImage::new(w, h));
                 fg.width = w;
                 fg.height = h;
@@ -371,7 +367,8 @@ impl Engine {
                     None
                 };
                 let evidence = OutlineEvidence {
-                    foreground: sc.fg.as_ref().filter(|_| sc.fg_valid),
+                    // Computed above for this frame (the joint selection runs).
+                    foreground: sc.fg.as_ref(),
                     edges,
                 };
                 self.joint_select(v, &mut sc.found, depth, k, evidence, opts, &mut sc.claimed)?;

@@ -451,7 +451,9 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             edge_slope_tol: a.edge_slope_tol,
             fg_inward: a.fg_inward,
             edge_reach: a.verify_edge_reach,
-            min_rendered_px: a.verify_min_area.unwrap_or(p.segmentation.min_area_px),
+            min_rendered_px: a
+                .verify_min_area
+                .unwrap_or(policy::verify_params(p).min_rendered_px),
             ..VerifyParams::default()
         },
         proposals: ProposalParams {
