@@ -285,10 +285,10 @@ impl PpfModel {
             .map_init(
                 || {
                     let seen = Seen::new(if p.skip_repeats { q.n_keys() } else { 0 });
-                    (vec![0u16; cells], vec![0u32; cells], 0u32, seen)
+                    (Accumulator::new(cells), seen)
                 },
-                |(acc, stamp, gen, seen), &r| {
-                    acc.iter_mut().for_each(|v| *v = 0);
+                |(acc, seen), &r| {
+                    acc.next_reference();
                     seen.next_reference();
                     let s = &scene[r];
                     let rs = to_x(s.n);
@@ -299,11 +299,7 @@ impl PpfModel {
                         }
                         let Some(f) = feature(s, t) else { continue };
                         n_pairs += 1;
-                        *gen = gen.wrapping_add(1);
-                        if *gen == 0 {
-                            stamp.iter_mut().for_each(|v| *v = u32::MAX);
-                            *gen = 1;
-                        }
+                        acc.next_pair();
                         let alpha_s = turn16(angle_about_x(&rs, t.p - s.p));
                         let alpha_bin = (alpha_s as usize * n_alpha) >> 16;
                         let bins = q.bins(&f);
@@ -323,11 +319,7 @@ impl PpfModel {
                                     return;
                                 }
                                 for e in entries(key) {
-                                    let c = cell(e);
-                                    if stamp[c] != *gen {
-                                        stamp[c] = *gen;
-                                        acc[c] = acc[c].saturating_add(1);
-                                    }
+                                    acc.vote_once(cell(e));
                                 }
                             });
                         } else {
@@ -336,12 +328,11 @@ impl PpfModel {
                                 continue;
                             }
                             for e in entries(key) {
-                                let c = cell(e);
-                                acc[c] = acc[c].saturating_add(1);
+                                acc.vote(cell(e));
                             }
                         }
                     }
-                    let (best, &votes) = acc.iter().enumerate().max_by_key(|&(_, v)| *v)?;
+                    let (best, votes) = acc.peak()?;
                     if votes < 3 {
                         return None;
                     }
@@ -386,6 +377,71 @@ impl PpfModel {
                 strength,
             })
             .collect()
+    }
+}
+
+/// One reference's votes over (model point, angle) cells. Each cell is one word: the
+/// votes (saturating at `u16::MAX`) in the low half and, in the high half, the scene pair
+/// that last voted there, so that a pair whose spread keys reach the same cell twice
+/// votes once. Votes and stamp share a load and half the cache of two arrays.
+struct Accumulator {
+    cells: Vec<u32>,
+    /// The current scene pair's stamp (1..=`u16::MAX`; 0 is never a live stamp).
+    pair: u32,
+}
+
+impl Accumulator {
+    const VOTES: u32 = 0xFFFF;
+
+    fn new(cells: usize) -> Self {
+        Self {
+            cells: vec![0; cells],
+            pair: 0,
+        }
+    }
+
+    /// Clears every cell for a new reference point.
+    fn next_reference(&mut self) {
+        self.cells.iter_mut().for_each(|c| *c = 0);
+        self.pair = 0;
+    }
+
+    /// Starts a new scene pair.
+    fn next_pair(&mut self) {
+        if self.pair == Self::VOTES {
+            // Stamps wrap: forget them all (the votes stay).
+            self.cells.iter_mut().for_each(|c| *c &= Self::VOTES);
+            self.pair = 0;
+        }
+        self.pair += 1;
+    }
+
+    /// One vote in `cell`, whatever this pair cast before.
+    #[inline(always)]
+    fn vote(&mut self, cell: usize) {
+        let c = &mut self.cells[cell];
+        if *c & Self::VOTES != Self::VOTES {
+            *c += 1;
+        }
+    }
+
+    /// One vote in `cell` unless this pair has voted there already.
+    #[inline(always)]
+    fn vote_once(&mut self, cell: usize) {
+        let c = &mut self.cells[cell];
+        if *c >> 16 != self.pair {
+            let votes = *c & Self::VOTES;
+            *c = (self.pair << 16) | (votes + u32::from(votes != Self::VOTES));
+        }
+    }
+
+    /// The cell with the most votes (the last of equals) and its votes.
+    fn peak(&self) -> Option<(usize, u32)> {
+        self.cells
+            .iter()
+            .map(|c| c & Self::VOTES)
+            .enumerate()
+            .max_by_key(|&(_, v)| v)
     }
 }
 

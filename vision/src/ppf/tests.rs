@@ -202,3 +202,27 @@ fn a_reference_casts_each_key_and_angle_once() {
     seen.next_reference();
     assert!(seen.first(3, 5), "a new reference starts afresh");
 }
+
+#[test]
+fn accumulator_votes_once_per_pair_and_cell_across_stamp_wraps() {
+    let mut acc = Accumulator::new(4);
+    acc.next_reference();
+    // 70,000 pairs (past the 16-bit stamp) each reach cell 1 twice and cell 2 once.
+    for _ in 0..70_000 {
+        acc.next_pair();
+        acc.vote_once(1);
+        acc.vote_once(1);
+        acc.vote_once(2);
+    }
+    // Cell 1 saturates at u16::MAX; cell 2 too; the peak is the last of equals.
+    assert_eq!(acc.peak(), Some((2, 0xFFFF)));
+    acc.next_reference();
+    acc.next_pair();
+    acc.vote_once(3);
+    acc.vote(3);
+    acc.vote_once(3);
+    acc.next_pair();
+    acc.vote_once(3);
+    acc.vote_once(0);
+    assert_eq!(acc.peak(), Some((3, 3)));
+}

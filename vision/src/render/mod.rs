@@ -27,7 +27,7 @@ use crate::geometry::{Intrinsics, Pose};
 use crate::image::{DepthImage, GreyImage, Image, MaskImage};
 use crate::mesh::Mesh;
 use glam::{DVec2, DVec3, Vec3};
-use raster::{clip_near, raster_spans, ScreenTri};
+use raster::{ceil_i, centre_range, clip_near, floor_i, raster_spans, ScreenTri};
 use rayon::prelude::*;
 
 /// One object to draw: a mesh at a pose with a grey albedo.
@@ -195,6 +195,58 @@ struct TriData {
     object: u32,
 }
 
+/// A projected vertex's neighbouring pixel centres, `ceil` and `floor` of its `x` and
+/// `y`, clamped to one beyond the image (`-1..=width`, `-1..=height`): a face covers a
+/// centre only if its box `[min ceil x, max floor x] x [min ceil y, max floor y]` holds
+/// one inside the image; the clamp keeps every box it rejects rejected. Computed once per vertex, so
+/// a face is rejected from three small loads.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct VertexCentres {
+    ceil_x: i16,
+    floor_x: i16,
+    ceil_y: i16,
+    floor_y: i16,
+}
+
+impl VertexCentres {
+    /// A vertex behind the near plane or not finite: its faces take the full path.
+    const UNKNOWN: Self = Self {
+        ceil_x: i16::MIN,
+        floor_x: i16::MIN,
+        ceil_y: i16::MIN,
+        floor_y: i16::MIN,
+    };
+
+    fn new(s: DVec2, width: u32, height: u32) -> Option<Self> {
+        if !(s.x.is_finite() && s.y.is_finite()) || width >= 32_000 || height >= 32_000 {
+            return None;
+        }
+        let cx = |v: i64| v.clamp(-1, i64::from(width)) as i16;
+        let cy = |v: i64| v.clamp(-1, i64::from(height)) as i16;
+        Some(Self {
+            ceil_x: cx(ceil_i(s.x)),
+            floor_x: cx(floor_i(s.x)),
+            ceil_y: cy(ceil_i(s.y)),
+            floor_y: cy(floor_i(s.y)),
+        })
+    }
+
+    /// Whether the face of these three vertices surely covers no pixel centre.
+    #[inline(always)]
+    fn covers_none(v: [Self; 3]) -> bool {
+        if v.contains(&Self::UNKNOWN) {
+            return false;
+        }
+        let x_lo = v[0].ceil_x.min(v[1].ceil_x).min(v[2].ceil_x).max(0);
+        let x_hi = v[0].floor_x.max(v[1].floor_x).max(v[2].floor_x);
+        let y_lo = v[0].ceil_y.min(v[1].ceil_y).min(v[2].ceil_y).max(0);
+        let y_hi = v[0].floor_y.max(v[1].floor_y).max(v[2].floor_y);
+        // Only a rejection must be exact: a box clamped at the far side (`size`) is
+        // never rejected here and goes on to the full test.
+        x_lo > x_hi || y_lo > y_hi
+    }
+}
+
 /// A reusable renderer: owns its scratch buffers so repeated renders allocate nothing.
 #[derive(Clone, Debug, Default)]
 pub struct Renderer {
@@ -205,7 +257,8 @@ pub struct Renderer {
     tris: Vec<TriData>,
     cam: Vec<DVec3>,
     screen: Vec<DVec2>,
-    cam_normals: Vec<Vec3>,
+    /// Per vertex: the pixel centres its projection may share a face's box with.
+    centres: Vec<VertexCentres>,
 }
 
 impl Renderer {
@@ -309,13 +362,16 @@ impl Renderer {
                 DVec2::splat(f64::NAN)
             }
         }));
-        self.cam_normals.clear();
-        if let Some(vn) = vnormals {
-            let r = obj.pose.r.as_mat3();
-            self.cam_normals
-                .extend(vn.iter().map(|n| (r * *n).normalize_or_zero()));
-        }
         let (w, h) = (k.width, k.height);
+        self.centres.clear();
+        self.centres.extend(
+            self.screen
+                .iter()
+                .map(|s| VertexCentres::new(*s, w, h).unwrap_or(VertexCentres::UNKNOWN)),
+        );
+        let r32 = obj.pose.r.as_mat3();
+        // Camera-frame vertex normals, computed only for the faces that get that far.
+        let cam_normal = |i: usize| vnormals.map(|vn| (r32 * vn[i]).normalize_or_zero());
         let nv = mesh.vertices.len();
         let ux = 1.0 / k.fx;
         let uy = 1.0 / k.fy;
@@ -324,11 +380,30 @@ impl Renderer {
             if idx.iter().any(|&i| i >= nv) {
                 continue;
             }
+            // Most faces of a fine mesh cover no pixel centre (and then draw nothing):
+            // reject them from their vertices' centre ranges before anything else.
+            if VertexCentres::covers_none([
+                self.centres[idx[0]],
+                self.centres[idx[1]],
+                self.centres[idx[2]],
+            ]) {
+                continue;
+            }
             let p = [self.cam[idx[0]], self.cam[idx[1]], self.cam[idx[2]]];
             let in_front = [p[0].z >= near, p[1].z >= near, p[2].z >= near];
             if !(in_front[0] || in_front[1] || in_front[2]) {
                 continue;
             }
+            let all_in_front = in_front[0] && in_front[1] && in_front[2];
+            let s = [
+                self.screen[idx[0]],
+                self.screen[idx[1]],
+                self.screen[idx[2]],
+            ];
+            if all_in_front && centre_range(&s, w, h).is_none() {
+                continue;
+            }
+            let vn = vnormals.map(|_| idx.map(|i| cam_normal(i).unwrap_or(Vec3::ZERO)));
             // Geometric normal (winding order) and the plane through the triangle.
             let ng = (p[1] - p[0]).cross(p[2] - p[0]);
             let d = ng.dot(p[0]);
@@ -341,9 +416,7 @@ impl Renderer {
                 Culling::Back => d > 0.0,
                 Culling::Auto => match vnormals {
                     Some(_) => {
-                        let s = self.cam_normals[idx[0]]
-                            + self.cam_normals[idx[1]]
-                            + self.cam_normals[idx[2]];
+                        let s = vn.map_or(Vec3::ZERO, |n| n[0] + n[1] + n[2]);
                         let out = s.as_dvec3().dot(ng);
                         // Outward side known from the normals; cull when the camera
                         // is behind it.
@@ -384,12 +457,8 @@ impl Renderer {
                     }
                 });
             };
-            if in_front.iter().all(|&v| v) {
-                draw([
-                    self.screen[idx[0]],
-                    self.screen[idx[1]],
-                    self.screen[idx[2]],
-                ]);
+            if all_in_front {
+                draw(s);
             } else {
                 let mut poly = [DVec3::ZERO; 4];
                 let cnt = clip_near(p, [f[0], f[1], f[2]], near, &mut poly);
@@ -421,17 +490,17 @@ impl Renderer {
                     nf = -nf;
                 }
                 let nf32 = nf.as_vec3();
-                let n = match vnormals {
-                    Some(_) if shading => idx.map(|i| {
-                        let v = self.cam_normals[i];
-                        if v.dot(nf32) < 0.0 {
-                            -v
-                        } else {
-                            v
-                        }
-                    }),
-                    _ => [nf32; 3],
-                };
+                let n =
+                    match vnormals {
+                        Some(_) if shading => vn.unwrap_or([Vec3::ZERO; 3]).map(|v| {
+                            if v.dot(nf32) < 0.0 {
+                                -v
+                            } else {
+                                v
+                            }
+                        }),
+                        _ => [nf32; 3],
+                    };
                 self.tris.push(TriData {
                     plane,
                     p0: p[0],
@@ -584,4 +653,53 @@ pub fn render_batch_into(
         || Renderer::with_options(*options),
         |r, (job, out)| r.render_into(job.objects, &job.k, &job.light, out),
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::raster::centre_range;
+    use super::*;
+
+    #[test]
+    fn a_face_rejected_from_its_vertices_covers_no_centre() {
+        // Deterministic pseudo-random triangles around and beyond a 16 x 12 image, many
+        // of them sub-pixel: the per-vertex test may only reject what the exact box test
+        // rejects, and it must reject most sub-pixel ones.
+        let (w, h) = (16u32, 12u32);
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut rejected, mut small_none) = (0, 0);
+        for i in 0..20_000 {
+            let size = if i % 2 == 0 { 0.8 } else { 6.0 };
+            let (cx, cy) = (next() * 24.0 - 4.0, next() * 20.0 - 4.0);
+            let s = [0, 1, 2].map(|_| DVec2::new(cx + next() * size, cy + next() * size));
+            let v = s.map(|p| VertexCentres::new(p, w, h).expect("finite"));
+            let exact_none = centre_range(&s, w, h).is_none();
+            let fast_none = VertexCentres::covers_none(v);
+            assert!(
+                !fast_none || exact_none,
+                "rejected a face covering a centre: {s:?}"
+            );
+            rejected += usize::from(fast_none);
+            small_none += usize::from(exact_none && i % 2 == 0);
+        }
+        assert!(
+            rejected * 10 >= small_none * 9,
+            "{rejected} of {small_none}"
+        );
+        // A vertex that cannot be projected sends the face to the full path.
+        let far = VertexCentres::new(DVec2::new(3.2, 3.2), w, h).expect("finite");
+        assert!(VertexCentres::new(DVec2::splat(f64::NAN), w, h).is_none());
+        assert!(!VertexCentres::covers_none([
+            far,
+            far,
+            VertexCentres::UNKNOWN
+        ]));
+        assert!(VertexCentres::covers_none([far, far, far]));
+    }
 }

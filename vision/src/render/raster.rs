@@ -88,16 +88,9 @@ pub(crate) fn raster_spans(
 ) {
     let [s0, s1, s2] = tri.s;
     // Cheap rejection first: most triangles of a fine mesh cover no pixel centre.
-    let lo = s0.min(s1).min(s2);
-    let hi = s0.max(s1).max(s2);
-    let x_lo = lo.x.ceil().max(0.0);
-    let x_hi = hi.x.floor().min(width as f64 - 1.0);
-    let y_lo = lo.y.ceil().max(0.0);
-    let y_hi = hi.y.floor().min(height as f64 - 1.0);
-    // (NaN coordinates fail these comparisons and are rejected too.)
-    if !(x_lo <= x_hi && y_lo <= y_hi) {
+    let Some([x_lo, x_hi, y_lo, y_hi]) = centre_range(&tri.s, width, height) else {
         return;
-    }
+    };
     let (Some(e0), Some(e1), Some(e2)) = (
         Edge::new(s1, s2, s0),
         Edge::new(s2, s0, s1),
@@ -106,8 +99,7 @@ pub(crate) fn raster_spans(
         return;
     };
     let edges = [e0, e1, e2];
-    let (x_lo, x_hi) = (x_lo as i64, x_hi as i64);
-    for y in (y_lo as i64)..=(y_hi as i64) {
+    for y in y_lo..=y_hi {
         let yf = y as f64;
         let mut l = x_lo;
         let mut r = x_hi;
@@ -124,7 +116,7 @@ pub(crate) fn raster_spans(
             let xs = e.a.x + e.slope * (yf - e.a.y);
             if e.side * e.d.y < 0.0 {
                 // Lower bound: smallest x >= l with inside(x).
-                let mut x = clamp_i(xs.ceil(), l, r + 1);
+                let mut x = clamp_i(ceil_i(xs), l, r + 1);
                 while x > l && e.inside((x - 1) as f64, yf) {
                     x -= 1;
                 }
@@ -134,7 +126,7 @@ pub(crate) fn raster_spans(
                 l = x;
             } else {
                 // Upper bound: largest x <= r with inside(x).
-                let mut x = clamp_i(xs.floor(), l - 1, r);
+                let mut x = clamp_i(floor_i(xs), l - 1, r);
                 while x < r && e.inside((x + 1) as f64, yf) {
                     x += 1;
                 }
@@ -153,10 +145,43 @@ pub(crate) fn raster_spans(
     }
 }
 
+/// The pixel centres `[x_lo, x_hi, y_lo, y_hi]` (inclusive, inside the image) that the
+/// bounding box of `s` holds, or `None` when it holds none: a triangle that covers no
+/// centre needs no further setup (the caller may test this before anything else).
 #[inline(always)]
-fn clamp_i(v: f64, lo: i64, hi: i64) -> i64 {
-    // `as` saturates and maps NaN to 0; the clamp keeps the fix-up loops short.
-    (v as i64).clamp(lo, hi)
+pub(crate) fn centre_range(s: &[DVec2; 3], width: u32, height: u32) -> Option<[i64; 4]> {
+    let [s0, s1, s2] = *s;
+    if [s0, s1, s2].iter().any(|p| p.x.is_nan() || p.y.is_nan()) {
+        return None;
+    }
+    let lo = s0.min(s1).min(s2);
+    let hi = s0.max(s1).max(s2);
+    let x_lo = ceil_i(lo.x).max(0);
+    let x_hi = floor_i(hi.x).min(i64::from(width) - 1);
+    let y_lo = ceil_i(lo.y).max(0);
+    let y_hi = floor_i(hi.y).min(i64::from(height) - 1);
+    (x_lo <= x_hi && y_lo <= y_hi).then_some([x_lo, x_hi, y_lo, y_hi])
+}
+
+/// `floor(v)` as an integer without a libm call (the portable x86-64 baseline has no
+/// rounding instruction): exact for every finite `v`, saturating beyond `i64`; NaN gives 0.
+#[inline(always)]
+pub(crate) fn floor_i(v: f64) -> i64 {
+    let t = v as i64;
+    t.saturating_sub(i64::from((t as f64) > v))
+}
+
+/// `ceil(v)` as an integer, like [`floor_i`].
+#[inline(always)]
+pub(crate) fn ceil_i(v: f64) -> i64 {
+    let t = v as i64;
+    t.saturating_add(i64::from((t as f64) < v))
+}
+
+#[inline(always)]
+fn clamp_i(v: i64, lo: i64, hi: i64) -> i64 {
+    // The clamp keeps the fix-up loops short.
+    v.clamp(lo, hi)
 }
 
 /// Clips the camera-frame triangle `p` (with per-vertex attributes `a`) against the plane
@@ -299,6 +324,69 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn integer_floor_and_ceil_match_the_float_ones() {
+        let vals = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            1.5,
+            -1.5,
+            2.0 - 1e-12,
+            -2.0 + 1e-12,
+            639.0,
+            639.75,
+            -1e-300,
+            1e15 + 0.5,
+            -1e15 - 0.5,
+        ];
+        for v in vals {
+            assert_eq!(floor_i(v), v.floor() as i64, "floor {v}");
+            assert_eq!(ceil_i(v), v.ceil() as i64, "ceil {v}");
+        }
+        // Saturating, like `as`; NaN is 0.
+        assert_eq!(ceil_i(f64::INFINITY), i64::MAX);
+        assert_eq!(floor_i(f64::NEG_INFINITY), i64::MIN);
+        assert_eq!((floor_i(f64::NAN), ceil_i(f64::NAN)), (0, 0));
+    }
+
+    #[test]
+    fn centre_range_is_the_box_of_centres_inside_the_image() {
+        let t = |a: (f64, f64), b: (f64, f64), c: (f64, f64)| {
+            [
+                DVec2::new(a.0, a.1),
+                DVec2::new(b.0, b.1),
+                DVec2::new(c.0, c.1),
+            ]
+        };
+        // A sub-pixel triangle between centres holds none.
+        assert_eq!(
+            centre_range(&t((3.1, 4.1), (3.9, 4.2), (3.5, 4.9)), 10, 10),
+            None
+        );
+        // One holding (4, 5) exactly.
+        assert_eq!(
+            centre_range(&t((3.5, 4.5), (4.5, 4.5), (4.0, 5.5)), 10, 10),
+            Some([4, 4, 5, 5])
+        );
+        // Clipped to the image; past its right edge holds none.
+        assert_eq!(
+            centre_range(&t((-3.0, -3.0), (20.0, 1.5), (2.0, 30.0)), 10, 8),
+            Some([0, 9, 0, 7])
+        );
+        assert_eq!(
+            centre_range(&t((10.2, 1.0), (12.0, 2.0), (11.0, 3.0)), 10, 8),
+            None
+        );
+        assert_eq!(
+            centre_range(&t((f64::NAN, 1.0), (2.0, 2.0), (1.0, 3.0)), 10, 8),
+            None
+        );
     }
 
     #[test]
