@@ -611,6 +611,11 @@ pub struct PipelineConfig {
     pub rank_direction: [f64; 3],
     /// Detect mode, `rank = "highest"`: the frame `rank-direction` is in.
     pub rank_frame: RankFrame,
+    /// Detect mode: parts rest on the table or the tray, or on each other, so a pose
+    /// hypothesis with a tenth of the part behind the measured background (sunk into the
+    /// table or tray) is dropped. `false` where parts may lie below the support (a nest
+    /// recessed into the table, with `background = "plane"`).
+    pub support_check: bool,
     /// Refine the pose against the depth (ICP) after matching.
     pub refine: bool,
     /// `auto`, `exact`, `coarse-to-fine` or `screen`.
@@ -641,6 +646,7 @@ impl Default for PipelineConfig {
             rank: RankMethod::Score,
             rank_direction: [0.0, 0.0, -1.0],
             rank_frame: RankFrame::Camera,
+            support_check: true,
             refine: false,
             search: SearchMethod::Auto,
             k_coarse: 8,

@@ -77,7 +77,7 @@ pub(crate) fn in_force(
         let pr = &o.proposals.segment;
         out += &format!(
             "; detect: accept {}, top-k {}, max {} instances, hypotheses {}, {} poses, proposals \
-             (max depth {} mm, min area {} px), rank {rank}",
+             (max depth {} mm, min area {} px), rank {rank}, support check {}",
             p.accept_score,
             o.top_k,
             o.max_instances,
@@ -88,6 +88,7 @@ pub(crate) fn in_force(
             },
             pr.max_depth_mm,
             pr.min_area_px,
+            if o.pool.max_behind < 1.0 { "on" } else { "off" },
         );
     }
     out

@@ -128,6 +128,11 @@ pub fn detect_options(p: &PipelineConfig) -> DetectOptions {
                 ppf: p.hypotheses.contains(&HypothesisSource::Ppf),
                 ppf_proposals: p.hypotheses.contains(&HypothesisSource::PpfProposals),
             },
+            max_behind: if p.support_check {
+                PoolOptions::default().max_behind
+            } else {
+                1.0
+            },
             ..Default::default()
         },
         verify: verify_params(p),
@@ -171,6 +176,18 @@ mod tests {
                 "segment and box queries follow `refine`"
             );
         }
+    }
+
+    #[test]
+    fn the_support_check_follows_the_config() {
+        let on = detect_options(&PipelineConfig::default());
+        assert_eq!(on.pool.max_behind, PoolOptions::default().max_behind);
+        assert!(on.pool.max_behind < 1.0);
+        let p = PipelineConfig {
+            support_check: false,
+            ..PipelineConfig::default()
+        };
+        assert_eq!(detect_options(&p).pool.max_behind, 1.0);
     }
 
     #[test]

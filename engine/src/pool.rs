@@ -20,7 +20,10 @@ use dcspose_vision::geometry::{rotation_angle_deg, Intrinsics, Pose};
 use dcspose_vision::image::{BBox, DepthImage, MaskImage};
 use dcspose_vision::mesh::Mesh;
 use dcspose_vision::ppf::{scene_cloud, Oriented, PpfModel, PpfParams, SceneCloudParams};
-use dcspose_vision::verify::{OutlineEvidence, Verification, Verifier, VerifyParams};
+use dcspose_vision::verify::{
+    behind_background, OutlineEvidence, Verification, Verifier, VerifyParams,
+};
+use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::detect::{DetectOptions, DetectTimings, Instance};
@@ -105,6 +108,12 @@ pub struct PoolOptions {
     /// more correct `ok`, but the calibration's negatives fell with it, three parts'
     /// thresholds fell to the floor, and a stranger passed (docs/ppf.md "Session 12").
     pub joint_own_box: bool,
+    /// The joint selection drops a candidate with more than this share of its surface
+    /// points behind the measured background by more than [`Self::behind_tol_mm`] (a
+    /// part sunk into the table or the tray: docs/ppf.md "Session 13"; 1: off).
+    pub max_behind: f32,
+    /// ...the tolerance (mm): sensor noise, the plane's fit and a pose's last degrees.
+    pub behind_tol_mm: f64,
 }
 
 impl DetectOptions {
@@ -141,6 +150,8 @@ impl Default for PoolOptions {
             skip_known: false,
             // Off: a stranger passed on the development sets (docs/ppf.md "Session 12").
             joint_own_box: false,
+            max_behind: 0.1,
+            behind_tol_mm: 10.0,
         }
     }
 }
@@ -185,6 +196,23 @@ pub fn projected_box(points: &[Oriented], pose: &Pose, k: &Intrinsics) -> Option
 }
 
 impl Engine {
+    /// The surface points of part `id` the support check projects (model frame, mm): the
+    /// point-pair model's samples, else at most about 1,000 of its mesh's vertices.
+    fn surface_points(&self, id: u32) -> Vec<DVec3> {
+        if let Some(m) = self.ppf_model(id) {
+            return m.points().iter().map(|q| q.p).collect();
+        }
+        let Some(mesh) = self.mesh(id) else {
+            return Vec::new();
+        };
+        let stride = mesh.vertices.len().div_ceil(1000).max(1);
+        mesh.vertices
+            .iter()
+            .step_by(stride)
+            .map(|v| v.as_dvec3())
+            .collect()
+    }
+
     /// Point-pair candidates of the parts `ids` in the foreground `fg` (row-major,
     /// non-zero = foreground) of `roi`, appended to `out`: each part's clusters verified
     /// at twice the step, the best `refine_per_part` above `coarse_keep` refined (guarded
@@ -303,6 +331,24 @@ impl Engine {
         opts: &DetectOptions,
         claimed: &mut Vec<u8>,
     ) -> Result<(), EstimateError> {
+        // What the physical support check measures against (every candidate's part's
+        // surface points: the point-pair model's, else the mesh's vertices).
+        let background = evidence.foreground.filter(|_| opts.pool.max_behind < 1.0);
+        // (Read before the outline's own filter below.)
+        let mut surfaces: Vec<(u32, Vec<DVec3>)> = Vec::new();
+        if background.is_some() {
+            for c in cands.iter() {
+                if !surfaces.iter().any(|(id, _)| *id == c.obj_id) {
+                    surfaces.push((c.obj_id, self.surface_points(c.obj_id)));
+                }
+            }
+        }
+        let surface_of = |id: u32| -> &[DVec3] {
+            surfaces
+                .iter()
+                .find(|(i, _)| *i == id)
+                .map_or(&[], |(_, p)| p.as_slice())
+        };
         let evidence = OutlineEvidence {
             foreground: evidence.foreground.filter(|_| opts.pool.foreground_outline),
             edges: evidence.edges.filter(|_| opts.pool.rgb_edges),
@@ -332,6 +378,7 @@ impl Engine {
         } else {
             opts.verify
         };
+        let po = &opts.pool;
         let share = cands.len().div_ceil(verifiers.len().max(1)).max(1);
         let mut claims: Vec<Vec<u32>> = vec![Vec::new(); cands.len()];
         cands
@@ -346,6 +393,13 @@ impl Engine {
                     c.verification =
                         v.verify_claiming(m, &c.pose, depth, k, w, None, evidence, Some(list));
                     c.score = c.verification.score;
+                    let surface = surface_of(c.obj_id);
+                    if background.is_some_and(|bg| sunk(surface, &c.pose, depth, bg, k, po)) {
+                        // Sunk into the table or the tray: no part can be there.
+                        c.score = 0.0;
+                        c.verification.plausible = false;
+                        list.clear();
+                    }
                 }
             });
         let scores: Vec<f32> = cands.iter().map(|c| c.score).collect();
@@ -364,6 +418,31 @@ impl Engine {
             .collect();
         Ok(())
     }
+}
+
+/// Whether the part whose surface points are `surface` (model frame) would, at `pose`,
+/// lie with more than [`PoolOptions::max_behind`] of them behind the measured background
+/// (`depth` where `fg` is zero) by more than [`PoolOptions::behind_tol_mm`]: sunk into
+/// the table or the tray. Never with the check off (`max_behind` >= 1).
+pub fn sunk(
+    surface: &[DVec3],
+    pose: &Pose,
+    depth: &DepthImage,
+    fg: &MaskImage,
+    k: &Intrinsics,
+    po: &PoolOptions,
+) -> bool {
+    po.max_behind < 1.0
+        && behind_background(
+            surface.iter().copied(),
+            pose,
+            depth,
+            fg,
+            k,
+            po.behind_tol_mm,
+        )
+        .behind_share()
+            > po.max_behind
 }
 
 /// The smallest box holding `a` and `b`.
@@ -524,6 +603,51 @@ mod tests {
             ..b
         };
         assert_eq!(back, o);
+    }
+
+    #[test]
+    fn a_part_sunk_into_the_table_is_flagged_and_one_resting_on_it_is_not() {
+        use dcspose_vision::mesh::primitives::cuboid;
+        use dcspose_vision::render::{render, Light, RenderObject};
+        // A table facing the camera at 800 mm; everything nearer than 790 mm foreground.
+        let k = Intrinsics::primesense_vga();
+        let table = cuboid(glam::Vec3::new(2000.0, 2000.0, 10.0));
+        let out = render(
+            &[RenderObject {
+                mesh: &table,
+                pose: Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 805.0)),
+                albedo: 1.0,
+            }],
+            &k,
+            &Light::default(),
+        );
+        let fg = MaskImage::new(k.width, k.height);
+        // A 40 mm cube's corners and face centres (model frame).
+        let mut surface = Vec::new();
+        for x in [-20.0, 0.0, 20.0] {
+            for y in [-20.0, 0.0, 20.0] {
+                for z in [-20.0, 0.0, 20.0] {
+                    surface.push(DVec3::new(x, y, z));
+                }
+            }
+        }
+        let at = |z: f64| Pose::new(DMat3::IDENTITY, DVec3::new(30.0, -10.0, z));
+        let po = PoolOptions::default();
+        // Resting on the table (its far face on the table's surface at 800 mm)...
+        assert!(!sunk(&surface, &at(780.0), &out.depth, &fg, &k, &po));
+        // ...half inside it...
+        assert!(sunk(&surface, &at(800.0), &out.depth, &fg, &k, &po));
+        // ...but never with the check off, and within a tolerance that holds it.
+        let off = PoolOptions {
+            max_behind: 1.0,
+            ..po
+        };
+        assert!(!sunk(&surface, &at(800.0), &out.depth, &fg, &k, &off));
+        let loose = PoolOptions {
+            behind_tol_mm: 25.0,
+            ..po
+        };
+        assert!(!sunk(&surface, &at(800.0), &out.depth, &fg, &k, &loose));
     }
 
     #[test]

@@ -32,6 +32,12 @@ fn run(args: &[&str]) -> String {
     text
 }
 
+/// The first mechanical negative's generator seed for calibration seed `seed`
+/// (`MECHANICAL_SEEDS` + seed x 1000, docs/calibration.md).
+fn first_mechanical_seed(seed: u64) -> u64 {
+    50_000 + seed * 1000
+}
+
 fn p(path: &Path) -> &str {
     path.to_str().unwrap()
 }
@@ -97,8 +103,9 @@ fn calibrate_accept_writes_a_threshold_bound_to_its_bank() {
     assert_eq!(c.obj_id, 5);
     assert!((0.5..=0.99).contains(&c.threshold), "{c:?}");
     let e = &c.evidence;
-    // 4 tabletops with the part, 2 piles, 4 tabletops without, 1 empty work area.
-    assert_eq!(e.images, 11, "{c:?}");
+    // 4 tabletops with the part, 2 piles, 4 tabletops without, 1 empty work area, 4
+    // tabletops of generated mechanical parts.
+    assert_eq!(e.images, 15, "{c:?}");
     assert!(e.positives > 0 && e.negatives > 0, "{c:?}");
     assert!(e.positives_accepted <= e.positives && e.negatives_accepted <= e.negatives);
     // The rule holds on what it saw: at most the target's share of the accepted is wrong,
@@ -108,9 +115,25 @@ fn calibrate_accept_writes_a_threshold_bound_to_its_bank() {
         accepted > 0 && e.positives_accepted as f32 / accepted as f32 >= c.target_precision;
     assert!(precise || c.threshold > e.highest_negative, "{c:?}");
     // The rendered sets and the evaluator's labels were kept with --work.
-    for set in ["pos_tabletop", "pos_pile", "neg_tabletop", "neg_empty"] {
+    for set in [
+        "pos_tabletop",
+        "pos_pile",
+        "neg_tabletop",
+        "neg_empty",
+        "neg_mechanical",
+    ] {
         assert!(d.join(format!("work/{set}.csv")).is_file(), "{set}");
     }
+    // The part, 13 shapes and the 12 generated parts (ids after the shapes').
+    let models = std::fs::read_dir(d.join("work/models")).unwrap().count();
+    assert_eq!(models, 1 + 13 + 12);
+    let generated = dcspose_synth::partgen::generate(first_mechanical_seed(1));
+    let written = dcspose_bop::mesh_file::load_mesh(
+        &d.join("work/models/obj_000019.ply"),
+        dcspose_vision::mesh::Units::Millimetre,
+    )
+    .unwrap();
+    assert_eq!(written.faces.len(), generated.mesh.faces.len());
 
     // A rebuilt bank (another in-plane grid) no longer matches the calibration.
     let mut rebuilt = build;

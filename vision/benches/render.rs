@@ -1,5 +1,6 @@
 //! Renderer throughput: a 224x224 template (object ~400 mm away filling the crop), a
-//! 640x480 scene (object at ~700 mm), depth-only, and a batch of templates on 2 threads.
+//! 640x480 scene (object at ~700 mm), depth-only, verification's half-resolution window
+//! around the scene's object, and a batch of templates on 2 threads.
 //!
 //! Uses T-LESS `obj_05` from the shared data folder when present, else a UV sphere with
 //! a similar triangle count (a note says which). Run:
@@ -128,6 +129,23 @@ fn bench(c: &mut Criterion) {
     let mut depth = dcspose_vision::DepthImage::new(224, 224);
     g.bench_function("template_224_depth_only", |b| {
         b.iter(|| rd.render_depth_into(&objs_t, &kt, &mut depth))
+    });
+
+    // Verification's render: depth only, at half resolution, in a 160 x 160 pixel window
+    // around the object of the 640 x 480 scene (an 80 x 80 image; `verify::Verifier`).
+    let centre = ks.project(pose_s.t);
+    let (x0, y0) = ((centre.x - 80.0).round(), (centre.y - 80.0).round());
+    let kw = Intrinsics::new(
+        ks.fx / 2.0,
+        ks.fy / 2.0,
+        (ks.cx - x0) / 2.0,
+        (ks.cy - y0) / 2.0,
+        80,
+        80,
+    );
+    let mut depth_w = dcspose_vision::DepthImage::new(80, 80);
+    g.bench_function("verify_window_80_depth_only", |b| {
+        b.iter(|| rd.render_depth_into(&objs_s, &kw, &mut depth_w))
     });
 
     // A batch of 64 templates from different viewpoints on a 2-thread pool.

@@ -9,7 +9,10 @@
 //! The scenes (all with the default sensor model, seeds from `--seed`):
 //! - positives: tabletops of the part among five other shapes (the part in most), piles
 //!   of the part with two other shapes (repeats, touching, stacked, in a tray);
-//! - negatives: tabletops of six other shapes (no part), empty tables and trays.
+//! - negatives: tabletops of six other shapes (no part), empty tables and trays, and
+//!   tabletops of generated mechanical parts (`--mechanical-negatives`: plates, brackets,
+//!   gears, shafts, housings, flanges; the strangers a cell is likelier to hold than
+//!   blocky shapes).
 //!
 //! Every instance of the positives' scenes that is not a correct pose (a wrong pose of
 //! the part, a pose on another shape, a near-symmetric flip that VSD rejects) is a
@@ -56,8 +59,10 @@ pub struct AcceptArgs {
     /// The precision the accepted instances must reach.
     #[arg(long, default_value_t = 0.995)]
     pub target_precision: f32,
-    /// The threshold is never below this raw score.
-    #[arg(long, default_value_t = 0.5)]
+    /// The threshold is never below this raw score (0.55 since session 13: with the
+    /// support check, three development parts sat on the old 0.5, where a box-shaped
+    /// stranger passed; docs/calibration.md).
+    #[arg(long, default_value_t = 0.55)]
     pub floor: f32,
     /// The threshold lies at least this far above the highest negative scoring below it.
     #[arg(long, default_value_t = NEGATIVE_MARGIN)]
@@ -77,7 +82,16 @@ pub struct AcceptArgs {
     /// Threads of the detection.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// Generated mechanical parts (`dcspose parts --generate`'s families) in a further
+    /// set of `--scenes` negative tabletops (0: none). Their seeds are
+    /// [`MECHANICAL_SEEDS`] + `--seed` x 1000 + i, outside the test sets' 900-999.
+    #[arg(long, default_value_t = 12)]
+    pub mechanical_negatives: u32,
 }
+
+/// The first part-generator seed of the calibration's mechanical negatives (test sets
+/// use 900-999 and training 100000 and above: docs/synthesis.md).
+pub const MECHANICAL_SEEDS: u64 = 50_000;
 
 /// One set of scenes: its name, the ids placed, the layout, scenes, whether it can hold
 /// the part.
@@ -123,6 +137,14 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
         write_ply(&models.join(format!("obj_{nid:06}.ply")), &m)?;
         neg_ids.push(nid);
     }
+    let mut mech_ids = Vec::new();
+    for i in 0..a.mechanical_negatives {
+        let nid = id.wrapping_add(1 + shapes.len() as u32 + i);
+        let seed = MECHANICAL_SEEDS + a.seed.wrapping_mul(1000) + u64::from(i);
+        let part = dcspose_synth::partgen::generate(seed);
+        write_ply(&models.join(format!("obj_{nid:06}.ply")), &part.mesh)?;
+        mech_ids.push(nid);
+    }
     let banks = work.join("banks");
     std::fs::create_dir_all(&banks)?;
     let link = banks.join(format!("obj_{id:06}.bank"));
@@ -132,7 +154,7 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
         .with_context(|| format!("linking {}", link.display()))?;
     let n = a.scenes.max(2);
     let with = |extra: &[u32]| [&[id][..], extra].concat();
-    let sets = [
+    let mut sets = vec![
         Set {
             name: "pos_tabletop",
             ids: with(&neg_ids[0..5]),
@@ -162,6 +184,16 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             positive: false,
         },
     ];
+    // Last, so that the other sets' seeds do not depend on it.
+    if !mech_ids.is_empty() {
+        sets.push(Set {
+            name: "neg_mechanical",
+            ids: mech_ids,
+            layout: "tabletop",
+            scenes: n,
+            positive: false,
+        });
+    }
     let mut samples: Vec<(f32, bool)> = Vec::new();
     let mut images = 0;
     for (k, set) in sets.iter().enumerate() {

@@ -446,5 +446,8 @@ impl Verifier {
     }
 }
 
+mod support;
 #[cfg(test)]
 mod tests;
+
+pub use support::{behind_background, Support};

@@ -323,6 +323,13 @@ pub struct Args {
     /// recall; docs/ppf.md "Session 12").
     #[arg(long)]
     pub ppf_skip_known: bool,
+    /// Joint selection: drop a candidate with more than this share of its surface behind
+    /// the measured background (sunk into the table or the tray; 1: off).
+    #[arg(long, default_value_t = PoolOptions::default().max_behind)]
+    pub max_behind: f32,
+    /// ...by more than this (mm).
+    #[arg(long, default_value_t = PoolOptions::default().behind_tol_mm)]
+    pub behind_tol_mm: f64,
     /// Point-pair model: at most this many model pairs per feature key (0: no cap).
     #[arg(long, default_value_t = PpfParams::default().max_per_key)]
     pub ppf_max_per_key: u32,
@@ -478,6 +485,8 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             proposal_parts: a.ppf_blob_parts,
             skip_known: a.ppf_skip_known,
             joint_own_box: a.joint_own_box,
+            max_behind: a.max_behind,
+            behind_tol_mm: a.behind_tol_mm,
             joint: !a.no_joint,
             foreground_outline: !a.no_foreground_outline,
             joint_edge_weight: a.joint_edge_weight,
