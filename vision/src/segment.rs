@@ -10,6 +10,9 @@ use crate::image::{BBox, DepthImage, MaskImage};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 
+/// The seed of every frame's RANSAC plane fit.
+const PLANE_SEED: u64 = 0x5e9;
+
 /// What the foreground is measured against.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Background {
@@ -120,7 +123,7 @@ impl Segmenter {
             labels: vec![0; n],
             stack: Vec::with_capacity(n),
             samples: Vec::with_capacity(4096),
-            rng: rand_chacha::ChaCha8Rng::seed_from_u64(0x5e9),
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(PLANE_SEED),
         }
     }
 
@@ -297,12 +300,16 @@ impl Segmenter {
     }
 
     /// RANSAC fit of the dominant plane in the ROI: returns (unit normal towards the
-    /// camera, offset) with `n . p + offset` = height above the plane.
+    /// camera, offset) with `n . p + offset` = height above the plane. The draws start
+    /// from [`PLANE_SEED`] on every frame, so that a frame's plane depends on that frame
+    /// only, not on how many came before (a daemon's trigger and `dcspose estimate` on
+    /// its capture agree).
     fn fit_plane(
         &mut self,
         depth: &DepthImage,
         k: &Intrinsics,
     ) -> Result<(DVec3, f64), SegmentError> {
+        self.rng = rand_chacha::ChaCha8Rng::seed_from_u64(PLANE_SEED);
         let (x0, y0, x1, y1) = self.roi();
         let w = self.width as usize;
         self.samples.clear();
@@ -434,6 +441,32 @@ mod tests {
             "reference IoU {}",
             iou(&mask, &truth)
         );
+    }
+
+    #[test]
+    fn a_frame_gets_the_same_plane_whatever_came_before() {
+        let (depth, _, k) = scene(true);
+        let mut seg = Segmenter::new(
+            k.width,
+            k.height,
+            SegmentParams::default(),
+            Background::FittedPlane,
+        );
+        let first = seg.fit_plane(&depth, &k).unwrap();
+        // Other frames in between (the part elsewhere, an empty table) draw other samples.
+        let (other, _, _) = scene(false);
+        seg.fit_plane(&other, &k).unwrap();
+        let again = seg.fit_plane(&depth, &k).unwrap();
+        assert_eq!(first, again);
+        let fresh = Segmenter::new(
+            k.width,
+            k.height,
+            SegmentParams::default(),
+            Background::FittedPlane,
+        )
+        .fit_plane(&depth, &k)
+        .unwrap();
+        assert_eq!(first, fresh);
     }
 
     #[test]
