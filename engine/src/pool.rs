@@ -333,8 +333,8 @@ impl Engine {
     ) -> Result<(), EstimateError> {
         // What the physical support check measures against (every candidate's part's
         // surface points: the point-pair model's, else the mesh's vertices).
+        // (Taken before the outline's own filter of the foreground, below.)
         let background = evidence.foreground.filter(|_| opts.pool.max_behind < 1.0);
-        // (Read before the outline's own filter below.)
         let mut surfaces: Vec<(u32, Vec<DVec3>)> = Vec::new();
         if background.is_some() {
             for c in cands.iter() {
@@ -609,7 +609,7 @@ mod tests {
     fn a_part_sunk_into_the_table_is_flagged_and_one_resting_on_it_is_not() {
         use dcspose_vision::mesh::primitives::cuboid;
         use dcspose_vision::render::{render, Light, RenderObject};
-        // A table facing the camera at 800 mm; everything nearer than 790 mm foreground.
+        // A table facing the camera at 800 mm and no foreground (an empty table).
         let k = Intrinsics::primesense_vga();
         let table = cuboid(glam::Vec3::new(2000.0, 2000.0, 10.0));
         let out = render(
