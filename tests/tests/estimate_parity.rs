@@ -7,6 +7,10 @@
 //! daemon's `[model]`). Each frame's rotation, translation and score agree to the bit
 //! (the wire's `f32`s against the CSV's numbers rounded to `f32`), and the bank is
 //! screened by `auto` (`screen-n` below its size) so both take the same non-trivial rule.
+//! A sixth trigger, the first frame again after the others (the replay loops), gives the
+//! first trigger's result to the bit: no state of one trigger reaches the next. (These
+//! frames' board is an exact plane, which every RANSAC draw fits alike; that the plane
+//! fit's draws start afresh on every frame is `vision/src/segment.rs`'s unit test.)
 //!
 //! Needs ONNX Runtime (the one gate, `dcspose_engine::testing::ort_or_skip`) and the
 //! `dcspose` binary beside `dcsposed` (`cargo build --workspace --bins`; scripts/test.sh).
@@ -115,6 +119,23 @@ fn estimate_search_auto_gives_the_daemons_poses_to_the_bit() {
         };
         by_daemon.push(bits(pose.r, pose.t, score));
     }
+    // The replay loops: a sixth trigger sees the first frame again, after five others, and
+    // must give its result to the bit (a frame's result does not depend on the frames
+    // before it: the support plane's fit starts from one seed on every frame).
+    let req = TriggerRequest {
+        part: part_name(PART),
+        roi: None,
+        flange: None,
+    };
+    let (_, r) = connect_blocking(&socket).trigger(req, true).unwrap();
+    let Outcome::Pose { pose, score, .. } = r.expect("a result with wait").outcome else {
+        panic!("the first frame again: no pose\n{}", daemon.log_text())
+    };
+    assert_eq!(
+        bits(pose.r, pose.t, score),
+        by_daemon[0],
+        "the first frame, seen again after the others, gives another result"
+    );
     drop(daemon);
 
     // `dcspose estimate` on the same dataset and config.
