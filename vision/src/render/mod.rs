@@ -27,7 +27,7 @@ use crate::geometry::{Intrinsics, Pose};
 use crate::image::{DepthImage, GreyImage, Image, MaskImage};
 use crate::mesh::Mesh;
 use glam::{DVec2, DVec3, Vec3};
-use raster::{ceil_i, centre_range, clip_near, floor_i, raster_spans, ScreenTri};
+use raster::{ceil_i, clip_near, floor_i, raster_spans, ScreenTri};
 use rayon::prelude::*;
 
 /// One object to draw: a mesh at a pose with a grey albedo.
@@ -198,8 +198,8 @@ struct TriData {
 /// A projected vertex's neighbouring pixel centres, `ceil` and `floor` of its `x` and
 /// `y`, clamped to one beyond the image (`-1..=width`, `-1..=height`): a face covers a
 /// centre only if its box `[min ceil x, max floor x] x [min ceil y, max floor y]` holds
-/// one inside the image; the clamp keeps every box it rejects rejected. Computed once per vertex, so
-/// a face is rejected from three small loads.
+/// one inside the image; the clamp keeps every box it rejects rejected. Computed once per
+/// vertex, so a face is rejected from three small loads.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct VertexCentres {
     ceil_x: i16,
@@ -370,8 +370,6 @@ impl Renderer {
                 .map(|s| VertexCentres::new(*s, w, h).unwrap_or(VertexCentres::UNKNOWN)),
         );
         let r32 = obj.pose.r.as_mat3();
-        // Camera-frame vertex normals, computed only for the faces that get that far.
-        let cam_normal = |i: usize| vnormals.map(|vn| (r32 * vn[i]).normalize_or_zero());
         let nv = mesh.vertices.len();
         let ux = 1.0 / k.fx;
         let uy = 1.0 / k.fy;
@@ -395,15 +393,8 @@ impl Renderer {
                 continue;
             }
             let all_in_front = in_front[0] && in_front[1] && in_front[2];
-            let s = [
-                self.screen[idx[0]],
-                self.screen[idx[1]],
-                self.screen[idx[2]],
-            ];
-            if all_in_front && centre_range(&s, w, h).is_none() {
-                continue;
-            }
-            let vn = vnormals.map(|_| idx.map(|i| cam_normal(i).unwrap_or(Vec3::ZERO)));
+            // Camera-frame vertex normals, only for the faces that get this far.
+            let vn = vnormals.map(|vn| idx.map(|i| (r32 * vn[i]).normalize_or_zero()));
             // Geometric normal (winding order) and the plane through the triangle.
             let ng = (p[1] - p[0]).cross(p[2] - p[0]);
             let d = ng.dot(p[0]);
@@ -414,10 +405,9 @@ impl Renderer {
             let cull = match self.options.culling {
                 Culling::None => false,
                 Culling::Back => d > 0.0,
-                Culling::Auto => match vnormals {
-                    Some(_) => {
-                        let s = vn.map_or(Vec3::ZERO, |n| n[0] + n[1] + n[2]);
-                        let out = s.as_dvec3().dot(ng);
+                Culling::Auto => match vn {
+                    Some(n) => {
+                        let out = (n[0] + n[1] + n[2]).as_dvec3().dot(ng);
                         // Outward side known from the normals; cull when the camera
                         // is behind it.
                         out != 0.0 && (out > 0.0) == (d > 0.0)
@@ -458,7 +448,7 @@ impl Renderer {
                 });
             };
             if all_in_front {
-                draw(s);
+                draw(idx.map(|i| self.screen[i]));
             } else {
                 let mut poly = [DVec3::ZERO; 4];
                 let cnt = clip_near(p, [f[0], f[1], f[2]], near, &mut poly);
@@ -490,17 +480,10 @@ impl Renderer {
                     nf = -nf;
                 }
                 let nf32 = nf.as_vec3();
-                let n =
-                    match vnormals {
-                        Some(_) if shading => vn.unwrap_or([Vec3::ZERO; 3]).map(|v| {
-                            if v.dot(nf32) < 0.0 {
-                                -v
-                            } else {
-                                v
-                            }
-                        }),
-                        _ => [nf32; 3],
-                    };
+                let n = match vn {
+                    Some(vn) if shading => vn.map(|v| if v.dot(nf32) < 0.0 { -v } else { v }),
+                    _ => [nf32; 3],
+                };
                 self.tris.push(TriData {
                     plane,
                     p0: p[0],
