@@ -46,9 +46,40 @@ pub fn voxel_thin(points: &[Oriented], step: f64) -> Vec<Oriented> {
     out
 }
 
-/// Samples the surface of `mesh` (outward normals from the faces' winding) densely,
-/// about `density` samples per `step` x `step` mm, then thins them to `step`. Deterministic.
+/// A mesh with more than this share of its edges open ([`open_share`]) is sampled with
+/// both normals of every face: its faces' winding says nothing of which side is out. (The
+/// development parts reach 0.25, two bodies meeting along part of an edge; a triangle
+/// soup 1.)
+pub const TWO_SIDED_SHARE: f64 = 0.5;
+
+/// The share of `mesh`'s directed edges not matched by as many running the other way (a
+/// boundary, a face wound against its neighbour): 0 for a closed, consistently wound
+/// mesh, 1 for a triangle soup.
+pub fn open_share(mesh: &Mesh) -> f64 {
+    let mut edges: HashMap<(u32, u32), u32> = HashMap::new();
+    for f in &mesh.faces {
+        for (a, b) in [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])] {
+            *edges.entry((a, b)).or_default() += 1;
+        }
+    }
+    if edges.is_empty() {
+        return 0.0;
+    }
+    let total: u32 = edges.values().sum();
+    let open: u32 = edges
+        .iter()
+        .filter(|(&(a, b), &n)| edges.get(&(b, a)) != Some(&n))
+        .map(|(_, &n)| n)
+        .sum();
+    f64::from(open) / f64::from(total)
+}
+
+/// Samples the surface of `mesh` densely, about `density` samples per `step` x `step` mm,
+/// then thins them to `step`. Deterministic. Normals point out by the faces' winding; a
+/// mesh that is not closed ([`open_share`] above [`TWO_SIDED_SHARE`]: a triangle soup,
+/// a sheet) gets both normals at every sample, as either side of a face can be in view.
 pub fn sample_mesh(mesh: &Mesh, step: f64) -> Vec<Oriented> {
+    let two_sided = open_share(mesh) > TWO_SIDED_SHARE;
     // Dense samples: about 4 per voxel face, so that thinning keeps one per voxel.
     let per_mm2 = 4.0 / (step * step);
     let mut dense = Vec::new();
@@ -78,10 +109,11 @@ pub fn sample_mesh(mesh: &Mesh, step: f64) -> Vec<Oriented> {
                 r1 = 1.0 - r1;
                 r2 = 1.0 - r2;
             }
-            dense.push(Oriented {
-                p: p0 + (p1 - p0) * r1 + (p2 - p0) * r2,
-                n,
-            });
+            let p = p0 + (p1 - p0) * r1 + (p2 - p0) * r2;
+            dense.push(Oriented { p, n });
+            if two_sided {
+                dense.push(Oriented { p, n: -n });
+            }
         }
     }
     voxel_thin(&dense, step)

@@ -25,7 +25,10 @@ mod cloud;
 #[cfg(test)]
 mod tests;
 
-pub use cloud::{least_axis, sample_mesh, scene_cloud, voxel_thin, Oriented, SceneCloudParams};
+pub use cloud::{
+    least_axis, open_share, sample_mesh, scene_cloud, voxel_thin, Oriented, SceneCloudParams,
+    TWO_SIDED_SHARE,
+};
 
 use glam::{DMat3, DQuat, DVec3};
 use rayon::prelude::*;

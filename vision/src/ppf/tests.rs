@@ -100,6 +100,37 @@ fn the_true_pose_is_found_alone_and_in_clutter() {
 }
 
 #[test]
+fn a_mesh_wound_at_random_is_sampled_two_sided_and_found() {
+    let (part, truth, fg, depth, k) = scene(false);
+    assert_eq!(open_share(&part), 0.0);
+    // The same bracket with every other face wound the other way (a triangle soup's
+    // winding): the faces' normals no longer say which side is out.
+    let mut soup = part.clone();
+    for f in soup.faces.iter_mut().step_by(2) {
+        f.swap(1, 2);
+    }
+    assert!(open_share(&soup) > TWO_SIDED_SHARE, "{}", open_share(&soup));
+    let d = mesh_info(&soup).unwrap().diameter;
+    let step = PpfParams::default().sample_step_rel * d;
+    // Every sample has its opposite at the same place.
+    let samples = sample_mesh(&soup, step);
+    let one_sided = sample_mesh(&part, step);
+    assert!(samples.len() > one_sided.len());
+    assert!(samples.iter().all(|a| samples
+        .iter()
+        .any(|b| b.p.distance(a.p) < 1e-9 && b.n.dot(a.n) < -0.999)));
+    let model = PpfModel::build(&soup, d, PpfParams::default()).unwrap();
+    let params = SceneCloudParams {
+        step: model.sample_step(),
+        ..SceneCloudParams::default()
+    };
+    let (cloud, _) = scene_cloud(&depth, &k, &fg, None, &params);
+    let hyps = model.vote(&cloud);
+    let rank = hyps.iter().position(|h| close(&h.pose, &truth, 10.0, 15.0));
+    assert!(rank.is_some_and(|r| r < 4), "{rank:?}");
+}
+
+#[test]
 fn nothing_strong_is_found_in_an_empty_scene() {
     let (part, _, _, depth, k) = scene(false);
     let d = mesh_info(&part).unwrap().diameter;

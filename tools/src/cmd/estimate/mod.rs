@@ -333,6 +333,13 @@ pub struct Args {
     /// Point-pair model: at most this many model pairs per feature key (0: no cap).
     #[arg(long, default_value_t = PpfParams::default().max_per_key)]
     pub ppf_max_per_key: u32,
+    /// Point-pair voting: at most this many reference points per part and cloud (the
+    /// stride grows beyond them).
+    #[arg(long, default_value_t = PpfParams::default().max_refs)]
+    pub ppf_max_refs: usize,
+    /// Point-pair voting: at most this many scene points a reference pairs with.
+    #[arg(long, default_value_t = PpfParams::default().max_partners)]
+    pub ppf_max_partners: usize,
 }
 
 /// The point-pair settings of the command line.
@@ -344,6 +351,8 @@ fn ppf_params(a: &Args) -> PpfParams {
         sample_step_rel: a.ppf_sample_step,
         max_per_key: a.ppf_max_per_key,
         skip_repeats: a.ppf_skip_repeats,
+        max_refs: a.ppf_max_refs,
+        max_partners: a.ppf_max_partners,
         ..PpfParams::default()
     }
 }
