@@ -19,7 +19,9 @@ use dcspose_vision::edges::EdgeParams;
 use dcspose_vision::geometry::{rotation_angle_deg, Intrinsics, Pose};
 use dcspose_vision::image::{BBox, DepthImage, MaskImage};
 use dcspose_vision::mesh::Mesh;
-use dcspose_vision::ppf::{scene_cloud, Oriented, PpfModel, PpfParams, SceneCloudParams};
+use dcspose_vision::ppf::{
+    scene_boundary, scene_cloud, BoundaryParams, Oriented, PpfModel, PpfParams, SceneCloudParams,
+};
 use dcspose_vision::verify::{
     behind_background, OutlineEvidence, Verification, Verifier, VerifyParams,
 };
@@ -238,6 +240,8 @@ impl Engine {
     ) -> Result<(), EstimateError> {
         let po = &opts.pool;
         let mut clouds: Vec<(f64, Vec<Oriented>)> = Vec::new();
+        // The foreground's outline points, per sampling step (boundary pairs only).
+        let mut outlines: Vec<(f64, Vec<Oriented>)> = Vec::new();
         let fine = opts.verify;
         let coarse = VerifyParams {
             step: fine.step.max(1) * 2,
@@ -258,7 +262,20 @@ impl Engine {
                     clouds.len() - 1
                 }
             };
-            let votes = model.vote_with(&clouds[at].1, &po.ppf);
+            let edges: &[Oriented] = if model.edges().is_empty() {
+                &[]
+            } else {
+                let at = match outlines.iter().position(|(s, _)| (s - step).abs() < 0.05) {
+                    Some(i) => i,
+                    None => {
+                        let b = BoundaryParams::default();
+                        outlines.push((step, scene_boundary(depth, k, &fg.data, roi, step, &b)));
+                        outlines.len() - 1
+                    }
+                };
+                &outlines[at].1
+            };
+            let votes = model.vote_with_edges(&clouds[at].1, edges, &po.ppf);
             tm.ppf += t0.elapsed();
             let mut hyp: Vec<Instance> = votes
                 .iter()

@@ -25,6 +25,8 @@ mod cloud;
 #[cfg(test)]
 mod tests;
 
+mod boundary;
+pub use boundary::{sample_creases, scene_boundary, BoundaryParams};
 pub use cloud::{
     least_axis, open_share, sample_mesh, scene_cloud, voxel_thin, Oriented, SceneCloudParams,
     TWO_SIDED_SHARE,
@@ -73,6 +75,10 @@ pub struct PpfParams {
     /// cast that key's votes again; voting is cheaper and flat faces do not outvote the
     /// part's shape.
     pub skip_repeats: bool,
+    /// Surface-to-boundary pairs as well ([`boundary`]): the model holds its creases'
+    /// points and their table, and a reference votes with the scene's outline points too
+    /// (docs/ppf.md "Session 14").
+    pub boundary: bool,
 }
 
 impl Default for PpfParams {
@@ -92,6 +98,8 @@ impl Default for PpfParams {
             max_per_key: 0,
             // Off: on the session-10 test set it let more strangers pass (docs/ppf.md).
             skip_repeats: false,
+            // Off: measured in session 14 (docs/ppf.md).
+            boundary: false,
         }
     }
 }
@@ -133,6 +141,11 @@ pub struct PpfModel {
     /// CSR table: the entries of feature key `f` are `entries[offsets[f]..offsets[f + 1]]`.
     offsets: Vec<u32>,
     entries: Vec<Entry>,
+    /// Boundary points (creases; the direction in `n`) and the surface-to-boundary table
+    /// (empty without [`PpfParams::boundary`]).
+    edges: Vec<Oriented>,
+    s2b_offsets: Vec<u32>,
+    s2b_entries: Vec<Entry>,
 }
 
 /// Why a model description could not be made.
@@ -153,8 +166,23 @@ impl PpfModel {
     /// Builds the description of `mesh` (mm) whose diameter is `diameter` (mm).
     pub fn build(mesh: &Mesh, diameter: f64, params: PpfParams) -> Result<Self, PpfError> {
         check(&params, diameter)?;
-        let points = sample_mesh(mesh, params.sample_step_rel * diameter);
-        Self::from_points(points, diameter, params)
+        let step = params.sample_step_rel * diameter;
+        let points = sample_mesh(mesh, step);
+        let mut model = Self::from_points(points, diameter, params)?;
+        if params.boundary {
+            let crease = BoundaryParams::default().crease_deg;
+            model.edges = sample_creases(mesh, step, crease);
+            let q = Quant::new(&params, diameter);
+            (model.s2b_offsets, model.s2b_entries) =
+                boundary::s2b_table(&model.points, &model.frames, &model.edges, &q, diameter);
+        }
+        Ok(model)
+    }
+
+    /// The boundary points (creases; direction in `n`), empty without
+    /// [`PpfParams::boundary`].
+    pub fn edges(&self) -> &[Oriented] {
+        &self.edges
     }
 
     /// Builds the description from sampled oriented points (what a model file stores).
@@ -174,8 +202,6 @@ impl PpfModel {
         let q = Quant::new(&params, diameter);
         let n_keys = q.n_keys();
         let planar_cos = (q.angle_step * 0.5).cos();
-        // Two passes: count, then fill (deterministic order).
-        let mut counts = vec![0u32; n_keys + 1];
         let mut pairs: Vec<(u32, Entry)> = Vec::new();
         for (i, a) in points.iter().enumerate() {
             for (j, b) in points.iter().enumerate() {
@@ -194,7 +220,6 @@ impl PpfModel {
                 }
                 let key = q.key(q.bins(&f));
                 let alpha = turn16(angle_about_x(&frames[i], b.p - a.p));
-                counts[key] += 1;
                 pairs.push((
                     key as u32,
                     Entry {
@@ -204,17 +229,7 @@ impl PpfModel {
                 ));
             }
         }
-        let mut offsets = vec![0u32; n_keys + 1];
-        for k in 0..n_keys {
-            offsets[k + 1] = offsets[k] + counts[k];
-        }
-        let mut fill = offsets.clone();
-        let mut entries = vec![Entry { point: 0, alpha: 0 }; pairs.len()];
-        for (key, e) in pairs {
-            let at = &mut fill[key as usize];
-            entries[*at as usize] = e;
-            *at += 1;
-        }
+        let (offsets, entries) = csr(n_keys, pairs);
         let (offsets, entries) = cap_per_key(offsets, entries, params.max_per_key);
         Ok(Self {
             params,
@@ -223,6 +238,9 @@ impl PpfModel {
             frames,
             offsets,
             entries,
+            edges: Vec::new(),
+            s2b_offsets: Vec::new(),
+            s2b_entries: Vec::new(),
         })
     }
 
@@ -260,6 +278,17 @@ impl PpfModel {
     /// [`Self::vote`] with the voting settings of `voting` (`ref_stride`, `spread`, the
     /// clustering and `max_hypotheses`); the quantisation stays the model's own.
     pub fn vote_with(&self, scene: &[Oriented], voting: &PpfParams) -> Vec<PpfHypothesis> {
+        self.vote_with_edges(scene, &[], voting)
+    }
+
+    /// [`Self::vote_with`], each reference pairing with the scene's outline points `edges`
+    /// (direction in `n`: [`scene_boundary`]) too when the model has its boundary table.
+    pub fn vote_with_edges(
+        &self,
+        scene: &[Oriented],
+        edges: &[Oriented],
+        voting: &PpfParams,
+    ) -> Vec<PpfHypothesis> {
         let p = &PpfParams {
             ref_stride: voting.ref_stride,
             spread: voting.spread,
@@ -332,6 +361,34 @@ impl PpfModel {
                             }
                             for e in entries(key) {
                                 acc.vote(cell(e));
+                            }
+                        }
+                    }
+                    if !self.s2b_entries.is_empty() {
+                        for t in edges {
+                            if (t.p - s.p).length_squared() > d2 {
+                                continue;
+                            }
+                            let Some(f) = boundary::s2b_feature(s, t) else {
+                                continue;
+                            };
+                            n_pairs += 1;
+                            acc.next_pair();
+                            let alpha_s = turn16(angle_about_x(&rs, t.p - s.p));
+                            let bins = q.bins(&f);
+                            let mut cast = |key: usize| {
+                                let (a, b) = (self.s2b_offsets[key], self.s2b_offsets[key + 1]);
+                                for e in &self.s2b_entries[a as usize..b as usize] {
+                                    let turn = alpha_s.wrapping_sub(e.alpha) as usize;
+                                    acc.vote_once(
+                                        e.point as usize * n_alpha + ((turn * n_alpha) >> 16),
+                                    );
+                                }
+                            };
+                            if p.spread {
+                                q.spread(&f, bins, &mut cast);
+                            } else {
+                                cast(q.key(bins));
                             }
                         }
                     }
@@ -523,6 +580,26 @@ fn check(p: &PpfParams, diameter: f64) -> Result<(), PpfError> {
         return Err(PpfError::Params("angle bins must lie in 4..=120"));
     }
     Ok(())
+}
+
+/// The CSR table of `(key, entry)` pairs over `n_keys` keys: offsets (`n_keys + 1`) and
+/// the entries grouped by key, each key's in the pairs' order (deterministic).
+fn csr(n_keys: usize, pairs: Vec<(u32, Entry)>) -> (Vec<u32>, Vec<Entry>) {
+    let mut offsets = vec![0u32; n_keys + 1];
+    for (key, _) in &pairs {
+        offsets[*key as usize + 1] += 1;
+    }
+    for k in 0..n_keys {
+        offsets[k + 1] += offsets[k];
+    }
+    let mut fill = offsets.clone();
+    let mut entries = vec![Entry { point: 0, alpha: 0 }; pairs.len()];
+    for (key, e) in pairs {
+        let at = &mut fill[key as usize];
+        entries[*at as usize] = e;
+        *at += 1;
+    }
+    (offsets, entries)
 }
 
 /// `(|d|, ∠(n1, d), ∠(n2, d), ∠(n1, n2))` of the pair `(a, b)`, `d = b - a`.

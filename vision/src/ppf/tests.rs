@@ -14,6 +14,27 @@ fn close(a: &Pose, b: &Pose, mm: f64, deg: f64) -> bool {
     (a.t - b.t).length() <= mm && rotation_angle_deg(&a.r, &b.r) <= deg
 }
 
+/// `part` at `pose` and `table` at `table_pose`, to render.
+fn on_table<'a>(
+    part: &'a Mesh,
+    pose: Pose,
+    table: &'a Mesh,
+    table_pose: Pose,
+) -> [RenderObject<'a>; 2] {
+    [
+        RenderObject {
+            mesh: part,
+            pose,
+            albedo: 1.0,
+        },
+        RenderObject {
+            mesh: table,
+            pose: table_pose,
+            albedo: 1.0,
+        },
+    ]
+}
+
 /// A bracket on a table seen from above at 700 mm, and (optionally) a box beside it.
 fn scene(with_box: bool) -> (Mesh, Pose, Vec<u8>, crate::image::DepthImage, Intrinsics) {
     let k = Intrinsics::primesense_vga();
@@ -22,18 +43,8 @@ fn scene(with_box: bool) -> (Mesh, Pose, Vec<u8>, crate::image::DepthImage, Intr
     let pose = Pose::new(r, DVec3::new(-30.0, 10.0, 700.0));
     let table = cuboid(Vec3::new(3000.0, 3000.0, 2.0));
     let other = cuboid(Vec3::new(60.0, 40.0, 30.0));
-    let mut objs = vec![
-        RenderObject {
-            mesh: &part,
-            pose,
-            albedo: 1.0,
-        },
-        RenderObject {
-            mesh: &table,
-            pose: Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 760.0)),
-            albedo: 1.0,
-        },
-    ];
+    let table_pose = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 760.0));
+    let mut objs = on_table(&part, pose, &table, table_pose).to_vec();
     if with_box {
         objs.push(RenderObject {
             mesh: &other,
@@ -256,4 +267,117 @@ fn accumulator_votes_once_per_pair_and_cell_across_stamp_wraps() {
     acc.vote_once(3);
     acc.vote_once(0);
     assert_eq!(acc.peak(), Some((3, 3)));
+}
+
+/// A plate `size` on a table seen obliquely at 700 mm: its pose, the foreground and the
+/// depth.
+fn plate_scene(size: Vec3) -> (Mesh, Pose, Vec<u8>, crate::image::DepthImage, Intrinsics) {
+    let k = Intrinsics::primesense_vga();
+    let part = cuboid(size);
+    let r = look_at(DVec3::new(150.0, -350.0, 450.0), DVec3::ZERO, DVec3::Z);
+    // The plate lies on the table (its lower face on z = 0 of the table's frame).
+    let table_r = r;
+    let centre = DVec3::new(-20.0, 15.0, 700.0);
+    let up = table_r * DVec3::Z;
+    let pose = Pose::new(
+        table_r * DMat3::from_rotation_z(0.5),
+        centre + up * (size.z as f64 * 0.5),
+    );
+    let table = cuboid(Vec3::new(3000.0, 3000.0, 2.0));
+    let objs = on_table(&part, pose, &table, Pose::new(table_r, centre - up * 1.0));
+    let out = render(&objs, &k, &Light::default());
+    // Foreground: the plate's pixels (nearer than the table by more than 2 mm).
+    let bare = render(&objs[1..], &k, &Light::default());
+    let fg: Vec<u8> = out
+        .depth
+        .data
+        .iter()
+        .zip(&bare.depth.data)
+        .map(|(&d, &t)| u8::from(d > 0.0 && d < t - 2.0))
+        .collect();
+    (part, pose, fg, out.depth.clone(), k)
+}
+
+#[test]
+fn creases_of_a_box_are_its_twelve_edges() {
+    let m = cuboid(Vec3::new(80.0, 50.0, 6.0));
+    let pts = sample_creases(&m, 5.0, 60.0);
+    assert!(pts.len() > 40, "{}", pts.len());
+    for q in &pts {
+        // On an edge: two of the three coordinates at the box's faces.
+        let on = [(q.p.x, 40.0), (q.p.y, 25.0), (q.p.z, 3.0)]
+            .iter()
+            .filter(|(c, h)| (c.abs() - h).abs() < 1e-6)
+            .count();
+        assert!(on >= 2, "{:?}", q.p);
+        // The direction along an axis, sign canonical.
+        let a = q.n.abs();
+        assert!(
+            a.max_element() > 0.999 && q.n.max_element() > 0.999,
+            "{:?}",
+            q.n
+        );
+    }
+}
+
+#[test]
+fn the_scene_outline_lies_on_the_plate_rim() {
+    let size = Vec3::new(90.0, 60.0, 6.0);
+    let (_, pose, fg, depth, k) = plate_scene(size);
+    let pts = scene_boundary(&depth, &k, &fg, None, 6.0, &BoundaryParams::default());
+    assert!(pts.len() > 20, "{}", pts.len());
+    let inv = pose.inverse();
+    let h = size.as_dvec3() * 0.5;
+    let mut on_rim = 0;
+    for q in &pts {
+        let m = inv.transform(q.p);
+        // Near the plate's outline in its plane.
+        let edge = (m.x.abs() - h.x).abs().min((m.y.abs() - h.y).abs());
+        if edge < 4.0 && m.x.abs() < h.x + 4.0 && m.y.abs() < h.y + 4.0 {
+            on_rim += 1;
+            // The direction lies in the plate's plane.
+            assert!((inv.r * q.n).z.abs() < 0.5, "{:?}", inv.r * q.n);
+        }
+    }
+    assert!(on_rim * 10 >= pts.len() * 9, "{on_rim} of {}", pts.len());
+}
+
+#[test]
+fn boundary_pairs_find_a_thin_plate_on_a_table() {
+    let size = Vec3::new(90.0, 60.0, 6.0);
+    let (part, truth, fg, depth, k) = plate_scene(size);
+    let d = mesh_info(&part).unwrap().diameter;
+    let params = PpfParams {
+        boundary: true,
+        ..PpfParams::default()
+    };
+    let model = PpfModel::build(&part, d, params).unwrap();
+    assert!(!model.edges().is_empty());
+    let cp = SceneCloudParams {
+        step: model.sample_step(),
+        ..SceneCloudParams::default()
+    };
+    let (cloud, _) = scene_cloud(&depth, &k, &fg, None, &cp);
+    let edges = scene_boundary(
+        &depth,
+        &k,
+        &fg,
+        None,
+        model.sample_step(),
+        &BoundaryParams::default(),
+    );
+    let hyps = model.vote_with_edges(&cloud, &edges, &params);
+    // The box has four symmetric poses on its resting face: any is the truth.
+    let flips = [
+        DMat3::IDENTITY,
+        DMat3::from_rotation_z(std::f64::consts::PI),
+        DMat3::from_rotation_x(std::f64::consts::PI),
+        DMat3::from_rotation_y(std::f64::consts::PI),
+    ];
+    let rank = hyps.iter().position(|h| {
+        flips
+            .iter()
+            .any(|f| close(&h.pose, &Pose::new(truth.r * *f, truth.t), 10.0, 15.0))
+    });
+    assert!(rank.is_some_and(|r| r < 4), "{rank:?}");
 }

@@ -340,6 +340,10 @@ pub struct Args {
     /// Point-pair voting: at most this many scene points a reference pairs with.
     #[arg(long, default_value_t = PpfParams::default().max_partners)]
     pub ppf_max_partners: usize,
+    /// Point-pair voting: surface-to-boundary pairs as well (each reference pairs with
+    /// the foreground's outline points too; docs/ppf.md "Session 14").
+    #[arg(long)]
+    pub ppf_boundary: bool,
 }
 
 /// The point-pair settings of the command line.
@@ -353,6 +357,7 @@ fn ppf_params(a: &Args) -> PpfParams {
         skip_repeats: a.ppf_skip_repeats,
         max_refs: a.ppf_max_refs,
         max_partners: a.ppf_max_partners,
+        boundary: a.ppf_boundary,
         ..PpfParams::default()
     }
 }
