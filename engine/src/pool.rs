@@ -20,7 +20,8 @@ use dcspose_vision::geometry::{rotation_angle_deg, Intrinsics, Pose};
 use dcspose_vision::image::{BBox, DepthImage, MaskImage};
 use dcspose_vision::mesh::Mesh;
 use dcspose_vision::ppf::{
-    scene_boundary, scene_cloud, BoundaryParams, Oriented, PpfModel, PpfParams, SceneCloudParams,
+    principal_extents, scene_boundary, scene_cloud, BoundaryParams, Oriented, PpfModel, PpfParams,
+    SceneCloudParams,
 };
 use dcspose_vision::verify::{
     behind_background, OutlineEvidence, Verification, Verifier, VerifyParams,
@@ -116,7 +117,19 @@ pub struct PoolOptions {
     pub max_behind: f32,
     /// ...the tolerance (mm): sensor noise, the plane's fit and a pose's last degrees.
     pub behind_tol_mm: f64,
+    /// The joint selection lets the work area's edge support a plate's lower rim
+    /// (`VerifyParams::fg_inward` this many pixels) for plate-like parts only (thinner
+    /// than [`PLATE_THIN`] of the diameter, wider than [`PLATE_WIDE`]: a plate lying on
+    /// its face has its whole near outline below the foreground's least height); 0: the
+    /// verification's own setting for every part (docs/ppf.md "Session 14").
+    pub plate_fg_inward: u32,
 }
+
+/// A part is plate-like when its principal thickness is below this share of its
+/// diameter...
+pub const PLATE_THIN: f64 = 0.1;
+/// ...and its principal width above this share.
+pub const PLATE_WIDE: f64 = 0.3;
 
 impl DetectOptions {
     /// These options with the point-pair source's cluster and refinement counts set to
@@ -154,6 +167,7 @@ impl Default for PoolOptions {
             joint_own_box: false,
             max_behind: 0.1,
             behind_tol_mm: 10.0,
+            plate_fg_inward: 4,
         }
     }
 }
@@ -396,6 +410,28 @@ impl Engine {
             opts.verify
         };
         let po = &opts.pool;
+        // Plate-like parts' lower rim (see `PoolOptions::plate_fg_inward`).
+        let mut inward: Vec<(u32, u32)> = Vec::new();
+        for c in cands.iter() {
+            if !inward.iter().any(|(id, _)| *id == c.obj_id) {
+                let plate = po.plate_fg_inward > 0
+                    && self
+                        .ppf_model(c.obj_id)
+                        .is_some_and(|m| plate_like(&self.surface_points(c.obj_id), m.diameter()));
+                let n = if plate {
+                    po.plate_fg_inward
+                } else {
+                    params.fg_inward
+                };
+                inward.push((c.obj_id, n));
+            }
+        }
+        let inward_of = |id: u32| {
+            inward
+                .iter()
+                .find(|(i, _)| *i == id)
+                .map_or(params.fg_inward, |j| j.1)
+        };
         let share = cands.len().div_ceil(verifiers.len().max(1)).max(1);
         let mut claims: Vec<Vec<u32>> = vec![Vec::new(); cands.len()];
         cands
@@ -405,8 +441,11 @@ impl Engine {
             .zip(windows.par_chunks(share))
             .zip(verifiers.par_iter_mut())
             .for_each(|((((cs, cl), ms), ws), v)| {
-                v.params = params;
                 for (((c, list), m), w) in cs.iter_mut().zip(cl.iter_mut()).zip(ms).zip(ws) {
+                    v.params = VerifyParams {
+                        fg_inward: inward_of(c.obj_id),
+                        ..params
+                    };
                     c.verification =
                         v.verify_claiming(m, &c.pose, depth, k, w, None, evidence, Some(list));
                     c.score = c.verification.score;
@@ -460,6 +499,13 @@ pub fn sunk(
         )
         .behind_share()
             > po.max_behind
+}
+
+/// Whether a part whose surface points are `points` and whose diameter is `diameter` is
+/// plate-like ([`PLATE_THIN`], [`PLATE_WIDE`]).
+pub fn plate_like(points: &[DVec3], diameter: f64) -> bool {
+    let e = principal_extents(points);
+    e[0] < PLATE_THIN * diameter && e[1] > PLATE_WIDE * diameter
 }
 
 /// The smallest box holding `a` and `b`.
@@ -569,6 +615,27 @@ mod tests {
     use super::*;
     use dcspose_vision::ppf::Oriented;
     use glam::{DMat3, DVec3};
+
+    #[test]
+    fn plates_are_thin_and_wide_rods_and_blocks_are_not() {
+        let grid = |sx: f64, sy: f64, sz: f64| {
+            let mut pts = Vec::new();
+            for i in 0..=10 {
+                for j in 0..=10 {
+                    for k in 0..=2 {
+                        let f = |n: i32, s: f64| s * (n as f64 / 10.0 - 0.5);
+                        pts.push(DVec3::new(f(i, sx), f(j, sy), sz * (k as f64 / 2.0 - 0.5)));
+                    }
+                }
+            }
+            pts
+        };
+        let d = |sx: f64, sy: f64, sz: f64| (sx * sx + sy * sy + sz * sz).sqrt();
+        assert!(plate_like(&grid(100.0, 70.0, 7.0), d(100.0, 70.0, 7.0)));
+        // A rod is thin twice over, a block nowhere.
+        assert!(!plate_like(&grid(100.0, 8.0, 8.0), d(100.0, 8.0, 8.0)));
+        assert!(!plate_like(&grid(100.0, 90.0, 21.0), d(100.0, 90.0, 21.0)));
+    }
 
     #[test]
     fn a_candidate_explaining_what_a_better_one_took_is_dropped() {

@@ -297,3 +297,37 @@ pub fn least_axis(m: &DMat3) -> Option<DVec3> {
     let len = best.length();
     (len > 1e-12).then(|| best / len)
 }
+
+/// The extents of `points` along their principal axes (mm), smallest first: a plate's
+/// thickness, width and length. Zeros for fewer than two points or a degenerate spread.
+pub fn principal_extents(points: &[DVec3]) -> [f64; 3] {
+    if points.len() < 2 {
+        return [0.0; 3];
+    }
+    let n = points.len() as f64;
+    let mean = points.iter().copied().sum::<DVec3>() / n;
+    let mut m = DMat3::ZERO;
+    for p in points {
+        let a = *p - mean;
+        m += DMat3::from_cols(a * a.x, a * a.y, a * a.z);
+    }
+    let m = m * (1.0 / n);
+    let trace = m.x_axis.x + m.y_axis.y + m.z_axis.z;
+    let (Some(least), Some(most)) = (
+        least_axis(&m),
+        least_axis(&(DMat3::from_diagonal(DVec3::splat(trace)) - m)),
+    ) else {
+        return [0.0; 3];
+    };
+    let mid = least.cross(most).normalize_or_zero();
+    let extent = |axis: DVec3| {
+        let (lo, hi) = points.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| {
+            let s = axis.dot(*p);
+            (lo.min(s), hi.max(s))
+        });
+        hi - lo
+    };
+    let mut e = [extent(least), extent(mid), extent(most)];
+    e.sort_by(f64::total_cmp);
+    e
+}

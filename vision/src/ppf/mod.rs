@@ -28,8 +28,8 @@ mod tests;
 mod boundary;
 pub use boundary::{sample_creases, scene_boundary, BoundaryParams};
 pub use cloud::{
-    least_axis, open_share, sample_mesh, scene_cloud, voxel_thin, Oriented, SceneCloudParams,
-    TWO_SIDED_SHARE,
+    least_axis, open_share, principal_extents, sample_mesh, scene_cloud, voxel_thin, Oriented,
+    SceneCloudParams, TWO_SIDED_SHARE,
 };
 
 use glam::{DMat3, DQuat, DVec3};

@@ -182,6 +182,21 @@ fn the_least_axis_of_a_flat_spread_is_its_normal() {
 }
 
 #[test]
+fn principal_extents_of_a_turned_plate_are_its_sizes() {
+    let q = DQuat::from_euler(glam::EulerRot::XYZ, 0.4, -0.7, 1.1);
+    let pts: Vec<DVec3> = cuboid(Vec3::new(100.0, 60.0, 4.0))
+        .vertices
+        .iter()
+        .map(|v| q * v.as_dvec3() + DVec3::new(5.0, -3.0, 700.0))
+        .collect();
+    let e = principal_extents(&pts);
+    for (got, want) in e.iter().zip([4.0, 60.0, 100.0]) {
+        assert!((got - want).abs() < 1e-6, "{e:?}");
+    }
+    assert_eq!(principal_extents(&pts[..1]), [0.0; 3]);
+}
+
+#[test]
 fn settings_out_of_range_are_refused() {
     let m = cuboid(Vec3::new(40.0, 20.0, 10.0));
     let bad = PpfParams {

@@ -344,6 +344,10 @@ pub struct Args {
     /// the foreground's outline points too; docs/ppf.md "Session 14").
     #[arg(long)]
     pub ppf_boundary: bool,
+    /// Joint selection: the work area's edge supports a plate-like part's lower rim this
+    /// many pixels inwards (0: `--fg-inward` for every part; docs/ppf.md "Session 14").
+    #[arg(long, default_value_t = PoolOptions::default().plate_fg_inward)]
+    pub plate_fg_inward: u32,
 }
 
 /// The point-pair settings of the command line.
@@ -501,6 +505,7 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             joint_own_box: a.joint_own_box,
             max_behind: a.max_behind,
             behind_tol_mm: a.behind_tol_mm,
+            plate_fg_inward: a.plate_fg_inward,
             joint: !a.no_joint,
             foreground_outline: !a.no_foreground_outline,
             joint_edge_weight: a.joint_edge_weight,
