@@ -20,8 +20,7 @@ use dcspose_vision::geometry::{rotation_angle_deg, Intrinsics, Pose};
 use dcspose_vision::image::{BBox, DepthImage, MaskImage};
 use dcspose_vision::mesh::Mesh;
 use dcspose_vision::ppf::{
-    principal_extents, scene_boundary, scene_cloud, BoundaryParams, Oriented, PpfModel, PpfParams,
-    SceneCloudParams,
+    scene_boundary, scene_cloud, BoundaryParams, Oriented, PpfModel, PpfParams, SceneCloudParams,
 };
 use dcspose_vision::verify::{
     behind_background, OutlineEvidence, Verification, Verifier, VerifyParams,
@@ -417,7 +416,7 @@ impl Engine {
                 let plate = po.plate_fg_inward > 0
                     && self
                         .ppf_model(c.obj_id)
-                        .is_some_and(|m| plate_like(&self.surface_points(c.obj_id), m.diameter()));
+                        .is_some_and(|m| plate_like(m.extents(), m.diameter()));
                 let n = if plate {
                     po.plate_fg_inward
                 } else {
@@ -501,10 +500,10 @@ pub fn sunk(
             > po.max_behind
 }
 
-/// Whether a part whose surface points are `points` and whose diameter is `diameter` is
-/// plate-like ([`PLATE_THIN`], [`PLATE_WIDE`]).
-pub fn plate_like(points: &[DVec3], diameter: f64) -> bool {
-    let e = principal_extents(points);
+/// Whether a part whose principal extents are `e` (smallest first:
+/// [`PpfModel::extents`]) and whose diameter is `diameter` is plate-like ([`PLATE_THIN`],
+/// [`PLATE_WIDE`]).
+pub fn plate_like(e: [f64; 3], diameter: f64) -> bool {
     e[0] < PLATE_THIN * diameter && e[1] > PLATE_WIDE * diameter
 }
 
@@ -613,7 +612,7 @@ fn verify_each(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use dcspose_vision::ppf::Oriented;
+    use dcspose_vision::ppf::{principal_extents, Oriented};
     use glam::{DMat3, DVec3};
 
     #[test]
@@ -631,10 +630,11 @@ mod tests {
             pts
         };
         let d = |sx: f64, sy: f64, sz: f64| (sx * sx + sy * sy + sz * sz).sqrt();
-        assert!(plate_like(&grid(100.0, 70.0, 7.0), d(100.0, 70.0, 7.0)));
+        let plate = |sx, sy, sz| plate_like(principal_extents(&grid(sx, sy, sz)), d(sx, sy, sz));
+        assert!(plate(100.0, 70.0, 7.0));
         // A rod is thin twice over, a block nowhere.
-        assert!(!plate_like(&grid(100.0, 8.0, 8.0), d(100.0, 8.0, 8.0)));
-        assert!(!plate_like(&grid(100.0, 90.0, 21.0), d(100.0, 90.0, 21.0)));
+        assert!(!plate(100.0, 8.0, 8.0));
+        assert!(!plate(100.0, 90.0, 21.0));
     }
 
     #[test]

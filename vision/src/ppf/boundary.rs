@@ -23,7 +23,7 @@ use super::{angle_about_x, csr, feature, turn16, Entry, Quant};
 use crate::geometry::Intrinsics;
 use crate::image::{BBox, DepthImage};
 use crate::mesh::Mesh;
-use crate::ppf::{least_axis, voxel_thin, Oriented};
+use crate::ppf::{covariance, largest_axis, voxel_thin, Oriented};
 
 /// Settings of the boundary points.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -175,15 +175,7 @@ pub fn scene_boundary(
         if near.len() < 4 {
             continue;
         }
-        let mean = near.iter().copied().sum::<DVec3>() / near.len() as f64;
-        let mut m = DMat3::ZERO;
-        for q in &near {
-            let a = *q - mean;
-            m += DMat3::from_cols(a * a.x, a * a.y, a * a.z);
-        }
-        // The largest axis of `m` is the least of `trace - m`.
-        let t = m.x_axis.x + m.y_axis.y + m.z_axis.z;
-        let Some(e) = least_axis(&(DMat3::from_diagonal(DVec3::splat(t)) - m)) else {
+        let Some(e) = largest_axis(&covariance(&near)) else {
             continue;
         };
         out.push(Oriented {

@@ -304,19 +304,8 @@ pub fn principal_extents(points: &[DVec3]) -> [f64; 3] {
     if points.len() < 2 {
         return [0.0; 3];
     }
-    let n = points.len() as f64;
-    let mean = points.iter().copied().sum::<DVec3>() / n;
-    let mut m = DMat3::ZERO;
-    for p in points {
-        let a = *p - mean;
-        m += DMat3::from_cols(a * a.x, a * a.y, a * a.z);
-    }
-    let m = m * (1.0 / n);
-    let trace = m.x_axis.x + m.y_axis.y + m.z_axis.z;
-    let (Some(least), Some(most)) = (
-        least_axis(&m),
-        least_axis(&(DMat3::from_diagonal(DVec3::splat(trace)) - m)),
-    ) else {
+    let m = covariance(points);
+    let (Some(least), Some(most)) = (least_axis(&m), largest_axis(&m)) else {
         return [0.0; 3];
     };
     let mid = least.cross(most).normalize_or_zero();
@@ -330,4 +319,23 @@ pub fn principal_extents(points: &[DVec3]) -> [f64; 3] {
     let mut e = [extent(least), extent(mid), extent(most)];
     e.sort_by(f64::total_cmp);
     e
+}
+
+/// The covariance of `points` about their mean (`points` not empty).
+pub fn covariance(points: &[DVec3]) -> DMat3 {
+    let n = points.len() as f64;
+    let mean = points.iter().copied().sum::<DVec3>() / n;
+    let mut m = DMat3::ZERO;
+    for p in points {
+        let a = *p - mean;
+        m += DMat3::from_cols(a * a.x, a * a.y, a * a.z);
+    }
+    m * (1.0 / n)
+}
+
+/// The unit eigenvector of the largest eigenvalue of the symmetric matrix `m` (the least
+/// of `trace(m) I - m`).
+pub fn largest_axis(m: &DMat3) -> Option<DVec3> {
+    let trace = m.x_axis.x + m.y_axis.y + m.z_axis.z;
+    least_axis(&(DMat3::from_diagonal(DVec3::splat(trace)) - *m))
 }

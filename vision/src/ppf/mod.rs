@@ -28,8 +28,8 @@ mod tests;
 mod boundary;
 pub use boundary::{sample_creases, scene_boundary, BoundaryParams};
 pub use cloud::{
-    least_axis, open_share, principal_extents, sample_mesh, scene_cloud, voxel_thin, Oriented,
-    SceneCloudParams, TWO_SIDED_SHARE,
+    covariance, largest_axis, least_axis, open_share, principal_extents, sample_mesh, scene_cloud,
+    voxel_thin, Oriented, SceneCloudParams, TWO_SIDED_SHARE,
 };
 
 use glam::{DMat3, DQuat, DVec3};
@@ -141,6 +141,9 @@ pub struct PpfModel {
     /// CSR table: the entries of feature key `f` are `entries[offsets[f]..offsets[f + 1]]`.
     offsets: Vec<u32>,
     entries: Vec<Entry>,
+    /// The points' extents along their principal axes, smallest first
+    /// ([`principal_extents`]).
+    extents: [f64; 3],
     /// Boundary points (creases; the direction in `n`) and the surface-to-boundary table
     /// (empty without [`PpfParams::boundary`]).
     edges: Vec<Oriented>,
@@ -177,6 +180,12 @@ impl PpfModel {
                 boundary::s2b_table(&model.points, &model.frames, &model.edges, &q, diameter);
         }
         Ok(model)
+    }
+
+    /// The sampled surface's extents along its principal axes (mm), smallest first: a
+    /// plate's thickness, width and length.
+    pub fn extents(&self) -> [f64; 3] {
+        self.extents
     }
 
     /// The boundary points (creases; direction in `n`), empty without
@@ -231,6 +240,8 @@ impl PpfModel {
         }
         let (offsets, entries) = csr(n_keys, pairs);
         let (offsets, entries) = cap_per_key(offsets, entries, params.max_per_key);
+        let positions: Vec<DVec3> = points.iter().map(|q| q.p).collect();
+        let extents = principal_extents(&positions);
         Ok(Self {
             params,
             diameter,
@@ -238,6 +249,7 @@ impl PpfModel {
             frames,
             offsets,
             entries,
+            extents,
             edges: Vec::new(),
             s2b_offsets: Vec::new(),
             s2b_entries: Vec::new(),
@@ -335,14 +347,8 @@ impl PpfModel {
                         let alpha_s = turn16(angle_about_x(&rs, t.p - s.p));
                         let alpha_bin = (alpha_s as usize * n_alpha) >> 16;
                         let bins = q.bins(&f);
-                        let entries = |key: usize| {
-                            let (a, b) = (self.offsets[key], self.offsets[key + 1]);
-                            &self.entries[a as usize..b as usize]
-                        };
-                        let cell = |e: &Entry| {
-                            let turn = alpha_s.wrapping_sub(e.alpha) as usize;
-                            e.point as usize * n_alpha + ((turn * n_alpha) >> 16)
-                        };
+                        let entries = |key: usize| keyed(&self.offsets, &self.entries, key);
+                        let cell = |e: &Entry| cell(e, alpha_s, n_alpha);
                         if p.spread {
                             // Neighbouring bins may hold the same model pair's cell: one
                             // vote per scene pair and cell.
@@ -377,12 +383,8 @@ impl PpfModel {
                             let alpha_s = turn16(angle_about_x(&rs, t.p - s.p));
                             let bins = q.bins(&f);
                             let mut cast = |key: usize| {
-                                let (a, b) = (self.s2b_offsets[key], self.s2b_offsets[key + 1]);
-                                for e in &self.s2b_entries[a as usize..b as usize] {
-                                    let turn = alpha_s.wrapping_sub(e.alpha) as usize;
-                                    acc.vote_once(
-                                        e.point as usize * n_alpha + ((turn * n_alpha) >> 16),
-                                    );
+                                for e in keyed(&self.s2b_offsets, &self.s2b_entries, key) {
+                                    acc.vote_once(cell(e, alpha_s, n_alpha));
                                 }
                             };
                             if p.spread {
@@ -580,6 +582,20 @@ fn check(p: &PpfParams, diameter: f64) -> Result<(), PpfError> {
         return Err(PpfError::Params("angle bins must lie in 4..=120"));
     }
     Ok(())
+}
+
+/// The entries of feature key `key` in the CSR table `(offsets, entries)`.
+#[inline]
+fn keyed<'a>(offsets: &[u32], entries: &'a [Entry], key: usize) -> &'a [Entry] {
+    &entries[offsets[key] as usize..offsets[key + 1] as usize]
+}
+
+/// The accumulator cell (model point, angle bin of `n_alpha`) that the model pair `e`
+/// votes for when the scene pair's angle is `alpha_s` (fixed point of a turn).
+#[inline]
+fn cell(e: &Entry, alpha_s: u16, n_alpha: usize) -> usize {
+    let turn = alpha_s.wrapping_sub(e.alpha) as usize;
+    e.point as usize * n_alpha + ((turn * n_alpha) >> 16)
 }
 
 /// The CSR table of `(key, entry)` pairs over `n_keys` keys: offsets (`n_keys + 1`) and
