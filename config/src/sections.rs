@@ -533,6 +533,10 @@ pub enum HypothesisSource {
     /// with those of its own blob, so a part beside a larger or busier neighbour keeps
     /// its peaks (docs/ppf.md "Session 11").
     PpfProposals,
+    /// Crop-match-pose on the colour frame's closed regions on the table or the tray, for
+    /// the parts thinner than the foreground's least height (sheets the depth cannot see;
+    /// docs/ppf.md "Session 15").
+    Flat,
 }
 
 /// The order of the instances in detect mode (`[pipeline] rank`).
@@ -601,7 +605,7 @@ pub struct PipelineConfig {
     pub max_instances: u32,
     /// Detect mode: templates verified per proposal and part.
     pub top_k: u32,
-    /// Detect mode: the hypothesis sources (`["templates", "ppf", "ppf-proposals"]`; at
+    /// Detect mode: the hypothesis sources (`["templates", "ppf", "ppf-proposals", "flat"]`; at
     /// least one).
     pub hypotheses: Vec<HypothesisSource>,
     /// Detect mode: the order of the instances.
@@ -642,6 +646,7 @@ impl Default for PipelineConfig {
                 HypothesisSource::Templates,
                 HypothesisSource::Ppf,
                 HypothesisSource::PpfProposals,
+                HypothesisSource::Flat,
             ],
             rank: RankMethod::Score,
             rank_direction: [0.0, 0.0, -1.0],

@@ -71,6 +71,7 @@ pub(crate) fn in_force(
             dcspose_config::HypothesisSource::Templates => "templates",
             dcspose_config::HypothesisSource::Ppf => "ppf",
             dcspose_config::HypothesisSource::PpfProposals => "ppf-proposals",
+            dcspose_config::HypothesisSource::Flat => "flat",
         })
         .collect();
     if let Some(o) = detect {

@@ -701,6 +701,7 @@ mod tests {
             },
             verification: Default::default(),
             refined: false,
+            flat: false,
         };
         let parts = [entry("a", 1, None), entry("b", 2, None)];
         let mut det = Detection {

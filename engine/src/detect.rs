@@ -18,6 +18,7 @@
 use std::time::{Duration, Instant};
 
 use dcspose_vision::edges::{rgb_edges, EdgeScratch};
+use dcspose_vision::flat::{FlatProposer, RegionFit};
 use dcspose_vision::geometry::{Intrinsics, Pose};
 use dcspose_vision::image::{BBox, DepthImage, MaskImage, RgbImage};
 use dcspose_vision::matching::TopK;
@@ -105,6 +106,9 @@ pub struct Instance {
     pub verification: Verification,
     /// Whether the refined pose was kept.
     pub refined: bool,
+    /// Found in a flat region by the flat parts' source ([`crate::flat`]): the joint
+    /// selection judges its outline by the colour frame's intensity edges.
+    pub flat: bool,
 }
 
 impl Candidate for Instance {
@@ -160,26 +164,26 @@ pub struct Detection {
 pub struct DetectScratch {
     proposer: Option<Proposer>,
     /// One verifier per thread of rayon's pool (hypotheses are verified in parallel).
-    verifiers: Vec<Verifier>,
+    pub(crate) verifiers: Vec<Verifier>,
     proposals: Vec<Proposal>,
     mask: Option<MaskImage>,
-    found: Vec<Instance>,
-    hypotheses: Vec<Instance>,
+    pub(crate) found: Vec<Instance>,
+    pub(crate) hypotheses: Vec<Instance>,
     /// Every proposal's network inputs (RGB planes, depth planes), back to back.
-    rgb_in: Vec<f32>,
-    depth_in: Vec<f32>,
+    pub(crate) rgb_in: Vec<f32>,
+    pub(crate) depth_in: Vec<f32>,
     /// Their features (channel-major, as the extractor writes them).
-    features: Vec<f32>,
+    pub(crate) features: Vec<f32>,
     /// Every proposal's quantised query, back to back.
-    queries: Vec<i8>,
+    pub(crate) queries: Vec<i8>,
     /// Every proposal's median depth under its mask.
-    measured: Vec<Option<f64>>,
+    pub(crate) measured: Vec<Option<f64>>,
     /// The frame's foreground (the whole-frame voting's scene, the joint selection's
     /// outline evidence).
     fg: Option<MaskImage>,
     /// The colour frame's intensity edges (the joint selection's outline evidence).
-    edges: Option<MaskImage>,
-    edge_scratch: EdgeScratch,
+    pub(crate) edges: Option<MaskImage>,
+    pub(crate) edge_scratch: EdgeScratch,
     /// Joint selection's claimed pixels.
     claimed: Vec<u8>,
     /// The foreground's blob filter's scratch (pixels of one blob, its search stack).
@@ -187,6 +191,11 @@ pub struct DetectScratch {
     blob_stack: Vec<u32>,
     /// `tops[j][i]`: part `j`'s best templates for proposal `i`.
     tops: Vec<Vec<TopK>>,
+    /// The flat parts' regions ([`crate::flat`]) and `flat_tops[j][i]`: flat part `j`'s
+    /// best templates for region `i`.
+    pub(crate) flat: FlatProposer,
+    pub(crate) flat_tops: Vec<Vec<TopK>>,
+    pub(crate) fit: RegionFit,
 }
 
 impl DetectScratch {
@@ -323,7 +332,17 @@ impl Engine {
             // The work area's foreground: the whole-frame voting's scene and the joint
             // selection's outline evidence, whichever sources fill the pool (so that a
             // pool without the whole-frame voting is scored on the same scale).
-            if opts.pool.sources.ppf || opts.pool.joint {
+            // The flat parts (thinner than the foreground's least height), when their
+            // source runs and the colour frame is the depth's size.
+            let flat: Vec<u32> = if opts.pool.sources.flat && rgb.width == w && rgb.height == h {
+                ids.iter()
+                    .copied()
+                    .filter(|&id| self.is_flat(id, opts))
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            if opts.pool.sources.ppf || opts.pool.joint || !flat.is_empty() {
                 let fg = sc.fg.get_or_insert_with(|| MaskImage::new(w, h));
                 fg.width = w;
                 fg.height = h;
@@ -340,6 +359,18 @@ impl Engine {
                     &mut sc.blob_stack,
                 );
             }
+            let edges_ready = !flat.is_empty();
+            let v = if edges_ready {
+                let fg = sc.fg.take().expect("computed above");
+                let r = self.flat_candidates(
+                    &mut sc, rgb, depth, k, &fg.data, roi, &flat, &mut mask, opts, &mut tm,
+                );
+                sc.fg = Some(fg);
+                r?;
+                verifiers(&mut sc.verifiers, opts.verify)
+            } else {
+                v
+            };
             if opts.pool.sources.ppf {
                 let fg = sc.fg.take().expect("computed above");
                 let r = self.ppf_candidates(
@@ -359,7 +390,9 @@ impl Engine {
             }
             if opts.pool.joint {
                 let t0 = Instant::now();
-                let edges = if opts.pool.rgb_edges && rgb.width == w && rgb.height == h {
+                let edges = if edges_ready {
+                    sc.edges.as_ref()
+                } else if opts.pool.rgb_edges && rgb.width == w && rgb.height == h {
                     let e = sc.edges.get_or_insert_with(|| MaskImage::new(w, h));
                     rgb_edges(rgb, &opts.pool.edges, e, &mut sc.edge_scratch);
                     Some(&*e)
@@ -541,7 +574,7 @@ impl Engine {
         clippy::too_many_arguments,
         reason = "one proposal's inputs and the shared scratch"
     )]
-    fn hypothesise<'t>(
+    pub(crate) fn hypothesise<'t>(
         &mut self,
         verifiers: &mut [Verifier],
         hyp: &mut Vec<Instance>,
@@ -574,6 +607,7 @@ impl Engine {
                 bbox,
                 verification: Verification::default(),
                 refined: false,
+                flat: false,
             }));
         }
         if opts.max_hypotheses > 0 && hyp.len() > opts.max_hypotheses {
@@ -653,7 +687,7 @@ struct Frame<'a> {
 
 /// The verifiers of `pool`, one per thread of rayon's current pool (made on first use),
 /// each set to `params`.
-fn verifiers(pool: &mut Vec<Verifier>, params: VerifyParams) -> &mut [Verifier] {
+pub(crate) fn verifiers(pool: &mut Vec<Verifier>, params: VerifyParams) -> &mut [Verifier] {
     let n = rayon::current_num_threads().max(1);
     pool.truncate(n);
     while pool.len() < n {

@@ -17,6 +17,8 @@
 //!   ([`testing::ort_or_skip`], [`testing::shared_data_or_skip`]).
 //! - [`detect`]: every instance without a box: proposals, top-k hypotheses verified by
 //!   render-and-compare, suppression and ranking ([`estimate::Engine::detect`]).
+//! - [`flat`]: the flat parts' source (colour regions on the table, for parts too thin
+//!   for the depth).
 //! - [`pool`]: the hypothesis pool: point-pair voting beside the templates, and joint
 //!   selection (each measured pixel explained once).
 //!
@@ -28,6 +30,7 @@ pub mod calibration;
 pub mod detect;
 pub mod estimate;
 pub mod extractor;
+pub mod flat;
 pub mod policy;
 pub mod pool;
 pub mod testing;

@@ -127,6 +127,7 @@ pub fn detect_options(p: &PipelineConfig) -> DetectOptions {
                 templates: p.hypotheses.contains(&HypothesisSource::Templates),
                 ppf: p.hypotheses.contains(&HypothesisSource::Ppf),
                 ppf_proposals: p.hypotheses.contains(&HypothesisSource::PpfProposals),
+                flat: p.hypotheses.contains(&HypothesisSource::Flat),
             },
             max_behind: if p.support_check {
                 PoolOptions::default().max_behind

@@ -9,7 +9,8 @@
 //! on these clutter-free frames, rendered with the template light and albedo, its features
 //! are informative enough that the best match is the grid's own template (the "oracle":
 //! the ground-truth template, checked explicitly). It says nothing about accuracy on real
-//! or cluttered data (docs/estimate.md has those numbers).
+//! or cluttered data (docs/estimate.md has those numbers). A sheet 1 mm thick on a table
+//! is found through the flat parts' source alone (docs/ppf.md "Session 15").
 //!
 //! Needs the ONNX Runtime library (`ORT_DYLIB_PATH`, or the onnxruntime wheel in the
 //! repository's `.venv`); without it the tests fail, or with `DCSPOSE_SKIP_ORT=1` print
@@ -96,11 +97,7 @@ fn frame(mesh: &Mesh, grid: &TemplateGrid, template: usize, t: DVec3, k: &Intrin
     );
     let mask = out.mask_of(0);
     let bbox = BBox::of_mask(&mask).unwrap();
-    let rgb = RgbImage {
-        width: k.width,
-        height: k.height,
-        data: out.grey.data.iter().map(|&g| [g, g, g]).collect(),
-    };
+    let rgb = grey_rgb(&out.grey);
     Frame {
         rgb,
         depth: out.depth,
@@ -137,19 +134,31 @@ fn dcspose(args: &[&str]) -> String {
 }
 
 fn build_bank(dir: &Path, lib: &Path, level: u32, inplane: u32) -> PathBuf {
-    let mesh_path = dir.join("models").join(format!("obj_{OBJ:06}.ply"));
+    build_bank_of(dir, lib, OBJ, &part(), level, inplane)
+}
+
+/// `dcspose bank build` of part `obj` (`mesh`) into `dir/banks`, its mesh and models
+/// info into `dir/models`.
+fn build_bank_of(
+    dir: &Path,
+    lib: &Path,
+    obj: u32,
+    mesh: &Mesh,
+    level: u32,
+    inplane: u32,
+) -> PathBuf {
+    let mesh_path = dir.join("models").join(format!("obj_{obj:06}.ply"));
     std::fs::create_dir_all(mesh_path.parent().unwrap()).unwrap();
-    let mesh = part();
-    write_ply(&mesh_path, &mesh).unwrap();
-    write_models_info(&dir.join("models/models_info.json"), [(OBJ, &mesh)]).unwrap();
-    let bank = dir.join("banks").join(format!("obj_{OBJ:06}.bank"));
+    write_ply(&mesh_path, mesh).unwrap();
+    write_models_info(&dir.join("models/models_info.json"), [(obj, mesh)]).unwrap();
+    let bank = dir.join("banks").join(format!("obj_{obj:06}.bank"));
     let text = dcspose(&[
         "bank",
         "build",
         "--mesh",
         mesh_path.to_str().unwrap(),
         "--obj-id",
-        &OBJ.to_string(),
+        &obj.to_string(),
         "--out",
         bank.to_str().unwrap(),
         "--model",
@@ -168,18 +177,35 @@ fn build_bank(dir: &Path, lib: &Path, level: u32, inplane: u32) -> PathBuf {
 }
 
 fn estimator(lib: &Path, bank: &Path, mesh: Option<Mesh>, grid: (u32, u32)) -> Engine {
-    let ex = Extractor::load(&ExtractorConfig {
+    let mut est = Engine::new(
+        extractor(lib),
+        SegmentParams::default(),
+        Background::FittedPlane,
+    );
+    assert_eq!(est.add_bank(bank, mesh).unwrap(), OBJ);
+    assert_eq!(est.grid(OBJ), Some(grid));
+    est
+}
+
+/// A grey render as the colour frame (the same grey in R, G and B).
+fn grey_rgb(grey: &dcspose_vision::GreyImage) -> RgbImage {
+    RgbImage {
+        width: grey.width,
+        height: grey.height,
+        data: grey.data.iter().map(|&g| [g, g, g]).collect(),
+    }
+}
+
+/// The tiny test extractor through ONNX Runtime at `lib`.
+fn extractor(lib: &Path) -> Extractor {
+    Extractor::load(&ExtractorConfig {
         library: lib.to_path_buf(),
         model: model(),
         intra_threads: 1,
         spinning: true,
         contract: ModelContract::default(),
     })
-    .unwrap();
-    let mut est = Engine::new(ex, SegmentParams::default(), Background::FittedPlane);
-    assert_eq!(est.add_bank(bank, mesh).unwrap(), OBJ);
-    assert_eq!(est.grid(OBJ), Some(grid));
-    est
+    .unwrap()
 }
 
 #[test]
@@ -529,11 +555,7 @@ fn detect_finds_every_bracket_without_a_box() {
             }));
         }
         let out = render(&objs, &k, &tp.light);
-        let rgb = RgbImage {
-            width: k.width,
-            height: k.height,
-            data: out.grey.data.iter().map(|&g| [g, g, g]).collect(),
-        };
+        let rgb = grey_rgb(&out.grey);
         let m = out.mask_of(1);
         (rgb, out.depth, m)
     };
@@ -589,6 +611,7 @@ fn detect_finds_every_bracket_without_a_box() {
                 templates: false,
                 ppf: scene,
                 ppf_proposals: blobs,
+                flat: false,
             },
             ppf: PpfParams {
                 max_hypotheses: 1,
@@ -622,4 +645,99 @@ fn detect_finds_every_bracket_without_a_box() {
     let det = est.detect(&rgb, &depth, &k, None, &[], &opts).unwrap();
     assert!(det.instances.is_empty(), "{:?}", det.instances);
     assert_eq!(det.proposals, 0);
+}
+
+/// The flat parts' source (docs/ppf.md "Session 15"): a 1 mm sheet on a table, below the
+/// foreground's least height, is found by the flat source alone, at its pose (the outline fit
+/// turns it within the table's plane to well under half the bank's 30-degree in-plane
+/// step, where the nearest template is 10 degrees off); without
+/// that source nothing is found, and the bare table gives nothing either way.
+#[test]
+fn a_sheet_the_depth_cannot_see_is_found_by_its_colour_region() {
+    let Some(lib) = ort_or_skip("a_sheet_the_depth_cannot_see_is_found_by_its_colour_region")
+    else {
+        return;
+    };
+    use dcspose_engine::detect::DetectOptions;
+    use dcspose_engine::pool::{PoolOptions, Sources};
+    use dcspose_vision::mesh::primitives::cuboid;
+    use glam::{DMat3, Vec3};
+    const SHEET: u32 = 7;
+    let dir = tempfile::tempdir().unwrap();
+    let sheet = cuboid(Vec3::new(90.0, 60.0, 1.0));
+    let bank = build_bank_of(dir.path(), &lib, SHEET, &sheet, 0, 12);
+    let mut est = Engine::new(
+        extractor(&lib),
+        SegmentParams::default(),
+        Background::FittedPlane,
+    );
+    assert_eq!(est.add_bank(&bank, Some(sheet.clone())).unwrap(), SHEET);
+    let k = Intrinsics::primesense_vga();
+    let tp = TemplateParams::default();
+    // The table's top face at 700 mm, facing the camera; the sheet on it, turned 20
+    // degrees about the table's normal (between two of the bank's 30-degree turns).
+    let table = cuboid(Vec3::new(3000.0, 3000.0, 2.0));
+    let table_pose = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 701.0));
+    let truth = Pose::new(
+        DMat3::from_rotation_z(20f64.to_radians()),
+        DVec3::new(30.0, -20.0, 699.5),
+    );
+    let scene = |with_sheet: bool| {
+        let mut objs = vec![RenderObject {
+            mesh: &table,
+            pose: table_pose,
+            albedo: 0.35,
+        }];
+        if with_sheet {
+            objs.push(RenderObject {
+                mesh: &sheet,
+                pose: truth,
+                albedo: tp.albedo,
+            });
+        }
+        let out = render(&objs, &k, &tp.light);
+        let rgb = grey_rgb(&out.grey);
+        (rgb, out.depth)
+    };
+    let (rgb, depth) = scene(true);
+    let opts = DetectOptions::default();
+    assert!(opts.pool.sources.flat, "the flat source is on by default");
+    let det = est.detect(&rgb, &depth, &k, None, &[], &opts).unwrap();
+    assert_eq!(det.proposals, 0, "the depth proposes nothing");
+    let inst = det
+        .instances
+        .iter()
+        .find(|i| i.obj_id == SHEET)
+        .unwrap_or_else(|| panic!("the sheet is not found: {:?}", det.instances));
+    assert!(inst.flat, "{inst:?}");
+    assert!(inst.score > 0.8, "{inst:?}");
+    // A rectangle: its pose is known up to a half turn about its normal (and a flip).
+    let r = truth.r.transpose() * inst.pose.r;
+    let normal_tilt = r.z_axis.z.abs().acos().to_degrees();
+    let turn = r.x_axis.y.atan2(r.x_axis.x).to_degrees().rem_euclid(180.0);
+    let turn = turn.min(180.0 - turn);
+    let dt = (inst.pose.t - truth.t).length();
+    assert!(
+        normal_tilt < 5.0 && turn < 8.0 && dt < 5.0,
+        "tilt {normal_tilt}, turn {turn}, {dt} mm: {inst:?}"
+    );
+    // Without the flat source the sheet is not found.
+    let mut off = opts.clone();
+    off.pool = PoolOptions {
+        sources: Sources {
+            flat: false,
+            ..opts.pool.sources
+        },
+        ..opts.pool
+    };
+    let det = est.detect(&rgb, &depth, &k, None, &[], &off).unwrap();
+    assert!(
+        det.instances.iter().all(|i| i.obj_id != SHEET),
+        "{:?}",
+        det.instances
+    );
+    // The bare table: nothing.
+    let (rgb, depth) = scene(false);
+    let det = est.detect(&rgb, &depth, &k, None, &[], &opts).unwrap();
+    assert!(det.instances.is_empty(), "{:?}", det.instances);
 }

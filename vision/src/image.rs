@@ -72,6 +72,19 @@ impl<T: Clone + Default> Image<T> {
     }
 }
 
+/// The 4-neighbours of pixel `i` of a row-major image `w` pixels wide and `h` high.
+pub fn neighbours4(i: usize, w: usize, h: usize) -> impl Iterator<Item = usize> {
+    let (x, y) = (i % w, i / w);
+    [
+        (x > 0).then(|| i - 1),
+        (x + 1 < w).then(|| i + 1),
+        (y > 0).then(|| i - w),
+        (y + 1 < h).then(|| i + w),
+    ]
+    .into_iter()
+    .flatten()
+}
+
 /// An axis-aligned pixel box `[x, y, w, h]` in BOP's integer convention.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct BBox {

@@ -31,6 +31,7 @@
 #![deny(unsafe_code)]
 
 pub mod edges;
+pub mod flat;
 pub mod geometry;
 pub mod image;
 pub mod matching;

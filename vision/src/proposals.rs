@@ -19,7 +19,7 @@
 //! allocates nothing but the growth of its output list up to `max_proposals`.
 
 use crate::geometry::Intrinsics;
-use crate::image::{BBox, DepthImage, MaskImage};
+use crate::image::{neighbours4, BBox, DepthImage, MaskImage};
 use crate::segment::{Background, SegmentError, SegmentParams, Segmenter};
 
 /// Proposal settings.
@@ -332,25 +332,11 @@ pub fn drop_small_components(
         stack.push(s as u32);
         while let Some(i) = stack.pop() {
             comp.push(i);
-            let i = i as usize;
-            let (x, y) = (i % w, i / w);
-            let mut visit = |j: usize| {
+            for j in neighbours4(i as usize, w, h) {
                 if m[j] != 0 && m[j] & SEEN == 0 {
                     m[j] |= SEEN;
                     stack.push(j as u32);
                 }
-            };
-            if x > 0 {
-                visit(i - 1);
-            }
-            if x + 1 < w {
-                visit(i + 1);
-            }
-            if y > 0 {
-                visit(i - w);
-            }
-            if y + 1 < h {
-                visit(i + w);
             }
         }
         if comp.len() < min_area {

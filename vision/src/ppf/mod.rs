@@ -79,6 +79,12 @@ pub struct PpfParams {
     /// points and their table, and a reference votes with the scene's outline points too
     /// (docs/ppf.md "Session 14").
     pub boundary: bool,
+    /// At most this many model points (0: no cap): a part whose surface at
+    /// `sample_step_rel` gives more (much surface for its diameter: fine teeth, inner
+    /// faces, a triangle soup) is sampled coarser until it fits, and its scene cloud with
+    /// it ([`PpfModel::sample_step`]). The table grows with the square of the points and
+    /// the votes of a scene pair with it (docs/ppf.md "Session 15").
+    pub max_points: usize,
 }
 
 impl Default for PpfParams {
@@ -100,6 +106,10 @@ impl Default for PpfParams {
             skip_repeats: false,
             // Off: measured in session 14 (docs/ppf.md).
             boundary: false,
+            // Chosen on the development sets (docs/ppf.md "Session 15"): heavy T-LESS
+            // parts' voting 2.2 -> 1.25 s for one instance of 112; 600 was 10 x faster
+            // still and lost three.
+            max_points: 1000,
         }
     }
 }
@@ -169,8 +179,18 @@ impl PpfModel {
     /// Builds the description of `mesh` (mm) whose diameter is `diameter` (mm).
     pub fn build(mesh: &Mesh, diameter: f64, params: PpfParams) -> Result<Self, PpfError> {
         check(&params, diameter)?;
-        let step = params.sample_step_rel * diameter;
-        let points = sample_mesh(mesh, step);
+        let mut params = params;
+        let mut step = params.sample_step_rel * diameter;
+        let mut points = sample_mesh(mesh, step);
+        // Too much surface for the diameter: coarser, by the square root of the excess
+        // (the count goes with the area), until it fits.
+        while params.max_points > 0 && points.len() > params.max_points {
+            let grow = (points.len() as f64 / params.max_points as f64).sqrt() * 1.02;
+            step *= grow;
+            params.sample_step_rel = step / diameter;
+            check(&params, diameter)?;
+            points = sample_mesh(mesh, step);
+        }
         let mut model = Self::from_points(points, diameter, params)?;
         if params.boundary {
             let crease = BoundaryParams::default().crease_deg;

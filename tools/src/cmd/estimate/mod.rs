@@ -348,6 +348,10 @@ pub struct Args {
     /// many pixels inwards (0: `--fg-inward` for every part; docs/ppf.md "Session 14").
     #[arg(long, default_value_t = PoolOptions::default().plate_fg_inward)]
     pub plate_fg_inward: u32,
+    /// Point-pair model: at most this many model points (0: no cap); a part with more
+    /// surface is sampled coarser (docs/ppf.md "Session 15").
+    #[arg(long, default_value_t = PpfParams::default().max_points)]
+    pub ppf_max_points: usize,
 }
 
 /// The point-pair settings of the command line.
@@ -362,6 +366,7 @@ fn ppf_params(a: &Args) -> PpfParams {
         max_refs: a.ppf_max_refs,
         max_partners: a.ppf_max_partners,
         boundary: a.ppf_boundary,
+        max_points: a.ppf_max_points,
         ..PpfParams::default()
     }
 }
@@ -375,6 +380,8 @@ pub enum HypothesisArg {
     Ppf,
     /// Point-pair voting within each proposal's blob.
     PpfProposals,
+    /// Crop-match-pose on colour regions, for parts too thin for the depth.
+    Flat,
 }
 
 /// The `[pipeline]` section this run follows: `--config`'s (or the config crate's
@@ -412,6 +419,7 @@ fn pipeline(a: &Args) -> anyhow::Result<PipelineConfig> {
                 HypothesisArg::Templates => HypothesisSource::Templates,
                 HypothesisArg::Ppf => HypothesisSource::Ppf,
                 HypothesisArg::PpfProposals => HypothesisSource::PpfProposals,
+                HypothesisArg::Flat => HypothesisSource::Flat,
             })
             .collect();
     }
@@ -495,6 +503,7 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
                 templates: p.hypotheses.contains(&HypothesisSource::Templates),
                 ppf: p.hypotheses.contains(&HypothesisSource::Ppf),
                 ppf_proposals: p.hypotheses.contains(&HypothesisSource::PpfProposals),
+                flat: p.hypotheses.contains(&HypothesisSource::Flat),
             },
             ppf: ppf_params(a),
             refine_per_part: a.ppf_refine,

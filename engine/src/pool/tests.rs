@@ -1,0 +1,187 @@
+//! Unit tests of the hypothesis pool: plate-like parts, the joint selection's claims, the
+//! blobs' votes, the support check and the pose helpers.
+use super::*;
+use dcspose_vision::ppf::{principal_extents, Oriented};
+use glam::{DMat3, DVec3};
+
+#[test]
+fn plates_are_thin_and_wide_rods_and_blocks_are_not() {
+    let grid = |sx: f64, sy: f64, sz: f64| {
+        let mut pts = Vec::new();
+        for i in 0..=10 {
+            for j in 0..=10 {
+                for k in 0..=2 {
+                    let f = |n: i32, s: f64| s * (n as f64 / 10.0 - 0.5);
+                    pts.push(DVec3::new(f(i, sx), f(j, sy), sz * (k as f64 / 2.0 - 0.5)));
+                }
+            }
+        }
+        pts
+    };
+    let d = |sx: f64, sy: f64, sz: f64| (sx * sx + sy * sy + sz * sz).sqrt();
+    let plate = |sx, sy, sz| plate_like(principal_extents(&grid(sx, sy, sz)), d(sx, sy, sz));
+    assert!(plate(100.0, 70.0, 7.0));
+    // A rod is thin twice over, a block nowhere.
+    assert!(!plate(100.0, 8.0, 8.0));
+    assert!(!plate(100.0, 90.0, 21.0));
+}
+
+#[test]
+fn a_candidate_explaining_what_a_better_one_took_is_dropped() {
+    let mut scratch = Vec::new();
+    // 0 and 1 explain the same pixels (one instance twice); 2 overlaps 0 by 20 %.
+    let claims = vec![
+        (0..100).collect::<Vec<u32>>(),
+        (0..100).collect(),
+        (80..180).collect(),
+        vec![],
+    ];
+    let kept = select(
+        &[0.9, 0.8, 0.7, 0.99],
+        &claims,
+        200,
+        0.3,
+        0.05,
+        &mut scratch,
+    );
+    assert_eq!(kept.len(), 2, "{kept:?}");
+    assert_eq!(kept[0], (0, 0.9));
+    assert_eq!(kept[1].0, 2);
+    assert!((kept[1].1 - 0.7 * 0.8).abs() < 1e-6, "{kept:?}");
+    // The same with 1 scored above 0: 1 wins, 0 goes.
+    let kept = select(&[0.8, 0.9, 0.7, 0.0], &claims, 200, 0.3, 0.05, &mut scratch);
+    assert_eq!(kept.iter().map(|k| k.0).collect::<Vec<_>>(), vec![1, 2]);
+    // A reduced score under the minimum is dropped too.
+    let kept = select(&[0.9, 0.0, 0.1, 0.0], &claims, 200, 0.3, 0.09, &mut scratch);
+    assert_eq!(kept.iter().map(|k| k.0).collect::<Vec<_>>(), vec![0]);
+}
+
+#[test]
+fn the_blobs_vote_with_their_own_counts_and_nothing_else_changes() {
+    let mut o = DetectOptions::default();
+    o.pool.proposal_hypotheses = 5;
+    o.pool.proposal_refine = 3;
+    o.top_k = 7;
+    let b = o.for_blobs();
+    assert_eq!((b.pool.ppf.max_hypotheses, b.pool.refine_per_part), (5, 3));
+    let back = DetectOptions {
+        pool: PoolOptions {
+            ppf: PpfParams {
+                max_hypotheses: o.pool.ppf.max_hypotheses,
+                ..b.pool.ppf
+            },
+            refine_per_part: o.pool.refine_per_part,
+            ..b.pool
+        },
+        ..b
+    };
+    assert_eq!(back, o);
+}
+
+#[test]
+fn a_part_sunk_into_the_table_is_flagged_and_one_resting_on_it_is_not() {
+    use dcspose_vision::mesh::primitives::cuboid;
+    use dcspose_vision::render::{render, Light, RenderObject};
+    // A table facing the camera at 800 mm and no foreground (an empty table).
+    let k = Intrinsics::primesense_vga();
+    let table = cuboid(glam::Vec3::new(2000.0, 2000.0, 10.0));
+    let out = render(
+        &[RenderObject {
+            mesh: &table,
+            pose: Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 805.0)),
+            albedo: 1.0,
+        }],
+        &k,
+        &Light::default(),
+    );
+    let fg = MaskImage::new(k.width, k.height);
+    // A 40 mm cube's corners and face centres (model frame).
+    let mut surface = Vec::new();
+    for x in [-20.0, 0.0, 20.0] {
+        for y in [-20.0, 0.0, 20.0] {
+            for z in [-20.0, 0.0, 20.0] {
+                surface.push(DVec3::new(x, y, z));
+            }
+        }
+    }
+    let at = |z: f64| Pose::new(DMat3::IDENTITY, DVec3::new(30.0, -10.0, z));
+    let po = PoolOptions::default();
+    // Resting on the table (its far face on the table's surface at 800 mm)...
+    assert!(!sunk(&surface, &at(780.0), &out.depth, &fg, &k, &po));
+    // ...half inside it...
+    assert!(sunk(&surface, &at(800.0), &out.depth, &fg, &k, &po));
+    // ...but never with the check off, and within a tolerance that holds it.
+    let off = PoolOptions {
+        max_behind: 1.0,
+        ..po
+    };
+    assert!(!sunk(&surface, &at(800.0), &out.depth, &fg, &k, &off));
+    let loose = PoolOptions {
+        behind_tol_mm: 25.0,
+        ..po
+    };
+    assert!(!sunk(&surface, &at(800.0), &out.depth, &fg, &k, &loose));
+}
+
+#[test]
+fn the_union_holds_both_boxes() {
+    let a = BBox {
+        x: 10,
+        y: 20,
+        w: 5,
+        h: 5,
+    };
+    let b = BBox {
+        x: 12,
+        y: 5,
+        w: 30,
+        h: 10,
+    };
+    let u = union(&a, &b);
+    assert_eq!((u.x, u.y, u.w, u.h), (10, 5, 32, 20));
+    assert_eq!(union(&a, &a), a);
+}
+
+#[test]
+fn one_pose_is_within_the_clusterings_distance_and_angle() {
+    let a = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 600.0));
+    let turned = |deg: f64, dx: f64| {
+        Pose::new(
+            DMat3::from_rotation_z(deg.to_radians()),
+            DVec3::new(dx, 0.0, 600.0),
+        )
+    };
+    assert!(same_pose(&a, &turned(29.0, 9.0), 10.0, 30.0));
+    assert!(!same_pose(&a, &turned(31.0, 0.0), 10.0, 30.0));
+    assert!(!same_pose(&a, &turned(0.0, 11.0), 10.0, 30.0));
+}
+
+#[test]
+fn a_blob_votes_for_the_parts_its_templates_matched_best() {
+    let mut out = vec![99];
+    let best = [Some(0.2), None, Some(0.7), Some(0.5), Some(0.7)];
+    best_matched(&[1, 2, 3, 4, 5], best.into_iter(), 3, &mut out);
+    assert_eq!(out, [3, 5, 4]);
+    best_matched(&[1, 2], [None, Some(-0.1)].into_iter(), 5, &mut out);
+    assert_eq!(out, [2, 1]);
+}
+
+#[test]
+fn the_projected_box_covers_the_points_and_is_clamped() {
+    let k = Intrinsics::primesense_vga();
+    let pts: Vec<Oriented> = [(-50.0, -20.0, 0.0), (50.0, 20.0, 0.0)]
+        .iter()
+        .map(|&(x, y, z)| Oriented {
+            p: DVec3::new(x, y, z),
+            n: DVec3::Z,
+        })
+        .collect();
+    let pose = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 570.0));
+    let b = projected_box(&pts, &pose, &k).unwrap();
+    assert_eq!((b.x, b.y, b.w, b.h), (270, 220, 100, 40));
+    let off = Pose::new(DMat3::IDENTITY, DVec3::new(-300.0, 0.0, 570.0));
+    let b = projected_box(&pts, &off, &k).unwrap();
+    assert_eq!((b.x, b.w), (0, 70));
+    let behind = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, -570.0));
+    assert!(projected_box(&pts, &behind, &k).is_none());
+}
