@@ -8,9 +8,11 @@
 //! For those parts only, [`Engine::flat_candidates`] proposes the regions that the
 //! intensity edges close off ([`dcspose_vision::flat`]), of a flat part's face size at
 //! their depth, and gives each the templates' route (crop, extract, search the flat parts'
-//! banks, pose, verify, ICP) like a depth proposal. The joint selection then judges a flat
-//! part's outline by the intensity edges as well ([`crate::pool`]): its depth does not
-//! step.
+//! banks, pose, verify, ICP) like a depth proposal. The pose is then laid on the
+//! region's measured plane and its outline fitted to the region; a candidate whose fitted
+//! outline overlaps its region by less than [`FLAT_MIN_IOU`] is dropped. The joint
+//! selection then judges a flat part's outline by the intensity edges as well
+//! ([`crate::pool`]): its depth does not step.
 //!
 //! [`PpfModel::extents`]: dcspose_vision::ppf::PpfModel::extents
 
@@ -31,6 +33,11 @@ use crate::estimate::{Engine, EstimateError};
 pub const FLAT_MIN_SHARE: f64 = 0.2;
 /// ...and this share of the largest one's.
 pub const FLAT_MAX_SHARE: f64 = 1.2;
+/// A flat candidate is kept only when its fitted silhouette overlaps its region by at
+/// least this (intersection over union): the region is the sheet's face, so its outline
+/// must explain it. The correct sheets of the development set fitted at 0.73-0.80 (the
+/// region leaves out the edge band, 1-2 pixels a side).
+pub const FLAT_MIN_IOU: f32 = 0.6;
 /// The joint selection's parallel-surface rule for a flat part lying on the background
 /// (`VerifyParams::edge_slope_tol`; 0: any intensity edge supports its outline). The
 /// rule keeps the creases of parts the depth sees from supporting an outline; under a
@@ -144,7 +151,7 @@ impl Engine {
                     }
                     None => inst.pose,
                 };
-                let (pose, _) = sc.fit.align(
+                let (pose, iou) = sc.fit.align(
                     mesh,
                     &start,
                     start.r * axis,
@@ -153,6 +160,11 @@ impl Engine {
                     &r.bbox,
                     k,
                 );
+                if iou < FLAT_MIN_IOU {
+                    // The part's outline does not explain the region (a patch of
+                    // another shape, a strip of table between edges).
+                    continue;
+                }
                 if pose != inst.pose {
                     let t0 = Instant::now();
                     let ver = &mut v[0];

@@ -61,7 +61,10 @@ impl Default for FlatParams {
         Self {
             min_area_mm2: 0.0,
             max_area_mm2: f64::INFINITY,
-            max_fg_share: 0.3,
+            // A sheet on the table is background to the depth (0 on the development
+            // set); a face of a part the depth sees half-fails the foreground test at
+            // its rim and holes (0.28 on a stranger's 8.5 mm disc: docs/ppf.md).
+            max_fg_share: 0.1,
             min_valid: 0.5,
             max_ring_fg: 0.5,
             ring_px: 8,

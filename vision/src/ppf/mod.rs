@@ -106,10 +106,10 @@ impl Default for PpfParams {
             skip_repeats: false,
             // Off: measured in session 14 (docs/ppf.md).
             boundary: false,
-            // Chosen on the development sets (docs/ppf.md "Session 15"): heavy T-LESS
-            // parts' voting 2.2 -> 1.25 s for one instance of 112; 600 was 10 x faster
-            // still and lost three.
-            max_points: 1000,
+            // Off (docs/ppf.md "Session 15"): 1,000 cost one development instance of
+            // 112 for 1.8 x faster voting on heavy parts, but on two fresh test sets the
+            // triangle soup lost most of its instances.
+            max_points: 0,
         }
     }
 }
