@@ -359,8 +359,10 @@ impl Engine {
                     &mut sc.blob_stack,
                 );
             }
-            let edges_ready = !flat.is_empty();
-            let v = if edges_ready {
+            // The flat source leaves its edge map for the joint selection, unless the
+            // `rgb_edges` option wants its own for every part.
+            let edges_ready = !flat.is_empty() && !opts.pool.rgb_edges;
+            let v = if !flat.is_empty() {
                 let fg = sc.fg.take().expect("computed above");
                 let r = self.flat_candidates(
                     &mut sc, rgb, depth, k, &fg.data, roi, &flat, &mut mask, opts, &mut tm,

@@ -18,7 +18,7 @@
 
 use std::time::Instant;
 
-use dcspose_vision::edges::rgb_edges;
+use dcspose_vision::edges::{rgb_edges, EdgeParams};
 use dcspose_vision::flat::{region_plane, rest_on_plane, FlatParams, FlatRegion};
 use dcspose_vision::geometry::Intrinsics;
 use dcspose_vision::image::{BBox, DepthImage, MaskImage, RgbImage};
@@ -38,6 +38,12 @@ pub const FLAT_MAX_SHARE: f64 = 1.2;
 /// must explain it. The correct sheets of the development set fitted at 0.73-0.80 (the
 /// region leaves out the edge band, 1-2 pixels a side).
 pub const FLAT_MIN_IOU: f32 = 0.6;
+/// The flat regions' intensity edges: the least gradient (grey levels a pixel after the
+/// blur) of an edge. Lower than the joint selection's option (`PoolOptions::edges`, 6): a
+/// sheet's outline is often faint (a shade near the table's, a dark scene), and a region
+/// must close all round. On the development set 741: 6 found 4 of 10 sheets, 4 found 5, 3
+/// found 6, with no other candidate and no stranger more.
+pub const FLAT_EDGE_GRADIENT: f32 = 3.0;
 /// The joint selection's parallel-surface rule for a flat part lying on the background
 /// (`VerifyParams::edge_slope_tol`; 0: any intensity edge supports its outline). The
 /// rule keeps the creases of parts the depth sees from supporting an outline; under a
@@ -89,7 +95,11 @@ impl Engine {
             ..FlatParams::default()
         };
         let edges = sc.edges.get_or_insert_with(|| MaskImage::new(w, h));
-        rgb_edges(rgb, &opts.pool.edges, edges, &mut sc.edge_scratch);
+        let edge_params = EdgeParams {
+            min_gradient: FLAT_EDGE_GRADIENT,
+            ..opts.pool.edges
+        };
+        rgb_edges(rgb, &edge_params, edges, &mut sc.edge_scratch);
         let regions: Vec<FlatRegion> = sc.flat.propose(edges, fg, depth, k, roi, &params).to_vec();
         tm.propose += t0.elapsed();
         if regions.is_empty() {
