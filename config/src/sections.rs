@@ -620,6 +620,11 @@ pub struct PipelineConfig {
     /// table or tray) is dropped. `false` where parts may lie below the support (a nest
     /// recessed into the table, with `background = "plane"`).
     pub support_check: bool,
+    /// Detect mode: a part's point-pair model keeps at most this many points (0, the
+    /// default: no cap); a part with more surface for its size is sampled coarser. Faster
+    /// voting on such parts, fewer of them found (docs/ppf.md "Session 15"). Calibrate
+    /// the parts with the same value (`dcspose calibrate accept --ppf-max-points`).
+    pub ppf_max_points: u32,
     /// Refine the pose against the depth (ICP) after matching.
     pub refine: bool,
     /// `auto`, `exact`, `coarse-to-fine` or `screen`.
@@ -652,6 +657,7 @@ impl Default for PipelineConfig {
             rank_direction: [0.0, 0.0, -1.0],
             rank_frame: RankFrame::Camera,
             support_check: true,
+            ppf_max_points: 0,
             refine: false,
             search: SearchMethod::Auto,
             k_coarse: 8,

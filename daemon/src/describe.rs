@@ -78,7 +78,7 @@ pub(crate) fn in_force(
         let pr = &o.proposals.segment;
         out += &format!(
             "; detect: accept {}, top-k {}, max {} instances, hypotheses {}, {} poses, proposals \
-             (max depth {} mm, min area {} px), rank {rank}, support check {}",
+             (max depth {} mm, min area {} px), rank {rank}, support check {}, point-pair cap {}",
             p.accept_score,
             o.top_k,
             o.max_instances,
@@ -90,6 +90,10 @@ pub(crate) fn in_force(
             pr.max_depth_mm,
             pr.min_area_px,
             if o.pool.max_behind < 1.0 { "on" } else { "off" },
+            match p.ppf_max_points {
+                0 => "none".to_string(),
+                n => format!("{n} points"),
+            },
         );
     }
     out

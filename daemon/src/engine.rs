@@ -105,6 +105,7 @@ impl EngineEstimator {
         let seg = &config.pipeline.segmentation;
         let params = policy::segment_params(&config.pipeline);
         let mut engine = Engine::new(extractor, params.clone(), background(seg)?);
+        engine.set_ppf_params(policy::ppf_params(&config.pipeline));
         let mut parts = Vec::new();
         let locate =
             (config.pipeline.locate).resolve(config.parts.iter().map(|p| p.mesh.is_some()));

@@ -68,6 +68,16 @@ pub fn part_search(
     Ok(s)
 }
 
+/// The point-pair settings of the `[pipeline]` keys (`ppf-max-points`); the rest are the
+/// engine's defaults. Set on the engine before its parts are added
+/// ([`crate::estimate::Engine::set_ppf_params`]).
+pub fn ppf_params(p: &PipelineConfig) -> dcspose_vision::ppf::PpfParams {
+    dcspose_vision::ppf::PpfParams {
+        max_points: p.ppf_max_points as usize,
+        ..Default::default()
+    }
+}
+
 /// The segmentation of segment mode (`[pipeline.segmentation]`: `table-margin-mm` is the
 /// foreground height above the fitted plane); no region (a part's roi is given per call).
 pub fn segment_params(p: &PipelineConfig) -> SegmentParams {
@@ -161,6 +171,15 @@ mod tests {
             k_coarse: 5,
             ..PipelineConfig::default()
         }
+    }
+
+    #[test]
+    fn the_point_pair_cap_follows_its_key_and_is_off_by_default() {
+        let mut p = PipelineConfig::default();
+        assert_eq!(ppf_params(&p).max_points, 0);
+        assert_eq!(ppf_params(&p), dcspose_vision::ppf::PpfParams::default());
+        p.ppf_max_points = 1000;
+        assert_eq!(ppf_params(&p).max_points, 1000);
     }
 
     #[test]

@@ -82,6 +82,9 @@ pub struct AcceptArgs {
     /// Threads of the detection.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// The point-pair model's cap, as the daemon's `[pipeline] ppf-max-points` (0: none).
+    #[arg(long, default_value_t = 0)]
+    pub ppf_max_points: u32,
     /// Generated mechanical parts (`dcspose parts --generate`'s families) in a further
     /// set of `--scenes` negative tabletops (0: none). Their seeds are
     /// [`MECHANICAL_SEEDS`] + `--seed` x 1000 + i, outside the test sets' 900-999.
@@ -226,6 +229,7 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
         images += set.scenes;
         let csv = work.join(format!("{}.csv", set.name));
         let threads = a.threads.to_string();
+        let cap = a.ppf_max_points.to_string();
         tool(&[
             "estimate",
             "--dataset",
@@ -244,6 +248,8 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             "--threads",
             &threads,
             "--no-spin",
+            "--ppf-max-points",
+            &cap,
             "--model",
             s(&a.model),
             "--ort-lib",

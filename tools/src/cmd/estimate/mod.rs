@@ -349,13 +349,14 @@ pub struct Args {
     #[arg(long, default_value_t = PoolOptions::default().plate_fg_inward)]
     pub plate_fg_inward: u32,
     /// Point-pair model: at most this many model points (0: no cap); a part with more
-    /// surface is sampled coarser (docs/ppf.md "Session 15").
-    #[arg(long, default_value_t = PpfParams::default().max_points)]
-    pub ppf_max_points: usize,
+    /// surface is sampled coarser (docs/ppf.md "Session 15"). Default: `[pipeline]
+    /// ppf-max-points` (0).
+    #[arg(long)]
+    pub ppf_max_points: Option<u32>,
 }
 
 /// The point-pair settings of the command line.
-fn ppf_params(a: &Args) -> PpfParams {
+fn ppf_params(a: &Args, p: &PipelineConfig) -> PpfParams {
     PpfParams {
         ref_stride: a.ppf_ref_stride,
         max_hypotheses: a.ppf_max_hypotheses,
@@ -366,7 +367,7 @@ fn ppf_params(a: &Args) -> PpfParams {
         max_refs: a.ppf_max_refs,
         max_partners: a.ppf_max_partners,
         boundary: a.ppf_boundary,
-        max_points: a.ppf_max_points,
+        max_points: a.ppf_max_points.unwrap_or(p.ppf_max_points) as usize,
         ..PpfParams::default()
     }
 }
@@ -505,7 +506,7 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
                 ppf_proposals: p.hypotheses.contains(&HypothesisSource::PpfProposals),
                 flat: p.hypotheses.contains(&HypothesisSource::Flat),
             },
-            ppf: ppf_params(a),
+            ppf: ppf_params(a, p),
             refine_per_part: a.ppf_refine,
             proposal_hypotheses: a.ppf_blob_hypotheses,
             proposal_refine: a.ppf_blob_refine,
@@ -571,7 +572,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     obj_ids.sort_unstable();
     obj_ids.dedup();
-    est.set_ppf_params(ppf_params(&a));
+    est.set_ppf_params(ppf_params(&a, &p));
     est.set_render_cell(a.render_cell_mm);
     let meshes = load_banks(&a, &mut est, &obj_ids, need_mesh)?;
     let opts = estimate_options(&a, &p);
