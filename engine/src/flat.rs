@@ -22,8 +22,6 @@ use dcspose_vision::edges::{rgb_edges, EdgeParams};
 use dcspose_vision::flat::{region_plane, rest_on_plane, FlatParams, FlatRegion};
 use dcspose_vision::geometry::Intrinsics;
 use dcspose_vision::image::{BBox, DepthImage, MaskImage, RgbImage};
-use dcspose_vision::ppf::{covariance, least_axis, Oriented};
-use glam::DVec3;
 
 use crate::detect::{DetectOptions, DetectScratch, DetectTimings};
 use crate::estimate::{Engine, EstimateError};
@@ -60,9 +58,10 @@ impl Engine {
             .is_some_and(|m| m.extents()[0] < min_height)
     }
 
-    /// The flat parts' candidates in the flat regions of the frame (`fg`: the work area's
-    /// foreground, non-zero = set; the edge map is left in the scratch's `edges` for the
-    /// joint selection). Appends to `sc.found`; returns how many regions were proposed.
+    /// The candidates of the flat parts `flat` in the flat regions of the frame (`fg`: the
+    /// work area's foreground, non-zero = set; `rgb` of the depth's size, as the caller
+    /// checks; the edge map is left in the scratch's `edges` for the joint selection).
+    /// Appends to `sc.found`.
     #[expect(
         clippy::too_many_arguments,
         reason = "one frame's inputs and the shared scratch"
@@ -79,11 +78,8 @@ impl Engine {
         mask: &mut MaskImage,
         opts: &DetectOptions,
         tm: &mut DetectTimings,
-    ) -> Result<usize, EstimateError> {
+    ) -> Result<(), EstimateError> {
         let (w, h) = (depth.width, depth.height);
-        if flat.is_empty() || rgb.width != w || rgb.height != h {
-            return Ok(0);
-        }
         let t0 = Instant::now();
         let faces: Vec<f64> = flat
             .iter()
@@ -103,7 +99,7 @@ impl Engine {
         let regions: Vec<FlatRegion> = sc.flat.propose(edges, fg, depth, k, roi, &params).to_vec();
         tm.propose += t0.elapsed();
         if regions.is_empty() {
-            return Ok(0);
+            return Ok(());
         }
         let eo = &opts.estimate;
         sc.rgb_in.clear();
@@ -152,7 +148,7 @@ impl Engine {
             // The template's in-plane turn is as coarse as the bank's: fit the outline.
             if let (Some(mesh), Some(model)) = (self.mesh(inst.obj_id), self.ppf_model(inst.obj_id))
             {
-                let (axis, mean) = thickness_axis(model.points());
+                let (axis, mean) = (model.thin_axis(), model.centre());
                 // A sheet rests on the region's plane: its tilt and height from the
                 // measured table, not from the template's nearest viewpoint.
                 let start = match region_plane(mask, &r.bbox, depth, k) {
@@ -190,16 +186,6 @@ impl Engine {
                 sc.found.push(inst);
             }
         }
-        Ok(regions.len())
+        Ok(())
     }
-}
-
-/// The thickness axis (unit, model frame) and the mean of a part's sampled points.
-fn thickness_axis(points: &[Oriented]) -> (DVec3, DVec3) {
-    let p: Vec<DVec3> = points.iter().map(|q| q.p).collect();
-    if p.is_empty() {
-        return (DVec3::Z, DVec3::ZERO);
-    }
-    let mean = p.iter().copied().sum::<DVec3>() / p.len() as f64;
-    (least_axis(&covariance(&p)).unwrap_or(DVec3::Z), mean)
 }

@@ -256,11 +256,6 @@ impl FlatProposer {
         }
     }
 
-    /// The regions of the last [`Self::propose`].
-    pub fn regions(&self) -> &[FlatRegion] {
-        &self.regions
-    }
-
     /// Writes `r`'s pixels into `mask` (frame-sized, cleared first; 1 = the region).
     pub fn mask_into(&self, r: &FlatRegion, mask: &mut MaskImage) {
         let w = self.width;
@@ -526,16 +521,21 @@ mod tests {
         (e, d, k)
     }
 
+    /// Regions of 100-1,000 mm² (at 1 mm a pixel: 100-1,000 pixels).
+    fn sized() -> FlatParams {
+        FlatParams {
+            min_area_mm2: 100.0,
+            max_area_mm2: 1000.0,
+            ..FlatParams::default()
+        }
+    }
+
     #[test]
     fn a_closed_outline_on_the_table_is_a_region_and_the_table_is_not() {
         // A 20 x 10 px interior at 700 mm with f = 700: 1 mm a pixel, 200 mm².
         let (e, d, k) = frame(&[(10, 10, 31, 21)]);
         let fg = vec![0u8; (W * H) as usize];
-        let p = FlatParams {
-            min_area_mm2: 100.0,
-            max_area_mm2: 1000.0,
-            ..FlatParams::default()
-        };
+        let p = sized();
         let mut fp = FlatProposer::default();
         let r = fp.propose(&e, &fg, &d, &k, None, &p).to_vec();
         assert_eq!(r.len(), 1, "{r:?}");
@@ -576,11 +576,7 @@ mod tests {
                 fg[y * W as usize + x] = 1;
             }
         }
-        let p = FlatParams {
-            min_area_mm2: 100.0,
-            max_area_mm2: 1000.0,
-            ..FlatParams::default()
-        };
+        let p = sized();
         let mut fp = FlatProposer::default();
         let r = fp.propose(&e, &fg, &d, &k, None, &p).to_vec();
         assert_eq!(r.len(), 2, "{r:?}");

@@ -154,6 +154,10 @@ pub struct PpfModel {
     /// The points' extents along their principal axes, smallest first
     /// ([`principal_extents`]).
     extents: [f64; 3],
+    /// The points' mean and their least-variance axis (unit): a plate's centre and
+    /// thickness direction.
+    centre: DVec3,
+    thin_axis: DVec3,
     /// Boundary points (creases; the direction in `n`) and the surface-to-boundary table
     /// (empty without [`PpfParams::boundary`]).
     edges: Vec<Oriented>,
@@ -206,6 +210,17 @@ impl PpfModel {
     /// plate's thickness, width and length.
     pub fn extents(&self) -> [f64; 3] {
         self.extents
+    }
+
+    /// The sampled points' mean (mm, model frame).
+    pub fn centre(&self) -> DVec3 {
+        self.centre
+    }
+
+    /// The sampled points' least-variance axis (unit, model frame): a plate's thickness
+    /// direction.
+    pub fn thin_axis(&self) -> DVec3 {
+        self.thin_axis
     }
 
     /// The boundary points (creases; direction in `n`), empty without
@@ -262,6 +277,8 @@ impl PpfModel {
         let (offsets, entries) = cap_per_key(offsets, entries, params.max_per_key);
         let positions: Vec<DVec3> = points.iter().map(|q| q.p).collect();
         let extents = principal_extents(&positions);
+        let centre = positions.iter().copied().sum::<DVec3>() / positions.len() as f64;
+        let thin_axis = least_axis(&covariance(&positions)).unwrap_or(DVec3::Z);
         Ok(Self {
             params,
             diameter,
@@ -270,6 +287,8 @@ impl PpfModel {
             offsets,
             entries,
             extents,
+            centre,
+            thin_axis,
             edges: Vec::new(),
             s2b_offsets: Vec::new(),
             s2b_entries: Vec::new(),
