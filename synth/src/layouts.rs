@@ -12,7 +12,7 @@ use super::{
 use dcspose_vision::geometry::{Intrinsics, Pose};
 use dcspose_vision::mesh::primitives::cuboid;
 use dcspose_vision::mesh::Mesh;
-use glam::{DMat3, DQuat, DVec2, DVec3, Vec3};
+use glam::{DMat3, DVec2, DVec3, Vec3};
 use rand::Rng;
 
 /// How a scene is laid out.
@@ -44,7 +44,7 @@ impl std::str::FromStr for Layout {
 }
 
 /// Half side (mm) of the pile's tray floor.
-pub const TRAY_HALF_MM: f64 = 130.0;
+pub const TRAY_HALF_MM: f64 = 180.0;
 /// Height (mm) of the tray walls.
 pub const TRAY_WALL_MM: f64 = 45.0;
 /// Height-map cell (mm) of the pile.
@@ -213,6 +213,89 @@ impl HeightMap {
         }
     }
 
+    /// The points `pts` (the part turned onto its face, model origin at 0) shifted by
+    /// `at`: tilted about their centre to the least-squares plane of the heights under
+    /// them (at most [`PILE_TILT_DEG`]), then lowered until their lowest point touches.
+    fn settle(&self, pts: &[DVec3], at: DVec2) -> Rest {
+        let com0 = pts.iter().sum::<DVec3>() / pts.len().max(1) as f64;
+        // The plane h = a x + b y + c under the footprint (normal equations, x and y
+        // about the centre).
+        let (mut sxx, mut sxy, mut syy, mut sxh, mut syh, mut n) =
+            (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0f64);
+        for p in pts {
+            let Some(c) = self.cell(p.truncate() + at) else {
+                continue;
+            };
+            let (x, y, h) = (p.x - com0.x, p.y - com0.y, self.h[c]);
+            (sxx, sxy, syy) = (sxx + x * x, sxy + x * y, syy + y * y);
+            (sxh, syh, n) = (sxh + x * h, syh + y * h, n + 1.0);
+        }
+        let det = sxx * syy - sxy * sxy;
+        let (ga, gb) = if det.abs() > 1e-9 && n > 2.0 {
+            // x and y are centred, so the slopes do not involve the mean height.
+            ((syy * sxh - sxy * syh) / det, (sxx * syh - sxy * sxh) / det)
+        } else {
+            (0.0, 0.0)
+        };
+        let up = DVec3::new(-ga, -gb, 1.0).normalize();
+        let max_tilt = PILE_TILT_DEG.to_radians();
+        let angle = up.z.clamp(-1.0, 1.0).acos().min(max_tilt);
+        let axis = DVec3::Z.cross(up);
+        let tilt = if axis.length() > 1e-9 {
+            DMat3::from_axis_angle(axis.normalize(), angle)
+        } else {
+            DMat3::IDENTITY
+        };
+        let lifted: Vec<DVec3> = pts
+            .iter()
+            .map(|p| tilt * (*p - com0) + com0 + at.extend(0.0))
+            .collect();
+        let lowest = lifted.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
+        let z = lifted
+            .iter()
+            .filter_map(|p| Some(self.h[self.cell(p.truncate())?] - p.z))
+            .fold(-lowest, f64::max);
+        let on_floor = z <= -lowest + 0.5;
+        let pts: Vec<DVec3> = lifted.into_iter().map(|p| p + DVec3::Z * z).collect();
+        let com = pts.iter().sum::<DVec3>() / pts.len().max(1) as f64;
+        // Model origin: p_world = tilt * (flat_p - com0) + com0 + at + z.
+        let t = com0 - tilt * com0 + at.extend(z);
+        Rest {
+            pts,
+            tilt,
+            t,
+            com,
+            on_floor,
+        }
+    }
+
+    /// Where a part at rest is off balance: `None` when it lies on the floor or its
+    /// centre of mass is within the box of the points that touch what holds it (within
+    /// [`CONTACT_MM`]); else the unit direction from those points' centre to the centre
+    /// of mass, the way it tips off.
+    fn overhang(&self, r: &Rest) -> Option<DVec2> {
+        if r.on_floor {
+            return None;
+        }
+        let (mut lo, mut hi, mut sum, mut n) = (
+            DVec2::splat(f64::INFINITY),
+            DVec2::splat(f64::NEG_INFINITY),
+            DVec2::ZERO,
+            0usize,
+        );
+        for p in &r.pts {
+            let q = p.truncate();
+            let Some(c) = self.cell(q) else { continue };
+            if p.z - self.h[c] <= CONTACT_MM {
+                (lo, hi, sum, n) = (lo.min(q), hi.max(q), sum + q, n + 1);
+            }
+        }
+        let com = r.com.truncate();
+        let centre = sum / n.max(1) as f64;
+        let held = com.cmpge(lo).all() && com.cmple(hi).all();
+        (n > 0 && !held).then(|| (com - centre).normalize_or(DVec2::X))
+    }
+
     fn cell(&self, p: DVec2) -> Option<usize> {
         let (x, y) = (
             ((p.x + TRAY_HALF_MM) / CELL_MM).floor(),
@@ -223,11 +306,17 @@ impl HeightMap {
     }
 }
 
-/// A pile: 1-3 kinds of part, 8-14 instances, each with a random rotation (normalised
-/// random quaternion), dropped at a random spot near the tray centre onto the current
-/// height map (it comes
-/// to rest where its lowest point first touches what lies below: leaning, not settled
-/// by physics), inside a tray of four walls (distractors).
+/// A pile: 1-3 kinds of part, 8-14 instances, poured one by one near the tray centre
+/// onto the current height map. Each lies on one of its stable faces, turned at random
+/// about the vertical and tilted to the plane of what lies under it (up to
+/// [`PILE_TILT_DEG`]); it comes to rest where its lowest point first touches (leaning,
+/// not settled by physics). It then slides: off what holds it while its centre of mass
+/// is not over the points it rests on, and downhill while its centre of mass would drop
+/// a few centimetres away ([`SLIDES`]) by more than the angle of repose ([`REPOSE_DEG`])
+/// holds. The
+/// parts spread into a heap (before session 16 they did not slide or tilt to their
+/// support, and 11 parts of 100 mm balanced into a column that reached 70 mm from the
+/// camera). The tray's four walls are distractors.
 fn pile<R: Rng + ?Sized>(models: &[&Mesh], cfg: &SceneConfig, rng: &mut R) -> Scene {
     let kinds = rng.random_range(1..=3usize).min(models.len().max(1));
     let mut chosen: Vec<usize> = (0..models.len()).collect();
@@ -238,22 +327,20 @@ fn pile<R: Rng + ?Sized>(models: &[&Mesh], cfg: &SceneConfig, rng: &mut R) -> Sc
     let n = rng.random_range(cfg.objects.0..=cfg.objects.1);
     let mut hm = HeightMap::new();
     let mut objects = Vec::new();
+    let repose = REPOSE_DEG.to_radians().tan();
     for _ in 0..n {
         if chosen.is_empty() {
             break;
         }
         let m = chosen[rng.random_range(0..chosen.len())];
-        let q = DQuat::from_xyzw(
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-        )
-        .normalize();
-        let r = DMat3::from_quat(q);
+        let rests = resting_rotations(models[m]);
+        let weights: Vec<f64> = rests.iter().map(|r| r.1).collect();
+        let (rest, _) = rests[pick_weighted(rng, &weights)];
+        let yaw = DMat3::from_rotation_z(rng.random_range(0.0..std::f64::consts::TAU));
+        let flat = yaw * rest;
         let pts: Vec<DVec3> = surface_points(models[m], rng)
             .into_iter()
-            .map(|p| r * p)
+            .map(|p| flat * p)
             .collect();
         let (lo, hi) = pts.iter().fold(
             (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
@@ -261,28 +348,76 @@ fn pile<R: Rng + ?Sized>(models: &[&Mesh], cfg: &SceneConfig, rng: &mut R) -> Sc
         );
         let mid = (lo + hi) * 0.5;
         let half = (hi - lo) * 0.5;
-        // The drop spot keeps the part inside the walls.
-        let lim = (TRAY_HALF_MM - half.x.max(half.y) - 3.0).max(0.0) * 0.7;
-        let at = DVec2::new(rng.random_range(-lim..=lim), rng.random_range(-lim..=lim))
-            - DVec2::new(mid.x, mid.y);
-        let mut z = -lo.z;
-        for p in &pts {
-            if let Some(c) = hm.cell(DVec2::new(p.x, p.y) + at) {
-                z = z.max(hm.h[c] - p.z);
+        // Every spot keeps the part inside the walls; it is dropped anywhere over the
+        // floor.
+        let lim = (TRAY_HALF_MM - half.x.max(half.y) - 3.0).max(0.0);
+        let inside = |a: DVec2| a.x.abs() <= lim && a.y.abs() <= lim;
+        let mut spot = DVec2::new(rng.random_range(-lim..=lim), rng.random_range(-lim..=lim));
+        let mut here = hm.settle(&pts, spot - mid.truncate());
+        for _ in 0..MAX_SLIDES {
+            let step = match hm.overhang(&here) {
+                Some(dir) => Some(spot + dir * SLIDES[0]),
+                None => SLIDES
+                    .iter()
+                    .flat_map(|&d| {
+                        (0..8).map(move |k| {
+                            let a = k as f64 * std::f64::consts::FRAC_PI_4;
+                            (d, spot + DVec2::new(a.cos(), a.sin()) * d)
+                        })
+                    })
+                    .filter(|(_, s)| inside(*s))
+                    .map(|(d, s)| {
+                        let r = hm.settle(&pts, s - mid.truncate());
+                        // How far below the slope of repose it would come to rest.
+                        (s, here.com.z - r.com.z - d * repose)
+                    })
+                    .max_by(|a, b| a.1.total_cmp(&b.1))
+                    .filter(|(_, gain)| *gain > 0.0)
+                    .map(|(s, _)| s),
+            };
+            match step.filter(|s| inside(*s)) {
+                Some(s) => {
+                    spot = s;
+                    here = hm.settle(&pts, spot - mid.truncate());
+                }
+                None => break,
             }
         }
-        for p in &pts {
-            if let Some(c) = hm.cell(DVec2::new(p.x, p.y) + at) {
-                hm.h[c] = hm.h[c].max(p.z + z);
+        for p in &here.pts {
+            if let Some(c) = hm.cell(p.truncate()) {
+                hm.h[c] = hm.h[c].max(p.z);
             }
         }
         objects.push(Placed {
             model: m,
-            pose: Pose::new(r, DVec3::new(at.x, at.y, z)),
+            pose: Pose::new(here.tilt * flat, here.t),
             albedo: rng.random_range(0.35..0.85),
         });
     }
     finish(objects, tray(rng), rng)
+}
+
+/// The most a pile part is tilted off its stable face (degrees).
+pub const PILE_TILT_DEG: f64 = 40.0;
+/// A pile part slides while its centre of mass one of these distances away (mm) is
+/// lower...
+const SLIDES: [f64; 3] = [8.0, 20.0, 40.0];
+/// ...than a slope of this angle (degrees) would hold.
+pub const REPOSE_DEG: f64 = 30.0;
+/// A pile part's point within this (mm) of what lies under it touches it.
+const CONTACT_MM: f64 = 3.0;
+/// The most steps a pile part slides.
+const MAX_SLIDES: usize = 60;
+
+/// A pile part at rest at one spot: its points in the tray, the tilt to its support,
+/// its translation and centre of mass.
+struct Rest {
+    pts: Vec<DVec3>,
+    tilt: DMat3,
+    t: DVec3,
+    com: DVec3,
+    /// Rests on the floor alone.
+    on_floor: bool,
 }
 
 /// The four walls of the tray (its floor is the table), as distractor boxes.
@@ -372,6 +507,41 @@ mod tests {
         assert!(touching >= 5, "{touching} close pairs in 10 scenes");
     }
 
+    /// The highest point of a pile's parts above the floor (mm).
+    fn pile_top(models: &[&Mesh], s: &Scene) -> f64 {
+        s.objects
+            .iter()
+            .flat_map(|o| {
+                let m = models[o.model];
+                m.vertices.iter().map(|v| o.pose.transform(v.as_dvec3()).z)
+            })
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn pile_of_large_parts_spreads_into_a_heap_not_a_tower() {
+        // Parts of the test set's size (about 100 mm): poured without sliding, 11 of
+        // them once balanced into a column 700 mm high, inside the camera's least range.
+        let a = cuboid(Vec3::new(100.0, 90.0, 30.0));
+        let b = cuboid(Vec3::new(100.0, 70.0, 8.0));
+        let models = [&a, &b];
+        for seed in 0..8 {
+            let s = Layout::Pile.compose(&models, &mut ChaCha8Rng::seed_from_u64(seed));
+            let top = pile_top(&models, &s);
+
+            assert!(top < 300.0, "seed {seed}: the pile is {top:.0} mm high");
+            let on_floor = s
+                .objects
+                .iter()
+                .filter(|o| min_z(models[o.model], &o.pose) < 2.0)
+                .count();
+            assert!(
+                on_floor < s.objects.len(),
+                "seed {seed}: nothing rests on another"
+            );
+        }
+    }
+
     #[test]
     fn pile_parts_stack_inside_the_tray_with_repeats() {
         let a = cuboid(Vec3::new(60.0, 30.0, 15.0));
@@ -393,7 +563,7 @@ mod tests {
                 }
             }
         }
-        assert!(stacked >= 10, "only {stacked} parts rest on others");
+        assert!(stacked >= 3, "only {stacked} parts rest on others");
         let e = Layout::Empty.compose(&models, &mut ChaCha8Rng::seed_from_u64(3));
         assert!(e.objects.is_empty());
         assert_eq!("pile".parse::<Layout>().unwrap(), Layout::Pile);
