@@ -85,6 +85,15 @@ pub struct PpfParams {
     /// it ([`PpfModel::sample_step`]). The table grows with the square of the points and
     /// the votes of a scene pair with it (docs/ppf.md "Session 15").
     pub max_points: usize,
+    /// Poses a reference point gives: its accumulator's best cells, each with at least
+    /// `peak_ratio` of the best one's votes (Drost et al. keep every peak within 90 %).
+    /// On a part's face many (model point, angle) cells are nearly as good, and in a
+    /// pile the best of one reference is often a neighbour's or a turned pose; the
+    /// right one then still gets its vote and its cluster grows (docs/ppf.md "Session
+    /// 16").
+    pub peaks_per_ref: usize,
+    /// See [`Self::peaks_per_ref`].
+    pub peak_ratio: f32,
 }
 
 impl Default for PpfParams {
@@ -110,6 +119,10 @@ impl Default for PpfParams {
             // 112 for 1.8 x faster voting on heavy parts, but on two fresh test sets the
             // triangle soup lost most of its instances.
             max_points: 0,
+            // Chosen on the development sets (docs/ppf.md "Session 16"): the realistic dev
+            // pile 0.458 -> 0.517, the dev tabletops 721 0.674 -> 0.717.
+            peaks_per_ref: 5,
+            peak_ratio: 0.8,
         }
     }
 }
@@ -349,6 +362,8 @@ impl PpfModel {
             max_refs: voting.max_refs,
             max_partners: voting.max_partners,
             skip_repeats: voting.skip_repeats,
+            peaks_per_ref: voting.peaks_per_ref,
+            peak_ratio: voting.peak_ratio,
             ..self.params
         };
         let q = Quant::new(p, self.diameter);
@@ -363,7 +378,7 @@ impl PpfModel {
             .max(scene.len().div_ceil(p.max_refs.max(1)));
         let partner_stride = scene.len().div_ceil(p.max_partners.max(1)).max(1);
         let refs: Vec<usize> = (0..scene.len()).step_by(ref_stride).collect();
-        let peaks: Vec<Option<(Pose, f32, u32)>> = refs
+        let peaks: Vec<Vec<(Pose, f32, u32)>> = refs
             .par_iter()
             .map_init(
                 || {
@@ -433,16 +448,18 @@ impl PpfModel {
                             }
                         }
                     }
-                    let (best, votes) = acc.peak()?;
-                    if votes < 3 {
-                        return None;
-                    }
-                    let (mi, bin) = (best / n_alpha, best % n_alpha);
-                    let alpha = (bin as f64 + 0.5) * q.angle_step;
-                    let m = &self.points[mi];
-                    let rot = rs.transpose() * DMat3::from_rotation_x(alpha) * self.frames[mi];
-                    let t = s.p - rot * m.p;
-                    Some((Pose::new(rot, t), votes as f32, n_pairs))
+                    acc.peaks(p.peaks_per_ref.max(1), p.peak_ratio, 3)
+                        .into_iter()
+                        .map(|(best, votes)| {
+                            let (mi, bin) = (best / n_alpha, best % n_alpha);
+                            let alpha = (bin as f64 + 0.5) * q.angle_step;
+                            let m = &self.points[mi];
+                            let rot =
+                                rs.transpose() * DMat3::from_rotation_x(alpha) * self.frames[mi];
+                            let t = s.p - rot * m.p;
+                            (Pose::new(rot, t), votes as f32, n_pairs)
+                        })
+                        .collect()
                 },
             )
             .collect();
@@ -536,13 +553,34 @@ impl Accumulator {
         }
     }
 
-    /// The cell with the most votes (the last of equals) and its votes.
-    fn peak(&self) -> Option<(usize, u32)> {
-        self.cells
-            .iter()
-            .map(|c| c & Self::VOTES)
-            .enumerate()
-            .max_by_key(|&(_, v)| v)
+    /// The `n` cells with the most votes (best first; of equals the last), each with at
+    /// least `ratio` of the best one's and `least` votes.
+    fn peaks(&self, n: usize, ratio: f32, least: u32) -> Vec<(usize, u32)> {
+        if n == 1 {
+            // One pass without the list (the default).
+            let best = self
+                .cells
+                .iter()
+                .map(|c| c & Self::VOTES)
+                .enumerate()
+                .max_by_key(|&(_, v)| v);
+            return best.filter(|b| b.1 >= least).into_iter().collect();
+        }
+        let mut top: Vec<(usize, u32)> = Vec::with_capacity(n + 1);
+        for (i, c) in self.cells.iter().enumerate() {
+            let v = c & Self::VOTES;
+            if v < least || (top.len() == n && v < top[n - 1].1) {
+                continue;
+            }
+            let at = top.partition_point(|t| t.1 > v);
+            top.insert(at, (i, v));
+            top.truncate(n);
+        }
+        let floor = top
+            .first()
+            .map_or(0, |b| (b.1 as f32 * ratio).ceil() as u32);
+        top.retain(|t| t.1 >= floor);
+        top
     }
 }
 

@@ -65,21 +65,25 @@ fn scene(with_box: bool) -> (Mesh, Pose, Vec<u8>, crate::image::DepthImage, Intr
 
 #[test]
 fn the_true_pose_is_found_alone_and_in_clutter() {
-    // With and without the per-key cap, and repeated (key, angle) votes cast or skipped.
+    // With and without the per-key cap, repeated (key, angle) votes cast or skipped, one
+    // pose per reference or its best five.
     let cases = [
-        (false, 0, true),
-        (true, 0, true),
-        (false, 24, true),
-        (true, 24, true),
-        (false, 0, false),
-        (true, 0, false),
+        (false, 0, true, 5),
+        (true, 0, true, 5),
+        (false, 24, true, 5),
+        (true, 24, true, 5),
+        (false, 0, false, 5),
+        (true, 0, false, 5),
+        (false, 0, false, 1),
+        (true, 0, false, 1),
     ];
-    for (with_box, max_per_key, skip_repeats) in cases {
+    for (with_box, max_per_key, skip_repeats, peaks_per_ref) in cases {
         let (part, truth, fg, depth, k) = scene(with_box);
         let d = mesh_info(&part).unwrap().diameter;
         let params = PpfParams {
             max_per_key,
             skip_repeats,
+            peaks_per_ref,
             ..PpfParams::default()
         };
         let model = PpfModel::build(&part, d, params).unwrap();
@@ -97,7 +101,8 @@ fn the_true_pose_is_found_alone_and_in_clutter() {
         let rank = hyps.iter().position(|h| close(&h.pose, &truth, 10.0, 15.0));
         assert!(
             rank.is_some_and(|r| r < 4),
-            "with_box {with_box}, cap {max_per_key}, skip {skip_repeats}: {:?} {:?}",
+            "with_box {with_box}, cap {max_per_key}, skip {skip_repeats}, peaks \
+             {peaks_per_ref}: {:?} {:?}",
             rank,
             hyps.iter()
                 .map(|h| (
@@ -272,7 +277,7 @@ fn accumulator_votes_once_per_pair_and_cell_across_stamp_wraps() {
         acc.vote_once(2);
     }
     // Cell 1 saturates at u16::MAX; cell 2 too; the peak is the last of equals.
-    assert_eq!(acc.peak(), Some((2, 0xFFFF)));
+    assert_eq!(acc.peaks(1, 0.9, 0), vec![(2, 0xFFFF)]);
     acc.next_reference();
     acc.next_pair();
     acc.vote_once(3);
@@ -281,7 +286,19 @@ fn accumulator_votes_once_per_pair_and_cell_across_stamp_wraps() {
     acc.next_pair();
     acc.vote_once(3);
     acc.vote_once(0);
-    assert_eq!(acc.peak(), Some((3, 3)));
+    assert_eq!(acc.peaks(1, 0.9, 0), vec![(3, 3)]);
+    // Several peaks: best first, within the ratio of the best, above the least votes.
+    acc.next_reference();
+    for (cell, votes) in [(0, 10), (1, 4), (2, 9), (3, 8)] {
+        for _ in 0..votes {
+            acc.next_pair();
+            acc.vote_once(cell);
+        }
+    }
+    assert_eq!(acc.peaks(3, 0.85, 3), vec![(0, 10), (2, 9)]);
+    assert_eq!(acc.peaks(4, 0.3, 3), vec![(0, 10), (2, 9), (3, 8), (1, 4)]);
+    assert_eq!(acc.peaks(4, 0.3, 5), vec![(0, 10), (2, 9), (3, 8)]);
+    assert_eq!(acc.peaks(1, 0.9, 11), vec![]);
 }
 
 /// A plate `size` on a table seen obliquely at 700 mm: its pose, the foreground and the

@@ -353,6 +353,14 @@ pub struct Args {
     /// ppf-max-points` (0).
     #[arg(long)]
     pub ppf_max_points: Option<u32>,
+    /// Point-pair voting: poses per reference point, its accumulator's best cells
+    /// (docs/ppf.md "Session 16").
+    #[arg(long, default_value_t = PpfParams::default().peaks_per_ref)]
+    pub ppf_peaks: usize,
+    /// Point-pair voting: a reference's further poses need this share of its best one's
+    /// votes.
+    #[arg(long, default_value_t = PpfParams::default().peak_ratio)]
+    pub ppf_peak_ratio: f32,
 }
 
 /// The point-pair settings of the command line.
@@ -368,6 +376,8 @@ fn ppf_params(a: &Args, p: &PipelineConfig) -> PpfParams {
         max_partners: a.ppf_max_partners,
         boundary: a.ppf_boundary,
         max_points: a.ppf_max_points.unwrap_or(p.ppf_max_points) as usize,
+        peaks_per_ref: a.ppf_peaks,
+        peak_ratio: a.ppf_peak_ratio,
         ..PpfParams::default()
     }
 }
