@@ -92,6 +92,14 @@ fn bench(c: &mut Criterion) {
     g.bench_function("vote_tabletop_2threads", |b| {
         b.iter(|| pool.install(|| model.vote(&cloud)))
     });
+    // Five poses per reference (`--ppf-peaks 5`; the default gives one).
+    let five_peaks = PpfParams {
+        peaks_per_ref: 5,
+        ..params
+    };
+    g.bench_function("vote_tabletop_2threads_five_peaks", |b| {
+        b.iter(|| pool.install(|| model.vote_with(&cloud, &five_peaks)))
+    });
     g.finish();
 }
 

@@ -119,9 +119,9 @@ impl Default for PpfParams {
             // 112 for 1.8 x faster voting on heavy parts, but on two fresh test sets the
             // triangle soup lost most of its instances.
             max_points: 0,
-            // Chosen on the development sets (docs/ppf.md "Session 16"): the realistic dev
-            // pile 0.458 -> 0.517, the dev tabletops 721 0.674 -> 0.717.
-            peaks_per_ref: 5,
+            // One (docs/ppf.md "Session 16"): 5 within 0.8 gained 8 development instances
+            // of 200, then lost 4 of 201 on fresh test sets and gave an empty tray an `ok`.
+            peaks_per_ref: 1,
             peak_ratio: 0.8,
         }
     }

@@ -68,14 +68,14 @@ fn the_true_pose_is_found_alone_and_in_clutter() {
     // With and without the per-key cap, repeated (key, angle) votes cast or skipped, one
     // pose per reference or its best five.
     let cases = [
-        (false, 0, true, 5),
-        (true, 0, true, 5),
-        (false, 24, true, 5),
-        (true, 24, true, 5),
-        (false, 0, false, 5),
-        (true, 0, false, 5),
+        (false, 0, true, 1),
+        (true, 0, true, 1),
+        (false, 24, true, 1),
+        (true, 24, true, 1),
         (false, 0, false, 1),
         (true, 0, false, 1),
+        (false, 0, false, 5),
+        (true, 0, false, 5),
     ];
     for (with_box, max_per_key, skip_repeats, peaks_per_ref) in cases {
         let (part, truth, fg, depth, k) = scene(with_box);
