@@ -361,6 +361,10 @@ pub struct Args {
     /// votes.
     #[arg(long, default_value_t = PpfParams::default().peak_ratio)]
     pub ppf_peak_ratio: f32,
+    /// Joint selection: a candidate sharing more than this share of its explained pixels
+    /// with those already chosen is dropped.
+    #[arg(long, default_value_t = PoolOptions::default().max_shared)]
+    pub joint_max_shared: f32,
 }
 
 /// The point-pair settings of the command line.
@@ -526,6 +530,7 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             max_behind: a.max_behind,
             behind_tol_mm: a.behind_tol_mm,
             plate_fg_inward: a.plate_fg_inward,
+            max_shared: a.joint_max_shared,
             joint: !a.no_joint,
             foreground_outline: !a.no_foreground_outline,
             joint_edge_weight: a.joint_edge_weight,
