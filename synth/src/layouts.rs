@@ -306,17 +306,17 @@ impl HeightMap {
     }
 }
 
-/// A pile: 1-3 kinds of part, 8-14 instances, poured one by one near the tray centre
-/// onto the current height map. Each lies on one of its stable faces, turned at random
-/// about the vertical and tilted to the plane of what lies under it (up to
+/// A pile: 1-3 kinds of part, 8-14 instances, dropped one by one anywhere over the tray
+/// floor onto the current height map. Each lies on one of its stable faces, turned at
+/// random about the vertical and tilted to the plane of what lies under it (up to
 /// [`PILE_TILT_DEG`]); it comes to rest where its lowest point first touches (leaning,
 /// not settled by physics). It then slides: off what holds it while its centre of mass
 /// is not over the points it rests on, and downhill while its centre of mass would drop
 /// a few centimetres away ([`SLIDES`]) by more than the angle of repose ([`REPOSE_DEG`])
-/// holds. The
-/// parts spread into a heap (before session 16 they did not slide or tilt to their
-/// support, and 11 parts of 100 mm balanced into a column that reached 70 mm from the
-/// camera). The tray's four walls are distractors.
+/// holds. The parts spread into a heap (before session 16 they were dropped near the
+/// centre of a smaller tray and did not slide or tilt to their support, and 11 parts of
+/// 100 mm balanced into a column that reached 70 mm from the camera). The tray's four
+/// walls are distractors.
 fn pile<R: Rng + ?Sized>(models: &[&Mesh], cfg: &SceneConfig, rng: &mut R) -> Scene {
     let kinds = rng.random_range(1..=3usize).min(models.len().max(1));
     let mut chosen: Vec<usize> = (0..models.len()).collect();
@@ -353,10 +353,13 @@ fn pile<R: Rng + ?Sized>(models: &[&Mesh], cfg: &SceneConfig, rng: &mut R) -> Sc
         let lim = (TRAY_HALF_MM - half.x.max(half.y) - 3.0).max(0.0);
         let inside = |a: DVec2| a.x.abs() <= lim && a.y.abs() <= lim;
         let mut spot = DVec2::new(rng.random_range(-lim..=lim), rng.random_range(-lim..=lim));
-        let mut here = hm.settle(&pts, spot - mid.truncate());
+        let at = |s: DVec2| s - mid.truncate();
+        let mut here = hm.settle(&pts, at(spot));
         for _ in 0..MAX_SLIDES {
-            let step = match hm.overhang(&here) {
-                Some(dir) => Some(spot + dir * SLIDES[0]),
+            let next = match hm.overhang(&here) {
+                Some(dir) => Some(spot + dir * SLIDES[0])
+                    .filter(|s| inside(*s))
+                    .map(|s| (s, hm.settle(&pts, at(s)))),
                 None => SLIDES
                     .iter()
                     .flat_map(|&d| {
@@ -367,19 +370,17 @@ fn pile<R: Rng + ?Sized>(models: &[&Mesh], cfg: &SceneConfig, rng: &mut R) -> Sc
                     })
                     .filter(|(_, s)| inside(*s))
                     .map(|(d, s)| {
-                        let r = hm.settle(&pts, s - mid.truncate());
+                        let r = hm.settle(&pts, at(s));
                         // How far below the slope of repose it would come to rest.
-                        (s, here.com.z - r.com.z - d * repose)
+                        let gain = here.com.z - r.com.z - d * repose;
+                        (s, r, gain)
                     })
-                    .max_by(|a, b| a.1.total_cmp(&b.1))
-                    .filter(|(_, gain)| *gain > 0.0)
-                    .map(|(s, _)| s),
+                    .max_by(|a, b| a.2.total_cmp(&b.2))
+                    .filter(|(_, _, gain)| *gain > 0.0)
+                    .map(|(s, r, _)| (s, r)),
             };
-            match step.filter(|s| inside(*s)) {
-                Some(s) => {
-                    spot = s;
-                    here = hm.settle(&pts, spot - mid.truncate());
-                }
+            match next {
+                Some((s, r)) => (spot, here) = (s, r),
                 None => break,
             }
         }
