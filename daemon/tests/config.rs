@@ -327,6 +327,7 @@ fn a_calibration_beside_the_bank_must_belong_to_it() {
         bank_fingerprint: bank.fingerprint(),
         threshold: 0.6,
         target_precision: 0.995,
+        ppf_max_points: None,
         evidence: Evidence {
             images: 1,
             positives: 1,
@@ -336,6 +337,7 @@ fn a_calibration_beside_the_bank_must_belong_to_it() {
             highest_negative: 0.0,
             seed: 1,
             rule: "test".into(),
+            ppf_cap: None,
         },
     };
     c.write(&cal).unwrap();

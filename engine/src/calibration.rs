@@ -52,6 +52,13 @@ pub struct Calibration {
     pub threshold: f32,
     /// The precision the threshold was chosen for.
     pub target_precision: f32,
+    /// The point-pair model's cap on its points that the threshold was measured with
+    /// (`PpfParams::max_points`; absent: the pipeline's `[pipeline] ppf-max-points`).
+    /// The engine builds the part's model with it, so that the threshold and the model
+    /// belong together: `dcspose calibrate accept` caps a heavy part's model where its
+    /// simulated positives hold (docs/calibration.md "A cap per part").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ppf_max_points: Option<u32>,
     /// What the calibration saw: the numbers behind the threshold.
     pub evidence: Evidence,
 }
@@ -76,6 +83,9 @@ pub struct Evidence {
     pub seed: u64,
     /// How the threshold was reached (one line).
     pub rule: String,
+    /// How the point-pair model's cap was chosen (one line; absent: not tried).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ppf_cap: Option<String>,
 }
 
 /// Why a calibration file cannot be used.
@@ -347,6 +357,7 @@ mod tests {
             bank_fingerprint: "ab".repeat(32),
             threshold: 0.62,
             target_precision: 0.995,
+            ppf_max_points: Some(1000),
             evidence: Evidence {
                 images: 40,
                 positives: 30,
@@ -356,6 +367,7 @@ mod tests {
                 highest_negative: 0.58,
                 seed: 1,
                 rule: "test".into(),
+                ppf_cap: Some("model 3000 points; capped at 1000: kept".into()),
             },
         };
         c.write(&path).unwrap();

@@ -178,6 +178,7 @@ fn write_calibration(bank: &Path, threshold: f32) {
         bank_fingerprint: b.fingerprint(),
         threshold,
         target_precision: 0.995,
+        ppf_max_points: None,
         evidence: Evidence {
             images: 0,
             positives: 0,
@@ -187,6 +188,7 @@ fn write_calibration(bank: &Path, threshold: f32) {
             highest_negative: 0.0,
             seed: 0,
             rule: "fixed by tests/tests/pile.rs".into(),
+            ppf_cap: None,
         },
     }
     .write(&path_beside(bank))

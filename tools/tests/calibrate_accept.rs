@@ -2,7 +2,8 @@
 //! a bank built with the tiny fixture extractor, the random shapes of the shared data as
 //! negatives, a few scenes. The command must render, detect, label and write a
 //! calibration that the engine reads and binds to the bank, with evidence that adds up;
-//! a rebuilt bank must then refuse it.
+//! a trial of a point-pair model cap must record its choice, and the engine build the
+//! part's model with it; a rebuilt bank must then refuse it.
 //!
 //! Needs the ONNX Runtime library and the shared data (the two gates of
 //! `dcspose_engine::testing`).
@@ -13,7 +14,10 @@ use std::process::Command;
 use dcspose_bop::data::shared_data_dir;
 use dcspose_engine::bank::Bank;
 use dcspose_engine::calibration::{path_beside, Calibration, CalibrationError};
+use dcspose_engine::estimate::Engine;
+use dcspose_engine::extractor::{Extractor, ExtractorConfig, ModelContract};
 use dcspose_engine::testing::{ort_or_skip, shared_data_or_skip};
+use dcspose_vision::segment::{Background, SegmentParams};
 
 const BIN: &str = env!("CARGO_BIN_EXE_dcspose");
 
@@ -76,25 +80,36 @@ fn calibrate_accept_writes_a_threshold_bound_to_its_bank() {
     ];
     run(&build);
     let shapes = data.join("random_shapes");
-    let out = run(&[
-        "calibrate",
-        "accept",
-        "--bank",
-        p(&bank),
-        "--mesh",
-        p(&mesh),
-        "--negatives",
-        p(&shapes),
-        "--scenes",
-        "4",
-        "--model",
-        p(&model),
-        "--ort-lib",
-        p(&ort),
-        "--work",
-        p(&d.join("work")),
-    ]);
+    // `dcspose calibrate accept` of the bracket on 4 scenes a kind, keeping its sets in
+    // `d/work`, with `extra` arguments.
+    let calibrate = |work: &str, extra: &[&str]| {
+        let work = d.join(work);
+        let mut args = vec![
+            "calibrate",
+            "accept",
+            "--bank",
+            p(&bank),
+            "--mesh",
+            p(&mesh),
+            "--negatives",
+            p(&shapes),
+            "--scenes",
+            "4",
+            "--model",
+            p(&model),
+            "--ort-lib",
+            p(&ort),
+            "--work",
+            p(&work),
+        ];
+        args.extend_from_slice(extra);
+        run(&args)
+    };
+    let out = calibrate("work", &[]);
     assert!(out.contains("part 5: threshold"), "{out}");
+    // The bracket's point-pair model is far below the default trial cap (1,000): no
+    // trial, and the file records the cap its threshold was measured with (none).
+    assert!(!out.contains("capped at"), "{out}");
 
     let file = path_beside(&bank);
     let c = Calibration::read(&file).unwrap();
@@ -114,6 +129,8 @@ fn calibrate_accept_writes_a_threshold_bound_to_its_bank() {
     let precise =
         accepted > 0 && e.positives_accepted as f32 / accepted as f32 >= c.target_precision;
     assert!(precise || c.threshold > e.highest_negative, "{c:?}");
+    assert_eq!(c.ppf_max_points, Some(0), "{c:?}");
+    assert_eq!(e.ppf_cap, None, "{c:?}");
     // The rendered sets and the evaluator's labels were kept with --work.
     for set in [
         "pos_tabletop",
@@ -134,6 +151,43 @@ fn calibrate_accept_writes_a_threshold_bound_to_its_bank() {
     )
     .unwrap();
     assert_eq!(written.faces.len(), generated.mesh.faces.len());
+
+    // A cap below the bracket's model is tried: the detection runs again with it, and the
+    // file records the cap it kept (the trial's cap, or none) and why.
+    let trial = d.join("trial.accept.toml");
+    let out = calibrate("work_trial", &["--out", p(&trial), "--ppf-cap-trial", "60"]);
+    let t = Calibration::read(&trial).unwrap();
+    let line = t.evidence.ppf_cap.clone().unwrap_or_default();
+    assert!(line.contains("capped at 60"), "{t:?}\n{out}");
+    let kept = !line.contains("not kept");
+    assert_eq!(t.ppf_max_points, Some(if kept { 60 } else { 0 }), "{t:?}");
+    assert!(d.join("work_trial/pos_pile.cap60.csv").is_file());
+    // The engine builds the part's model with the recorded cap.
+    let capped = Calibration {
+        ppf_max_points: Some(60),
+        ..t
+    };
+    capped.write(&trial).unwrap();
+    let mut engine = Engine::new(
+        Extractor::load(&ExtractorConfig {
+            library: ort.clone(),
+            model: model.clone(),
+            intra_threads: 1,
+            spinning: true,
+            contract: ModelContract::default(),
+        })
+        .unwrap(),
+        SegmentParams::default(),
+        Background::FittedPlane,
+    );
+    let part =
+        dcspose_bop::mesh_file::load_mesh(&mesh, dcspose_vision::mesh::Units::Millimetre).unwrap();
+    engine.add_bank(&bank, Some(part)).unwrap();
+    let full = engine.ppf_model(5).unwrap().points().len();
+    assert!(full > 60, "{full} model points");
+    engine.load_calibration(5, &trial).unwrap();
+    let n = engine.ppf_model(5).unwrap().points().len();
+    assert!(n <= 60, "{n} model points after a calibration capped at 60");
 
     // A rebuilt bank (another in-plane grid) no longer matches the calibration.
     let mut rebuilt = build;

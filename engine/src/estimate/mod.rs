@@ -245,13 +245,15 @@ impl Engine {
 
     /// Reads the acceptance calibration of part `obj_id` from `path` (docs/calibration.md)
     /// and checks that it belongs to the part's bank; from then on the part's reported
-    /// scores are confidences ([`crate::calibration::confidence`]).
+    /// scores are confidences ([`crate::calibration::confidence`]). A calibration measured
+    /// with a point-pair model cap of its own rebuilds the part's model with that cap.
     pub fn load_calibration(
         &mut self,
         obj_id: u32,
         path: &Path,
     ) -> Result<(), crate::calibration::CalibrationError> {
         let c = crate::calibration::Calibration::read(path)?;
+        let params = self.ppf_params;
         let Some(part) = self.parts.get_mut(&obj_id) else {
             return Err(crate::calibration::CalibrationError::Invalid {
                 path: path.to_path_buf(),
@@ -259,6 +261,29 @@ impl Engine {
             });
         };
         c.check_bank(path, &part.bank)?;
+        // The threshold was measured with this model cap: build the part's model with it.
+        if let Some(cap) = c.ppf_max_points.map(|n| n as usize) {
+            // Another model only where a cap bites: the loaded one was sampled coarser to
+            // fit its cap, or it has more points than this one.
+            let stale = part.ppf.as_ref().is_some_and(|m| {
+                m.params().sample_step_rel != params.sample_step_rel
+                    || (cap > 0 && m.points().len() > cap)
+            });
+            if let (true, Some(mesh)) = (stale, &part.mesh) {
+                let d = dcspose_vision::mesh::info::mesh_info(mesh).map_or(0.0, |i| i.diameter);
+                let params = dcspose_vision::ppf::PpfParams {
+                    max_points: cap,
+                    ..params
+                };
+                let model = crate::pool::build_model(mesh, d, params).map_err(|e| {
+                    crate::calibration::CalibrationError::Invalid {
+                        path: path.to_path_buf(),
+                        what: format!("its point-pair model cap {cap}: {e}"),
+                    }
+                })?;
+                part.ppf = Some(model);
+            }
+        }
         part.calibration = Some(c);
         Ok(())
     }

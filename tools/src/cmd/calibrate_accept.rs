@@ -85,6 +85,14 @@ pub struct AcceptArgs {
     /// The point-pair model's cap, as the daemon's `[pipeline] ppf-max-points` (0: none).
     #[arg(long, default_value_t = 0)]
     pub ppf_max_points: u32,
+    /// A part whose point-pair model has more points than this is calibrated twice, with
+    /// and without this cap on its model, and the capped model is kept (recorded in the
+    /// file, which the engine then builds the part's model with) when the capped
+    /// detections find and accept at least 90 % of the uncapped ones' correct instances:
+    /// heavy parts vote faster where the simulation shows it costs them nothing (0: no
+    /// trial; docs/calibration.md "A cap per part").
+    #[arg(long, default_value_t = 1000)]
+    pub ppf_cap_trial: u32,
     /// Generated mechanical parts (`dcspose parts --generate`'s families) in a further
     /// set of `--scenes` negative tabletops (0: none). Their seeds are
     /// [`MECHANICAL_SEEDS`] + `--seed` x 1000 + i, outside the test sets' 900-999.
@@ -197,7 +205,8 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             positive: false,
         });
     }
-    let mut samples: Vec<(f32, bool)> = Vec::new();
+    // Every set is rendered first: the detection may run on them twice (a model cap's
+    // trial, below).
     let mut images = 0;
     for (k, set) in sets.iter().enumerate() {
         let dir = work.join(set.name);
@@ -227,17 +236,136 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             s(&dir),
         ])?;
         images += set.scenes;
-        let csv = work.join(format!("{}.csv", set.name));
+    }
+    let run = |cap: u32, tag: &str| detect_sets(&a, &work, &banks, &models, &sets, cap, tag);
+    let mut samples = run(a.ppf_max_points, "")?;
+    let mut cap = a.ppf_max_points;
+    let mut cap_line = None;
+    // A heavy part's model capped: kept where the simulated positives hold.
+    let points = |max: u32| -> anyhow::Result<usize> {
+        let params = dcspose_vision::ppf::PpfParams {
+            max_points: max as usize,
+            ..dcspose_engine::policy::ppf_params(&dcspose_config::PipelineConfig::default())
+        };
+        let d = dcspose_vision::mesh::info::mesh_info(&mesh).map_or(0.0, |i| i.diameter);
+        Ok(dcspose_engine::pool::build_model(&mesh, d, params)
+            .with_context(|| format!("the point-pair model of {}", a.mesh.display()))?
+            .points()
+            .len())
+    };
+    let trial = a.ppf_cap_trial;
+    if trial > 0 && (cap == 0 || cap > trial) {
+        let full = points(cap)?;
+        if full > trial as usize {
+            let capped = run(trial, &format!(".cap{trial}"))?;
+            let (t0, _) = decide(&samples, &a, id, false);
+            let (t1, _) = decide(&capped, &a, id, false);
+            let tally = |v: &[(f32, bool)], t: f32| {
+                let pos = v.iter().filter(|x| x.1).count();
+                (v.iter().filter(|x| x.1 && x.0 >= t).count(), pos)
+            };
+            let ((acc0, pos0), (acc1, pos1)) = (tally(&samples, t0), tally(&capped, t1));
+            let keep = cap_holds((acc0, pos0), (acc1, pos1));
+            let line = format!(
+                "model {full} points; capped at {trial} ({} points): {acc1} of {pos1} correct \
+                 accepted against {acc0} of {pos0} without; {} (kept when both counts reach \
+                 {:.0} % of the uncapped ones)",
+                points(trial)?,
+                if keep { "kept" } else { "not kept" },
+                CAP_KEEP * 100.0
+            );
+            println!("part {id}: {line}");
+            if keep {
+                samples = capped;
+                cap = trial;
+            }
+            cap_line = Some(line);
+        }
+    }
+    let positives = samples.iter().filter(|x| x.1).count() as u32;
+    let negatives = samples.len() as u32 - positives;
+    ensure!(
+        positives > 0,
+        "no correct pose of part {id} among {} reported instances in {images} images: the \
+         part cannot be calibrated (is --mesh the bank's mesh, in --units?)",
+        samples.len()
+    );
+    let (threshold, rule) = decide(&samples, &a, id, true);
+    let highest_negative = highest_negative(&samples);
+    let count = |correct: bool| {
+        samples
+            .iter()
+            .filter(|x| x.1 == correct && x.0 >= threshold)
+            .count() as u32
+    };
+    let cal = Calibration {
+        format: FORMAT,
+        obj_id: id,
+        bank_fingerprint: bank.fingerprint(),
+        threshold,
+        target_precision: a.target_precision,
+        ppf_max_points: Some(cap),
+        evidence: Evidence {
+            images,
+            positives,
+            negatives,
+            positives_accepted: count(true),
+            negatives_accepted: count(false),
+            highest_negative,
+            seed: a.seed,
+            rule,
+            ppf_cap: cap_line,
+        },
+    };
+    let out = a.out.clone().unwrap_or_else(|| path_beside(&a.bank));
+    cal.write(&out)?;
+    println!(
+        "part {id}: threshold {threshold:.3} (confidence {ANCHOR}) from {images} images: \
+         {positives} correct instances ({} accepted), {negatives} others ({} accepted, \
+         highest {highest_negative:.3}); wrote {}",
+        cal.evidence.positives_accepted,
+        cal.evidence.negatives_accepted,
+        out.display()
+    );
+    Ok(())
+}
+
+/// A capped model is kept when its correct instances and those accepted both reach this
+/// share of the uncapped model's (docs/calibration.md "A cap per part").
+pub const CAP_KEEP: f64 = 0.9;
+
+/// Whether a capped model holds: `(accepted, correct)` with the cap against without.
+fn cap_holds(without: (usize, usize), with: (usize, usize)) -> bool {
+    let reach = |capped: usize, full: usize| capped as f64 >= CAP_KEEP * full as f64;
+    reach(with.0, without.0) && reach(with.1, without.1)
+}
+
+/// Runs the detection (raw scores, model cap `cap`) on every set of `work` and labels each
+/// reported instance (correct pose of the part or not); CSVs and JSON get `tag` in their
+/// names.
+fn detect_sets(
+    a: &AcceptArgs,
+    work: &Path,
+    banks: &Path,
+    models: &Path,
+    sets: &[Set],
+    cap: u32,
+    tag: &str,
+) -> anyhow::Result<Vec<(f32, bool)>> {
+    let mut samples = Vec::new();
+    for set in sets {
+        let dir = work.join(set.name);
+        let csv = work.join(format!("{}{tag}.csv", set.name));
         let threads = a.threads.to_string();
-        let cap = a.ppf_max_points.to_string();
+        let cap = cap.to_string();
         tool(&[
             "estimate",
             "--dataset",
             s(&dir),
             "--banks",
-            s(&banks),
+            s(banks),
             "--models",
-            s(&models),
+            s(models),
             "--out",
             s(&csv),
             "--boxes",
@@ -256,7 +384,7 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             s(&a.ort_lib),
         ])?;
         let correct = if set.positive {
-            let json = work.join(format!("{}.json", set.name));
+            let json = work.join(format!("{}{tag}.json", set.name));
             tool(&[
                 "eval",
                 "--dataset",
@@ -277,16 +405,13 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             samples.push((score, ok));
         }
     }
-    let positives = samples.iter().filter(|x| x.1).count() as u32;
-    let negatives = samples.len() as u32 - positives;
-    ensure!(
-        positives > 0,
-        "no correct pose of part {id} among {} reported instances in {images} images: the \
-         part cannot be calibrated (is --mesh the bank's mesh, in --units?)",
-        samples.len()
-    );
-    let (threshold, rule) = match choose_threshold(&samples, a.target_precision, a.floor, a.margin)
-    {
+    Ok(samples)
+}
+
+/// The threshold of `samples` and its rule line (the strict rule, with a warning when
+/// `warn`, where no score reaches the target precision).
+fn decide(samples: &[(f32, bool)], a: &AcceptArgs, id: u32, warn: bool) -> (f32, String) {
+    match choose_threshold(samples, a.target_precision, a.floor, a.margin) {
         Some(t) => (
             t,
             format!(
@@ -297,13 +422,15 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             ),
         ),
         None => {
-            let t = strict_threshold(&samples, a.floor);
-            eprintln!(
-                "dcspose: warning: part {id}: no raw score reaches precision {} (a wrong \
-                 pose outscores the correct ones); the threshold {t:.3} lies above every \
-                 negative seen, so the part will rarely be ok",
-                a.target_precision
-            );
+            let t = strict_threshold(samples, a.floor);
+            if warn {
+                eprintln!(
+                    "dcspose: warning: part {id}: no raw score reaches precision {} (a wrong \
+                     pose outscores the correct ones); the threshold {t:.3} lies above every \
+                     negative seen, so the part will rarely be ok",
+                    a.target_precision
+                );
+            }
             (
                 t,
                 format!(
@@ -313,42 +440,7 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
                 ),
             )
         }
-    };
-    let highest_negative = highest_negative(&samples);
-    let count = |correct: bool| {
-        samples
-            .iter()
-            .filter(|x| x.1 == correct && x.0 >= threshold)
-            .count() as u32
-    };
-    let cal = Calibration {
-        format: FORMAT,
-        obj_id: id,
-        bank_fingerprint: bank.fingerprint(),
-        threshold,
-        target_precision: a.target_precision,
-        evidence: Evidence {
-            images,
-            positives,
-            negatives,
-            positives_accepted: count(true),
-            negatives_accepted: count(false),
-            highest_negative,
-            seed: a.seed,
-            rule,
-        },
-    };
-    let out = a.out.clone().unwrap_or_else(|| path_beside(&a.bank));
-    cal.write(&out)?;
-    println!(
-        "part {id}: threshold {threshold:.3} (confidence {ANCHOR}) from {images} images: \
-         {positives} correct instances ({} accepted), {negatives} others ({} accepted, \
-         highest {highest_negative:.3}); wrote {}",
-        cal.evidence.positives_accepted,
-        cal.evidence.negatives_accepted,
-        out.display()
-    );
-    Ok(())
+    }
 }
 
 /// A path as an argument (checked to be UTF-8 at the start).

@@ -94,6 +94,13 @@ pub struct VerifyParams {
     /// The least area (frame pixels: rendered samples x `step`^2) a hypothesis must cover
     /// to be scored; a smaller one scores 0 and is implausible (0: no least area).
     pub min_rendered_px: u32,
+    /// An outline sample is edge-supported where the measured depth has a concave crease
+    /// between it and its outside neighbour: a pixel there lies deeper by more than this
+    /// (mm) than the mean of the pixels [`EDGE_SLOPE_BASE`] away on both sides along the
+    /// outline's normal (the valley where touching parts meet, or where a part meets the
+    /// table it rests on, without a depth step; the proposals cut at the same creases).
+    /// 0: off.
+    pub crease_mm: f32,
 }
 
 /// The baseline (frame pixels) of the slopes that [`VerifyParams::edge_slope_tol`] compares.
@@ -121,6 +128,7 @@ impl Default for VerifyParams {
             edge_reach: 1,
             // The proposals' least blob area (`[pipeline.segmentation] min-area-px`).
             min_rendered_px: 200,
+            crease_mm: 0.0,
         }
     }
 }
@@ -415,6 +423,19 @@ impl Verifier {
                 || n > m + self.params.edge_jump_mm
                 || (fg_inside(dx, dy) && fg.is_some_and(|f| f[i] == 0))
         };
+        // A concave crease at frame pixel (x, y) across the direction (dx, dy).
+        let cm = self.params.crease_mm;
+        let concave = |x: i32, y: i32, dx: i32, dy: i32| {
+            let (z, a, b) = (
+                d(x, y),
+                d(x - k * dx, y - k * dy),
+                d(x + k * dx, y + k * dy),
+            );
+            z > 0.0 && a > 0.0 && b > 0.0 && z - 0.5 * (a + b) > cm
+        };
+        let crease = |dx: i32, dy: i32| {
+            cm > 0.0 && (0..=s).any(|j| concave(fx + j * dx, fy + j * dy, dx, dy))
+        };
         let (mut outside, mut steps) = (0, 0);
         for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
             let (nx, ny) = (lx + dx, ly + dy);
@@ -432,6 +453,7 @@ impl Verifier {
             if ends(i, dx, dy)
                 || (edge(i) && (tol <= 0.0 || parallel(dx, dy)))
                 || (2..=self.params.edge_reach as i32).any(far)
+                || (crease(dx, dy) && fg.is_none_or(|f| f[i] != 0))
             {
                 steps += 1;
             }

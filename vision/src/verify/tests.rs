@@ -476,3 +476,58 @@ fn a_hypothesis_smaller_than_the_least_area_scores_zero() {
     let open = judge(2000.0, 0);
     assert!(open.score > 0.9 && open.plausible, "{open:?}");
 }
+
+/// Concave creases (`crease_mm`): a box resting on a wall, its outline where its sides meet
+/// the wall or step down to it, is supported by the creases there with depth steps not
+/// counted; a plate fitted flush into the flat wall finds none.
+#[test]
+fn a_concave_crease_supports_the_outline_of_a_part_resting_on_a_surface() {
+    let k = Intrinsics::primesense_vga();
+    let block = cuboid(Vec3::new(80.0, 50.0, 35.0));
+    let plate = cuboid(Vec3::new(80.0, 50.0, 2.0));
+    let wall = cuboid(Vec3::new(2000.0, 2000.0, 1.0));
+    let on_wall = Pose::new(DMat3::IDENTITY, DVec3::new(-150.0, 100.0, 800.0 - 18.0));
+    let flush = Pose::new(DMat3::IDENTITY, DVec3::new(150.0, -100.0, 798.0));
+    let out = render(
+        &[
+            RenderObject {
+                mesh: &block,
+                pose: on_wall,
+                albedo: 1.0,
+            },
+            RenderObject {
+                mesh: &wall,
+                pose: Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 800.5)),
+                albedo: 1.0,
+            },
+        ],
+        &k,
+        &Light::default(),
+    );
+    let depth = out.depth.clone();
+    let share = |m: &Mesh, pose: &Pose, crease_mm: f32| {
+        let mut v = Verifier::new(VerifyParams {
+            edge_jump_mm: 1e6,
+            crease_mm,
+            ..VerifyParams::default()
+        });
+        let seen = render(
+            &[RenderObject {
+                mesh: m,
+                pose: *pose,
+                albedo: 1.0,
+            }],
+            &k,
+            &Light::default(),
+        );
+        let b = BBox::of_mask(&seen.mask_of(0)).unwrap();
+        let r = v.verify(m, pose, &depth, &k, &b, None);
+        assert!(r.edge_supported + r.edge_unsupported > 20, "{r:?}");
+        r.edge_supported as f32 / (r.edge_supported + r.edge_unsupported) as f32
+    };
+    assert_eq!(share(&block, &on_wall, 0.0), 0.0);
+    let resting = share(&block, &on_wall, 5.0);
+    assert!(resting > 0.6, "{resting}");
+    let fitted = share(&plate, &flush, 5.0);
+    assert!(fitted < 0.1, "{fitted}");
+}

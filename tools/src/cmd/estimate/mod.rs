@@ -303,6 +303,10 @@ pub struct Args {
     /// this many samples out (1: its neighbour only; docs/ppf.md "Session 11").
     #[arg(long, default_value_t = VerifyParams::default().edge_reach)]
     pub verify_edge_reach: u32,
+    /// Verification: a concave crease of the measured depth deeper than this (mm) across
+    /// an outline sample supports it (0: off; docs/ppf.md "Session 17").
+    #[arg(long, default_value_t = VerifyParams::default().crease_mm)]
+    pub verify_crease_mm: f32,
     /// Verification: the least area (frame pixels) a hypothesis must cover to be scored; a
     /// smaller one scores 0 [default: `[pipeline.segmentation] min-area-px`, 200].
     #[arg(long)]
@@ -499,6 +503,7 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             edge_slope_tol: a.edge_slope_tol,
             fg_inward: a.fg_inward,
             edge_reach: a.verify_edge_reach,
+            crease_mm: a.verify_crease_mm,
             min_rendered_px: a
                 .verify_min_area
                 .unwrap_or(policy::verify_params(p).min_rendered_px),
