@@ -82,7 +82,9 @@ pub struct AcceptArgs {
     /// Threads of the detection.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
-    /// The point-pair model's cap, as the daemon's `[pipeline] ppf-max-points` (0: none).
+    /// The point-pair model's cap to calibrate with (0: none). The file records it (or the
+    /// trial's cap, `--ppf-cap-trial`), and the engine builds the part's model with the
+    /// recorded cap whatever `[pipeline] ppf-max-points` says.
     #[arg(long, default_value_t = 0)]
     pub ppf_max_points: u32,
     /// A part whose point-pair model has more points than this is calibrated twice, with
