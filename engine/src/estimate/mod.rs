@@ -246,7 +246,9 @@ impl Engine {
     /// Reads the acceptance calibration of part `obj_id` from `path` (docs/calibration.md)
     /// and checks that it belongs to the part's bank; from then on the part's reported
     /// scores are confidences ([`crate::calibration::confidence`]). A calibration measured
-    /// with a point-pair model cap of its own rebuilds the part's model with that cap.
+    /// with a point-pair model cap of its own rebuilds the part's model with that cap, from
+    /// the part's rendering mesh: the loaded mesh itself unless [`Self::set_render_cell`]
+    /// clusters it (an experiment switch of `dcspose estimate`; the daemon never does).
     pub fn load_calibration(
         &mut self,
         obj_id: u32,
