@@ -99,6 +99,7 @@ impl Config {
             MAX_RESULT_INSTANCES,
         );
         c.range("pipeline.top-k", p.top_k, 1, 256);
+        c.range("pipeline.ppf-rounds", p.ppf_rounds, 1, 4);
         if p.hypotheses.is_empty() {
             c.issue(
                 "pipeline.hypotheses",

@@ -313,6 +313,7 @@ fn detect_mode_keys_are_checked_and_need_every_parts_mesh() {
             ("pipeline.top-k", Some(16)),
             ("pipeline.rank-direction", Some(18)),
             ("pipeline.rank-frame", Some(19)),
+            ("pipeline.ppf-rounds", Some(20)),
         ],
     );
     let msg = err.to_string();

@@ -78,7 +78,8 @@ pub(crate) fn in_force(
         let pr = &o.proposals.segment;
         out += &format!(
             "; detect: accept {}, top-k {}, max {} instances, hypotheses {}, {} poses, proposals \
-             (max depth {} mm, min area {} px), rank {rank}, support check {}, point-pair cap {}",
+             (max depth {} mm, min area {} px), rank {rank}, support check {}, point-pair cap {}, \
+             {} voting rounds",
             p.accept_score,
             o.top_k,
             o.max_instances,
@@ -94,6 +95,7 @@ pub(crate) fn in_force(
                 0 => "none".to_string(),
                 n => format!("{n} points"),
             },
+            o.pool.rounds,
         );
     }
     out

@@ -180,15 +180,17 @@ pub struct DetectScratch {
     pub(crate) measured: Vec<Option<f64>>,
     /// The frame's foreground (the whole-frame voting's scene, the joint selection's
     /// outline evidence).
-    fg: Option<MaskImage>,
+    pub(crate) fg: Option<MaskImage>,
     /// The colour frame's intensity edges (the joint selection's outline evidence).
     pub(crate) edges: Option<MaskImage>,
     pub(crate) edge_scratch: EdgeScratch,
     /// Joint selection's claimed pixels.
-    claimed: Vec<u8>,
+    pub(crate) claimed: Vec<u8>,
+    /// The foreground a further voting round sees (`PoolOptions::rounds`).
+    pub(crate) rest: Option<MaskImage>,
     /// The foreground's blob filter's scratch (pixels of one blob, its search stack).
-    blob: Vec<u32>,
-    blob_stack: Vec<u32>,
+    pub(crate) blob: Vec<u32>,
+    pub(crate) blob_stack: Vec<u32>,
     /// `tops[j][i]`: part `j`'s best templates for proposal `i`.
     tops: Vec<Vec<TopK>>,
     /// The flat parts' regions ([`crate::flat`]) and `flat_tops[j][i]`: flat part `j`'s
@@ -401,13 +403,29 @@ impl Engine {
                 } else {
                     None
                 };
+                let edges_used = edges.is_some();
                 let evidence = OutlineEvidence {
                     // Computed above for this frame (the joint selection runs).
                     foreground: sc.fg.as_ref(),
                     edges,
                 };
-                self.joint_select(v, &mut sc.found, depth, k, evidence, opts, &mut sc.claimed)?;
+                let po = &opts.pool;
+                let rounds = if po.sources.ppf { po.rounds.max(1) } else { 1 };
+                let explain = (rounds > 1).then_some(po.explain_score);
+                self.joint_select(
+                    v,
+                    &mut sc.found,
+                    depth,
+                    k,
+                    evidence,
+                    opts,
+                    &mut sc.claimed,
+                    explain,
+                )?;
                 tm.verify += t0.elapsed();
+                if rounds > 1 {
+                    self.further_rounds(&mut sc, depth, k, roi, &ids, edges_used, opts, &mut tm)?;
+                }
             }
             Ok(())
         });

@@ -144,6 +144,7 @@ pub fn detect_options(p: &PipelineConfig) -> DetectOptions {
             } else {
                 1.0
             },
+            rounds: p.ppf_rounds,
             ..Default::default()
         },
         verify: verify_params(p),

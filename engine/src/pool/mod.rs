@@ -127,6 +127,20 @@ pub struct PoolOptions {
     /// its face has its whole near outline below the foreground's least height); 0: the
     /// verification's own setting for every part (docs/ppf.md "Session 14").
     pub plate_fg_inward: u32,
+    /// Rounds of the whole-area voting (1: one). Each further round explains away the
+    /// pixels that the instances kept so far explain (those scoring at least
+    /// [`Self::explain_score`]), votes again on the foreground that is left and runs the
+    /// joint selection over the old and the new candidates: in a pile the found parts'
+    /// points no longer pair with a hidden neighbour's (docs/ppf.md "Session 18").
+    pub rounds: u32,
+    /// ...the raw score (the joint selection's, before any calibration) from which a kept
+    /// instance's pixels are explained away...
+    pub explain_score: f32,
+    /// ...and how far (pixels) around each explained pixel the foreground is cleared.
+    pub explain_grow_px: u32,
+    /// A further round also votes within each connected piece of the foreground left, as
+    /// [`Sources::ppf_proposals`] does within a proposal's blob.
+    pub round_blobs: bool,
 }
 
 /// A part is plate-like when its principal thickness is below this share of its
@@ -172,6 +186,10 @@ impl Default for PoolOptions {
             max_behind: 0.1,
             behind_tol_mm: 10.0,
             plate_fg_inward: 4,
+            rounds: 2,
+            explain_score: 0.5,
+            explain_grow_px: 3,
+            round_blobs: true,
         }
     }
 }
@@ -352,7 +370,9 @@ impl Engine {
     }
 
     /// Joint selection over `cands` (see the module header), in place: the survivors,
-    /// best first, with their scores on the common scale.
+    /// best first, with their scores on the common scale. With `explain`, `claimed` is
+    /// left holding the pixels of the survivors scoring at least that (else all of
+    /// theirs).
     #[expect(
         clippy::too_many_arguments,
         reason = "one frame's inputs and the shared scratch"
@@ -366,6 +386,7 @@ impl Engine {
         evidence: OutlineEvidence<'_>,
         opts: &DetectOptions,
         claimed: &mut Vec<u8>,
+        explain: Option<f32>,
     ) -> Result<(), EstimateError> {
         // What the physical support check measures against (every candidate's part's
         // surface points: the point-pair model's, else the mesh's vertices).
@@ -507,6 +528,18 @@ impl Engine {
             opts.min_score,
             claimed,
         );
+        if let Some(least) = explain {
+            // What the next round leaves out: the pixels of the instances kept with at
+            // least `least`.
+            claimed.iter_mut().for_each(|c| *c = 0);
+            for &(i, score) in &chosen {
+                if score >= least {
+                    for &p in &claims[i] {
+                        claimed[p as usize] = 1;
+                    }
+                }
+            }
+        }
         *cands = chosen
             .into_iter()
             .map(|(i, score)| Instance { score, ..cands[i] })
@@ -648,6 +681,10 @@ fn verify_each(
             }
         });
 }
+
+mod rounds;
+
+pub use rounds::{components, explain_away};
 
 #[cfg(test)]
 mod tests;

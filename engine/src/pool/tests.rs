@@ -185,3 +185,69 @@ fn the_projected_box_covers_the_points_and_is_clamped() {
     let behind = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, -570.0));
     assert!(projected_box(&pts, &behind, &k).is_none());
 }
+
+#[test]
+fn explaining_away_clears_each_claimed_cell_and_its_rim_only() {
+    // A 20 x 10 foreground, all set; one claim at (8, 4) on the step-2 grid.
+    let fg = MaskImage {
+        width: 20,
+        height: 10,
+        data: vec![1; 200],
+    };
+    let mut explained = vec![0u8; 200];
+    explained[4 * 20 + 8] = 1;
+    let mut rest = MaskImage::new(1, 1);
+    explain_away(&fg, &explained, 2, 1, &mut rest);
+    assert_eq!((rest.width, rest.height), (20, 10));
+    // The cell (8..10, 4..6) grown by one pixel: 7..11 x 3..7 is cleared, 16 pixels.
+    let cleared: Vec<(usize, usize)> = (0..200)
+        .filter(|&i| rest.data[i] == 0)
+        .map(|i| (i % 20, i / 20))
+        .collect();
+    assert_eq!(cleared.len(), 16);
+    assert!(cleared
+        .iter()
+        .all(|&(x, y)| (7..11).contains(&x) && (3..7).contains(&y)));
+    // A claim at the image's corner is clipped, not wrapped to the next row.
+    let mut corner = vec![0u8; 200];
+    corner[19] = 1;
+    explain_away(&fg, &corner, 2, 1, &mut rest);
+    assert_eq!(rest.data.iter().filter(|&&f| f == 0).count(), 6);
+    assert_eq!(rest.data[20], 1);
+}
+
+#[test]
+fn the_pieces_left_are_the_four_connected_components_of_their_least_area() {
+    // Two 3 x 3 squares and a lone pixel, touching the squares only diagonally.
+    let mut m = MaskImage::new(10, 6);
+    for (x0, y0) in [(0, 0), (5, 2)] {
+        for y in y0..y0 + 3 {
+            for x in x0..x0 + 3 {
+                m.data[y * 10 + x] = 1;
+            }
+        }
+    }
+    m.data[3 * 10 + 3] = 1;
+    let pieces = components(&m, 2);
+    assert_eq!(pieces.len(), 2, "the lone pixel is below the least area");
+    assert_eq!(
+        pieces[0].0,
+        BBox {
+            x: 0,
+            y: 0,
+            w: 3,
+            h: 3
+        }
+    );
+    assert_eq!(
+        pieces[1].0,
+        BBox {
+            x: 5,
+            y: 2,
+            w: 3,
+            h: 3
+        }
+    );
+    assert!(pieces.iter().all(|(_, px)| px.len() == 9));
+    assert_eq!(components(&m, 1).len(), 3);
+}

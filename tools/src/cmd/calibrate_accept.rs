@@ -87,6 +87,10 @@ pub struct AcceptArgs {
     /// recorded cap whatever `[pipeline] ppf-max-points` says.
     #[arg(long, default_value_t = 0)]
     pub ppf_max_points: u32,
+    /// Rounds of the point-pair voting to calibrate with: the daemon's `[pipeline]
+    /// ppf-rounds` (docs/ppf.md "Session 18").
+    #[arg(long, default_value_t = dcspose_config::PipelineConfig::default().ppf_rounds)]
+    pub ppf_rounds: u32,
     /// A part whose point-pair model has more points than this is calibrated twice, with
     /// and without this cap on its model, and the capped model is kept (recorded in the
     /// file, which the engine then builds the part's model with) when the capped
@@ -360,6 +364,7 @@ fn detect_sets(
         let csv = work.join(format!("{}{tag}.csv", set.name));
         let threads = a.threads.to_string();
         let cap = cap.to_string();
+        let rounds = a.ppf_rounds.to_string();
         tool(&[
             "estimate",
             "--dataset",
@@ -380,6 +385,8 @@ fn detect_sets(
             "--no-spin",
             "--ppf-max-points",
             &cap,
+            "--ppf-rounds",
+            &rounds,
             "--model",
             s(&a.model),
             "--ort-lib",

@@ -369,6 +369,18 @@ pub struct Args {
     /// with those already chosen is dropped.
     #[arg(long, default_value_t = PoolOptions::default().max_shared)]
     pub joint_max_shared: f32,
+    /// Rounds of the point-pair voting: each further one explains away the kept
+    /// instances' pixels and votes on the rest (docs/ppf.md "Session 18"); default
+    /// `[pipeline] ppf-rounds` (2).
+    #[arg(long)]
+    pub ppf_rounds: Option<u32>,
+    /// ...explaining away the instances kept with at least this raw score.
+    #[arg(long, default_value_t = PoolOptions::default().explain_score)]
+    pub explain_score: f32,
+    /// ...without voting within each piece of the foreground left (the rest as a whole
+    /// only).
+    #[arg(long)]
+    pub no_round_blobs: bool,
 }
 
 /// The point-pair settings of the command line.
@@ -536,6 +548,9 @@ fn detect_options(a: &Args, p: &PipelineConfig, estimate: EstimateOptions) -> De
             behind_tol_mm: a.behind_tol_mm,
             plate_fg_inward: a.plate_fg_inward,
             max_shared: a.joint_max_shared,
+            rounds: a.ppf_rounds.unwrap_or(p.ppf_rounds),
+            explain_score: a.explain_score,
+            round_blobs: !a.no_round_blobs,
             joint: !a.no_joint,
             foreground_outline: !a.no_foreground_outline,
             joint_edge_weight: a.joint_edge_weight,

@@ -1,0 +1,182 @@
+//! Further rounds of the point-pair voting (`PoolOptions::rounds`, docs/ppf.md "Session
+//! 18"): the pixels of the instances kept so far are explained away, the foreground left
+//! is voted on as a whole and piece by piece, and the joint selection runs again over the
+//! old and the new candidates. In a pile a found part's points no longer pair with a
+//! hidden neighbour's, and a piece the found parts cut off keeps its own clusters.
+
+use dcspose_vision::geometry::Intrinsics;
+use dcspose_vision::image::{BBox, DepthImage, MaskImage};
+use dcspose_vision::proposals::drop_small_components;
+use dcspose_vision::verify::OutlineEvidence;
+use std::time::Instant;
+
+use crate::detect::{verifiers, DetectOptions, DetectScratch, DetectTimings};
+use crate::estimate::{Engine, EstimateError};
+
+impl Engine {
+    /// Rounds 2 to `opts.pool.rounds` over `sc.found`, the first round's joint selection
+    /// (which left in `sc.claimed` the pixels to explain away). `edges_used`: whether
+    /// that selection had `sc.edges` as outline evidence.
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "one frame's inputs and the shared scratch"
+    )]
+    pub(crate) fn further_rounds(
+        &self,
+        sc: &mut DetectScratch,
+        depth: &DepthImage,
+        k: &Intrinsics,
+        roi: Option<BBox>,
+        ids: &[u32],
+        edges_used: bool,
+        opts: &DetectOptions,
+        tm: &mut DetectTimings,
+    ) -> Result<(), EstimateError> {
+        let po = &opts.pool;
+        let (w, h) = (depth.width, depth.height);
+        let rounds = po.rounds;
+        let v = verifiers(&mut sc.verifiers, opts.verify);
+        for round in 1..rounds {
+            // Explain away what the kept instances explain, and vote on the rest;
+            // with nothing explained the rest is what this round voted on.
+            if sc.claimed.iter().all(|&c| c == 0) {
+                break;
+            }
+            let fg = sc.fg.as_ref().expect("computed above");
+            let rest = sc.rest.get_or_insert_with(|| MaskImage::new(w, h));
+            explain_away(fg, &sc.claimed, opts.verify.step, po.explain_grow_px, rest);
+            drop_small_components(
+                &mut rest.data,
+                w as usize,
+                opts.proposals.segment.min_area_px,
+                &mut sc.blob,
+                &mut sc.blob_stack,
+            );
+            if rest.data.iter().all(|&f| f == 0) {
+                break;
+            }
+            let before = sc.found.len();
+            let rest = sc.rest.take().expect("set above");
+            self.ppf_candidates(v, depth, k, &rest, roi, ids, None, opts, tm, &mut sc.found)?;
+            if po.round_blobs {
+                let blob_opts = opts.for_blobs();
+                let min_area = opts.proposals.segment.min_area_px;
+                let mut piece = MaskImage::new(w, h);
+                for (bbox, px) in components(&rest, min_area) {
+                    piece.data.fill(0);
+                    for &p in &px {
+                        piece.data[p as usize] = 1;
+                    }
+                    self.ppf_candidates(
+                        v,
+                        depth,
+                        k,
+                        &piece,
+                        Some(bbox),
+                        ids,
+                        None,
+                        &blob_opts,
+                        tm,
+                        &mut sc.found,
+                    )?;
+                }
+            }
+            sc.rest = Some(rest);
+            if sc.found.len() == before {
+                break;
+            }
+            let t0 = Instant::now();
+            let evidence = OutlineEvidence {
+                foreground: sc.fg.as_ref(),
+                edges: if edges_used { sc.edges.as_ref() } else { None },
+            };
+            let again = (round + 1 < rounds).then_some(po.explain_score);
+            self.joint_select(
+                v,
+                &mut sc.found,
+                depth,
+                k,
+                evidence,
+                opts,
+                &mut sc.claimed,
+                again,
+            )?;
+            tm.verify += t0.elapsed();
+        }
+        Ok(())
+    }
+}
+
+/// The foreground `fg` less the pixels `explained` marks (on the verification's `step`
+/// grid: each marks its `step x step` cell) and `grow` pixels around them, into `rest`:
+/// the scene of a further voting round (`PoolOptions::rounds`).
+pub fn explain_away(fg: &MaskImage, explained: &[u8], step: u32, grow: u32, rest: &mut MaskImage) {
+    let (w, h) = (fg.width as i64, fg.height as i64);
+    rest.width = fg.width;
+    rest.height = fg.height;
+    rest.data.clear();
+    rest.data.extend_from_slice(&fg.data);
+    let (s, g) = (i64::from(step.max(1)), i64::from(grow));
+    for (i, _) in explained.iter().enumerate().filter(|(_, &e)| e != 0) {
+        let (x, y) = (i as i64 % w, i as i64 / w);
+        if y >= h {
+            break;
+        }
+        for yy in (y - g).max(0)..(y + s + g).min(h) {
+            let row = (yy * w) as usize;
+            let (x0, x1) = ((x - g).max(0) as usize, (x + s + g).min(w) as usize);
+            rest.data[row + x0..row + x1].fill(0);
+        }
+    }
+}
+
+/// The 4-connected components of `m` with at least `min_area` pixels: each one's box and
+/// pixels (row-major indices), in the order of their first pixel.
+pub fn components(m: &MaskImage, min_area: usize) -> Vec<(BBox, Vec<u32>)> {
+    let (w, h) = (m.width as usize, m.height as usize);
+    let mut seen = vec![false; m.data.len()];
+    let mut out = Vec::new();
+    let mut stack = Vec::new();
+    for s in 0..m.data.len() {
+        if m.data[s] == 0 || seen[s] {
+            continue;
+        }
+        seen[s] = true;
+        stack.push(s);
+        let mut px = Vec::new();
+        let (mut x0, mut y0, mut x1, mut y1) = (w, h, 0, 0);
+        while let Some(i) = stack.pop() {
+            px.push(i as u32);
+            let (x, y) = (i % w, i / w);
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+            let mut go = |j: usize| {
+                if m.data[j] != 0 && !seen[j] {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            };
+            if x > 0 {
+                go(i - 1);
+            }
+            if x + 1 < w {
+                go(i + 1);
+            }
+            if y > 0 {
+                go(i - w);
+            }
+            if y + 1 < h {
+                go(i + w);
+            }
+        }
+        if px.len() >= min_area {
+            let bbox = BBox {
+                x: x0 as i32,
+                y: y0 as i32,
+                w: (x1 - x0 + 1) as i32,
+                h: (y1 - y0 + 1) as i32,
+            };
+            out.push((bbox, px));
+        }
+    }
+    out
+}
