@@ -603,9 +603,11 @@ fn detect_finds_every_bracket_without_a_box() {
     assert_eq!(inst.template, 37);
     assert!(inst.score > 0.8, "{inst:?}");
     // Point pairs alone, one cluster and one refinement per part and vote: over the whole
-    // frame the two brackets' votes compete and one instance comes out; within each
-    // proposal's blob each bracket keeps its own peak, and both are found.
-    let ppf_only = |scene: bool, blobs: bool| DetectOptions {
+    // frame in one round the two brackets' votes compete and one instance comes out; a
+    // second round, on what the first one's bracket leaves, finds the other (docs/ppf.md
+    // "Session 18"); within each proposal's blob each bracket keeps its own peak, and
+    // both are found in one round.
+    let ppf_only = |scene: bool, blobs: bool, rounds: u32| DetectOptions {
         pool: PoolOptions {
             sources: Sources {
                 templates: false,
@@ -620,6 +622,7 @@ fn detect_finds_every_bracket_without_a_box() {
             refine_per_part: 1,
             proposal_hypotheses: 1,
             proposal_refine: 1,
+            rounds,
             ..PoolOptions::default()
         },
         estimate: EstimateOptions {
@@ -629,17 +632,23 @@ fn detect_finds_every_bracket_without_a_box() {
         ..opts.clone()
     };
     let whole = est
-        .detect(&rgb, &depth, &k, None, &[], &ppf_only(true, false))
+        .detect(&rgb, &depth, &k, None, &[], &ppf_only(true, false, 1))
         .unwrap();
     assert_eq!(whole.instances.len(), 1, "{:?}", whole.instances);
-    let blobs = est
-        .detect(&rgb, &depth, &k, None, &[], &ppf_only(false, true))
+    let twice = est
+        .detect(&rgb, &depth, &k, None, &[], &ppf_only(true, false, 2))
         .unwrap();
-    assert_eq!(blobs.instances.len(), 2, "{:?}", blobs.instances);
-    for (inst, truth) in blobs.instances.iter().zip(&truths) {
-        let dr = rotation_angle_deg(&inst.pose.r, &truth.r);
-        let dt = (inst.pose.t - truth.t).length();
-        assert!(dr < 2.0 && dt < 5.0, "{dr} deg, {dt} mm: {inst:?}");
+    let blobs = est
+        .detect(&rgb, &depth, &k, None, &[], &ppf_only(false, true, 1))
+        .unwrap();
+    for found in [&twice, &blobs] {
+        assert_eq!(found.instances.len(), 2, "{:?}", found.instances);
+        // Each bracket once (the order is the nearest first).
+        for (inst, truth) in found.instances.iter().zip(&truths) {
+            let dr = rotation_angle_deg(&inst.pose.r, &truth.r);
+            let dt = (inst.pose.t - truth.t).length();
+            assert!(dr < 2.0 && dt < 5.0, "{dr} deg, {dt} mm: {inst:?}");
+        }
     }
     let (rgb, depth, _) = scene(false);
     let det = est.detect(&rgb, &depth, &k, None, &[], &opts).unwrap();

@@ -12,6 +12,8 @@
 //!   recording the measured pixels it explains; best first, a candidate that explains
 //!   mostly pixels a better one took is dropped, and the others lose the share they
 //!   share (Aldoma et al. 2012's global verification, greedy).
+//! - Further rounds (`rounds.rs`, [`PoolOptions::rounds`]): the kept instances' pixels
+//!   are explained away and the point pairs vote again on the rest.
 
 use std::time::Instant;
 
