@@ -626,10 +626,10 @@ pub struct PipelineConfig {
     /// the parts with the same value (`dcspose calibrate accept --ppf-max-points`).
     pub ppf_max_points: u32,
     /// Detect mode: rounds of the point-pair voting (1 to 4). Each round after the first
-    /// explains away the pixels of the instances kept so far and votes again on the rest
-    /// of the work area and within each of its pieces: parts hidden by their neighbours'
-    /// votes in a pile are found, at about twice the time of a pile image (docs/ppf.md
-    /// "Session 18"). 1 is the detection before session 18. Calibrate with the same value.
+    /// explains away the pixels of the instances kept so far and votes again on the
+    /// pieces of the foreground that border them, together and one by one: parts hidden
+    /// by their neighbours' votes in a pile are found (docs/ppf.md "Session 18"). 1 is the
+    /// detection before session 18. Calibrate with the same value.
     pub ppf_rounds: u32,
     /// Refine the pose against the depth (ICP) after matching.
     pub refine: bool,

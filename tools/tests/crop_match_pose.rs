@@ -603,10 +603,10 @@ fn detect_finds_every_bracket_without_a_box() {
     assert_eq!(inst.template, 37);
     assert!(inst.score > 0.8, "{inst:?}");
     // Point pairs alone, one cluster and one refinement per part and vote: over the whole
-    // frame in one round the two brackets' votes compete and one instance comes out; a
-    // second round, on what the first one's bracket leaves, finds the other (docs/ppf.md
-    // "Session 18"); within each proposal's blob each bracket keeps its own peak, and
-    // both are found in one round.
+    // frame the two brackets' votes compete and one instance comes out. A second round
+    // votes only on pieces that border what the first one explained (docs/ppf.md
+    // "Session 18"): the other bracket stands apart, so it changes nothing. Within each
+    // proposal's blob each bracket keeps its own peak, and both are found.
     let ppf_only = |scene: bool, blobs: bool, rounds: u32| DetectOptions {
         pool: PoolOptions {
             sources: Sources {
@@ -638,17 +638,16 @@ fn detect_finds_every_bracket_without_a_box() {
     let twice = est
         .detect(&rgb, &depth, &k, None, &[], &ppf_only(true, false, 2))
         .unwrap();
+    assert_eq!(twice.instances.len(), 1, "{:?}", twice.instances);
+    assert_eq!(twice.instances[0].pose, whole.instances[0].pose);
     let blobs = est
         .detect(&rgb, &depth, &k, None, &[], &ppf_only(false, true, 1))
         .unwrap();
-    for found in [&twice, &blobs] {
-        assert_eq!(found.instances.len(), 2, "{:?}", found.instances);
-        // Each bracket once (the order is the nearest first).
-        for (inst, truth) in found.instances.iter().zip(&truths) {
-            let dr = rotation_angle_deg(&inst.pose.r, &truth.r);
-            let dt = (inst.pose.t - truth.t).length();
-            assert!(dr < 2.0 && dt < 5.0, "{dr} deg, {dt} mm: {inst:?}");
-        }
+    assert_eq!(blobs.instances.len(), 2, "{:?}", blobs.instances);
+    for (inst, truth) in blobs.instances.iter().zip(&truths) {
+        let dr = rotation_angle_deg(&inst.pose.r, &truth.r);
+        let dt = (inst.pose.t - truth.t).length();
+        assert!(dr < 2.0 && dt < 5.0, "{dr} deg, {dt} mm: {inst:?}");
     }
     let (rgb, depth, _) = scene(false);
     let det = est.detect(&rgb, &depth, &k, None, &[], &opts).unwrap();

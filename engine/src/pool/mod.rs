@@ -13,7 +13,7 @@
 //!   mostly pixels a better one took is dropped, and the others lose the share they
 //!   share (Aldoma et al. 2012's global verification, greedy).
 //! - Further rounds (`rounds.rs`, [`PoolOptions::rounds`]): the kept instances' pixels
-//!   are explained away and the point pairs vote again on the rest.
+//!   are explained away and the point pairs vote again on the pieces that border them.
 
 use std::time::Instant;
 
@@ -686,7 +686,7 @@ fn verify_each(
 
 mod rounds;
 
-pub use rounds::{components, explain_away};
+pub use rounds::{components, explain_away, touched_pieces};
 
 #[cfg(test)]
 mod tests;

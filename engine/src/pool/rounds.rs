@@ -52,7 +52,10 @@ impl Engine {
                 &mut sc.blob,
                 &mut sc.blob_stack,
             );
-            if rest.data.iter().all(|&f| f == 0) {
+            // Only the pieces that border what was explained away: a blob no kept
+            // instance touches is the scene this round already voted on.
+            let pieces = touched_pieces(fg, rest, opts.proposals.segment.min_area_px);
+            if pieces.is_empty() {
                 break;
             }
             let before = sc.found.len();
@@ -60,9 +63,8 @@ impl Engine {
             self.ppf_candidates(v, depth, k, &rest, roi, ids, None, opts, tm, &mut sc.found)?;
             if po.round_blobs {
                 let blob_opts = opts.for_blobs();
-                let min_area = opts.proposals.segment.min_area_px;
                 let mut piece = MaskImage::new(w, h);
-                for (bbox, px) in components(&rest, min_area) {
+                for (bbox, px) in pieces {
                     piece.data.fill(0);
                     for &p in &px {
                         piece.data[p as usize] = 1;
@@ -128,6 +130,36 @@ pub fn explain_away(fg: &MaskImage, explained: &[u8], step: u32, grow: u32, rest
             rest.data[row + x0..row + x1].fill(0);
         }
     }
+}
+
+/// The pieces of `rest` (the foreground `fg` less what was explained away) of at least
+/// `min_area` pixels that border an explained pixel (set in `fg`, clear in `rest`), as
+/// [`components`] gives them; every other piece is cleared from `rest`.
+pub fn touched_pieces(
+    fg: &MaskImage,
+    rest: &mut MaskImage,
+    min_area: usize,
+) -> Vec<(BBox, Vec<u32>)> {
+    let w = rest.width as usize;
+    let n = rest.data.len();
+    let explained = |j: usize| fg.data[j] != 0 && rest.data[j] == 0;
+    let (touched, untouched): (Vec<_>, Vec<_>) =
+        components(rest, min_area).into_iter().partition(|(_, px)| {
+            px.iter().any(|&p| {
+                let i = p as usize;
+                let (x, y) = (i % w, i / w);
+                (x > 0 && explained(i - 1))
+                    || (x + 1 < w && explained(i + 1))
+                    || (y > 0 && explained(i - w))
+                    || (i + w < n && explained(i + w))
+            })
+        });
+    for (_, px) in untouched {
+        for p in px {
+            rest.data[p as usize] = 0;
+        }
+    }
+    touched
 }
 
 /// The 4-connected components of `m` with at least `min_area` pixels: each one's box and

@@ -251,3 +251,38 @@ fn the_pieces_left_are_the_four_connected_components_of_their_least_area() {
     assert!(pieces.iter().all(|(_, px)| px.len() == 9));
     assert_eq!(components(&m, 1).len(), 3);
 }
+
+#[test]
+fn only_the_pieces_bordering_what_was_explained_are_voted_on_again() {
+    // The foreground: a 6 x 3 bar (an instance explained away on its left half, its right
+    // half left) and a separate 3 x 3 square no instance touched.
+    let mut fg = MaskImage::new(12, 4);
+    for y in 0..3 {
+        for x in 0..6 {
+            fg.data[y * 12 + x] = 1;
+        }
+        for x in 9..12 {
+            fg.data[y * 12 + x] = 1;
+        }
+    }
+    let mut rest = fg.clone();
+    for y in 0..3 {
+        for x in 0..3 {
+            rest.data[y * 12 + x] = 0;
+        }
+    }
+    let pieces = touched_pieces(&fg, &mut rest, 2);
+    assert_eq!(pieces.len(), 1);
+    assert_eq!(
+        pieces[0].0,
+        BBox {
+            x: 3,
+            y: 0,
+            w: 3,
+            h: 3
+        }
+    );
+    // The untouched square is no longer in the rest; the bar's right half is.
+    assert!((0..3).all(|y| (9..12).all(|x| rest.data[y * 12 + x] == 0)));
+    assert_eq!(rest.data.iter().filter(|&&f| f != 0).count(), 9);
+}

@@ -370,15 +370,14 @@ pub struct Args {
     #[arg(long, default_value_t = PoolOptions::default().max_shared)]
     pub joint_max_shared: f32,
     /// Rounds of the point-pair voting: each further one explains away the kept
-    /// instances' pixels and votes on the rest (docs/ppf.md "Session 18"); default
-    /// `[pipeline] ppf-rounds` (2).
+    /// instances' pixels and votes on the pieces left that border them (docs/ppf.md
+    /// "Session 18"); default `[pipeline] ppf-rounds` (2).
     #[arg(long)]
     pub ppf_rounds: Option<u32>,
     /// ...explaining away the instances kept with at least this raw score.
     #[arg(long, default_value_t = PoolOptions::default().explain_score)]
     pub explain_score: f32,
-    /// ...without voting within each piece of the foreground left (the rest as a whole
-    /// only).
+    /// ...without voting within each of those pieces (only on all of them together).
     #[arg(long)]
     pub no_round_blobs: bool,
 }
