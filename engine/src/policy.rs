@@ -133,12 +133,7 @@ pub fn detect_options(p: &PipelineConfig) -> DetectOptions {
             ..base
         },
         pool: PoolOptions {
-            sources: Sources {
-                templates: p.hypotheses.contains(&HypothesisSource::Templates),
-                ppf: p.hypotheses.contains(&HypothesisSource::Ppf),
-                ppf_proposals: p.hypotheses.contains(&HypothesisSource::PpfProposals),
-                flat: p.hypotheses.contains(&HypothesisSource::Flat),
-            },
+            sources: sources(p),
             max_behind: if p.support_check {
                 PoolOptions::default().max_behind
             } else {
@@ -149,6 +144,16 @@ pub fn detect_options(p: &PipelineConfig) -> DetectOptions {
         },
         verify: verify_params(p),
         ..DetectOptions::default()
+    }
+}
+
+/// The hypothesis sources of `[pipeline] hypotheses`.
+pub fn sources(p: &PipelineConfig) -> Sources {
+    Sources {
+        templates: p.hypotheses.contains(&HypothesisSource::Templates),
+        ppf: p.hypotheses.contains(&HypothesisSource::Ppf),
+        ppf_proposals: p.hypotheses.contains(&HypothesisSource::PpfProposals),
+        flat: p.hypotheses.contains(&HypothesisSource::Flat),
     }
 }
 
