@@ -189,8 +189,8 @@ pub struct DetectScratch {
     /// The foreground a further voting round sees (`PoolOptions::rounds`).
     pub(crate) rest: Option<MaskImage>,
     /// The foreground's blob filter's scratch (pixels of one blob, its search stack).
-    pub(crate) blob: Vec<u32>,
-    pub(crate) blob_stack: Vec<u32>,
+    blob: Vec<u32>,
+    blob_stack: Vec<u32>,
     /// `tops[j][i]`: part `j`'s best templates for proposal `i`.
     tops: Vec<Vec<TopK>>,
     /// The flat parts' regions ([`crate::flat`]) and `flat_tops[j][i]`: flat part `j`'s

@@ -131,16 +131,17 @@ pub struct PoolOptions {
     pub plate_fg_inward: u32,
     /// Rounds of the whole-area voting (1: one). Each further round explains away the
     /// pixels that the instances kept so far explain (those scoring at least
-    /// [`Self::explain_score`]), votes again on the foreground that is left and runs the
-    /// joint selection over the old and the new candidates: in a pile the found parts'
-    /// points no longer pair with a hidden neighbour's (docs/ppf.md "Session 18").
+    /// [`Self::explain_score`]), votes again on the pieces of the foreground left that
+    /// border them and runs the joint selection over the old and the new candidates: in a
+    /// pile the found parts' points no longer pair with a hidden neighbour's (docs/ppf.md
+    /// "Session 18").
     pub rounds: u32,
     /// ...the raw score (the joint selection's, before any calibration) from which a kept
     /// instance's pixels are explained away...
     pub explain_score: f32,
     /// ...and how far (pixels) around each explained pixel the foreground is cleared.
     pub explain_grow_px: u32,
-    /// A further round also votes within each connected piece of the foreground left, as
+    /// A further round also votes within each of those pieces on its own, as
     /// [`Sources::ppf_proposals`] does within a proposal's blob.
     pub round_blobs: bool,
 }

@@ -1,12 +1,11 @@
 //! Further rounds of the point-pair voting (`PoolOptions::rounds`, docs/ppf.md "Session
-//! 18"): the pixels of the instances kept so far are explained away, the foreground left
-//! is voted on as a whole and piece by piece, and the joint selection runs again over the
-//! old and the new candidates. In a pile a found part's points no longer pair with a
+//! 18"): the pixels of the instances kept so far are explained away, the pieces of the
+//! foreground left that border them are voted on together and one by one, and the joint
+//! selection runs again over the old and the new candidates. In a pile a found part's points no longer pair with a
 //! hidden neighbour's, and a piece the found parts cut off keeps its own clusters.
 
 use dcspose_vision::geometry::Intrinsics;
-use dcspose_vision::image::{BBox, DepthImage, MaskImage};
-use dcspose_vision::proposals::drop_small_components;
+use dcspose_vision::image::{neighbours4, BBox, DepthImage, MaskImage};
 use dcspose_vision::verify::OutlineEvidence;
 use std::time::Instant;
 
@@ -45,15 +44,8 @@ impl Engine {
             let fg = sc.fg.as_ref().expect("computed above");
             let rest = sc.rest.get_or_insert_with(|| MaskImage::new(w, h));
             explain_away(fg, &sc.claimed, opts.verify.step, po.explain_grow_px, rest);
-            drop_small_components(
-                &mut rest.data,
-                w as usize,
-                opts.proposals.segment.min_area_px,
-                &mut sc.blob,
-                &mut sc.blob_stack,
-            );
-            // Only the pieces that border what was explained away: a blob no kept
-            // instance touches is the scene this round already voted on.
+            // Only the pieces of the least area that border what was explained away: a
+            // blob no kept instance touches is the scene this round already voted on.
             let pieces = touched_pieces(fg, rest, opts.proposals.segment.min_area_px);
             if pieces.is_empty() {
                 break;
@@ -65,10 +57,7 @@ impl Engine {
                 let blob_opts = opts.for_blobs();
                 let mut piece = MaskImage::new(w, h);
                 for (bbox, px) in pieces {
-                    piece.data.fill(0);
-                    for &p in &px {
-                        piece.data[p as usize] = 1;
-                    }
+                    px.iter().for_each(|&p| piece.data[p as usize] = 1);
                     self.ppf_candidates(
                         v,
                         depth,
@@ -81,6 +70,7 @@ impl Engine {
                         tm,
                         &mut sc.found,
                     )?;
+                    px.iter().for_each(|&p| piece.data[p as usize] = 0);
                 }
             }
             sc.rest = Some(rest);
@@ -134,30 +124,24 @@ pub fn explain_away(fg: &MaskImage, explained: &[u8], step: u32, grow: u32, rest
 
 /// The pieces of `rest` (the foreground `fg` less what was explained away) of at least
 /// `min_area` pixels that border an explained pixel (set in `fg`, clear in `rest`), as
-/// [`components`] gives them; every other piece is cleared from `rest`.
+/// [`components`] gives them; `rest` is left holding those pieces only.
 pub fn touched_pieces(
     fg: &MaskImage,
     rest: &mut MaskImage,
     min_area: usize,
 ) -> Vec<(BBox, Vec<u32>)> {
-    let w = rest.width as usize;
-    let n = rest.data.len();
+    let (w, h) = (rest.width as usize, rest.height as usize);
     let explained = |j: usize| fg.data[j] != 0 && rest.data[j] == 0;
-    let (touched, untouched): (Vec<_>, Vec<_>) =
-        components(rest, min_area).into_iter().partition(|(_, px)| {
-            px.iter().any(|&p| {
-                let i = p as usize;
-                let (x, y) = (i % w, i / w);
-                (x > 0 && explained(i - 1))
-                    || (x + 1 < w && explained(i + 1))
-                    || (y > 0 && explained(i - w))
-                    || (i + w < n && explained(i + w))
-            })
-        });
-    for (_, px) in untouched {
-        for p in px {
-            rest.data[p as usize] = 0;
-        }
+    let touched: Vec<_> = components(rest, min_area)
+        .into_iter()
+        .filter(|(_, px)| {
+            px.iter()
+                .any(|&p| neighbours4(p as usize, w, h).any(explained))
+        })
+        .collect();
+    rest.data.fill(0);
+    for (_, px) in &touched {
+        px.iter().for_each(|&p| rest.data[p as usize] = 1);
     }
     touched
 }
@@ -181,23 +165,11 @@ pub fn components(m: &MaskImage, min_area: usize) -> Vec<(BBox, Vec<u32>)> {
             px.push(i as u32);
             let (x, y) = (i % w, i / w);
             (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
-            let mut go = |j: usize| {
+            for j in neighbours4(i, w, h) {
                 if m.data[j] != 0 && !seen[j] {
                     seen[j] = true;
                     stack.push(j);
                 }
-            };
-            if x > 0 {
-                go(i - 1);
-            }
-            if x + 1 < w {
-                go(i + 1);
-            }
-            if y > 0 {
-                go(i - w);
-            }
-            if y + 1 < h {
-                go(i + w);
             }
         }
         if px.len() >= min_area {
