@@ -15,6 +15,7 @@
 //! The result is a fixed-capacity list ([`MAX_INSTANCES`]); scratch buffers live in the
 //! estimator ([`DetectScratch`]) and are sized on the first frame of a size.
 
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use dcspose_vision::edges::{rgb_edges, EdgeScratch};
@@ -25,7 +26,7 @@ use dcspose_vision::matching::TopK;
 use dcspose_vision::mesh::Mesh;
 use dcspose_vision::proposals::{drop_small_components, Proposal, ProposalParams, Proposer};
 use dcspose_vision::rank::{rank, suppress, Candidate, Strategy};
-use dcspose_vision::verify::{OutlineEvidence, Verification, Verifier, VerifyParams};
+use dcspose_vision::verify::{OutlineEvidence, RenderCache, Verification, Verifier, VerifyParams};
 use glam::DVec3;
 
 use crate::estimate::{guarded_icp, Engine, EstimateError, EstimateOptions, Refine};
@@ -165,6 +166,9 @@ pub struct DetectScratch {
     proposer: Option<Proposer>,
     /// One verifier per thread of rayon's pool (hypotheses are verified in parallel).
     pub(crate) verifiers: Vec<Verifier>,
+    /// The renders of one [`Engine::detect`] call, shared by its verifiers (kept nothing
+    /// between calls).
+    renders: Arc<RenderCache>,
     proposals: Vec<Proposal>,
     mask: Option<MaskImage>,
     pub(crate) found: Vec<Instance>,
@@ -224,6 +228,11 @@ impl Engine {
         self.check_parts(parts)?;
         let (w, h) = (depth.width, depth.height);
         let mut sc = std::mem::take(&mut self.detect);
+        // This frame's renders at the full step, for the joint selection's second look.
+        sc.renders.reset(opts.verify.step.max(1));
+        for v in verifiers(&mut sc.verifiers, opts.verify) {
+            v.set_cache(Some(Arc::clone(&sc.renders)));
+        }
         let t0 = Instant::now();
         let rebuild = sc
             .proposer
@@ -445,6 +454,7 @@ impl Engine {
         }
         tm.rank = t0.elapsed();
         sc.mask = Some(mask);
+        sc.renders.reset(0);
         self.detect = sc;
         out?;
         tm.total = t_start.elapsed();
@@ -565,6 +575,16 @@ impl Engine {
             .collect()
     }
 
+    /// Each hypothesis' part screening mesh ([`Engine::screen_mesh`]), in order.
+    fn screen_meshes_of(&self, hyp: &[Instance]) -> Result<Vec<&Mesh>, EstimateError> {
+        hyp.iter()
+            .map(|h| {
+                self.screen_mesh(h.obj_id)
+                    .ok_or(EstimateError::NoMesh(h.obj_id))
+            })
+            .collect()
+    }
+
     fn ids_or_all(&self, parts: &[u32]) -> Vec<u32> {
         if parts.is_empty() {
             self.part_ids()
@@ -648,7 +668,12 @@ impl Engine {
             bbox: &bbox,
             mask,
         };
-        let meshes = self.meshes_of(hyp)?;
+        // Two stages: the coarse one renders each part's screening mesh.
+        let meshes = if two_stage {
+            self.screen_meshes_of(hyp)?
+        } else {
+            self.meshes_of(hyp)?
+        };
         verify_all(verifiers, coarse, hyp, &meshes, &frame);
         // Best first; among equal scores the earlier (better matched) hypothesis.
         hyp.sort_by(|a, b| b.score.total_cmp(&a.score));

@@ -80,6 +80,33 @@ pub fn render_mesh(mesh: Mesh, cell_mm: f32, diameter: f64) -> Mesh {
     }
 }
 
+/// The cell (mm) of the vertex clustering that gives a part's *screening* mesh: the mesh
+/// the coarse verification (twice the step: every template and point-pair hypothesis,
+/// before the best go on to ICP and the full-step verification) renders with. At most
+/// [`SCREEN_CELL_REL`] of the part's diameter. The final scores, and so the acceptance
+/// calibration, come from the rendering mesh ([`render_mesh`]); the screen only decides
+/// which hypotheses reach them. 0: the screen renders the rendering mesh.
+pub const SCREEN_CELL_MM: f32 = 2.0;
+
+/// The screening cell's bound, a fraction of the part's diameter (a small part keeps its
+/// detail).
+pub const SCREEN_CELL_REL: f32 = 1.0 / 50.0;
+
+/// The screening mesh of a part whose rendering mesh is `mesh` and diameter `diameter`
+/// (mm): `mesh` clustered in cells of `cell_mm` (at most [`SCREEN_CELL_REL`] of the
+/// diameter) when that leaves at most three quarters of its faces, else `None` (the
+/// screen renders `mesh` itself). At the screen's step (4 frame pixels, 4-7 mm at 0.6-1 m
+/// on a VGA camera) no vertex moves by more than the cell's diagonal (3.5 mm at 2 mm),
+/// under one screen pixel and within the verification's 8 mm depth tolerance.
+pub fn screening_mesh(mesh: &Mesh, cell_mm: f32, diameter: f64) -> Option<Mesh> {
+    let cell = cell_mm.min(diameter as f32 * SCREEN_CELL_REL);
+    if cell.is_nan() || cell <= 0.0 {
+        return None;
+    }
+    let coarse = cluster_vertices(mesh, cell);
+    (!coarse.faces.is_empty() && coarse.faces.len() * 4 <= mesh.faces.len() * 3).then_some(coarse)
+}
+
 /// One part: its bank, search plan and (optionally) mesh.
 #[derive(Debug)]
 struct Part {
@@ -88,6 +115,8 @@ struct Part {
     plan: Option<SearchPlan>,
     screen: Screen,
     mesh: Option<Mesh>,
+    /// The coarse verification's mesh, where it differs from `mesh` ([`screening_mesh`]).
+    screen_mesh: Option<Mesh>,
     /// The point-pair model (built from the mesh when the bank is added with one).
     ppf: Option<dcspose_vision::ppf::PpfModel>,
     /// The acceptance calibration (the reported scores are its confidences).
@@ -145,6 +174,8 @@ pub struct Engine {
     /// The cell (mm) of the vertex clustering that gives a part's rendering mesh
     /// ([`Self::set_render_cell`]).
     render_cell_mm: f32,
+    /// The cell (mm) of the screening mesh ([`Self::set_screen_cell`]).
+    screen_cell_mm: f32,
 }
 
 impl Engine {
@@ -170,6 +201,7 @@ impl Engine {
             detect: crate::detect::DetectScratch::default(),
             ppf_params: dcspose_vision::ppf::PpfParams::default(),
             render_cell_mm: RENDER_CELL_MM,
+            screen_cell_mm: SCREEN_CELL_MM,
             extractor,
             parts: BTreeMap::new(),
             segment_params: segment,
@@ -219,13 +251,15 @@ impl Engine {
             }
         }
         let screen = Screen::build(&bank.templates()?, info.grid as usize)?;
-        let (ppf, mesh) = match mesh {
+        let (ppf, mesh, screen_mesh) = match mesh {
             Some(m) => {
                 let d = dcspose_vision::mesh::info::mesh_info(&m).map_or(0.0, |i| i.diameter);
                 let model = crate::pool::build_model(&m, d, self.ppf_params)?;
-                (Some(model), Some(render_mesh(m, self.render_cell_mm, d)))
+                let m = render_mesh(m, self.render_cell_mm, d);
+                let coarse = screening_mesh(&m, self.screen_cell_mm, d);
+                (Some(model), Some(m), coarse)
             }
-            None => (None, None),
+            None => (None, None, None),
         };
         let id = info.object_id;
         self.parts.insert(
@@ -236,6 +270,7 @@ impl Engine {
                 plan,
                 screen,
                 mesh,
+                screen_mesh,
                 ppf,
                 calibration: None,
             },
@@ -492,6 +527,19 @@ impl Engine {
         self.parts.get(&obj_id).and_then(|p| p.mesh.as_ref())
     }
 
+    /// The cell (mm) of the screening mesh of the parts added from now on (0: the screen
+    /// renders the rendering mesh). See [`screening_mesh`].
+    pub fn set_screen_cell(&mut self, cell_mm: f32) {
+        self.screen_cell_mm = cell_mm;
+    }
+
+    /// The mesh a loaded part's coarse verification renders ([`screening_mesh`], else
+    /// [`Self::mesh`]).
+    pub fn screen_mesh(&self, obj_id: u32) -> Option<&Mesh> {
+        let p = self.parts.get(&obj_id)?;
+        p.screen_mesh.as_ref().or(p.mesh.as_ref())
+    }
+
     /// Crops `bbox` (and `mask`) of the frame, normalises it by `variant` and extracts the
     /// query features (quantised, cell-major) into the estimator's query buffer; returns
     /// the preprocess and extract times. Every part's search then uses that query.
@@ -620,6 +668,65 @@ mod tests {
         for s in [Search::Exact, c2f, Search::Screen { n: 7 }] {
             assert_eq!(s.for_bank(21_672), s);
             assert_eq!(s.for_bank(3), s);
+        }
+    }
+
+    /// The screening mesh: a fine part screens with a small share of its faces and scores
+    /// as its rendering mesh does at the screen's step; a small part's cell is bounded by
+    /// its diameter; a coarse part and cell 0 have none.
+    #[test]
+    fn a_fine_part_screens_with_few_faces_and_the_same_score() {
+        use dcspose_vision::geometry::{Intrinsics, Pose};
+        use dcspose_vision::image::BBox;
+        use dcspose_vision::mesh::primitives::{cuboid, uv_sphere};
+        use dcspose_vision::render::render_depth;
+        use dcspose_vision::verify::{Verifier, VerifyParams};
+        use glam::{DMat3, DVec3};
+        // 100 mm across, rings 0.5 mm apart: about 180,000 faces; 2 mm cells.
+        let fine = uv_sphere(50.0, 300, 300);
+        let screen = screening_mesh(&fine, SCREEN_CELL_MM, 100.0).expect("a screening mesh");
+        assert!(
+            screen.faces.len() * 5 < fine.faces.len(),
+            "{} of {} faces",
+            screen.faces.len(),
+            fine.faces.len()
+        );
+        assert_eq!(screening_mesh(&fine, 0.0, 100.0), None);
+        let boxed = cuboid(glam::Vec3::new(80.0, 50.0, 35.0));
+        assert_eq!(screening_mesh(&boxed, SCREEN_CELL_MM, 102.0), None);
+        // 20 mm across: cells of 0.4 mm, not 2 mm (a small part keeps its detail).
+        let small = uv_sphere(10.0, 100, 100);
+        let kept = screening_mesh(&small, 2.0, 20.0).map_or(small.faces.len(), |m| m.faces.len());
+        assert!(
+            kept > 4 * cluster_vertices(&small, 2.0).faces.len(),
+            "{kept}"
+        );
+        // The measurement is the fine mesh's own depth; the true pose and one 6 mm off
+        // (under the 8 mm tolerance: a partial score) score alike with either mesh.
+        let k = Intrinsics::primesense_vga();
+        let truth = Pose::new(DMat3::IDENTITY, DVec3::new(20.0, -10.0, 700.0));
+        let depth = render_depth(&fine, &truth, &k);
+        let bbox = BBox {
+            x: 250,
+            y: 170,
+            w: 120,
+            h: 120,
+        };
+        let mut v = Verifier::new(VerifyParams {
+            step: 4,
+            ..VerifyParams::default()
+        });
+        for off in [0.0, 6.0, 12.0] {
+            let pose = Pose::new(DMat3::IDENTITY, truth.t + DVec3::new(off, 0.0, off));
+            let a = v.verify(&fine, &pose, &depth, &k, &bbox, None);
+            let b = v.verify(&screen, &pose, &depth, &k, &bbox, None);
+            assert!(a.rendered > 100, "{a:?}");
+            assert!(
+                (a.score - b.score).abs() < 0.03,
+                "offset {off} mm: {} against {}",
+                a.score,
+                b.score
+            );
         }
     }
 

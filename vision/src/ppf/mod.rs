@@ -402,7 +402,6 @@ impl PpfModel {
                         let alpha_bin = (alpha_s as usize * n_alpha) >> 16;
                         let bins = q.bins(&f);
                         let entries = |key: usize| keyed(&self.offsets, &self.entries, key);
-                        let cell = |e: &Entry| cell(e, alpha_s, n_alpha);
                         if p.spread {
                             // Neighbouring bins may hold the same model pair's cell: one
                             // vote per scene pair and cell.
@@ -410,18 +409,14 @@ impl PpfModel {
                                 if p.skip_repeats && !seen.first(key, alpha_bin) {
                                     return;
                                 }
-                                for e in entries(key) {
-                                    acc.vote_once(cell(e));
-                                }
+                                acc.cast_once(entries(key), alpha_s, n_alpha);
                             });
                         } else {
                             let key = q.key(bins);
                             if p.skip_repeats && !seen.first(key, alpha_bin) {
                                 continue;
                             }
-                            for e in entries(key) {
-                                acc.vote(cell(e));
-                            }
+                            acc.cast(entries(key), alpha_s, n_alpha);
                         }
                     }
                     if !self.s2b_entries.is_empty() {
@@ -437,9 +432,8 @@ impl PpfModel {
                             let alpha_s = turn16(angle_about_x(&rs, t.p - s.p));
                             let bins = q.bins(&f);
                             let mut cast = |key: usize| {
-                                for e in keyed(&self.s2b_offsets, &self.s2b_entries, key) {
-                                    acc.vote_once(cell(e, alpha_s, n_alpha));
-                                }
+                                let list = keyed(&self.s2b_offsets, &self.s2b_entries, key);
+                                acc.cast_once(list, alpha_s, n_alpha);
                             };
                             if p.spread {
                                 q.spread(&f, bins, &mut cast);
@@ -534,22 +528,30 @@ impl Accumulator {
         self.pair += 1;
     }
 
-    /// One vote in `cell`, whatever this pair cast before.
-    #[inline(always)]
-    fn vote(&mut self, cell: usize) {
-        let c = &mut self.cells[cell];
-        if *c & Self::VOTES != Self::VOTES {
-            *c += 1;
+    /// One vote for every model pair of `entries` at the scene angle `alpha_s` ([`cell`]),
+    /// whatever this pair cast before: the hot loop of the voting, its state in locals
+    /// rather than behind the closures' references.
+    #[inline]
+    fn cast(&mut self, entries: &[Entry], alpha_s: u16, n_alpha: usize) {
+        let cells = self.cells.as_mut_slice();
+        for e in entries {
+            let c = &mut cells[cell(e, alpha_s, n_alpha)];
+            *c += u32::from(*c & Self::VOTES != Self::VOTES);
         }
     }
 
-    /// One vote in `cell` unless this pair has voted there already.
-    #[inline(always)]
-    fn vote_once(&mut self, cell: usize) {
-        let c = &mut self.cells[cell];
-        if *c >> 16 != self.pair {
-            let votes = *c & Self::VOTES;
-            *c = (self.pair << 16) | (votes + u32::from(votes != Self::VOTES));
+    /// One vote for every model pair of `entries` at the scene angle `alpha_s`, in each
+    /// cell this pair has not voted in yet (see [`Self::cast`]).
+    #[inline]
+    fn cast_once(&mut self, entries: &[Entry], alpha_s: u16, n_alpha: usize) {
+        let stamp = self.pair;
+        let cells = self.cells.as_mut_slice();
+        for e in entries {
+            let c = &mut cells[cell(e, alpha_s, n_alpha)];
+            if *c >> 16 != stamp {
+                let votes = *c & Self::VOTES;
+                *c = (stamp << 16) | (votes + u32::from(votes != Self::VOTES));
+            }
         }
     }
 

@@ -267,32 +267,56 @@ fn a_reference_casts_each_key_and_angle_once() {
 
 #[test]
 fn accumulator_votes_once_per_pair_and_cell_across_stamp_wraps() {
+    // With one angle bin a model pair at angle 0 votes for the cell of its point.
+    let at = |cells: &[u16]| -> Vec<Entry> {
+        cells
+            .iter()
+            .map(|&point| Entry { point, alpha: 0 })
+            .collect()
+    };
     let mut acc = Accumulator::new(4);
     acc.next_reference();
     // 70,000 pairs (past the 16-bit stamp) each reach cell 1 twice and cell 2 once.
     for _ in 0..70_000 {
         acc.next_pair();
-        acc.vote_once(1);
-        acc.vote_once(1);
-        acc.vote_once(2);
+        acc.cast_once(&at(&[1, 1]), 0, 1);
+        acc.cast_once(&at(&[2]), 0, 1);
     }
     // Cell 1 saturates at u16::MAX; cell 2 too; the peak is the last of equals.
     assert_eq!(acc.peaks(1, 0.9, 0), vec![(2, 0xFFFF)]);
     acc.next_reference();
     acc.next_pair();
-    acc.vote_once(3);
-    acc.vote(3);
-    acc.vote_once(3);
+    acc.cast_once(&at(&[3]), 0, 1);
+    acc.cast(&at(&[3]), 0, 1);
+    acc.cast_once(&at(&[3]), 0, 1);
     acc.next_pair();
-    acc.vote_once(3);
-    acc.vote_once(0);
+    acc.cast_once(&at(&[3, 0]), 0, 1);
     assert_eq!(acc.peaks(1, 0.9, 0), vec![(3, 3)]);
+    // `cast` votes for every entry, repeats too, and saturates.
+    acc.next_reference();
+    acc.cast(&at(&[2, 2, 1]), 0, 1);
+    assert_eq!(acc.peaks(1, 0.9, 0), vec![(2, 2)]);
+    acc.cast(&vec![Entry { point: 1, alpha: 0 }; 70_000], 0, 1);
+    assert_eq!(acc.peaks(1, 0.9, 0), vec![(1, 0xFFFF)]);
+    // The angle: a pair at alpha_m votes in bin (alpha_s - alpha_m) of its point's row.
+    let mut acc = Accumulator::new(8);
+    acc.next_reference();
+    acc.next_pair();
+    acc.cast_once(
+        &[Entry {
+            point: 1,
+            alpha: 0x4000,
+        }],
+        0xC000,
+        4,
+    );
+    assert_eq!(acc.peaks(1, 0.9, 0), vec![(6, 1)], "point 1, bin 2 of 4");
     // Several peaks: best first, within the ratio of the best, above the least votes.
     acc.next_reference();
     for (cell, votes) in [(0, 10), (1, 4), (2, 9), (3, 8)] {
         for _ in 0..votes {
             acc.next_pair();
-            acc.vote_once(cell);
+            acc.cast_once(&at(&[cell]), 0, 1);
         }
     }
     assert_eq!(acc.peaks(3, 0.85, 3), vec![(0, 10), (2, 9)]);

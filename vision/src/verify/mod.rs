@@ -43,7 +43,10 @@
 //! area (`[pipeline.segmentation] min-area-px`, 200), so that the cell's one least area
 //! holds for what it segments and what it accepts.
 //!
-//! A [`Verifier`] owns the renderer and its buffers (no allocation once sized).
+//! A [`Verifier`] owns the renderer and its buffers (no allocation once sized). Given a
+//! [`RenderCache`], it renders a (mesh, pose, window) once per frame ([`cache`]).
+
+use std::sync::Arc;
 
 use crate::geometry::{Intrinsics, Pose};
 use crate::image::{BBox, DepthImage, MaskImage};
@@ -178,6 +181,8 @@ pub struct Verifier {
     pub params: VerifyParams,
     renderer: Renderer,
     depth: DepthImage,
+    /// Renders shared with the frame's other verifications ([`Self::set_cache`]).
+    cache: Option<Arc<RenderCache>>,
 }
 
 impl Verifier {
@@ -190,7 +195,14 @@ impl Verifier {
                 ..RenderOptions::default()
             }),
             depth: DepthImage::new(0, 0),
+            cache: None,
         }
+    }
+
+    /// Looks renders up in `cache` and keeps them there (at the cache's step), or renders
+    /// every time (`None`, the default). The scores are the same either way.
+    pub fn set_cache(&mut self, cache: Option<Arc<RenderCache>>) {
+        self.cache = cache;
     }
 
     /// Scores `mesh` at `pose` against `depth` (mm, seen by `k`) in a window around `bbox`;
@@ -271,15 +283,26 @@ impl Verifier {
             lw as u32,
             lh as u32,
         );
-        self.renderer.render_depth_into(
-            &[RenderObject {
-                mesh,
-                pose: *pose,
-                albedo: 1.0,
-            }],
-            &kl,
-            &mut self.depth,
-        );
+        let cache = self.cache.as_deref().filter(|c| c.step() == p.step);
+        let key = cache.map(|_| cache::key(mesh, pose, &kl));
+        let hit = match (cache, &key) {
+            (Some(c), Some(key)) => c.get_into(key, &kl, &mut self.depth),
+            _ => false,
+        };
+        if !hit {
+            self.renderer.render_depth_into(
+                &[RenderObject {
+                    mesh,
+                    pose: *pose,
+                    albedo: 1.0,
+                }],
+                &kl,
+                &mut self.depth,
+            );
+            if let (Some(c), Some(key)) = (cache, key) {
+                c.put(key, &self.depth);
+            }
+        }
         let mut v = Verification::default();
         let fw = k.width as usize;
         let tol = p.tol_mm;
@@ -468,8 +491,10 @@ impl Verifier {
     }
 }
 
+mod cache;
 mod support;
 #[cfg(test)]
 mod tests;
 
+pub use cache::RenderCache;
 pub use support::{behind_background, Support};

@@ -531,3 +531,49 @@ fn a_concave_crease_supports_the_outline_of_a_part_resting_on_a_surface() {
     let fitted = share(&plate, &flush, 5.0);
     assert!(fitted < 0.1, "{fitted}");
 }
+
+#[test]
+fn a_cached_render_scores_as_rendering_does_and_only_the_cache_step_is_kept() {
+    let (mesh, truth, depth, mask, k) = frame();
+    let bbox = BBox::of_mask(&mask).unwrap();
+    let near = Pose::new(truth.r, truth.t + DVec3::new(4.0, -3.0, 6.0));
+    let mut plain = Verifier::new(VerifyParams::default());
+    let want: Vec<Verification> = [truth, near]
+        .iter()
+        .map(|p| plain.verify(&mesh, p, &depth, &k, &bbox, Some(&mask)))
+        .collect();
+    let cache = Arc::new(RenderCache::new());
+    cache.reset(VerifyParams::default().step);
+    let mut a = Verifier::new(VerifyParams::default());
+    let mut b = Verifier::new(VerifyParams::default());
+    a.set_cache(Some(Arc::clone(&cache)));
+    b.set_cache(Some(Arc::clone(&cache)));
+    // The first verifier renders and keeps; the second finds both renders, in either
+    // order, and scores with them as a verifier without a cache does.
+    for (p, w) in [truth, near].iter().zip(&want) {
+        assert_eq!(a.verify(&mesh, p, &depth, &k, &bbox, Some(&mask)), *w);
+    }
+    assert_eq!(cache.len(), 2);
+    for (p, w) in [near, truth].iter().zip(want.iter().rev()) {
+        assert_eq!(b.verify(&mesh, p, &depth, &k, &bbox, Some(&mask)), *w);
+    }
+    assert_eq!(cache.len(), 2, "found, not rendered again");
+    // Another window is another render; another step is not kept; a reset forgets.
+    let wider = BBox {
+        x: bbox.x - 10,
+        ..bbox
+    };
+    b.verify(&mesh, &truth, &depth, &k, &wider, Some(&mask));
+    assert_eq!(cache.len(), 3);
+    b.params.step = 4;
+    b.verify(&mesh, &truth, &depth, &k, &bbox, Some(&mask));
+    assert_eq!(cache.len(), 3);
+    cache.reset(0);
+    assert!(cache.is_empty());
+    b.params.step = 2;
+    assert_eq!(
+        b.verify(&mesh, &truth, &depth, &k, &bbox, Some(&mask)),
+        want[0]
+    );
+    assert!(cache.is_empty(), "step 0 keeps nothing");
+}
