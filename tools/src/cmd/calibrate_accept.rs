@@ -281,6 +281,16 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
                 CAP_KEEP * 100.0
             );
             println!("part {id}: {line}");
+            if cap_close((acc0, pos0), (acc1, pos1)) {
+                eprintln!(
+                    "dcspose: warning: part {id}: the cap trial is close (one correct pose \
+                     more or less would decide it the other way), and the part's voting time \
+                     follows it ({full} against {} model points); calibrate again with twice \
+                     the scenes (--scenes {}) to decide",
+                    points(trial)?,
+                    2 * a.scenes
+                );
+            }
             if keep {
                 samples = capped;
                 cap = trial;
@@ -344,6 +354,23 @@ pub const CAP_KEEP: f64 = 0.9;
 fn cap_holds(without: (usize, usize), with: (usize, usize)) -> bool {
     let reach = |capped: usize, full: usize| capped as f64 >= CAP_KEEP * full as f64;
     reach(with.0, without.0) && reach(with.1, without.1)
+}
+
+/// Whether the cap trial's decision ([`cap_holds`]) would go the other way with one
+/// correct pose more or less in any of its four counts: the 20 scenes' noise decides it
+/// (docs/calibration.md "A cap per part").
+fn cap_close(without: (usize, usize), with: (usize, usize)) -> bool {
+    let keep = cap_holds(without, with);
+    let nudge = |n: usize| [n.saturating_sub(1), n + 1];
+    let flips = |w: (usize, usize), c: (usize, usize)| cap_holds(w, c) != keep;
+    nudge(with.0).iter().any(|&x| flips(without, (x, with.1)))
+        || nudge(with.1).iter().any(|&x| flips(without, (with.0, x)))
+        || nudge(without.0)
+            .iter()
+            .any(|&x| flips((x, without.1), with))
+        || nudge(without.1)
+            .iter()
+            .any(|&x| flips((without.0, x), with))
 }
 
 /// Runs the detection (raw scores, model cap `cap`) on every set of `work` and labels each
@@ -518,4 +545,30 @@ fn correct_keys(json: &Path) -> anyhow::Result<Vec<(Key, f32)>> {
             ))
         })
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Part 3's trials (docs/calibration.md "A cap per part"): `(accepted, correct)`
+    /// uncapped, then capped.
+    #[test]
+    fn the_cap_holds_at_90_percent_and_a_trial_at_its_edge_is_close() {
+        // Session 18: 27 of 30 accepted, exactly 90 %: kept, and one fewer would not be.
+        assert!(cap_holds((30, 33), (27, 35)));
+        assert!(cap_close((30, 33), (27, 35)));
+        // Session 19, 20 scenes: 27 against 31 (87 %): not kept; 28 would be.
+        assert!(!cap_holds((31, 33), (27, 35)));
+        assert!(cap_close((31, 33), (27, 35)));
+        // 40 scenes: 31 against 43 (72 %): not kept, and not close.
+        assert!(!cap_holds((43, 64), (31, 64)));
+        assert!(!cap_close((43, 64), (31, 64)));
+        // Fewer correct poses found with the cap fails the trial too.
+        assert!(!cap_holds((20, 40), (20, 30)));
+        assert!(!cap_close((20, 40), (20, 30)));
+        // Well above the bar: kept, not close.
+        assert!(cap_holds((20, 30), (20, 30)));
+        assert!(!cap_close((20, 30), (20, 30)));
+    }
 }
