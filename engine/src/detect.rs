@@ -575,11 +575,11 @@ impl Engine {
             .collect()
     }
 
-    /// Each hypothesis' part screening mesh ([`Engine::screen_mesh`]), in order.
-    fn screen_meshes_of(&self, hyp: &[Instance]) -> Result<Vec<&Mesh>, EstimateError> {
+    /// Each hypothesis' part coarse mesh ([`Engine::coarse_mesh`]), in order.
+    fn coarse_meshes_of(&self, hyp: &[Instance]) -> Result<Vec<&Mesh>, EstimateError> {
         hyp.iter()
             .map(|h| {
-                self.screen_mesh(h.obj_id)
+                self.coarse_mesh(h.obj_id)
                     .ok_or(EstimateError::NoMesh(h.obj_id))
             })
             .collect()
@@ -668,9 +668,9 @@ impl Engine {
             bbox: &bbox,
             mask,
         };
-        // Two stages: the coarse one renders each part's screening mesh.
+        // Two stages: the coarse one renders each part's coarse mesh.
         let meshes = if two_stage {
-            self.screen_meshes_of(hyp)?
+            self.coarse_meshes_of(hyp)?
         } else {
             self.meshes_of(hyp)?
         };

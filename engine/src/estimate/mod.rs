@@ -80,26 +80,26 @@ pub fn render_mesh(mesh: Mesh, cell_mm: f32, diameter: f64) -> Mesh {
     }
 }
 
-/// The cell (mm) of the vertex clustering that gives a part's *screening* mesh: the mesh
+/// The cell (mm) of the vertex clustering that gives a part's *coarse* mesh: the mesh
 /// the coarse verification (twice the step: every template and point-pair hypothesis,
 /// before the best go on to ICP and the full-step verification) renders with. At most
-/// [`SCREEN_CELL_REL`] of the part's diameter. The final scores, and so the acceptance
-/// calibration, come from the rendering mesh ([`render_mesh`]); the screen only decides
-/// which hypotheses reach them. 0: the screen renders the rendering mesh.
-pub const SCREEN_CELL_MM: f32 = 2.0;
+/// [`COARSE_CELL_REL`] of the part's diameter. The final scores, and so the acceptance
+/// calibration, come from the rendering mesh ([`render_mesh`]); the coarse mesh only decides
+/// which hypotheses reach them. 0: the coarse stage renders the rendering mesh.
+pub const COARSE_CELL_MM: f32 = 2.0;
 
-/// The screening cell's bound, a fraction of the part's diameter (a small part keeps its
+/// The coarse cell's bound, a fraction of the part's diameter (a small part keeps its
 /// detail).
-pub const SCREEN_CELL_REL: f32 = 1.0 / 50.0;
+pub const COARSE_CELL_REL: f32 = 1.0 / 50.0;
 
-/// The screening mesh of a part whose rendering mesh is `mesh` and diameter `diameter`
-/// (mm): `mesh` clustered in cells of `cell_mm` (at most [`SCREEN_CELL_REL`] of the
+/// The coarse mesh of a part whose rendering mesh is `mesh` and diameter `diameter`
+/// (mm): `mesh` clustered in cells of `cell_mm` (at most [`COARSE_CELL_REL`] of the
 /// diameter) when that leaves at most three quarters of its faces, else `None` (the
-/// screen renders `mesh` itself). At the screen's step (4 frame pixels, 4-7 mm at 0.6-1 m
+/// coarse stage renders `mesh` itself). At the coarse step (4 frame pixels, 4-7 mm at 0.6-1 m
 /// on a VGA camera) no vertex moves by more than the cell's diagonal (3.5 mm at 2 mm),
-/// under one screen pixel and within the verification's 8 mm depth tolerance.
-pub fn screening_mesh(mesh: &Mesh, cell_mm: f32, diameter: f64) -> Option<Mesh> {
-    let cell = cell_mm.min(diameter as f32 * SCREEN_CELL_REL);
+/// under one coarse pixel and within the verification's 8 mm depth tolerance.
+pub fn coarse_render_mesh(mesh: &Mesh, cell_mm: f32, diameter: f64) -> Option<Mesh> {
+    let cell = cell_mm.min(diameter as f32 * COARSE_CELL_REL);
     if cell.is_nan() || cell <= 0.0 {
         return None;
     }
@@ -115,8 +115,8 @@ struct Part {
     plan: Option<SearchPlan>,
     screen: Screen,
     mesh: Option<Mesh>,
-    /// The coarse verification's mesh, where it differs from `mesh` ([`screening_mesh`]).
-    screen_mesh: Option<Mesh>,
+    /// The coarse verification's mesh, where it differs from `mesh` ([`coarse_render_mesh`]).
+    coarse_mesh: Option<Mesh>,
     /// The point-pair model (built from the mesh when the bank is added with one).
     ppf: Option<dcspose_vision::ppf::PpfModel>,
     /// The acceptance calibration (the reported scores are its confidences).
@@ -174,8 +174,8 @@ pub struct Engine {
     /// The cell (mm) of the vertex clustering that gives a part's rendering mesh
     /// ([`Self::set_render_cell`]).
     render_cell_mm: f32,
-    /// The cell (mm) of the screening mesh ([`Self::set_screen_cell`]).
-    screen_cell_mm: f32,
+    /// The cell (mm) of the coarse mesh ([`Self::set_coarse_cell`]).
+    coarse_cell_mm: f32,
 }
 
 impl Engine {
@@ -201,7 +201,7 @@ impl Engine {
             detect: crate::detect::DetectScratch::default(),
             ppf_params: dcspose_vision::ppf::PpfParams::default(),
             render_cell_mm: RENDER_CELL_MM,
-            screen_cell_mm: SCREEN_CELL_MM,
+            coarse_cell_mm: COARSE_CELL_MM,
             extractor,
             parts: BTreeMap::new(),
             segment_params: segment,
@@ -251,12 +251,12 @@ impl Engine {
             }
         }
         let screen = Screen::build(&bank.templates()?, info.grid as usize)?;
-        let (ppf, mesh, screen_mesh) = match mesh {
+        let (ppf, mesh, coarse_mesh) = match mesh {
             Some(m) => {
                 let d = dcspose_vision::mesh::info::mesh_info(&m).map_or(0.0, |i| i.diameter);
                 let model = crate::pool::build_model(&m, d, self.ppf_params)?;
                 let m = render_mesh(m, self.render_cell_mm, d);
-                let coarse = screening_mesh(&m, self.screen_cell_mm, d);
+                let coarse = coarse_render_mesh(&m, self.coarse_cell_mm, d);
                 (Some(model), Some(m), coarse)
             }
             None => (None, None, None),
@@ -270,7 +270,7 @@ impl Engine {
                 plan,
                 screen,
                 mesh,
-                screen_mesh,
+                coarse_mesh,
                 ppf,
                 calibration: None,
             },
@@ -527,17 +527,17 @@ impl Engine {
         self.parts.get(&obj_id).and_then(|p| p.mesh.as_ref())
     }
 
-    /// The cell (mm) of the screening mesh of the parts added from now on (0: the screen
-    /// renders the rendering mesh). See [`screening_mesh`].
-    pub fn set_screen_cell(&mut self, cell_mm: f32) {
-        self.screen_cell_mm = cell_mm;
+    /// The cell (mm) of the coarse mesh of the parts added from now on (0: the coarse stage
+    /// renders the rendering mesh). See [`coarse_render_mesh`].
+    pub fn set_coarse_cell(&mut self, cell_mm: f32) {
+        self.coarse_cell_mm = cell_mm;
     }
 
-    /// The mesh a loaded part's coarse verification renders ([`screening_mesh`], else
+    /// The mesh a loaded part's coarse verification renders ([`coarse_render_mesh`], else
     /// [`Self::mesh`]).
-    pub fn screen_mesh(&self, obj_id: u32) -> Option<&Mesh> {
+    pub fn coarse_mesh(&self, obj_id: u32) -> Option<&Mesh> {
         let p = self.parts.get(&obj_id)?;
-        p.screen_mesh.as_ref().or(p.mesh.as_ref())
+        p.coarse_mesh.as_ref().or(p.mesh.as_ref())
     }
 
     /// Crops `bbox` (and `mask`) of the frame, normalises it by `variant` and extracts the
@@ -671,11 +671,11 @@ mod tests {
         }
     }
 
-    /// The screening mesh: a fine part screens with a small share of its faces and scores
-    /// as its rendering mesh does at the screen's step; a small part's cell is bounded by
+    /// The coarse mesh: a fine part renders the coarse stage with a small share of its faces and scores
+    /// as its rendering mesh does at the coarse step; a small part's cell is bounded by
     /// its diameter; a coarse part and cell 0 have none.
     #[test]
-    fn a_fine_part_screens_with_few_faces_and_the_same_score() {
+    fn a_fine_part_renders_the_coarse_stage_with_few_faces_and_the_same_score() {
         use dcspose_vision::geometry::{Intrinsics, Pose};
         use dcspose_vision::image::BBox;
         use dcspose_vision::mesh::primitives::{cuboid, uv_sphere};
@@ -684,19 +684,20 @@ mod tests {
         use glam::{DMat3, DVec3};
         // 100 mm across, rings 0.5 mm apart: about 180,000 faces; 2 mm cells.
         let fine = uv_sphere(50.0, 300, 300);
-        let screen = screening_mesh(&fine, SCREEN_CELL_MM, 100.0).expect("a screening mesh");
+        let coarse = coarse_render_mesh(&fine, COARSE_CELL_MM, 100.0).expect("a coarse mesh");
         assert!(
-            screen.faces.len() * 5 < fine.faces.len(),
+            coarse.faces.len() * 5 < fine.faces.len(),
             "{} of {} faces",
-            screen.faces.len(),
+            coarse.faces.len(),
             fine.faces.len()
         );
-        assert_eq!(screening_mesh(&fine, 0.0, 100.0), None);
+        assert_eq!(coarse_render_mesh(&fine, 0.0, 100.0), None);
         let boxed = cuboid(glam::Vec3::new(80.0, 50.0, 35.0));
-        assert_eq!(screening_mesh(&boxed, SCREEN_CELL_MM, 102.0), None);
+        assert_eq!(coarse_render_mesh(&boxed, COARSE_CELL_MM, 102.0), None);
         // 20 mm across: cells of 0.4 mm, not 2 mm (a small part keeps its detail).
         let small = uv_sphere(10.0, 100, 100);
-        let kept = screening_mesh(&small, 2.0, 20.0).map_or(small.faces.len(), |m| m.faces.len());
+        let kept =
+            coarse_render_mesh(&small, 2.0, 20.0).map_or(small.faces.len(), |m| m.faces.len());
         assert!(
             kept > 4 * cluster_vertices(&small, 2.0).faces.len(),
             "{kept}"
@@ -719,7 +720,7 @@ mod tests {
         for off in [0.0, 6.0, 12.0] {
             let pose = Pose::new(DMat3::IDENTITY, truth.t + DVec3::new(off, 0.0, off));
             let a = v.verify(&fine, &pose, &depth, &k, &bbox, None);
-            let b = v.verify(&screen, &pose, &depth, &k, &bbox, None);
+            let b = v.verify(&coarse, &pose, &depth, &k, &bbox, None);
             assert!(a.rendered > 100, "{a:?}");
             assert!(
                 (a.score - b.score).abs() < 0.03,

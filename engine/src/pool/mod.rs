@@ -291,7 +291,7 @@ impl Engine {
                 continue;
             };
             let mesh = self.mesh(id).ok_or(EstimateError::NoMesh(id))?;
-            let screen = self.screen_mesh(id).unwrap_or(mesh);
+            let coarse_mesh = self.coarse_mesh(id).unwrap_or(mesh);
             let t0 = Instant::now();
             let step = model.sample_step();
             let at = match clouds.iter().position(|(s, _)| (s - step).abs() < 0.05) {
@@ -335,7 +335,7 @@ impl Engine {
                 })
                 .collect();
             let t0 = Instant::now();
-            verify_each(verifiers, coarse, &mut hyp, screen, depth, k, known);
+            verify_each(verifiers, coarse, &mut hyp, coarse_mesh, depth, k, known);
             tm.verify += t0.elapsed();
             hyp.retain(|h| h.score >= po.coarse_keep);
             if po.skip_known {

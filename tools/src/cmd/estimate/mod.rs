@@ -322,8 +322,8 @@ pub struct Args {
     /// verification) renders each part with its vertices clustered in cells of at most
     /// this many mm (and 1/50 of its diameter); 0: the rendering mesh (docs/ppf.md
     /// "Session 19").
-    #[arg(long, default_value_t = dcspose_engine::estimate::SCREEN_CELL_MM)]
-    pub screen_cell_mm: f32,
+    #[arg(long, default_value_t = dcspose_engine::estimate::COARSE_CELL_MM)]
+    pub coarse_cell_mm: f32,
     /// Joint selection: verify each candidate in its part's box at its pose as well as in
     /// the box it came with (a template hypothesis: its proposal's); off by default: a
     /// stranger passed on the development sets (docs/ppf.md "Session 12").
@@ -508,7 +508,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     obj_ids.dedup();
     est.set_ppf_params(ppf_params(&a, &p));
     est.set_render_cell(a.render_cell_mm);
-    est.set_screen_cell(a.screen_cell_mm);
+    est.set_coarse_cell(a.coarse_cell_mm);
     let meshes = load_banks(&a, &mut est, &obj_ids, need_mesh)?;
     let opts = estimate_options(&a, &p);
     let dopts = detect_options(&a, &p, opts);
@@ -573,12 +573,12 @@ fn load_banks(
                 );
             }
             if let Some(c) = est
-                .screen_mesh(id)
+                .coarse_mesh(id)
                 .filter(|c| c.faces.len() != r.faces.len())
             {
                 println!(
                     "part {id}: the coarse verification renders {} of its {} faces \
-                     (the screening mesh, --screen-cell-mm)",
+                     (the coarse mesh, --coarse-cell-mm)",
                     c.faces.len(),
                     r.faces.len()
                 );
