@@ -783,23 +783,24 @@ impl Quant {
                 alt[d] = Some(n as u32);
             }
         }
-        for mask in 0u32..16 {
+        // Every combination of the dimensions with a neighbour: the subsets of `avail`,
+        // in increasing order (the order of the masks 0..16 that name only those).
+        let avail = (0..4)
+            .filter(|&d| alt[d].is_some())
+            .fold(0u32, |m, d| m | 1 << d);
+        let mut mask = 0u32;
+        loop {
             let mut k = bins;
-            let mut ok = true;
             for (d, slot) in k.iter_mut().enumerate() {
-                if mask & (1 << d) != 0 {
-                    match alt[d] {
-                        Some(n) => *slot = n,
-                        None => {
-                            ok = false;
-                            break;
-                        }
-                    }
+                if let (true, Some(n)) = (mask & (1 << d) != 0, alt[d]) {
+                    *slot = n;
                 }
             }
-            if ok {
-                visit(self.key(k));
+            visit(self.key(k));
+            if mask == avail {
+                break;
             }
+            mask = ((mask | !avail) + 1) & avail;
         }
     }
 }

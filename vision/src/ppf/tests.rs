@@ -437,3 +437,68 @@ fn boundary_pairs_find_a_thin_plate_on_a_table() {
     });
     assert!(rank.is_some_and(|r| r < 4), "{rank:?}");
 }
+
+#[test]
+fn the_spread_visits_every_neighbour_combination_once_in_mask_order() {
+    let q = Quant::new(&PpfParams::default(), 100.0);
+    // The keys one feature visits, in order.
+    let visited = |f: &(f64, f64, f64, f64)| -> Vec<usize> {
+        let bins = q.bins(f);
+        let mut alt = Vec::new();
+        q.spread(f, bins, &mut |k| alt.push(k));
+        alt
+    };
+    let mut seed = 7u64;
+    let mut next = || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut counts = [0usize; 17];
+    for _ in 0..2000 {
+        let f = (
+            next() * 100.0,
+            next() * std::f64::consts::PI,
+            next() * std::f64::consts::PI,
+            next() * std::f64::consts::PI,
+        );
+        let keys = visited(&f);
+        // The first key is the feature's own; all differ; their number is a power of two
+        // (2^n for n dimensions near a boundary).
+        assert_eq!(keys[0], q.key(q.bins(&f)));
+        let mut sorted = keys.clone();
+        sorted.sort_unstable();
+        sorted.dedup();
+        assert_eq!(sorted.len(), keys.len(), "{f:?}: {keys:?}");
+        assert!(keys.len().is_power_of_two() && keys.len() <= 16, "{keys:?}");
+        counts[keys.len()] += 1;
+        // Each key differs from the own one in the bins of its mask, in mask order.
+        let bins = q.bins(&f);
+        let decode = |k: usize| {
+            let (n, mut k) = (q.n_ang as usize, k);
+            let mut b = [0u32; 4];
+            for d in (1..4).rev() {
+                b[d] = (k % n) as u32;
+                k /= n;
+            }
+            b[0] = k as u32;
+            b
+        };
+        let masks: Vec<u32> = keys
+            .iter()
+            .map(|&k| {
+                let b = decode(k);
+                (0..4)
+                    .filter(|&d| b[d] != bins[d])
+                    .fold(0, |m, d| m | 1 << d)
+            })
+            .collect();
+        assert!(masks.windows(2).all(|w| w[0] < w[1]), "{masks:?}");
+    }
+    // Half the values lie within a quarter bin of a boundary: about 5 keys a pair.
+    assert!(
+        counts[1] > 0 && counts[2] > 0 && counts[4] > 0 && counts[8] > 0,
+        "{counts:?}"
+    );
+}
