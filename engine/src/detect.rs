@@ -570,18 +570,22 @@ impl Engine {
 
     /// Each hypothesis' part mesh, in order.
     fn meshes_of(&self, hyp: &[Instance]) -> Result<Vec<&Mesh>, EstimateError> {
-        hyp.iter()
-            .map(|h| self.mesh(h.obj_id).ok_or(EstimateError::NoMesh(h.obj_id)))
-            .collect()
+        self.each_mesh(hyp, Self::mesh)
     }
 
     /// Each hypothesis' part coarse mesh ([`Engine::coarse_mesh`]), in order.
     fn coarse_meshes_of(&self, hyp: &[Instance]) -> Result<Vec<&Mesh>, EstimateError> {
+        self.each_mesh(hyp, Self::coarse_mesh)
+    }
+
+    /// `mesh` of each hypothesis' part, in order; a part without one is an error.
+    fn each_mesh<'a>(
+        &'a self,
+        hyp: &[Instance],
+        mesh: fn(&'a Self, u32) -> Option<&'a Mesh>,
+    ) -> Result<Vec<&'a Mesh>, EstimateError> {
         hyp.iter()
-            .map(|h| {
-                self.coarse_mesh(h.obj_id)
-                    .ok_or(EstimateError::NoMesh(h.obj_id))
-            })
+            .map(|h| mesh(self, h.obj_id).ok_or(EstimateError::NoMesh(h.obj_id)))
             .collect()
     }
 

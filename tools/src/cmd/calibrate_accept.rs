@@ -272,11 +272,12 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             };
             let ((acc0, pos0), (acc1, pos1)) = (tally(&samples, t0), tally(&capped, t1));
             let keep = cap_holds((acc0, pos0), (acc1, pos1));
+            let capped_points = points(trial)?;
             let line = format!(
                 "model {full} points; capped at {trial} ({} points): {acc1} of {pos1} correct \
                  accepted against {acc0} of {pos0} without; {} (kept when both counts reach \
                  {:.0} % of the uncapped ones)",
-                points(trial)?,
+                capped_points,
                 if keep { "kept" } else { "not kept" },
                 CAP_KEEP * 100.0
             );
@@ -287,7 +288,7 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
                      more or less would decide it the other way), and the part's voting time \
                      follows it ({full} against {} model points); calibrate again with twice \
                      the scenes (--scenes {}) to decide",
-                    points(trial)?,
+                    capped_points,
                     2 * a.scenes
                 );
             }

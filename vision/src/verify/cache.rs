@@ -4,12 +4,13 @@
 //! was last verified in, with other terms (the outline's evidence, its claimed pixels).
 //! The model's render there is the same, so a verifier given a cache looks it up before
 //! it renders and keeps it after. Only renders at the cache's step are kept (the full
-//! step; the coarse screen's renders are not looked at again), and at most
+//! step; the coarse stage's renders are not looked at again), and at most
 //! [`RenderCache::MAX_BYTES`] of them. The key is the mesh (its address and face count:
 //! the cache lives no longer than one frame, while the meshes stay loaded), the pose and
 //! the window's camera, bit for bit: a hit is the render that rendering would give.
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Mutex;
 
 use crate::geometry::{Intrinsics, Pose};
@@ -22,13 +23,14 @@ type Key = [u64; 19];
 /// Renders of one frame's verifications, shared by the verifiers of its threads.
 #[derive(Debug, Default)]
 pub struct RenderCache {
+    /// The step whose renders are kept (0: none): read on every verification, without
+    /// the lock.
+    step: AtomicU32,
     inner: Mutex<Inner>,
 }
 
 #[derive(Debug, Default)]
 struct Inner {
-    /// The step whose renders are kept (0: none).
-    step: u32,
     map: HashMap<Key, Vec<f32>>,
     bytes: usize,
 }
@@ -45,7 +47,7 @@ impl RenderCache {
     /// Forgets every render; from now on renders at `step` are kept (0: none).
     pub fn reset(&self, step: u32) {
         let mut g = self.lock();
-        g.step = step;
+        self.step.store(step, Ordering::Relaxed);
         g.map.clear();
         g.bytes = 0;
     }
@@ -60,9 +62,9 @@ impl RenderCache {
         self.len() == 0
     }
 
-    /// The step whose renders are kept (0: none).
-    pub(crate) fn step(&self) -> u32 {
-        self.lock().step
+    /// Whether renders at `step` are kept.
+    pub(crate) fn keeps(&self, step: u32) -> bool {
+        step != 0 && self.step.load(Ordering::Relaxed) == step
     }
 
     /// The kept render of `key` into `out` (sized `kl`'s window); whether there was one.

@@ -283,12 +283,10 @@ impl Verifier {
             lw as u32,
             lh as u32,
         );
-        let cache = self.cache.as_deref().filter(|c| c.step() == p.step);
-        let key = cache.map(|_| cache::key(mesh, pose, &kl));
-        let hit = match (cache, &key) {
-            (Some(c), Some(key)) => c.get_into(key, &kl, &mut self.depth),
-            _ => false,
-        };
+        let cached = (self.cache.as_deref())
+            .filter(|c| c.keeps(p.step))
+            .map(|c| (c, cache::key(mesh, pose, &kl)));
+        let hit = (cached.as_ref()).is_some_and(|(c, key)| c.get_into(key, &kl, &mut self.depth));
         if !hit {
             self.renderer.render_depth_into(
                 &[RenderObject {
@@ -299,7 +297,7 @@ impl Verifier {
                 &kl,
                 &mut self.depth,
             );
-            if let (Some(c), Some(key)) = (cache, key) {
+            if let Some((c, key)) = cached {
                 c.put(key, &self.depth);
             }
         }
