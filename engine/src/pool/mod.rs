@@ -113,9 +113,12 @@ pub struct PoolOptions {
     pub skip_known: bool,
     /// The joint selection verifies each candidate in the box of its part at its pose
     /// (with the box it came with), not only in the box it came with (a template
-    /// hypothesis': its proposal's). Off by default: on the development sets it found 4
-    /// more correct `ok`, but the calibration's negatives fell with it, three parts'
-    /// thresholds fell to the floor, and a stranger passed (docs/ppf.md "Session 12").
+    /// hypothesis': its proposal's, which may be smaller than the part there, so that its
+    /// outline lies outside the window and a shifted pose loses nothing). On by default
+    /// since session 20 (docs/ppf.md "Session 20"): with the support check and the
+    /// stranger-like negatives, the development sets gain correct `ok` and no stranger,
+    /// and test part 7's calibration no longer meets a negative at 0.992. Session 12 had
+    /// left it off: a stranger passed then.
     pub joint_own_box: bool,
     /// The joint selection drops a candidate with more than this share of its surface
     /// points behind the measured background by more than [`Self::behind_tol_mm`] (a
@@ -184,8 +187,8 @@ impl Default for PoolOptions {
             proposal_parts: 0,
             // Off: it cost recall on the development sets (docs/ppf.md "Session 12").
             skip_known: false,
-            // Off: a stranger passed on the development sets (docs/ppf.md "Session 12").
-            joint_own_box: false,
+            // On: docs/ppf.md "Session 20" (off in sessions 12-19).
+            joint_own_box: true,
             max_behind: 0.1,
             behind_tol_mm: 10.0,
             plate_fg_inward: 4,
@@ -441,10 +444,8 @@ impl Engine {
         let windows: Vec<BBox> = cands
             .iter()
             .map(|c| {
-                self.ppf_model(c.obj_id)
-                    .filter(|_| opts.pool.joint_own_box)
-                    .and_then(|m| projected_box(m.points(), &c.pose, k))
-                    .map_or(c.bbox, |b| union(&b, &c.bbox))
+                let own = self.ppf_model(c.obj_id).filter(|_| opts.pool.joint_own_box);
+                judging_window(&c.bbox, own.map(|m| m.points()), &c.pose, k)
             })
             .collect();
         let params = if evidence.foreground.is_some()
@@ -582,6 +583,20 @@ pub fn sunk(
 /// [`PLATE_WIDE`]).
 pub fn plate_like(e: [f64; 3], diameter: f64) -> bool {
     e[0] < PLATE_THIN * diameter && e[1] > PLATE_WIDE * diameter
+}
+
+/// The window the joint selection judges a candidate in: the box it came with
+/// (`came_with`), grown to hold its part's projection at `pose` when `points` (the part's
+/// model points) are given ([`PoolOptions::joint_own_box`]).
+pub fn judging_window(
+    came_with: &BBox,
+    points: Option<&[Oriented]>,
+    pose: &Pose,
+    k: &Intrinsics,
+) -> BBox {
+    points
+        .and_then(|p| projected_box(p, pose, k))
+        .map_or(*came_with, |b| union(&b, came_with))
 }
 
 /// The smallest box holding `a` and `b`.

@@ -286,3 +286,69 @@ fn only_the_pieces_bordering_what_was_explained_are_voted_on_again() {
     assert!((0..3).all(|y| (9..12).all(|x| rest.data[y * 12 + x] == 0)));
     assert_eq!(rest.data.iter().filter(|&&f| f != 0).count(), 9);
 }
+
+#[test]
+fn a_shifted_pose_judged_in_its_own_box_loses_what_a_small_box_hides() {
+    use dcspose_vision::mesh::primitives::cuboid;
+    use dcspose_vision::render::{render, Light, RenderObject};
+    use dcspose_vision::verify::{Verifier, VerifyParams};
+    // A 100 x 70 x 30 mm block resting on a table at 800 mm, seen from above.
+    let k = Intrinsics::primesense_vga();
+    let block = cuboid(glam::Vec3::new(100.0, 70.0, 30.0));
+    let table = cuboid(glam::Vec3::new(2000.0, 2000.0, 10.0));
+    let truth = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 785.0));
+    let out = render(
+        &[
+            RenderObject {
+                mesh: &block,
+                pose: truth,
+                albedo: 1.0,
+            },
+            RenderObject {
+                mesh: &table,
+                pose: Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 805.0)),
+                albedo: 1.0,
+            },
+        ],
+        &k,
+        &Light::default(),
+    );
+    // A hypothesis 40 mm along x, its proposal's box well inside where it overlaps the
+    // block (a template hypothesis from a small proposal).
+    let shifted = Pose::new(DMat3::IDENTITY, DVec3::new(40.0, 0.0, 785.0));
+    let small = BBox {
+        x: 330,
+        y: 230,
+        w: 20,
+        h: 20,
+    };
+    let mut corners = Vec::new();
+    for x in [-50.0, 50.0] {
+        for y in [-35.0, 35.0] {
+            for z in [-15.0, 15.0] {
+                corners.push(Oriented {
+                    p: DVec3::new(x, y, z),
+                    n: DVec3::Z,
+                });
+            }
+        }
+    }
+    // Off: the window is the box it came with; on: it holds the part at its pose too.
+    assert_eq!(judging_window(&small, None, &shifted, &k), small);
+    let own = judging_window(&small, Some(&corners), &shifted, &k);
+    let part = projected_box(&corners, &shifted, &k).unwrap();
+    assert_eq!(own, union(&part, &small));
+    assert!(own.w > 3 * small.w && own.h > 2 * small.h, "{own:?}");
+    let mut v = Verifier::new(VerifyParams::default());
+    let hidden = v.verify(&block, &shifted, &out.depth, &k, &small, None);
+    let judged = v.verify(&block, &shifted, &out.depth, &k, &own, None);
+    let right = v.verify(&block, &truth, &out.depth, &k, &own, None);
+    // In the small box the shifted block agrees everywhere; in its own box the part
+    // that overhangs the block floats 30 mm in front of the table.
+    assert!(hidden.score > 0.85, "{hidden:?}");
+    assert!(
+        judged.in_front > 0 && judged.score < hidden.score - 0.25,
+        "{judged:?}"
+    );
+    assert!(right.score > 0.9, "{right:?}");
+}

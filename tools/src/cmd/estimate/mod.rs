@@ -325,9 +325,11 @@ pub struct Args {
     #[arg(long, default_value_t = dcspose_engine::estimate::COARSE_CELL_MM)]
     pub coarse_cell_mm: f32,
     /// Joint selection: verify each candidate in its part's box at its pose as well as in
-    /// the box it came with (a template hypothesis: its proposal's); off by default: a
-    /// stranger passed on the development sets (docs/ppf.md "Session 12").
-    #[arg(long)]
+    /// the box it came with (a template hypothesis: its proposal's); on by default since
+    /// session 20, `--joint-own-box false` judges in the box it came with only (docs/ppf.md
+    /// "Session 20").
+    #[arg(long, default_value_t = PoolOptions::default().joint_own_box, num_args = 0..=1,
+        default_missing_value = "true", action = clap::ArgAction::Set)]
     pub joint_own_box: bool,
     /// Point pairs: drop a hypothesis before ICP when the pool holds a candidate of the
     /// same part within the voting's cluster distance and angle (off by default: it cost
