@@ -50,7 +50,8 @@ pub struct AcceptArgs {
     /// `../shared/data/random_shapes`.
     #[arg(long)]
     pub negatives: PathBuf,
-    /// Tabletop scenes of each kind (piles: half as many, empty work areas: a quarter).
+    /// Tabletop scenes of each kind (piles: half as many; empty work areas as many since
+    /// session 20, a quarter before).
     #[arg(long, default_value_t = 20)]
     pub scenes: u32,
     /// Seed of the shapes chosen and of the scenes.
@@ -197,7 +198,10 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             name: "neg_empty",
             ids: vec![neg_ids[0]],
             layout: "empty",
-            scenes: n.div_ceil(4),
+            // As many as the tabletops (a quarter before session 20): a thin part fitted
+            // along an empty tray's rim is rare, and five frames did not show it
+            // (docs/calibration.md "Limits").
+            scenes: n,
             positive: false,
         },
     ];
