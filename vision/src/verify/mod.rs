@@ -31,6 +31,11 @@
 //! factor nor outranks a plausible hypothesis of half its score. The factor is 1 (the gate
 //! off) by default: on the test sets it called many correct poses of thin parts `ng`
 //! (docs/results.md, "Plausibility gate").
+//! Normals (off by default, `normal_weight` 0): an inlier whose neighbours
+//! `normal_baseline` samples away are inliers too compares the rendered and the measured
+//! normal, both from central differences of the depth over the same pixels; the score is
+//! multiplied by `1 - normal_weight x disagreeing / compared` (a round part fitted onto a
+//! flat face, a face fitted onto a curved one).
 //! Coverage: the score is multiplied by `(inliers / rendered) ^ coverage_exp`, so that a
 //! hypothesis mostly hidden behind measured surface (occluded pixels are otherwise
 //! neutral) cannot score high from the few pixels it explains.
@@ -104,6 +109,16 @@ pub struct VerifyParams {
     /// table it rests on, without a depth step; the proposals cut at the same creases).
     /// 0: off.
     pub crease_mm: f32,
+    /// Weight of the normal term (0: off, the default): the score is multiplied by
+    /// `1 - normal_weight x off / checked`, `checked` being the inliers whose four
+    /// neighbours [`Self::normal_baseline`] samples away are inliers too, `off` those of
+    /// them whose rendered and measured normals (from the depth's central differences over
+    /// the same pixels) differ by more than [`Self::normal_deg`] (docs/ppf.md "Session 20").
+    pub normal_weight: f32,
+    /// ...the angle (degrees) past which a sample's normals disagree...
+    pub normal_deg: f32,
+    /// ...and the half-baseline of the differences (samples; at least 1).
+    pub normal_baseline: u32,
 }
 
 /// The baseline (frame pixels) of the slopes that [`VerifyParams::edge_slope_tol`] compares.
@@ -132,6 +147,10 @@ impl Default for VerifyParams {
             // The proposals' least blob area (`[pipeline.segmentation] min-area-px`).
             min_rendered_px: 200,
             crease_mm: 0.0,
+            // Off: measured on the development sets only (docs/ppf.md "Session 20").
+            normal_weight: 0.0,
+            normal_deg: 30.0,
+            normal_baseline: 2,
         }
     }
 }
@@ -157,6 +176,10 @@ pub struct Verification {
     pub edge_unsupported: u32,
     /// Whether the hypothesis passed the plausibility gate (its score is not reduced).
     pub plausible: bool,
+    /// Inliers whose normals were compared ([`VerifyParams::normal_weight`] > 0)...
+    pub normal_checked: u32,
+    /// ...and of them those whose normals disagree.
+    pub normal_off: u32,
 }
 
 /// Outline evidence beyond the depth step, each map frame-sized (a map of another size is
@@ -324,6 +347,15 @@ impl Verifier {
                                     ((fy - fy % s) as usize * fw + (fx - fx % s) as usize) as u32,
                                 );
                             }
+                            if p.normal_weight > 0.0 {
+                                self.count_normal(
+                                    depth,
+                                    (x0, y0, s, fw),
+                                    (lx, ly, lw, lh),
+                                    (k.fx as f32, k.fy as f32, m),
+                                    &mut v,
+                                );
+                            }
                             if outline {
                                 self.count_outline(
                                     depth,
@@ -359,6 +391,10 @@ impl Verifier {
             v.edge_unsupported as f32 / edges as f32
         };
         v.score = depth_score * (1.0 - p.edge_weight.clamp(0.0, 1.0) * unsupported);
+        if v.normal_checked > 0 {
+            let off = v.normal_off as f32 / v.normal_checked as f32;
+            v.score *= 1.0 - p.normal_weight.clamp(0.0, 1.0) * off;
+        }
         let supported = if edges == 0 {
             0.0
         } else {
@@ -379,6 +415,47 @@ impl Verifier {
         }
         v.plausible = !implausible && !unresolved;
         v
+    }
+
+    /// Compares the rendered and the measured normal at the inlier sample `(lx, ly)` of
+    /// the window `lw` x `lh` (measured depth `m`; `fx`, `fy` the frame's focal lengths)
+    /// when its four neighbours [`VerifyParams::normal_baseline`] samples away are
+    /// inliers too (one surface on both sides, in the model and in the measurement).
+    fn count_normal(
+        &self,
+        depth: &DepthImage,
+        (x0, y0, s, fw): (i32, i32, i32, usize),
+        (lx, ly, lw, lh): (i32, i32, i32, i32),
+        (fx, fy, m): (f32, f32, f32),
+        v: &mut Verification,
+    ) {
+        let b = self.params.normal_baseline.max(1) as i32;
+        if lx < b || ly < b || lx + b >= lw || ly + b >= lh {
+            return;
+        }
+        let pair = |x: i32, y: i32| {
+            let r = self.depth.data[(y * lw + x) as usize];
+            let d = depth.data[(y0 + s * y) as usize * fw + (x0 + s * x) as usize];
+            (r > 0.0 && d > 0.0 && (r - d).abs() <= self.params.tol_mm).then_some((r, d))
+        };
+        let (Some(l), Some(r), Some(u), Some(w)) = (
+            pair(lx - b, ly),
+            pair(lx + b, ly),
+            pair(lx, ly - b),
+            pair(lx, ly + b),
+        ) else {
+            return;
+        };
+        // Slopes (mm of depth per mm across) over the same frame pixels, at depth `m`.
+        let (span_x, span_y) = (2.0 * (b * s) as f32 * m / fx, 2.0 * (b * s) as f32 * m / fy);
+        let normal = |dx: f32, dy: f32| glam::Vec3::new(-dx / span_x, -dy / span_y, 1.0);
+        let rendered = normal(r.0 - l.0, w.0 - u.0);
+        let measured = normal(r.1 - l.1, w.1 - u.1);
+        let cos = rendered.dot(measured) / (rendered.length() * measured.length());
+        v.normal_checked += 1;
+        if cos < self.params.normal_deg.to_radians().cos() {
+            v.normal_off += 1;
+        }
     }
 
     /// Adds the inlier sample `(lx, ly)` (measured depth `m`) of the window `lw` x `lh`

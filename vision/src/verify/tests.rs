@@ -577,3 +577,68 @@ fn a_cached_render_scores_as_rendering_does_and_only_the_cache_step_is_kept() {
     );
     assert!(cache.is_empty(), "step 0 keeps nothing");
 }
+
+#[test]
+fn a_round_part_fitted_onto_a_flat_face_disagrees_in_its_normals() {
+    use crate::mesh::primitives::cylinder;
+    let k = Intrinsics::primesense_vga();
+    let table = cuboid(Vec3::new(2000.0, 2000.0, 10.0));
+    let on_table = |mesh: &Mesh, pose: Pose| {
+        render(
+            &[
+                RenderObject {
+                    mesh,
+                    pose,
+                    albedo: 1.0,
+                },
+                RenderObject {
+                    mesh: &table,
+                    pose: Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 805.0)),
+                    albedo: 1.0,
+                },
+            ],
+            &k,
+            &Light::default(),
+        )
+    };
+    // A rod of 15 mm radius, its axis along x, its top 700 mm from the camera...
+    let rod = cylinder(15.0, 150.0, 48);
+    let along_x = DMat3::from_quat(DQuat::from_axis_angle(DVec3::Y, 90f64.to_radians()));
+    let pose = Pose::new(along_x, DVec3::new(0.0, 0.0, 715.0));
+    // ...fitted onto a block's flat top at 700 mm, or lying there itself.
+    let block = cuboid(Vec3::new(200.0, 40.0, 30.0));
+    let flat = on_table(
+        &block,
+        Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 715.0)),
+    );
+    let round = on_table(&rod, pose);
+    let bbox = BBox::of_mask(&round.mask_of(0)).unwrap();
+    let params = VerifyParams {
+        normal_weight: 0.5,
+        ..VerifyParams::default()
+    };
+    let mut v = Verifier::new(params);
+    let wrong = v.verify(&rod, &pose, &flat.depth, &k, &bbox, None);
+    let right = v.verify(&rod, &pose, &round.depth, &k, &bbox, None);
+    let share = |x: &Verification| x.normal_off as f32 / x.normal_checked.max(1) as f32;
+    assert!(
+        wrong.normal_checked > 20 && share(&wrong) > 0.1,
+        "{wrong:?}"
+    );
+    assert!(
+        right.normal_checked > 20 && share(&right) < 0.05,
+        "{right:?}"
+    );
+    // Off, the term counts nothing and the score is the depth's and the outline's.
+    let mut off = Verifier::new(VerifyParams::default());
+    let plain = off.verify(&rod, &pose, &flat.depth, &k, &bbox, None);
+    assert_eq!((plain.normal_checked, plain.normal_off), (0, 0));
+    // On, the score is multiplied by 1 - weight x the disagreeing share; the rod lying
+    // there keeps its score.
+    let expect = plain.score * (1.0 - 0.5 * share(&wrong));
+    assert!(
+        (wrong.score - expect).abs() < 1e-5,
+        "{wrong:?} against {plain:?}"
+    );
+    assert!(right.score > 0.99, "{right:?}");
+}

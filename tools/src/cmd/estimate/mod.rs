@@ -194,6 +194,17 @@ pub struct Args {
     /// 0.5 the setting measured in docs/results.md.
     #[arg(long, default_value_t = VerifyParams::default().implausible_factor)]
     pub implausible_factor: f32,
+    /// Weight of the verification's normal term (0..1; 0: off, the default): inliers
+    /// whose rendered and measured normals differ by more than `--verify-normal-deg`
+    /// lower the score (docs/ppf.md "Session 20").
+    #[arg(long, default_value_t = VerifyParams::default().normal_weight)]
+    pub verify_normal_weight: f32,
+    /// The normal term's angle (degrees).
+    #[arg(long, default_value_t = VerifyParams::default().normal_deg)]
+    pub verify_normal_deg: f32,
+    /// The normal term's half-baseline (verification samples).
+    #[arg(long, default_value_t = VerifyParams::default().normal_baseline)]
+    pub verify_normal_baseline: u32,
     /// Exponent of the verification's coverage factor (inliers / rendered; 0: off).
     #[arg(long, default_value_t = VerifyParams::default().coverage_exp)]
     pub verify_coverage_exp: f32,

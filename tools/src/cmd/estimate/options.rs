@@ -77,6 +77,9 @@ pub(super) fn detect_options(
             fg_inward: a.fg_inward,
             edge_reach: a.verify_edge_reach,
             crease_mm: a.verify_crease_mm,
+            normal_weight: a.verify_normal_weight,
+            normal_deg: a.verify_normal_deg,
+            normal_baseline: a.verify_normal_baseline,
             min_rendered_px: a
                 .verify_min_area
                 .unwrap_or(policy::verify_params(p).min_rendered_px),
