@@ -671,9 +671,9 @@ mod tests {
         }
     }
 
-    /// The coarse mesh: a fine part renders the coarse stage with a small share of its faces and scores
-    /// as its rendering mesh does at the coarse step; a small part's cell is bounded by
-    /// its diameter; a coarse part and cell 0 have none.
+    /// The coarse mesh: a fine part renders the coarse stage with a small share of its
+    /// faces and scores as its rendering mesh does at the coarse step; a small part's cell
+    /// is bounded by its diameter; a coarse part and cell 0 have none.
     #[test]
     fn a_fine_part_renders_the_coarse_stage_with_few_faces_and_the_same_score() {
         use dcspose_vision::geometry::{Intrinsics, Pose};

@@ -328,6 +328,8 @@ impl Verifier {
         let fw = k.width as usize;
         let tol = p.tol_mm;
         let outline = p.edge_weight > 0.0;
+        // The normal term's least cosine (computed once, not per sample).
+        let normal_cos = (p.normal_weight > 0.0).then(|| p.normal_deg.to_radians().cos());
         for ly in 0..lh {
             for lx in 0..lw {
                 let r = self.depth.data[(ly * lw + lx) as usize];
@@ -347,12 +349,12 @@ impl Verifier {
                                     ((fy - fy % s) as usize * fw + (fx - fx % s) as usize) as u32,
                                 );
                             }
-                            if p.normal_weight > 0.0 {
+                            if let Some(least) = normal_cos {
                                 self.count_normal(
                                     depth,
                                     (x0, y0, s, fw),
                                     (lx, ly, lw, lh),
-                                    (k.fx as f32, k.fy as f32, m),
+                                    (k.fx as f32, k.fy as f32, m, least),
                                     &mut v,
                                 );
                             }
@@ -418,15 +420,16 @@ impl Verifier {
     }
 
     /// Compares the rendered and the measured normal at the inlier sample `(lx, ly)` of
-    /// the window `lw` x `lh` (measured depth `m`; `fx`, `fy` the frame's focal lengths)
-    /// when its four neighbours [`VerifyParams::normal_baseline`] samples away are
-    /// inliers too (one surface on both sides, in the model and in the measurement).
+    /// the window `lw` x `lh` (measured depth `m`; `fx`, `fy` the frame's focal lengths;
+    /// `least` the cosine of [`VerifyParams::normal_deg`]) when its four neighbours
+    /// [`VerifyParams::normal_baseline`] samples away are inliers too (one surface on both
+    /// sides, in the model and in the measurement).
     fn count_normal(
         &self,
         depth: &DepthImage,
         (x0, y0, s, fw): (i32, i32, i32, usize),
         (lx, ly, lw, lh): (i32, i32, i32, i32),
-        (fx, fy, m): (f32, f32, f32),
+        (fx, fy, m, least): (f32, f32, f32, f32),
         v: &mut Verification,
     ) {
         let b = self.params.normal_baseline.max(1) as i32;
@@ -453,7 +456,7 @@ impl Verifier {
         let measured = normal(r.1 - l.1, w.1 - u.1);
         let cos = rendered.dot(measured) / (rendered.length() * measured.length());
         v.normal_checked += 1;
-        if cos < self.params.normal_deg.to_radians().cos() {
+        if cos < least {
             v.normal_off += 1;
         }
     }
