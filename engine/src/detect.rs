@@ -124,7 +124,8 @@ impl Candidate for Instance {
     }
 }
 
-/// Wall-clock time of each stage of a detection (summed over proposals).
+/// Wall-clock time of each stage of a detection (summed over proposals), and the
+/// voting's work.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct DetectTimings {
     /// Proposals (plane, edges, components).
@@ -147,6 +148,10 @@ pub struct DetectTimings {
     pub rank: Duration,
     /// The whole call.
     pub total: Duration,
+    /// Scene points the point-pair votes ran over (each part's cloud, summed over every
+    /// vote of every round): the voting's work as a count, which unlike its time does
+    /// not drift with the machine's load.
+    pub ppf_points: u64,
 }
 
 /// The result of a detection.
@@ -192,6 +197,9 @@ pub struct DetectScratch {
     pub(crate) claimed: Vec<u8>,
     /// The foreground a further voting round sees (`PoolOptions::rounds`).
     pub(crate) rest: Option<MaskImage>,
+    /// Scratch of the deferred whole-area vote (`PoolOptions::defer_whole_area`): its
+    /// pieces are found on a copy, as the vote takes all of `rest`.
+    pub(crate) whole: Option<MaskImage>,
     /// The foreground's blob filter's scratch (pixels of one blob, its search stack).
     blob: Vec<u32>,
     blob_stack: Vec<u32>,
@@ -384,7 +392,7 @@ impl Engine {
             } else {
                 v
             };
-            if opts.pool.sources.ppf {
+            if opts.pool.sources.ppf && !opts.pool.defers_whole_area() {
                 let fg = sc.fg.take().expect("computed above");
                 let r = self.ppf_candidates(
                     v,

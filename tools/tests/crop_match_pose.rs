@@ -515,7 +515,8 @@ fn bank_build_then_estimate_gives_a_csv_that_eval_scores() {
 /// high verification scores, ranked nearest first on request; the backdrop alone gives
 /// no instance. The same verification in the ground-truth-box mode picks the true
 /// template. Point-pair voting within each proposal's blob finds both where voting over
-/// the whole frame, held to one cluster, finds one.
+/// the whole frame, held to one cluster, finds one; the whole frame's vote deferred to
+/// what the first joint selection leaves finds the same over fewer points.
 #[test]
 fn detect_finds_every_bracket_without_a_box() {
     use dcspose_engine::detect::DetectOptions;
@@ -594,6 +595,42 @@ fn detect_finds_every_bracket_without_a_box() {
     };
     let d = est.detect(&rgb, &depth, &k, None, &[], &o).unwrap();
     assert_eq!(found(&d), found(&det));
+    // The whole area votes after the first joint selection, on what its instances leave
+    // (the default, docs/ppf.md "Session 21"): the same two instances as when it votes
+    // first, over fewer scene points, as the two brackets the blobs found are explained.
+    let first = DetectOptions {
+        pool: PoolOptions {
+            defer_whole_area: false,
+            ..opts.pool
+        },
+        ..opts.clone()
+    };
+    let d = est.detect(&rgb, &depth, &k, None, &[], &first).unwrap();
+    assert_eq!(found(&d), found(&det));
+    for (a, b) in d.instances.iter().zip(&det.instances) {
+        assert!((a.pose.t - b.pose.t).length() < 2.0, "{a:?} {b:?}");
+    }
+    // The blobs' votes alone, to tell the whole area's share of each count.
+    let blobs_only = DetectOptions {
+        pool: PoolOptions {
+            sources: Sources {
+                ppf: false,
+                ..opts.pool.sources
+            },
+            ..opts.pool
+        },
+        ..opts.clone()
+    };
+    let b = est
+        .detect(&rgb, &depth, &k, None, &[], &blobs_only)
+        .unwrap();
+    let blob_points = b.timings.ppf_points as i64;
+    let whole_first = d.timings.ppf_points as i64 - blob_points;
+    let whole_deferred = det.timings.ppf_points as i64 - blob_points;
+    assert!(
+        whole_first > 0 && (0..whole_first / 4).contains(&whole_deferred),
+        "whole-area points: deferred {whole_deferred}, first {whole_first} (blobs {blob_points})"
+    );
     // The ground-truth-box mode with the same verification.
     let bbox = BBox::of_mask(&mask0).unwrap();
     let (inst, _) = est

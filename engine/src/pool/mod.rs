@@ -147,6 +147,13 @@ pub struct PoolOptions {
     /// A further round also votes within each of those pieces on its own, as
     /// [`Sources::ppf_proposals`] does within a proposal's blob.
     pub round_blobs: bool,
+    /// The whole-area vote ([`Sources::ppf`]) waits for the first joint selection and
+    /// votes only on what its instances leave, in the second round: on a tabletop whose
+    /// parts the blobs and templates found the area left is small, and a reference no
+    /// longer pairs with points of parts already explained (docs/ppf.md "Session 21").
+    /// Applies with the joint selection and two rounds or more
+    /// ([`Self::defers_whole_area`]); else the whole area votes in the first round.
+    pub defer_whole_area: bool,
 }
 
 /// A part is plate-like when its principal thickness is below this share of its
@@ -154,6 +161,15 @@ pub struct PoolOptions {
 pub const PLATE_THIN: f64 = 0.1;
 /// ...and its principal width above this share.
 pub const PLATE_WIDE: f64 = 0.3;
+
+impl PoolOptions {
+    /// Whether the whole-area vote waits for the second round
+    /// ([`Self::defer_whole_area`], with the whole-area source, the joint selection and
+    /// at least two rounds).
+    pub fn defers_whole_area(&self) -> bool {
+        self.defer_whole_area && self.sources.ppf && self.joint && self.rounds >= 2
+    }
+}
 
 impl DetectOptions {
     /// These options with the point-pair source's cluster and refinement counts set to
@@ -196,6 +212,9 @@ impl Default for PoolOptions {
             explain_score: 0.5,
             explain_grow_px: 3,
             round_blobs: true,
+            // On: docs/ppf.md "Session 21" (the whole area voted in the first round
+            // in sessions 7-20).
+            defer_whole_area: true,
         }
     }
 }
@@ -320,6 +339,7 @@ impl Engine {
             };
             let votes = model.vote_with_edges(&clouds[at].1, edges, &po.ppf);
             tm.ppf += t0.elapsed();
+            tm.ppf_points += clouds[at].1.len() as u64;
             let mut hyp: Vec<Instance> = votes
                 .iter()
                 .filter_map(|h| {

@@ -33,12 +33,16 @@ impl Engine {
     ) -> Result<(), EstimateError> {
         let po = &opts.pool;
         let (w, h) = (depth.width, depth.height);
+        // The whole area has not voted yet (`PoolOptions::defer_whole_area`): the second
+        // round votes on what the first left, whatever it explained.
+        let deferred = po.defers_whole_area();
         let rounds = po.rounds;
         let v = verifiers(&mut sc.verifiers, opts.verify);
         for round in 1..rounds {
+            let first_vote = deferred && round == 1;
             // Explain away what the kept instances explain, and vote on the rest;
             // with nothing explained the rest is what this round voted on.
-            if sc.claimed.iter().all(|&c| c == 0) {
+            if !first_vote && sc.claimed.iter().all(|&c| c == 0) {
                 break;
             }
             let fg = sc.fg.as_ref().expect("computed above");
@@ -46,8 +50,17 @@ impl Engine {
             explain_away(fg, &sc.claimed, opts.verify.step, po.explain_grow_px, rest);
             // Only the pieces of the least area that border what was explained away: a
             // blob no kept instance touches is the scene this round already voted on.
-            let pieces = touched_pieces(fg, rest, opts.proposals.segment.min_area_px);
-            if pieces.is_empty() {
+            // The deferred whole-area vote takes all that is left; its blobs' votes are
+            // the pieces'.
+            let min_area = opts.proposals.segment.min_area_px;
+            let pieces = if first_vote {
+                let whole = sc.whole.get_or_insert_with(|| MaskImage::new(w, h));
+                whole.clone_from(rest);
+                touched_pieces(fg, whole, min_area)
+            } else {
+                touched_pieces(fg, rest, min_area)
+            };
+            if pieces.is_empty() && !first_vote {
                 break;
             }
             let before = sc.found.len();

@@ -1,5 +1,5 @@
 //! Unit tests of the hypothesis pool: plate-like parts, the joint selection's claims, the
-//! blobs' votes, the support check and the pose helpers.
+//! blobs' votes, the support check, the pose helpers and when the whole area waits.
 use super::*;
 use dcspose_vision::ppf::{principal_extents, Oriented};
 use glam::{DMat3, DVec3};
@@ -351,4 +351,26 @@ fn a_shifted_pose_judged_in_its_own_box_loses_what_a_small_box_hides() {
         "{judged:?}"
     );
     assert!(right.score > 0.9, "{right:?}");
+}
+
+#[test]
+fn the_whole_area_waits_only_where_a_second_round_and_the_joint_selection_run() {
+    let on = PoolOptions::default();
+    assert!(on.defer_whole_area && on.rounds >= 2 && on.defers_whole_area());
+    let one_round = PoolOptions { rounds: 1, ..on };
+    let no_joint = PoolOptions { joint: false, ..on };
+    let no_whole = PoolOptions {
+        sources: Sources {
+            ppf: false,
+            ..on.sources
+        },
+        ..on
+    };
+    let off = PoolOptions {
+        defer_whole_area: false,
+        ..on
+    };
+    for o in [one_round, no_joint, no_whole, off] {
+        assert!(!o.defers_whole_area(), "{o:?}");
+    }
 }

@@ -49,6 +49,14 @@ pub(super) fn print_detect_stages(tm: &[DetectTimings], what: &str) {
         let (m, p) = median_p99(&mut v);
         println!("  {name:<10} {m:>9.2} {p:>9.2}");
     }
+    // The voting's work as a count (scene points voted on): comparable across runs where
+    // the times drift with the machine.
+    let mut v: Vec<f64> = tm.iter().map(|t| t.ppf_points as f64).collect();
+    let (m, p) = median_p99(&mut v);
+    println!(
+        "  {:<10} {m:>9.0} {p:>9.0}   (scene points voted on)",
+        "ppf points"
+    );
 }
 
 /// `--boxes detect`: every image of the split (not only the targets' images), every

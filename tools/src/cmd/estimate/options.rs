@@ -110,6 +110,7 @@ pub(super) fn detect_options(
             rounds: a.ppf_rounds.unwrap_or(p.ppf_rounds),
             explain_score: a.explain_score,
             round_blobs: !a.no_round_blobs,
+            defer_whole_area: a.defer_whole_area,
             joint: !a.no_joint,
             foreground_outline: !a.no_foreground_outline,
             joint_edge_weight: a.joint_edge_weight,
