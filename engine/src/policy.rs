@@ -287,13 +287,4 @@ mod tests {
         p.refine = false;
         assert_eq!(estimate_options(&p).refine, Refine::None);
     }
-
-    #[test]
-    fn the_whole_area_waits_for_the_second_round_from_two_rounds() {
-        let mut p = PipelineConfig::default();
-        assert!(p.ppf_rounds >= 2);
-        assert!(detect_options(&p).pool.defers_whole_area());
-        p.ppf_rounds = 1;
-        assert!(!detect_options(&p).pool.defers_whole_area());
-    }
 }

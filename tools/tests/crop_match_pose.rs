@@ -595,19 +595,20 @@ fn detect_finds_every_bracket_without_a_box() {
     };
     let d = est.detect(&rgb, &depth, &k, None, &[], &o).unwrap();
     assert_eq!(found(&d), found(&det));
-    // The whole area votes after the first joint selection, on what its instances leave
-    // (the default, docs/ppf.md "Session 21"): the same two instances as when it votes
-    // first, over fewer scene points, as the two brackets the blobs found are explained.
-    let first = DetectOptions {
+    // With `defer_whole_area` the whole area votes after the first joint selection, on
+    // what its instances leave (docs/ppf.md "Session 21"): the same two instances as when
+    // it votes first (the default), over fewer scene points, as the two brackets the
+    // blobs found are explained.
+    let later = DetectOptions {
         pool: PoolOptions {
-            defer_whole_area: false,
+            defer_whole_area: true,
             ..opts.pool
         },
         ..opts.clone()
     };
-    let d = est.detect(&rgb, &depth, &k, None, &[], &first).unwrap();
-    assert_eq!(found(&d), found(&det));
-    for (a, b) in d.instances.iter().zip(&det.instances) {
+    let deferred = est.detect(&rgb, &depth, &k, None, &[], &later).unwrap();
+    assert_eq!(found(&deferred), found(&det));
+    for (a, b) in deferred.instances.iter().zip(&det.instances) {
         assert!((a.pose.t - b.pose.t).length() < 2.0, "{a:?} {b:?}");
     }
     // The blobs' votes alone, to tell the whole area's share of each count.
@@ -625,8 +626,8 @@ fn detect_finds_every_bracket_without_a_box() {
         .detect(&rgb, &depth, &k, None, &[], &blobs_only)
         .unwrap();
     let blob_points = b.timings.ppf_points as i64;
-    let whole_first = d.timings.ppf_points as i64 - blob_points;
-    let whole_deferred = det.timings.ppf_points as i64 - blob_points;
+    let whole_first = det.timings.ppf_points as i64 - blob_points;
+    let whole_deferred = deferred.timings.ppf_points as i64 - blob_points;
     assert!(
         whole_first > 0 && (0..whole_first / 4).contains(&whole_deferred),
         "whole-area points: deferred {whole_deferred}, first {whole_first} (blobs {blob_points})"

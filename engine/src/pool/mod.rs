@@ -152,7 +152,9 @@ pub struct PoolOptions {
     /// parts the blobs and templates found the area left is small, and a reference no
     /// longer pairs with points of parts already explained (docs/ppf.md "Session 21").
     /// Applies with the joint selection and two rounds or more
-    /// ([`Self::defers_whole_area`]); else the whole area votes in the first round.
+    /// ([`Self::defers_whole_area`]); else the whole area votes in the first round. Off
+    /// by default: 19-48 % fewer scene points voted on, but on two fresh test sets 5 of
+    /// 176 tabletop instances fewer.
     pub defer_whole_area: bool,
 }
 
@@ -212,9 +214,9 @@ impl Default for PoolOptions {
             explain_score: 0.5,
             explain_grow_px: 3,
             round_blobs: true,
-            // On: docs/ppf.md "Session 21" (the whole area voted in the first round
-            // in sessions 7-20).
-            defer_whole_area: true,
+            // Off: on the fresh sets t29 and t30 it lost tabletop instances and correct
+            // `ok` for 8 % less voting time there (docs/ppf.md "Session 21").
+            defer_whole_area: false,
         }
     }
 }

@@ -355,8 +355,15 @@ fn a_shifted_pose_judged_in_its_own_box_loses_what_a_small_box_hides() {
 
 #[test]
 fn the_whole_area_waits_only_where_a_second_round_and_the_joint_selection_run() {
-    let on = PoolOptions::default();
-    assert!(on.defer_whole_area && on.rounds >= 2 && on.defers_whole_area());
+    let on = PoolOptions {
+        defer_whole_area: true,
+        ..PoolOptions::default()
+    };
+    assert!(on.rounds >= 2 && on.defers_whole_area());
+    assert!(
+        !PoolOptions::default().defers_whole_area(),
+        "off by default"
+    );
     let one_round = PoolOptions { rounds: 1, ..on };
     let no_joint = PoolOptions { joint: false, ..on };
     let no_whole = PoolOptions {

@@ -3,6 +3,7 @@
 
 use glam::{DMat3, DQuat, DVec3, Vec3};
 
+use super::accumulator::cell;
 use super::*;
 use crate::geometry::{look_at, rotation_angle_deg, Intrinsics};
 use crate::mesh::info::mesh_info;
@@ -501,4 +502,57 @@ fn the_spread_visits_every_neighbour_combination_once_in_mask_order() {
         counts[1] > 0 && counts[2] > 0 && counts[4] > 0 && counts[8] > 0,
         "{counts:?}"
     );
+}
+
+#[test]
+fn the_touched_cells_give_the_peaks_of_the_whole_table() {
+    // Pseudo-random votes over 300 cells (of 6 angle bins), with repeats within a pair,
+    // against a plain count of the same votes.
+    let (points, n_alpha) = (50usize, 6usize);
+    let mut acc = Accumulator::new(points * n_alpha);
+    let mut seed = 12_345u64;
+    let mut next = move || {
+        seed = seed
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (seed >> 33) as u32
+    };
+    for round in 0..3 {
+        acc.next_reference();
+        let mut plain = vec![0u32; points * n_alpha];
+        for _ in 0..40 + 30 * round {
+            acc.next_pair();
+            let alpha_s = next() as u16;
+            let entries: Vec<Entry> = (0..1 + next() % 6)
+                .map(|_| Entry {
+                    point: (next() % points as u32) as u16,
+                    alpha: next() as u16,
+                })
+                .collect();
+            acc.cast_once(&entries, alpha_s, n_alpha);
+            let mut cells: Vec<usize> = entries.iter().map(|e| cell(e, alpha_s, n_alpha)).collect();
+            cells.sort_unstable();
+            cells.dedup();
+            cells.iter().for_each(|&c| plain[c] += 1);
+        }
+        for (n, ratio, least) in [(1, 0.8, 1), (1, 0.8, 3), (5, 0.5, 1), (8, 0.7, 2)] {
+            let mut want: Vec<(usize, u32)> = Vec::new();
+            for (i, &v) in plain.iter().enumerate() {
+                if v >= least {
+                    let at = want.partition_point(|t| t.1 > v);
+                    want.insert(at, (i, v));
+                }
+            }
+            want.truncate(n);
+            let floor = want
+                .first()
+                .map_or(0, |b| (b.1 as f32 * ratio).ceil() as u32);
+            want.retain(|t| t.1 >= floor);
+            assert_eq!(
+                acc.peaks(n, ratio, least),
+                want,
+                "round {round}, n {n}, least {least}"
+            );
+        }
+    }
 }

@@ -401,8 +401,8 @@ pub struct Args {
     #[arg(long)]
     pub no_round_blobs: bool,
     /// The whole-area vote waits for the first joint selection and votes on what its
-    /// instances leave, in the second round (with two rounds or more); `false`: it votes
-    /// in the first round, as in sessions 7-20 (docs/ppf.md "Session 21").
+    /// instances leave, in the second round (with two rounds or more); off by default, the
+    /// whole area votes in the first round (docs/ppf.md "Session 21").
     #[arg(long, default_value_t = PoolOptions::default().defer_whole_area, num_args = 0..=1,
         default_missing_value = "true", action = clap::ArgAction::Set)]
     pub defer_whole_area: bool,
