@@ -505,7 +505,7 @@ fn the_spread_visits_every_neighbour_combination_once_in_mask_order() {
 }
 
 #[test]
-fn the_touched_cells_give_the_peaks_of_the_whole_table() {
+fn the_peaks_are_those_of_a_plain_count_of_the_votes() {
     // Pseudo-random votes over 300 cells (of 6 angle bins), with repeats within a pair,
     // against a plain count of the same votes.
     let (points, n_alpha) = (50usize, 6usize);
@@ -536,18 +536,18 @@ fn the_touched_cells_give_the_peaks_of_the_whole_table() {
             cells.iter().for_each(|&c| plain[c] += 1);
         }
         for (n, ratio, least) in [(1, 0.8, 1), (1, 0.8, 3), (5, 0.5, 1), (8, 0.7, 2)] {
-            let mut want: Vec<(usize, u32)> = Vec::new();
-            for (i, &v) in plain.iter().enumerate() {
-                if v >= least {
-                    let at = want.partition_point(|t| t.1 > v);
-                    want.insert(at, (i, v));
-                }
-            }
+            // Sorted by votes, of equals the later cell first; the best n within the ratio.
+            let mut want: Vec<(usize, u32)> = plain
+                .iter()
+                .copied()
+                .enumerate()
+                .filter(|&(_, v)| v >= least)
+                .collect();
+            want.sort_by(|a, b| b.1.cmp(&a.1).then(b.0.cmp(&a.0)));
             want.truncate(n);
-            let floor = want
-                .first()
-                .map_or(0, |b| (b.1 as f32 * ratio).ceil() as u32);
-            want.retain(|t| t.1 >= floor);
+            if let Some(&(_, best)) = want.first() {
+                want.retain(|t| t.1 as f32 >= (best as f32 * ratio).ceil());
+            }
             assert_eq!(
                 acc.peaks(n, ratio, least),
                 want,
