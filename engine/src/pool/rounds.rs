@@ -1,8 +1,11 @@
 //! Further rounds of the point-pair voting (`PoolOptions::rounds`, docs/ppf.md "Session
 //! 18"): the pixels of the instances kept so far are explained away, the pieces of the
 //! foreground left that border them are voted on together and one by one, and the joint
-//! selection runs again over the old and the new candidates. In a pile a found part's points no longer pair with a
-//! hidden neighbour's, and a piece the found parts cut off keeps its own clusters.
+//! selection runs again over the old and the new candidates. In a pile a found part's
+//! points no longer pair with a hidden neighbour's, and a piece the found parts cut off
+//! keeps its own clusters. With `PoolOptions::defer_whole_area` (off by default) the
+//! second round is also the whole area's only vote, on all the foreground left
+//! (docs/ppf.md "Session 21").
 
 use dcspose_vision::geometry::Intrinsics;
 use dcspose_vision::image::{neighbours4, BBox, DepthImage, MaskImage};
