@@ -197,9 +197,6 @@ pub struct DetectScratch {
     pub(crate) claimed: Vec<u8>,
     /// The foreground a further voting round sees (`PoolOptions::rounds`).
     pub(crate) rest: Option<MaskImage>,
-    /// Scratch of the deferred whole-area vote (`PoolOptions::defer_whole_area`): its
-    /// pieces are found on a copy, as the vote takes all of `rest`.
-    pub(crate) whole: Option<MaskImage>,
     /// The foreground's blob filter's scratch (pixels of one blob, its search stack).
     blob: Vec<u32>,
     blob_stack: Vec<u32>,

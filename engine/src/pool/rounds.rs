@@ -53,22 +53,22 @@ impl Engine {
             explain_away(fg, &sc.claimed, opts.verify.step, po.explain_grow_px, rest);
             // Only the pieces of the least area that border what was explained away: a
             // blob no kept instance touches is the scene this round already voted on.
-            // The deferred whole-area vote takes all that is left; its blobs' votes are
-            // the pieces'.
+            // The deferred whole-area vote takes all that is left, and its pieces are
+            // cut from it after it has voted.
             let min_area = opts.proposals.segment.min_area_px;
-            let pieces = if first_vote {
-                let whole = sc.whole.get_or_insert_with(|| MaskImage::new(w, h));
-                whole.clone_from(rest);
-                touched_pieces(fg, whole, min_area)
-            } else {
-                touched_pieces(fg, rest, min_area)
-            };
-            if pieces.is_empty() && !first_vote {
-                break;
+            let mut pieces = Vec::new();
+            if !first_vote {
+                pieces = touched_pieces(fg, rest, min_area);
+                if pieces.is_empty() {
+                    break;
+                }
             }
             let before = sc.found.len();
-            let rest = sc.rest.take().expect("set above");
+            let mut rest = sc.rest.take().expect("set above");
             self.ppf_candidates(v, depth, k, &rest, roi, ids, None, opts, tm, &mut sc.found)?;
+            if first_vote {
+                pieces = touched_pieces(fg, &mut rest, min_area);
+            }
             if po.round_blobs {
                 let blob_opts = opts.for_blobs();
                 let mut piece = MaskImage::new(w, h);
