@@ -26,7 +26,7 @@ use dcspose_vision::matching::TopK;
 use dcspose_vision::mesh::Mesh;
 use dcspose_vision::proposals::{drop_small_components, Proposal, ProposalParams, Proposer};
 use dcspose_vision::rank::{rank, suppress, Candidate, Strategy};
-use dcspose_vision::verify::{OutlineEvidence, RenderCache, Verification, Verifier, VerifyParams};
+use dcspose_vision::verify::{RenderCache, Verification, Verifier, VerifyParams};
 use glam::DVec3;
 
 use crate::estimate::{guarded_icp, Engine, EstimateError, EstimateOptions, Refine};
@@ -418,27 +418,19 @@ impl Engine {
                     None
                 };
                 let edges_used = edges.is_some();
-                let evidence = OutlineEvidence {
-                    // Computed above for this frame (the joint selection runs).
-                    foreground: sc.fg.as_ref(),
-                    edges,
-                };
+                tm.verify += t0.elapsed();
                 let po = &opts.pool;
                 let rounds = if po.sources.ppf { po.rounds.max(1) } else { 1 };
                 let explain = (rounds > 1).then_some(po.explain_score);
-                self.joint_select(
-                    v,
-                    &mut sc.found,
-                    depth,
-                    k,
-                    evidence,
-                    opts,
-                    &mut sc.claimed,
-                    explain,
-                )?;
-                tm.verify += t0.elapsed();
+                self.select_found(&mut sc, depth, k, edges_used, opts, explain, &mut tm)?;
                 if rounds > 1 {
                     self.further_rounds(&mut sc, depth, k, roi, &ids, edges_used, opts, &mut tm)?;
+                }
+                let alts = self.alternatives_of(&sc.found, depth, k, sc.fg.as_ref(), opts, &mut tm);
+                if !alts.is_empty() {
+                    // The instances and their turned poses, on the same scale once more.
+                    sc.found.extend(alts);
+                    self.select_found(&mut sc, depth, k, edges_used, opts, None, &mut tm)?;
                 }
             }
             Ok(())
@@ -538,6 +530,23 @@ impl Engine {
                     }
                     sc.found = found;
                     r?;
+                }
+                if let Some(b) = best.filter(|b| b.score >= opts.pool.alternative_min_score) {
+                    // The best hypothesis turned by its part's near symmetries, judged
+                    // within the box as it was.
+                    let alts = self.alternatives_of(&[b], depth, k, Some(mask), opts, &mut tm);
+                    let t0 = Instant::now();
+                    v[0].params = opts.verify;
+                    for mut a in alts {
+                        let mesh = self.mesh(a.obj_id).ok_or(EstimateError::NoMesh(a.obj_id))?;
+                        a.bbox = bbox;
+                        a.verification = v[0].verify(mesh, &a.pose, depth, k, &bbox, Some(mask));
+                        a.score = a.verification.score;
+                        if best.is_none_or(|b| a.score > b.score) {
+                            best = Some(a);
+                        }
+                    }
+                    tm.verify += t0.elapsed();
                 }
                 Ok(best)
             });

@@ -173,21 +173,30 @@ pub fn refine_icp(
             break;
         }
         let Some(x) = solve6(ata, atb) else { break };
-        let omega = DVec3::new(x[0], x[1], x[2]);
-        let tau = DVec3::new(x[3], x[4], x[5]);
-        let angle = omega.length();
-        let dr = if angle > 1e-12 {
-            DMat3::from_quat(DQuat::from_axis_angle(omega / angle, angle))
-        } else {
-            DMat3::IDENTITY
-        };
-        cur = Pose::new(dr, tau).compose(&cur);
-        cur.r = orthonormalise(cur.r);
-        if angle < 1e-6 && tau.length() < 1e-3 {
+        let (next, angle, moved) = step(&cur, &x);
+        cur = next;
+        if angle < 1e-6 && moved < 1e-3 {
             break;
         }
     }
     (cur, stats)
+}
+
+/// `pose` moved by the small motion `x` of a point-to-plane step (rotation vector, then
+/// translation, applied after `pose`), its rotation orthonormalised; with the step's angle
+/// (radians) and length (mm).
+pub(crate) fn step(pose: &Pose, x: &[f64; 6]) -> (Pose, f64, f64) {
+    let omega = DVec3::new(x[0], x[1], x[2]);
+    let tau = DVec3::new(x[3], x[4], x[5]);
+    let angle = omega.length();
+    let dr = if angle > 1e-12 {
+        DMat3::from_quat(DQuat::from_axis_angle(omega / angle, angle))
+    } else {
+        DMat3::IDENTITY
+    };
+    let mut next = Pose::new(dr, tau).compose(pose);
+    next.r = orthonormalise(next.r);
+    (next, angle, tau.length())
 }
 
 /// Solves the symmetric 6x6 system by Gaussian elimination with partial pivoting.
@@ -195,7 +204,7 @@ pub fn refine_icp(
     clippy::needless_range_loop,
     reason = "index form mirrors the elimination algebra"
 )]
-fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
+pub(crate) fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
     for col in 0..6 {
         let piv = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
         if a[piv][col].abs() < 1e-9 {

@@ -119,6 +119,9 @@ struct Part {
     coarse_mesh: Option<Mesh>,
     /// The point-pair model (built from the mesh when the bank is added with one).
     ppf: Option<dcspose_vision::ppf::PpfModel>,
+    /// The part's near symmetries, from the point-pair model's samples
+    /// ([`dcspose_vision::ppf::near_symmetries`]).
+    near: Vec<dcspose_vision::ppf::NearSymmetry>,
     /// The acceptance calibration (the reported scores are its confidences).
     calibration: Option<crate::calibration::Calibration>,
 }
@@ -171,6 +174,8 @@ pub struct Engine {
     batch_scratch: BatchScratch,
     pub(crate) detect: crate::detect::DetectScratch,
     ppf_params: dcspose_vision::ppf::PpfParams,
+    /// How the near symmetries of the parts added from now on are found.
+    near_params: dcspose_vision::ppf::NearSymmetryParams,
     /// The cell (mm) of the vertex clustering that gives a part's rendering mesh
     /// ([`Self::set_render_cell`]).
     render_cell_mm: f32,
@@ -200,6 +205,7 @@ impl Engine {
             batch_scratch: BatchScratch::default(),
             detect: crate::detect::DetectScratch::default(),
             ppf_params: dcspose_vision::ppf::PpfParams::default(),
+            near_params: dcspose_vision::ppf::NearSymmetryParams::default(),
             render_cell_mm: RENDER_CELL_MM,
             coarse_cell_mm: COARSE_CELL_MM,
             extractor,
@@ -261,6 +267,9 @@ impl Engine {
             }
             None => (None, None, None),
         };
+        let near = ppf.as_ref().map_or_else(Vec::new, |m| {
+            dcspose_vision::ppf::near_symmetries(m.points(), m.diameter(), &self.near_params)
+        });
         let id = info.object_id;
         self.parts.insert(
             id,
@@ -272,6 +281,7 @@ impl Engine {
                 mesh,
                 coarse_mesh,
                 ppf,
+                near,
                 calibration: None,
             },
         );
@@ -508,6 +518,17 @@ impl Engine {
     /// The point-pair model of a loaded part, when it was loaded with its mesh.
     pub fn ppf_model(&self, obj_id: u32) -> Option<&dcspose_vision::ppf::PpfModel> {
         self.parts.get(&obj_id).and_then(|p| p.ppf.as_ref())
+    }
+
+    /// The near symmetries of a loaded part (empty without its mesh): the turns that map
+    /// most, not all, of its surface onto itself, best first.
+    pub fn near_symmetries(&self, obj_id: u32) -> &[dcspose_vision::ppf::NearSymmetry] {
+        self.parts.get(&obj_id).map_or(&[], |p| p.near.as_slice())
+    }
+
+    /// How the near symmetries of the parts added from now on are found.
+    pub fn set_near_symmetry_params(&mut self, params: dcspose_vision::ppf::NearSymmetryParams) {
+        self.near_params = params;
     }
 
     /// The point-pair settings the models of banks added from now on are built with.

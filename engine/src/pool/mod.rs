@@ -156,6 +156,15 @@ pub struct PoolOptions {
     /// by default: 19-48 % fewer scene points voted on, but on two fresh test sets 5 of
     /// 176 tabletop instances fewer.
     pub defer_whole_area: bool,
+    /// After the last joint selection, each instance scoring at least
+    /// [`Self::alternative_min_score`] gets at most this many near-symmetric alternatives
+    /// (its part's near symmetries, `alternatives.rs`), refined, and the joint selection
+    /// runs once more over the instances and their alternatives (0: off). With a box
+    /// (`Engine::estimate_verified`) the best hypothesis' alternatives are verified
+    /// within the box and the best of them all is kept.
+    pub alternatives: usize,
+    /// ...the least raw score of an instance whose alternatives are tried.
+    pub alternative_min_score: f32,
 }
 
 /// A part is plate-like when its principal thickness is below this share of its
@@ -217,6 +226,9 @@ impl Default for PoolOptions {
             // Off: on the fresh sets t29 and t30 it lost tabletop instances and correct
             // `ok` for 8 % less voting time there (docs/ppf.md "Session 21").
             defer_whole_area: false,
+            // Chosen on the development sets (docs/ppf.md "Session 22").
+            alternatives: 3,
+            alternative_min_score: 0.1,
         }
     }
 }
@@ -723,6 +735,7 @@ fn verify_each(
         });
 }
 
+mod alternatives;
 mod rounds;
 
 pub use rounds::{components, explain_away, touched_pieces};

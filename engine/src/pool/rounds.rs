@@ -40,7 +40,6 @@ impl Engine {
         // round votes on what the first left, whatever it explained.
         let deferred = po.defers_whole_area();
         let rounds = po.rounds;
-        let v = verifiers(&mut sc.verifiers, opts.verify);
         for round in 1..rounds {
             let first_vote = deferred && round == 1;
             // Explain away what the kept instances explain, and vote on the rest;
@@ -65,6 +64,7 @@ impl Engine {
             }
             let before = sc.found.len();
             let mut rest = sc.rest.take().expect("set above");
+            let v = verifiers(&mut sc.verifiers, opts.verify);
             self.ppf_candidates(v, depth, k, &rest, roi, ids, None, opts, tm, &mut sc.found)?;
             if first_vote {
                 pieces = touched_pieces(fg, &mut rest, min_area);
@@ -93,25 +93,47 @@ impl Engine {
             if sc.found.len() == before {
                 break;
             }
-            let t0 = Instant::now();
-            let evidence = OutlineEvidence {
-                foreground: sc.fg.as_ref(),
-                edges: if edges_used { sc.edges.as_ref() } else { None },
-            };
             let again = (round + 1 < rounds).then_some(po.explain_score);
-            self.joint_select(
-                v,
-                &mut sc.found,
-                depth,
-                k,
-                evidence,
-                opts,
-                &mut sc.claimed,
-                again,
-            )?;
-            tm.verify += t0.elapsed();
+            self.select_found(sc, depth, k, edges_used, opts, again, tm)?;
         }
         Ok(())
+    }
+
+    /// The joint selection over `sc.found` with the frame's outline evidence: the work
+    /// area's foreground and, when `edges_used`, the intensity edges in `sc.edges`.
+    /// `explain` as for [`Engine::joint_select`]. Its time counts as verification.
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "one frame's inputs and the shared scratch"
+    )]
+    pub(crate) fn select_found(
+        &self,
+        sc: &mut DetectScratch,
+        depth: &DepthImage,
+        k: &Intrinsics,
+        edges_used: bool,
+        opts: &DetectOptions,
+        explain: Option<f32>,
+        tm: &mut DetectTimings,
+    ) -> Result<(), EstimateError> {
+        let t0 = Instant::now();
+        let evidence = OutlineEvidence {
+            foreground: sc.fg.as_ref(),
+            edges: if edges_used { sc.edges.as_ref() } else { None },
+        };
+        let v = verifiers(&mut sc.verifiers, opts.verify);
+        let r = self.joint_select(
+            v,
+            &mut sc.found,
+            depth,
+            k,
+            evidence,
+            opts,
+            &mut sc.claimed,
+            explain,
+        );
+        tm.verify += t0.elapsed();
+        r
     }
 }
 

@@ -287,32 +287,33 @@ fn only_the_pieces_bordering_what_was_explained_are_voted_on_again() {
     assert_eq!(rest.data.iter().filter(|&&f| f != 0).count(), 9);
 }
 
+/// `mesh` at `pose` rendered by `k` on a table whose top lies 800 mm from the camera,
+/// square to its axis.
+pub(super) fn on_table(
+    mesh: &Mesh,
+    pose: Pose,
+    k: &Intrinsics,
+) -> dcspose_vision::render::RenderOutput {
+    use dcspose_vision::render::{render, Light, RenderObject};
+    let table = dcspose_vision::mesh::primitives::cuboid(glam::Vec3::new(2000.0, 2000.0, 10.0));
+    let table_pose = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 805.0));
+    let objects = [(mesh, pose), (&table, table_pose)].map(|(mesh, pose)| RenderObject {
+        mesh,
+        pose,
+        albedo: 1.0,
+    });
+    render(&objects, k, &Light::default())
+}
+
 #[test]
 fn a_shifted_pose_judged_in_its_own_box_loses_what_a_small_box_hides() {
     use dcspose_vision::mesh::primitives::cuboid;
-    use dcspose_vision::render::{render, Light, RenderObject};
     use dcspose_vision::verify::{Verifier, VerifyParams};
     // A 100 x 70 x 30 mm block resting on a table at 800 mm, seen from above.
     let k = Intrinsics::primesense_vga();
     let block = cuboid(glam::Vec3::new(100.0, 70.0, 30.0));
-    let table = cuboid(glam::Vec3::new(2000.0, 2000.0, 10.0));
     let truth = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 785.0));
-    let out = render(
-        &[
-            RenderObject {
-                mesh: &block,
-                pose: truth,
-                albedo: 1.0,
-            },
-            RenderObject {
-                mesh: &table,
-                pose: Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 805.0)),
-                albedo: 1.0,
-            },
-        ],
-        &k,
-        &Light::default(),
-    );
+    let out = on_table(&block, truth, &k);
     // A hypothesis 40 mm along x, its proposal's box well inside where it overlaps the
     // block (a template hypothesis from a small proposal).
     let shifted = Pose::new(DMat3::IDENTITY, DVec3::new(40.0, 0.0, 785.0));

@@ -27,12 +27,14 @@ mod tests;
 
 mod accumulator;
 mod boundary;
+mod symmetry;
 use accumulator::{Accumulator, Seen};
 pub use boundary::{sample_creases, scene_boundary, BoundaryParams};
 pub use cloud::{
     covariance, largest_axis, least_axis, open_share, principal_extents, sample_mesh, scene_cloud,
     voxel_thin, Oriented, SceneCloudParams, TWO_SIDED_SHARE,
 };
+pub use symmetry::{near_symmetries, NearSymmetry, NearSymmetryParams, HALF_TURN_STEP_DEG};
 
 use glam::{DMat3, DQuat, DVec3};
 use rayon::prelude::*;

@@ -406,6 +406,17 @@ pub struct Args {
     #[arg(long, default_value_t = PoolOptions::default().defer_whole_area, num_args = 0..=1,
         default_missing_value = "true", action = clap::ArgAction::Set)]
     pub defer_whole_area: bool,
+    /// Near-symmetric alternatives tried per kept instance after the last joint selection
+    /// (its part turned over, end for end...), refined and judged with it (0: none;
+    /// docs/ppf.md "Session 22").
+    #[arg(long, default_value_t = PoolOptions::default().alternatives)]
+    pub alternatives: usize,
+    /// ...for the instances of at least this raw score...
+    #[arg(long, default_value_t = PoolOptions::default().alternative_min_score)]
+    pub alternative_min_score: f32,
+    /// ...from the turns that map at least this share of a part's surface onto itself.
+    #[arg(long, default_value_t = dcspose_vision::ppf::NearSymmetryParams::default().min_share)]
+    pub near_min_share: f64,
 }
 
 /// A hypothesis source.
@@ -526,6 +537,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     obj_ids.sort_unstable();
     obj_ids.dedup();
     est.set_ppf_params(ppf_params(&a, &p));
+    est.set_near_symmetry_params(dcspose_vision::ppf::NearSymmetryParams {
+        min_share: a.near_min_share,
+        ..Default::default()
+    });
     est.set_render_cell(a.render_cell_mm);
     est.set_coarse_cell(a.coarse_cell_mm);
     let meshes = load_banks(&a, &mut est, &obj_ids, need_mesh)?;
@@ -602,6 +617,20 @@ fn load_banks(
                     r.faces.len()
                 );
             }
+        }
+        let near = est.near_symmetries(id);
+        if a.alternatives > 0 && !near.is_empty() {
+            let list: Vec<String> = near
+                .iter()
+                .map(|s| {
+                    let turn = dcspose_vision::geometry::rotation_angle_deg(
+                        &glam::DMat3::IDENTITY,
+                        &s.turn.r,
+                    );
+                    format!("{turn:.0} deg (share {:.2})", s.share)
+                })
+                .collect();
+            println!("part {id}: near symmetries {}", list.join(", "));
         }
         let cal = dcspose_engine::calibration::path_beside(&bank);
         if !a.raw_scores && cal.exists() {

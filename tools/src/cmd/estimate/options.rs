@@ -111,6 +111,8 @@ pub(super) fn detect_options(
             explain_score: a.explain_score,
             round_blobs: !a.no_round_blobs,
             defer_whole_area: a.defer_whole_area,
+            alternatives: a.alternatives,
+            alternative_min_score: a.alternative_min_score,
             joint: !a.no_joint,
             foreground_outline: !a.no_foreground_outline,
             joint_edge_weight: a.joint_edge_weight,
