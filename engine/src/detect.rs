@@ -422,15 +422,19 @@ impl Engine {
                 let po = &opts.pool;
                 let rounds = if po.sources.ppf { po.rounds.max(1) } else { 1 };
                 let explain = (rounds > 1).then_some(po.explain_score);
-                self.select_found(&mut sc, depth, k, edges_used, opts, explain, &mut tm)?;
+                self.select_found(&mut sc, depth, k, edges_used, opts, explain, &[], &mut tm)?;
                 if rounds > 1 {
                     self.further_rounds(&mut sc, depth, k, roi, &ids, edges_used, opts, &mut tm)?;
                 }
                 let alts = self.alternatives_of(&sc.found, depth, k, sc.fg.as_ref(), opts, &mut tm);
                 if !alts.is_empty() {
                     // The instances and their turned poses, on the same scale once more.
-                    sc.found.extend(alts);
-                    self.select_found(&mut sc, depth, k, edges_used, opts, None, &mut tm)?;
+                    let n = sc.found.len();
+                    let turned: Vec<(usize, usize)> = (alts.iter().enumerate())
+                        .map(|(j, (i, _))| (n + j, *i))
+                        .collect();
+                    sc.found.extend(alts.into_iter().map(|(_, a)| a));
+                    self.select_found(&mut sc, depth, k, edges_used, opts, None, &turned, &mut tm)?;
                 }
             }
             Ok(())
@@ -537,12 +541,13 @@ impl Engine {
                     let alts = self.alternatives_of(&[b], depth, k, Some(mask), opts, &mut tm);
                     let t0 = Instant::now();
                     v[0].params = opts.verify;
-                    for mut a in alts {
+                    let lead = b.score + opts.pool.alternative_margin;
+                    for (_, mut a) in alts {
                         let mesh = self.mesh(a.obj_id).ok_or(EstimateError::NoMesh(a.obj_id))?;
                         a.bbox = bbox;
                         a.verification = v[0].verify(mesh, &a.pose, depth, k, &bbox, Some(mask));
                         a.score = a.verification.score;
-                        if best.is_none_or(|b| a.score > b.score) {
+                        if a.score > lead && best.is_none_or(|b| a.score > b.score) {
                             best = Some(a);
                         }
                     }

@@ -2,8 +2,8 @@
 //! each kept instance's pose turned by its part's near symmetries
 //! ([`dcspose_vision::ppf::near_symmetries`]: a plate turned over, a tab at the other
 //! corner, a rod end for end), refined by the guarded ICP and put beside it. The joint
-//! selection then keeps whichever of them explains the measurement best: they claim the
-//! same pixels, so at most one of them stays.
+//! selection then keeps one of them: the instance, unless a turned pose scores more than
+//! `PoolOptions::alternative_margin` above it ([`super::one_of_each_turn`]).
 //!
 //! On the test sets of session 21 most wrong poses of visible parts lay at the right place
 //! turned by about a half turn: the point pairs and the templates had found the turned
@@ -26,7 +26,8 @@ impl Engine {
     /// The near-symmetric alternatives of the instances of `found` scoring at least
     /// [`PoolOptions::alternative_min_score`] (raw), at most
     /// [`PoolOptions::alternatives`] each ([`turned`]), refined against `depth` (within
-    /// `mask`, when given) when the options refine ([`refine_all`]); unverified.
+    /// `mask`, when given) when the options refine ([`refine_all`]); unverified, each
+    /// with the index in `found` of the instance it turns.
     pub(crate) fn alternatives_of(
         &self,
         found: &[Instance],
@@ -35,16 +36,21 @@ impl Engine {
         mask: Option<&MaskImage>,
         opts: &DetectOptions,
         tm: &mut DetectTimings,
-    ) -> Vec<Instance> {
+    ) -> Vec<(usize, Instance)> {
         let po: &PoolOptions = &opts.pool;
         if po.alternatives == 0 {
             return Vec::new();
         }
         let samples = |id: u32| self.ppf_model(id).map(|m| m.points());
         let mut out: Vec<Instance> = Vec::new();
-        for inst in found.iter().filter(|i| i.score >= po.alternative_min_score) {
+        let mut of: Vec<usize> = Vec::new();
+        for (i, inst) in found.iter().enumerate() {
+            if inst.score < po.alternative_min_score {
+                continue;
+            }
             let near = self.near_symmetries(inst.obj_id);
             out.extend(turned(inst, near, samples(inst.obj_id), k, po.alternatives));
+            of.resize(out.len(), i);
         }
         if let Refine::Icp(p) = opts.estimate.refine {
             let t0 = Instant::now();
@@ -56,7 +62,7 @@ impl Engine {
             refine_all(&mut out, &parts, depth, mask, k, &p);
             tm.refine += t0.elapsed();
         }
-        out
+        of.into_iter().zip(out).collect()
     }
 }
 

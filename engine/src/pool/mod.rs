@@ -163,8 +163,11 @@ pub struct PoolOptions {
     /// (`Engine::estimate_verified`) the best hypothesis' alternatives are verified
     /// within the box and the best of them all is kept.
     pub alternatives: usize,
-    /// ...the least raw score of an instance whose alternatives are tried.
+    /// ...the least raw score of an instance whose alternatives are tried...
     pub alternative_min_score: f32,
+    /// ...and how far (raw score) the best alternative must score above its instance to
+    /// take its place.
+    pub alternative_margin: f32,
 }
 
 /// A part is plate-like when its principal thickness is below this share of its
@@ -229,6 +232,7 @@ impl Default for PoolOptions {
             // Chosen on the development sets (docs/ppf.md "Session 22").
             alternatives: 3,
             alternative_min_score: 0.1,
+            alternative_margin: 0.03,
         }
     }
 }
@@ -413,7 +417,10 @@ impl Engine {
     /// Joint selection over `cands` (see the module header), in place: the survivors,
     /// best first, with their scores on the common scale. With `explain`, `claimed` is
     /// left holding the pixels of the survivors scoring at least that (else all of
-    /// theirs).
+    /// theirs). Each `(a, i)` of `turned` says that candidate `a` is a near-symmetric
+    /// alternative of candidate `i` (`alternatives.rs`): of `i` and its alternatives only
+    /// one stays in the selection, `i` unless an alternative scores more than
+    /// [`PoolOptions::alternative_margin`] above it (then the best such).
     #[expect(
         clippy::too_many_arguments,
         reason = "one frame's inputs and the shared scratch"
@@ -428,6 +435,7 @@ impl Engine {
         opts: &DetectOptions,
         claimed: &mut Vec<u8>,
         explain: Option<f32>,
+        turned: &[(usize, usize)],
     ) -> Result<(), EstimateError> {
         // What the physical support check measures against (every candidate's part's
         // surface points: the point-pair model's, else the mesh's vertices).
@@ -557,7 +565,8 @@ impl Engine {
                     }
                 }
             });
-        let scores: Vec<f32> = cands.iter().map(|c| c.score).collect();
+        let mut scores: Vec<f32> = cands.iter().map(|c| c.score).collect();
+        one_of_each_turn(&mut scores, turned, opts.pool.alternative_margin);
         let n_px = (k.width * k.height) as usize;
         let chosen = select(
             &scores,
@@ -584,6 +593,35 @@ impl Engine {
             .map(|(i, score)| Instance { score, ..cands[i] })
             .collect();
         Ok(())
+    }
+}
+
+/// Of each candidate and its near-symmetric alternatives (`turned`: `(alternative,
+/// candidate)` index pairs into `scores`) only one keeps its score, the others get 0: the
+/// candidate, unless an alternative scores more than `margin` above it (then the best
+/// such). A turned pose that verifies about as well is a coin's toss, not evidence.
+pub fn one_of_each_turn(scores: &mut [f32], turned: &[(usize, usize)], margin: f32) {
+    let mut best: Vec<(usize, usize, f32)> = Vec::new();
+    for &(a, i) in turned {
+        let lead = match best.iter_mut().find(|b| b.0 == i) {
+            Some(b) => b,
+            None => {
+                best.push((i, i, scores[i] + margin));
+                best.last_mut().expect("pushed")
+            }
+        };
+        if scores[a] > lead.2 {
+            (lead.1, lead.2) = (a, scores[a]);
+        }
+    }
+    for &(a, i) in turned {
+        let winner = best.iter().find(|b| b.0 == i).map_or(i, |b| b.1);
+        if winner != a {
+            scores[a] = 0.0;
+        }
+        if winner != i {
+            scores[i] = 0.0;
+        }
     }
 }
 

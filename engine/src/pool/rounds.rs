@@ -94,14 +94,15 @@ impl Engine {
                 break;
             }
             let again = (round + 1 < rounds).then_some(po.explain_score);
-            self.select_found(sc, depth, k, edges_used, opts, again, tm)?;
+            self.select_found(sc, depth, k, edges_used, opts, again, &[], tm)?;
         }
         Ok(())
     }
 
     /// The joint selection over `sc.found` with the frame's outline evidence: the work
     /// area's foreground and, when `edges_used`, the intensity edges in `sc.edges`.
-    /// `explain` as for [`Engine::joint_select`]. Its time counts as verification.
+    /// `explain` and `turned` as for [`Engine::joint_select`]. Its time counts as
+    /// verification.
     #[expect(
         clippy::too_many_arguments,
         reason = "one frame's inputs and the shared scratch"
@@ -114,6 +115,7 @@ impl Engine {
         edges_used: bool,
         opts: &DetectOptions,
         explain: Option<f32>,
+        turned: &[(usize, usize)],
         tm: &mut DetectTimings,
     ) -> Result<(), EstimateError> {
         let t0 = Instant::now();
@@ -131,6 +133,7 @@ impl Engine {
             opts,
             &mut sc.claimed,
             explain,
+            turned,
         );
         tm.verify += t0.elapsed();
         r

@@ -382,3 +382,21 @@ fn the_whole_area_waits_only_where_a_second_round_and_the_joint_selection_run() 
         assert!(!o.defers_whole_area(), "{o:?}");
     }
 }
+
+#[test]
+fn a_turned_pose_replaces_its_instance_only_when_it_scores_clearly_more() {
+    // 0 and 1 are instances; 2, 3 turn 0, and 4 turns 1.
+    let turned = [(2, 0), (3, 0), (4, 1)];
+    let mut s = [0.80, 0.60, 0.82, 0.90, 0.62];
+    one_of_each_turn(&mut s, &turned, 0.03);
+    // 3 beats 0 by 0.10 and stays alone; 4 beats 1 by only 0.02: 1 stays.
+    assert_eq!(s, [0.0, 0.60, 0.0, 0.90, 0.0]);
+    // Without a margin the better-scoring turn wins.
+    let mut s = [0.80, 0.60, 0.82, 0.70, 0.62];
+    one_of_each_turn(&mut s, &turned, 0.0);
+    assert_eq!(s, [0.0, 0.0, 0.82, 0.0, 0.62]);
+    // Nothing turned: the scores as they were.
+    let mut s = [0.5, 0.4];
+    one_of_each_turn(&mut s, &[], 0.03);
+    assert_eq!(s, [0.5, 0.4]);
+}

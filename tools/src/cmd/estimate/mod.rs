@@ -411,9 +411,12 @@ pub struct Args {
     /// docs/ppf.md "Session 22").
     #[arg(long, default_value_t = PoolOptions::default().alternatives)]
     pub alternatives: usize,
-    /// ...for the instances of at least this raw score...
+    /// ...for the instances of at least this raw score;
     #[arg(long, default_value_t = PoolOptions::default().alternative_min_score)]
     pub alternative_min_score: f32,
+    /// ...a turned pose replaces its instance when it scores more than this above it (raw)...
+    #[arg(long, default_value_t = PoolOptions::default().alternative_margin)]
+    pub alternative_margin: f32,
     /// ...from the turns that map at least this share of a part's surface onto itself.
     #[arg(long, default_value_t = dcspose_vision::ppf::NearSymmetryParams::default().min_share)]
     pub near_min_share: f64,

@@ -113,6 +113,7 @@ pub(super) fn detect_options(
             defer_whole_area: a.defer_whole_area,
             alternatives: a.alternatives,
             alternative_min_score: a.alternative_min_score,
+            alternative_margin: a.alternative_margin,
             joint: !a.no_joint,
             foreground_outline: !a.no_foreground_outline,
             joint_edge_weight: a.joint_edge_weight,
