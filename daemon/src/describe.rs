@@ -79,7 +79,7 @@ pub(crate) fn in_force(
         out += &format!(
             "; detect: accept {}, top-k {}, max {} instances, hypotheses {}, {} poses, proposals \
              (max depth {} mm, min area {} px), rank {rank}, support check {}, point-pair cap {}, \
-             {} voting rounds",
+             {} voting rounds, {} near-symmetric turns per instance",
             p.accept_score,
             o.top_k,
             o.max_instances,
@@ -96,6 +96,7 @@ pub(crate) fn in_force(
                 n => format!("{n} points"),
             },
             o.pool.rounds,
+            o.pool.alternatives,
         );
     }
     out
