@@ -5,9 +5,10 @@
 //! selection then keeps one of them: the instance, unless a turned pose scores more than
 //! `PoolOptions::alternative_margin` above it ([`super::one_of_each_turn`]).
 //!
-//! On the test sets of session 21 most wrong poses of visible parts lay at the right place
-//! turned by about a half turn: the point pairs and the templates had found the turned
-//! pose, and the right one was not in the pool.
+//! On session 21's fresh sets (t29, t30, with true boxes) most wrong poses of visible
+//! parts lay at the right place, the largest share of them turned by about a half turn:
+//! the point pairs and the templates had found the turned pose, and the right one was not
+//! in the pool.
 
 use std::time::Instant;
 
@@ -94,7 +95,8 @@ pub fn turned<'a>(
 /// Refines each hypothesis `hyp[i]` with the guarded ICP on its part's mesh
 /// (`parts[i].0`; none: left as it is) against `depth` (within `mask`, when given), in
 /// parallel; an accepted refinement moves the pose and the box (of `parts[i].1`, the
-/// part's samples, when given).
+/// part's samples, when given). The point-pair candidates are refined with it too
+/// ([`Engine::ppf_candidates`]).
 pub fn refine_all(
     hyp: &mut [Instance],
     parts: &[(Option<&Mesh>, Option<&[Oriented]>)],

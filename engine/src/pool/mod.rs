@@ -31,7 +31,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::detect::{DetectOptions, DetectTimings, Instance};
-use crate::estimate::{guarded_icp, Engine, EstimateError, Refine};
+use crate::estimate::{Engine, EstimateError, Refine};
 
 /// The template a point-pair hypothesis names (it has none).
 pub const NO_TEMPLATE: u32 = u32::MAX;
@@ -159,9 +159,11 @@ pub struct PoolOptions {
     /// After the last joint selection, each instance scoring at least
     /// [`Self::alternative_min_score`] gets at most this many near-symmetric alternatives
     /// (its part's near symmetries, `alternatives.rs`), refined, and the joint selection
-    /// runs once more over the instances and their alternatives (0: off). With a box
-    /// (`Engine::estimate_verified`) the best hypothesis' alternatives are verified
-    /// within the box and the best of them all is kept.
+    /// runs once more over the instances and their alternatives (0: off), keeping of each
+    /// instance and its alternatives one ([`one_of_each_turn`]). With a box and its mask
+    /// (`Engine::estimate_verified`) the best hypothesis' alternatives are verified within
+    /// the box, and one replaces it when it scores more than
+    /// [`Self::alternative_margin`] above it.
     pub alternatives: usize,
     /// ...the least raw score of an instance whose alternatives are tried...
     pub alternative_min_score: f32,
@@ -393,17 +395,8 @@ impl Engine {
             hyp.truncate(po.refine_per_part);
             if let Refine::Icp(p) = opts.estimate.refine {
                 let t0 = Instant::now();
-                hyp.par_iter_mut().for_each(|h| {
-                    let (refined, outcome) =
-                        guarded_icp(mesh, &h.pose, depth, Some(fg), k, &h.bbox, &p);
-                    if outcome.accepted {
-                        h.pose = refined;
-                        h.refined = true;
-                        if let Some(b) = projected_box(model.points(), &refined, k) {
-                            h.bbox = b;
-                        }
-                    }
-                });
+                let parts = vec![(Some(mesh), Some(model.points())); hyp.len()];
+                alternatives::refine_all(&mut hyp, &parts, depth, Some(fg), k, &p);
                 tm.refine += t0.elapsed();
             }
             let t0 = Instant::now();
