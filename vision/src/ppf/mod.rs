@@ -28,6 +28,7 @@ mod tests;
 mod accumulator;
 mod boundary;
 mod symmetry;
+mod visible;
 use accumulator::{Accumulator, Seen};
 pub use boundary::{sample_creases, scene_boundary, BoundaryParams};
 pub use cloud::{
@@ -35,6 +36,7 @@ pub use cloud::{
     voxel_thin, Oriented, SceneCloudParams, TWO_SIDED_SHARE,
 };
 pub use symmetry::{near_symmetries, NearSymmetry, NearSymmetryParams, HALF_TURN_STEP_DEG};
+pub use visible::{seen_from_outside, visible_sides, VisibleParams};
 
 use glam::{DMat3, DQuat, DVec3};
 use rayon::prelude::*;
@@ -98,6 +100,10 @@ pub struct PpfParams {
     pub peaks_per_ref: usize,
     /// See [`Self::peaks_per_ref`].
     pub peak_ratio: f32,
+    /// Keep only the model samples that a camera outside the part can see
+    /// ([`seen_from_outside`]): inner faces and a triangle soup's inward copies are
+    /// left out of the table, and faces wound the wrong way get their outward normal (docs/ppf.md "Session 23").
+    pub visible_only: bool,
 }
 
 impl Default for PpfParams {
@@ -127,6 +133,7 @@ impl Default for PpfParams {
             // of 200, then lost 4 of 201 on fresh test sets and gave an empty tray an `ok`.
             peaks_per_ref: 1,
             peak_ratio: 0.8,
+            visible_only: true,
         }
     }
 }
@@ -202,7 +209,15 @@ impl PpfModel {
         check(&params, diameter)?;
         let mut params = params;
         let mut step = params.sample_step_rel * diameter;
-        let mut points = sample_mesh(mesh, step);
+        let visible_only = params.visible_only;
+        let sample = |step: f64| {
+            let all = sample_mesh(mesh, step);
+            if !visible_only {
+                return all;
+            }
+            seen_from_outside(mesh, &all, step, &VisibleParams::default())
+        };
+        let mut points = sample(step);
         // Too much surface for the diameter: coarser, by the square root of the excess
         // (the count goes with the area), until it fits.
         while params.max_points > 0 && points.len() > params.max_points {
@@ -210,7 +225,7 @@ impl PpfModel {
             step *= grow;
             params.sample_step_rel = step / diameter;
             check(&params, diameter)?;
-            points = sample_mesh(mesh, step);
+            points = sample(step);
         }
         let mut model = Self::from_points(points, diameter, params)?;
         if params.boundary {

@@ -117,7 +117,7 @@ fn the_true_pose_is_found_alone_and_in_clutter() {
 }
 
 #[test]
-fn a_mesh_wound_at_random_is_sampled_two_sided_and_found() {
+fn a_mesh_wound_at_random_is_sampled_two_sided_seen_outward_and_found() {
     let (part, truth, fg, depth, k) = scene(false);
     assert_eq!(open_share(&part), 0.0);
     // The same bracket with every other face wound the other way (a triangle soup's
@@ -137,6 +137,40 @@ fn a_mesh_wound_at_random_is_sampled_two_sided_and_found() {
         .iter()
         .any(|b| b.p.distance(a.p) < 1e-9 && b.n.dot(a.n) < -0.999)));
     let model = PpfModel::build(&soup, d, PpfParams::default()).unwrap();
+    // Seen from outside (session 23): the inward copies are gone, and what is left has
+    // the closed bracket's outward normals, however its faces were wound.
+    let closed = PpfModel::build(&part, d, PpfParams::default()).unwrap();
+    assert!(
+        model.points().len() * 10 < samples.len() * 6,
+        "{} of {}",
+        model.points().len(),
+        samples.len()
+    );
+    let outward = model
+        .points()
+        .iter()
+        .filter(|q| {
+            closed
+                .points()
+                .iter()
+                .any(|c| c.p.distance(q.p) < step && c.n.dot(q.n) > 0.9)
+        })
+        .count();
+    assert!(
+        outward * 20 >= model.points().len() * 19,
+        "{outward} of {}",
+        model.points().len()
+    );
+    let all = PpfModel::build(
+        &soup,
+        d,
+        PpfParams {
+            visible_only: false,
+            ..PpfParams::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(all.points().len(), samples.len());
     let params = SceneCloudParams {
         step: model.sample_step(),
         ..SceneCloudParams::default()

@@ -406,6 +406,12 @@ pub struct Args {
     #[arg(long, default_value_t = PoolOptions::default().defer_whole_area, num_args = 0..=1,
         default_missing_value = "true", action = clap::ArgAction::Set)]
     pub defer_whole_area: bool,
+    /// The point-pair models hold only the samples a camera outside the part can see
+    /// (`false`: every sample of the surface, as before session 23; docs/ppf.md
+    /// "Session 23"). The calibrations were measured with the default.
+    #[arg(long, default_value_t = dcspose_vision::ppf::PpfParams::default().visible_only,
+        num_args = 0..=1, default_missing_value = "true", action = clap::ArgAction::Set)]
+    pub ppf_visible_only: bool,
     /// Near-symmetric alternatives tried per kept instance after the last joint selection
     /// (its part turned over, end for end...), refined and judged with it (0: none;
     /// docs/ppf.md "Session 22").
@@ -638,6 +644,18 @@ fn load_banks(
         let cal = dcspose_engine::calibration::path_beside(&bank);
         if !a.raw_scores && cal.exists() {
             est.load_calibration(id, &cal)?;
+        }
+        if let Some(m) = est.ppf_model(id) {
+            println!(
+                "part {id}: point-pair model of {} points, {} pairs{}",
+                m.points().len(),
+                m.pairs(),
+                if m.params().visible_only {
+                    " (the samples seen from outside)"
+                } else {
+                    ""
+                }
+            );
         }
     }
     let raw: Vec<String> = obj_ids

@@ -30,6 +30,7 @@ pub(super) fn ppf_params(a: &Args, p: &PipelineConfig) -> PpfParams {
         max_points: a.ppf_max_points.unwrap_or(p.ppf_max_points) as usize,
         peaks_per_ref: a.ppf_peaks,
         peak_ratio: a.ppf_peak_ratio,
+        visible_only: a.ppf_visible_only,
         ..PpfParams::default()
     }
 }
