@@ -132,6 +132,13 @@ pub struct PoolOptions {
     /// its face has its whole near outline below the foreground's least height); 0: the
     /// verification's own setting for every part (docs/ppf.md "Session 14").
     pub plate_fg_inward: u32,
+    /// A plate-like part's outline is edge-supported where the measured depth steps away
+    /// by this share of its thickness (at least [`PLATE_MIN_EDGE_JUMP_MM`], at most
+    /// `VerifyParams::edge_jump_mm`): a plate lying on the table steps down by its
+    /// thickness only, under the 10 mm step a thick part is judged by, so its whole
+    /// outline went unsupported while a thick slab of its size was supported (0, the
+    /// default: the verification's own step for every part; docs/ppf.md "Session 23").
+    pub plate_edge_jump_rel: f32,
     /// Rounds of the whole-area voting (1: one). Each further round explains away the
     /// pixels that the instances kept so far explain (those scoring at least
     /// [`Self::explain_score`]), votes again on the pieces of the foreground left that
@@ -171,12 +178,6 @@ pub struct PoolOptions {
     /// take its place.
     pub alternative_margin: f32,
 }
-
-/// A part is plate-like when its principal thickness is below this share of its
-/// diameter...
-pub const PLATE_THIN: f64 = 0.1;
-/// ...and its principal width above this share.
-pub const PLATE_WIDE: f64 = 0.3;
 
 impl PoolOptions {
     /// Whether the whole-area vote waits for the second round
@@ -224,6 +225,10 @@ impl Default for PoolOptions {
             max_behind: 0.1,
             behind_tol_mm: 10.0,
             plate_fg_inward: 4,
+            // Off: 0.5 lifted part 7's correct calibration poses, but on the development
+            // sets it cost an instance and two correct `ok` and raised the counter's
+            // threshold 0.55 -> 0.69 (docs/ppf.md "Session 23").
+            plate_edge_jump_rel: 0.0,
             rounds: 2,
             explain_score: 0.5,
             explain_grow_px: 3,
@@ -495,27 +500,31 @@ impl Engine {
             opts.verify
         };
         let po = &opts.pool;
-        // Plate-like parts' lower rim (see `PoolOptions::plate_fg_inward`).
-        let mut inward: Vec<(u32, u32)> = Vec::new();
+        // Plate-like parts' lower rim and outline step (`PoolOptions::plate_fg_inward`,
+        // `PoolOptions::plate_edge_jump_rel`): (part, fg_inward, edge_jump_mm).
+        let mut plates: Vec<(u32, u32, f32)> = Vec::new();
         for c in cands.iter() {
-            if !inward.iter().any(|(id, _)| *id == c.obj_id) {
-                let plate = po.plate_fg_inward > 0
-                    && self
-                        .ppf_model(c.obj_id)
-                        .is_some_and(|m| plate_like(m.extents(), m.diameter()));
-                let n = if plate {
-                    po.plate_fg_inward
-                } else {
-                    params.fg_inward
+            if !plates.iter().any(|p| p.0 == c.obj_id) {
+                let thickness = self
+                    .ppf_model(c.obj_id)
+                    .filter(|m| plate_like(m.extents(), m.diameter()))
+                    .map(|m| m.extents()[0] as f32);
+                let inward = match thickness {
+                    Some(_) if po.plate_fg_inward > 0 => po.plate_fg_inward,
+                    _ => params.fg_inward,
                 };
-                inward.push((c.obj_id, n));
+                plates.push((
+                    c.obj_id,
+                    inward,
+                    plate_edge_jump(thickness, po.plate_edge_jump_rel, params.edge_jump_mm),
+                ));
             }
         }
-        let inward_of = |id: u32| {
-            inward
+        let plate_of = |id: u32| {
+            plates
                 .iter()
-                .find(|(i, _)| *i == id)
-                .map_or(params.fg_inward, |j| j.1)
+                .find(|p| p.0 == id)
+                .map_or((params.fg_inward, params.edge_jump_mm), |p| (p.1, p.2))
         };
         let share = cands.len().div_ceil(verifiers.len().max(1)).max(1);
         let mut claims: Vec<Vec<u32>> = vec![Vec::new(); cands.len()];
@@ -529,8 +538,10 @@ impl Engine {
                 for (((c, list), m), w) in cs.iter_mut().zip(cl.iter_mut()).zip(ms).zip(ws) {
                     // A flat part on the background: any intensity edge is its outline
                     // (the parallel-surface rule is for creases of parts the depth sees).
+                    let (fg_inward, edge_jump_mm) = plate_of(c.obj_id);
                     v.params = VerifyParams {
-                        fg_inward: inward_of(c.obj_id),
+                        fg_inward,
+                        edge_jump_mm,
                         edge_slope_tol: if on_flat(c) {
                             crate::flat::FLAT_EDGE_SLOPE_TOL
                         } else {
@@ -641,13 +652,6 @@ pub fn sunk(
         )
         .behind_share()
             > po.max_behind
-}
-
-/// Whether a part whose principal extents are `e` (smallest first:
-/// [`PpfModel::extents`]) and whose diameter is `diameter` is plate-like ([`PLATE_THIN`],
-/// [`PLATE_WIDE`]).
-pub fn plate_like(e: [f64; 3], diameter: f64) -> bool {
-    e[0] < PLATE_THIN * diameter && e[1] > PLATE_WIDE * diameter
 }
 
 /// The window the joint selection judges a candidate in: the box it came with
@@ -767,8 +771,10 @@ fn verify_each(
 }
 
 mod alternatives;
+mod plate;
 mod rounds;
 
+pub use plate::{plate_edge_jump, plate_like, PLATE_MIN_EDGE_JUMP_MM, PLATE_THIN, PLATE_WIDE};
 pub use rounds::{components, explain_away, touched_pieces};
 
 #[cfg(test)]

@@ -5,6 +5,23 @@ use dcspose_vision::ppf::{principal_extents, Oriented};
 use glam::{DMat3, DVec3};
 
 #[test]
+fn a_plate_is_judged_by_a_step_of_half_its_thickness() {
+    // Part 7 of the test set, 4.2 mm thick: 2.1 mm.
+    assert!((plate_edge_jump(Some(4.2), 0.5, 10.0) - 2.1).abs() < 1e-6);
+    // A sheet: the least step, never the sensor's noise.
+    assert_eq!(
+        plate_edge_jump(Some(0.9), 0.5, 10.0),
+        PLATE_MIN_EDGE_JUMP_MM
+    );
+    // A thick plate, a part that is no plate, the option off: the common step.
+    assert_eq!(plate_edge_jump(Some(30.0), 0.5, 10.0), 10.0);
+    assert_eq!(plate_edge_jump(None, 0.5, 10.0), 10.0);
+    assert_eq!(plate_edge_jump(Some(4.2), 0.0, 10.0), 10.0);
+    // Never above the common step, even where it is set below the least.
+    assert_eq!(plate_edge_jump(Some(4.2), 0.5, 1.5), 1.5);
+}
+
+#[test]
 fn plates_are_thin_and_wide_rods_and_blocks_are_not() {
     let grid = |sx: f64, sy: f64, sz: f64| {
         let mut pts = Vec::new();

@@ -372,6 +372,11 @@ pub struct Args {
     /// many pixels inwards (0: `--fg-inward` for every part; docs/ppf.md "Session 14").
     #[arg(long, default_value_t = PoolOptions::default().plate_fg_inward)]
     pub plate_fg_inward: u32,
+    /// Joint selection: a plate-like part's outline is supported where the depth steps
+    /// away by this share of its thickness (at least 2 mm; 0, the default: the 10 mm step
+    /// of every part; docs/ppf.md "Session 23", measured with 0.5).
+    #[arg(long, default_value_t = PoolOptions::default().plate_edge_jump_rel)]
+    pub plate_edge_jump: f32,
     /// Point-pair model: at most this many model points (0: no cap); a part with more
     /// surface is sampled coarser (docs/ppf.md "Session 15"). Default: `[pipeline]
     /// ppf-max-points` (0).

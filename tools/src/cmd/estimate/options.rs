@@ -107,6 +107,7 @@ pub(super) fn detect_options(
             max_behind: a.max_behind,
             behind_tol_mm: a.behind_tol_mm,
             plate_fg_inward: a.plate_fg_inward,
+            plate_edge_jump_rel: a.plate_edge_jump,
             max_shared: a.joint_max_shared,
             rounds: a.ppf_rounds.unwrap_or(p.ppf_rounds),
             explain_score: a.explain_score,
