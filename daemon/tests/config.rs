@@ -337,6 +337,7 @@ fn a_calibration_beside_the_bank_must_belong_to_it() {
             highest_negative: 0.0,
             seed: 1,
             rule: "test".into(),
+            highest_negative_at: None,
             ppf_cap: None,
         },
     };

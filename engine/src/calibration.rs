@@ -79,6 +79,11 @@ pub struct Evidence {
     pub negatives_accepted: u32,
     /// The highest negative's raw score.
     pub highest_negative: f32,
+    /// Where the highest negative was reported: its calibration set, scene and image, so
+    /// that the rendered scene can be looked at (`--work` keeps them; absent in files of
+    /// session 22 and before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub highest_negative_at: Option<String>,
     /// The seed of the rendered scenes.
     pub seed: u64,
     /// How the threshold was reached (one line).
@@ -367,6 +372,7 @@ mod tests {
                 highest_negative: 0.58,
                 seed: 1,
                 rule: "test".into(),
+                highest_negative_at: None,
                 ppf_cap: Some("model 3000 points; capped at 1000: kept".into()),
             },
         };

@@ -188,6 +188,7 @@ fn write_calibration(bank: &Path, threshold: f32) {
             highest_negative: 0.0,
             seed: 0,
             rule: "fixed by tests/tests/pile.rs".into(),
+            highest_negative_at: None,
             ppf_cap: None,
         },
     }

@@ -129,6 +129,24 @@ fn calibrate_accept_writes_a_threshold_bound_to_its_bank() {
     let precise =
         accepted > 0 && e.positives_accepted as f32 / accepted as f32 >= c.target_precision;
     assert!(precise || c.threshold > e.highest_negative, "{c:?}");
+    // The highest negative is named by its set, scene and image, and the summary says it.
+    let at = e.highest_negative_at.as_deref().unwrap_or_default();
+    assert!(
+        [
+            "pos_tabletop",
+            "pos_pile",
+            "neg_tabletop",
+            "neg_empty",
+            "neg_mechanical"
+        ]
+        .iter()
+        .any(|set| at.starts_with(&format!("{set} scene "))),
+        "{c:?}"
+    );
+    assert!(
+        out.contains(&format!("highest {:.3} in {at}", e.highest_negative)),
+        "{out}"
+    );
     assert_eq!(c.ppf_max_points, Some(0), "{c:?}");
     assert_eq!(e.ppf_cap, None, "{c:?}");
     // The rendered sets and the evaluator's labels were kept with --work.

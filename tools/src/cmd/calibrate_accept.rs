@@ -248,7 +248,7 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
         images += set.scenes;
     }
     let run = |cap: u32, tag: &str| detect_sets(&a, &work, &banks, &models, &sets, cap, tag);
-    let mut samples = run(a.ppf_max_points, "")?;
+    let (mut samples, mut origins) = run(a.ppf_max_points, "")?;
     let mut cap = a.ppf_max_points;
     let mut cap_line = None;
     // A heavy part's model capped: kept where the simulated positives hold.
@@ -267,7 +267,7 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
     if trial > 0 && (cap == 0 || cap > trial) {
         let full = points(cap)?;
         if full > trial as usize {
-            let capped = run(trial, &format!(".cap{trial}"))?;
+            let (capped, capped_origins) = run(trial, &format!(".cap{trial}"))?;
             let (t0, _) = decide(&samples, &a, id, false);
             let (t1, _) = decide(&capped, &a, id, false);
             let tally = |v: &[(f32, bool)], t: f32| {
@@ -298,6 +298,7 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             }
             if keep {
                 samples = capped;
+                origins = capped_origins;
                 cap = trial;
             }
             cap_line = Some(line);
@@ -313,6 +314,12 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
     );
     let (threshold, rule) = decide(&samples, &a, id, true);
     let highest_negative = highest_negative(&samples);
+    let highest_negative_at = samples
+        .iter()
+        .zip(&origins)
+        .filter(|(x, _)| !x.1 && x.0.is_finite())
+        .max_by(|a, b| a.0 .0.total_cmp(&b.0 .0))
+        .map(|(_, at)| at.clone());
     let count = |correct: bool| {
         samples
             .iter()
@@ -333,6 +340,7 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             positives_accepted: count(true),
             negatives_accepted: count(false),
             highest_negative,
+            highest_negative_at: highest_negative_at.clone(),
             seed: a.seed,
             rule,
             ppf_cap: cap_line,
@@ -343,9 +351,10 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
     println!(
         "part {id}: threshold {threshold:.3} (confidence {ANCHOR}) from {images} images: \
          {positives} correct instances ({} accepted), {negatives} others ({} accepted, \
-         highest {highest_negative:.3}); wrote {}",
+         highest {highest_negative:.3}{}); wrote {}",
         cal.evidence.positives_accepted,
         cal.evidence.negatives_accepted,
+        highest_negative_at.map_or(String::new(), |at| format!(" in {at}")),
         out.display()
     );
     Ok(())
@@ -378,9 +387,13 @@ fn cap_close(without: (usize, usize), with: (usize, usize)) -> bool {
             .any(|&x| flips((without.0, x), with))
 }
 
+/// Reported instances: (raw score, correct pose) and, in the same order, where each was
+/// reported (set, scene, image).
+type Labelled = (Vec<(f32, bool)>, Vec<String>);
+
 /// Runs the detection (raw scores, model cap `cap`) on every set of `work` and labels each
-/// reported instance (correct pose of the part or not); CSVs and JSON get `tag` in their
-/// names.
+/// reported instance (correct pose of the part or not), with where it was reported (set,
+/// scene, image); CSVs and JSON get `tag` in their names.
 fn detect_sets(
     a: &AcceptArgs,
     work: &Path,
@@ -389,8 +402,9 @@ fn detect_sets(
     sets: &[Set],
     cap: u32,
     tag: &str,
-) -> anyhow::Result<Vec<(f32, bool)>> {
+) -> anyhow::Result<Labelled> {
     let mut samples = Vec::new();
+    let mut origins = Vec::new();
     for set in sets {
         let dir = work.join(set.name);
         let csv = work.join(format!("{}{tag}.csv", set.name));
@@ -444,9 +458,10 @@ fn detect_sets(
                 .iter()
                 .any(|(k, sc)| *k == key && (sc - score).abs() < 1e-5);
             samples.push((score, ok));
+            origins.push(format!("{} scene {} image {}", set.name, key.0, key.1));
         }
     }
-    Ok(samples)
+    Ok((samples, origins))
 }
 
 /// The threshold of `samples` and its rule line (the strict rule, with a warning when
