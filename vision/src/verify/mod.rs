@@ -20,7 +20,9 @@
 //! `edge_jump_mm`, or missing, as depth cameras lose returns at edges), else
 //! *edge-unsupported*: the measured surface runs on smoothly past the model's outline, as
 //! when a part is fitted into a tray floor or into the wrong part.
-//! `score = depth score x (1 - edge_weight x unsupported / (supported + unsupported))`.
+//! `score = depth score x (1 - edge_weight x unsupported / (supported + unsupported))`;
+//! with `outline_prior` K (off by default) the share is `(unsupported + K / 2) /
+//! (supported + unsupported + K)`.
 //!
 //! Plausibility: a hypothesis whose outline is almost nowhere supported (`supported /
 //! (supported + unsupported) < min_outline_support`, with the outline term on) or whose
@@ -119,6 +121,11 @@ pub struct VerifyParams {
     pub normal_deg: f32,
     /// ...and the half-baseline of the differences (samples; at least 1).
     pub normal_baseline: u32,
+    /// The outline term counts this many more outline samples, half of them unsupported
+    /// (0: off, the default): a hypothesis with only a few outline samples in view (cut
+    /// by the frame's border, mostly hidden) no longer passes the term untouched on
+    /// three supported ones (docs/ppf.md "Session 23").
+    pub outline_prior: u32,
 }
 
 /// The baseline (frame pixels) of the slopes that [`VerifyParams::edge_slope_tol`] compares.
@@ -151,6 +158,8 @@ impl Default for VerifyParams {
             normal_weight: 0.0,
             normal_deg: 30.0,
             normal_baseline: 2,
+            // Off: measured on the development sets only (docs/ppf.md "Session 23").
+            outline_prior: 0,
         }
     }
 }
@@ -195,6 +204,18 @@ pub struct OutlineEvidence<'a> {
     /// outline sample is supported where it or its outside neighbour is one (a thin part
     /// whose outline barely steps the depth).
     pub edges: Option<&'a MaskImage>,
+}
+
+/// The outline term's unsupported share of `supported` and `unsupported` outline samples,
+/// with `prior` more samples half unsupported ([`VerifyParams::outline_prior`]); 0 with
+/// no samples and no prior.
+pub fn outline_unsupported(supported: u32, unsupported: u32, prior: u32) -> f32 {
+    let edges = supported + unsupported + prior;
+    if edges == 0 {
+        0.0
+    } else {
+        (unsupported as f32 + 0.5 * prior as f32) / edges as f32
+    }
 }
 
 /// Scores pose hypotheses against a frame's measured depth.
@@ -387,11 +408,8 @@ impl Verifier {
             v.inliers as f32 / den as f32
         };
         let edges = v.edge_supported + v.edge_unsupported;
-        let unsupported = if edges == 0 {
-            0.0
-        } else {
-            v.edge_unsupported as f32 / edges as f32
-        };
+        let unsupported =
+            outline_unsupported(v.edge_supported, v.edge_unsupported, p.outline_prior);
         v.score = depth_score * (1.0 - p.edge_weight.clamp(0.0, 1.0) * unsupported);
         if v.normal_checked > 0 {
             let off = v.normal_off as f32 / v.normal_checked as f32;

@@ -642,3 +642,17 @@ fn a_round_part_fitted_onto_a_flat_face_disagrees_in_its_normals() {
     );
     assert!(right.score > 0.99, "{right:?}");
 }
+
+#[test]
+fn a_prior_on_the_outline_weighs_on_few_samples_only() {
+    // Off: the share as before, and none with no samples.
+    assert_eq!(outline_unsupported(3, 1, 0), 0.25);
+    assert_eq!(outline_unsupported(0, 0, 0), 0.0);
+    // Three supported samples in view (a pose cut by the frame's border) no longer pass
+    // the outline term untouched...
+    let few = outline_unsupported(3, 0, 10);
+    assert!((few - 5.0 / 13.0).abs() < 1e-6, "{few}");
+    // ...while a whole outline barely moves.
+    let many = outline_unsupported(200, 20, 10);
+    assert!((many - 0.1).abs() < 0.02, "{many}");
+}

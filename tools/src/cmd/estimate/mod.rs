@@ -315,6 +315,10 @@ pub struct Args {
     /// this many samples out (1: its neighbour only; docs/ppf.md "Session 11").
     #[arg(long, default_value_t = VerifyParams::default().edge_reach)]
     pub verify_edge_reach: u32,
+    /// Verification: the outline term counts this many more samples, half unsupported (0:
+    /// off; docs/ppf.md "Session 23").
+    #[arg(long, default_value_t = VerifyParams::default().outline_prior)]
+    pub verify_outline_prior: u32,
     /// Verification: a concave crease of the measured depth deeper than this (mm) across
     /// an outline sample supports it (0: off; docs/ppf.md "Session 17").
     #[arg(long, default_value_t = VerifyParams::default().crease_mm)]

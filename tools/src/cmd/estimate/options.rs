@@ -77,6 +77,7 @@ pub(super) fn detect_options(
             edge_slope_tol: a.edge_slope_tol,
             fg_inward: a.fg_inward,
             edge_reach: a.verify_edge_reach,
+            outline_prior: a.verify_outline_prior,
             crease_mm: a.verify_crease_mm,
             normal_weight: a.verify_normal_weight,
             normal_deg: a.verify_normal_deg,
