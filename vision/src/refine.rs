@@ -11,8 +11,9 @@
 use crate::geometry::{Intrinsics, Pose};
 use crate::image::{BBox, DepthImage, MaskImage};
 use crate::mesh::Mesh;
-use crate::render::{render, Light, RenderObject};
+use crate::render::{Light, RenderObject, RenderOutput, Renderer};
 use glam::{DMat3, DQuat, DVec3};
+use std::cell::RefCell;
 
 /// ICP settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -82,33 +83,16 @@ pub fn refine_icp(
         (x1 - x0 + 1) as u32,
         (y1 - y0 + 1) as u32,
     );
-    let out = render(
-        &[RenderObject {
+    let model = SCRATCH.with(|scratch| {
+        let (renderer, out) = &mut *scratch.borrow_mut();
+        let object = RenderObject {
             mesh,
             pose: *pose,
             albedo: 1.0,
-        }],
-        &kw,
-        &Light::default(),
-    );
-    let inv = pose.inverse();
-    let n_vis = out.depth.data.iter().filter(|&&d| d > 0.0).count();
-    let stride = n_vis.div_ceil(params.max_points.max(1)).max(1);
-    let mut model: Vec<(DVec3, DVec3)> = Vec::with_capacity(n_vis / stride + 1);
-    let mut seen = 0usize;
-    for (i, &d) in out.depth.data.iter().enumerate() {
-        if d <= 0.0 {
-            continue;
-        }
-        seen += 1;
-        if !seen.is_multiple_of(stride) {
-            continue;
-        }
-        let (u, v) = ((i as u32 % kw.width) as f64, (i as u32 / kw.width) as f64);
-        let p = kw.unproject(u, v, d as f64);
-        let n = out.normals.data[i].as_dvec3();
-        model.push((inv.transform(p), inv.r * n));
-    }
+        };
+        renderer.render_into(&[object], &kw, &Light::default(), out);
+        visible_points(out, &kw, pose, params.max_points)
+    });
 
     let mut cur = *pose;
     let mut stats = IcpStats::default();
@@ -151,8 +135,10 @@ pub fn refine_icp(
                 let c = p.cross(n);
                 [c.x, c.y, c.z, n.x, n.y, n.z]
             };
+            // The upper triangle only (the lower is mirrored before the solve): each
+            // element is the same sum of the same products.
             for a in 0..6 {
-                for b in 0..6 {
+                for b in a..6 {
                     ata[a][b] += row[a] * row[b];
                 }
                 atb[a] += row[a] * r;
@@ -172,6 +158,7 @@ pub fn refine_icp(
         if pairs < params.min_pairs {
             break;
         }
+        mirror_lower(&mut ata);
         let Some(x) = solve6(ata, atb) else { break };
         let (next, angle, moved) = step(&cur, &x);
         cur = next;
@@ -180,6 +167,43 @@ pub fn refine_icp(
         }
     }
     (cur, stats)
+}
+
+thread_local! {
+    /// Each thread's renderer and render buffers for the model's visible surface: a
+    /// frame's many refinements allocate nothing once the largest window was seen. The
+    /// render overwrites every pixel, so what a previous refinement left is never read.
+    static SCRATCH: RefCell<(Renderer, RenderOutput)> =
+        RefCell::new((Renderer::new(), RenderOutput::new(0, 0)));
+}
+
+/// The rendered visible surface of `out` (rendered at `pose` with the window's
+/// intrinsics `kw`), every `n / max_points`-th pixel, as model-frame points and normals.
+fn visible_points(
+    out: &RenderOutput,
+    kw: &Intrinsics,
+    pose: &Pose,
+    max_points: usize,
+) -> Vec<(DVec3, DVec3)> {
+    let inv = pose.inverse();
+    let n_vis = out.depth.data.iter().filter(|&&d| d > 0.0).count();
+    let stride = n_vis.div_ceil(max_points.max(1)).max(1);
+    let mut model: Vec<(DVec3, DVec3)> = Vec::with_capacity(n_vis / stride + 1);
+    let mut seen = 0usize;
+    for (i, &d) in out.depth.data.iter().enumerate() {
+        if d <= 0.0 {
+            continue;
+        }
+        seen += 1;
+        if !seen.is_multiple_of(stride) {
+            continue;
+        }
+        let (u, v) = ((i as u32 % kw.width) as f64, (i as u32 / kw.width) as f64);
+        let p = kw.unproject(u, v, d as f64);
+        let n = out.normals.data[i].as_dvec3();
+        model.push((inv.transform(p), inv.r * n));
+    }
+    model
 }
 
 /// `pose` moved by the small motion `x` of a point-to-plane step (rotation vector, then
@@ -197,6 +221,16 @@ pub(crate) fn step(pose: &Pose, x: &[f64; 6]) -> (Pose, f64, f64) {
     let mut next = Pose::new(dr, tau).compose(pose);
     next.r = orthonormalise(next.r);
     (next, angle, tau.length())
+}
+
+/// Fills the lower triangle of `a` from its upper one.
+fn mirror_lower(a: &mut [[f64; 6]; 6]) {
+    let upper = *a;
+    for (r, row) in a.iter_mut().enumerate() {
+        for (c, v) in row.iter_mut().enumerate().take(r) {
+            *v = upper[c][r];
+        }
+    }
 }
 
 /// Solves the symmetric 6x6 system by Gaussian elimination with partial pivoting.
@@ -237,6 +271,7 @@ mod tests {
     use super::*;
     use crate::geometry::{look_at, rotation_angle_deg};
     use crate::mesh::primitives::cuboid;
+    use crate::render::render;
 
     #[test]
     fn icp_pulls_a_perturbed_pose_back_to_the_truth() {
@@ -276,6 +311,61 @@ mod tests {
             "rot {rot_err} deg, t {t_err} mm, {stats:?}"
         );
         assert!(stats.pairs >= 60);
+    }
+
+    #[test]
+    fn reused_buffers_give_the_same_refinement_as_fresh_ones() {
+        // The thread's render buffers are reused: a refinement after one in a larger
+        // window must be the one a fresh thread computes.
+        let k = Intrinsics::primesense_vga();
+        let mesh = cuboid(glam::Vec3::new(60.0, 40.0, 30.0));
+        let r = look_at(DVec3::new(250.0, -200.0, 400.0), DVec3::ZERO, DVec3::Z);
+        let truth = Pose::new(r, DVec3::new(-30.0, 10.0, 700.0));
+        let obj = RenderObject {
+            mesh: &mesh,
+            pose: truth,
+            albedo: 1.0,
+        };
+        let out = render(&[obj], &k, &Light::default());
+        let bbox = BBox::of_mask(&out.mask_of(0)).unwrap();
+        let start = Pose::new(truth.r, truth.t + DVec3::new(3.0, -2.0, 6.0));
+        let params = IcpParams::default();
+        let run = move |big_first: bool| {
+            let (mesh, depth) = (mesh.clone(), out.depth.clone());
+            std::thread::spawn(move || {
+                if big_first {
+                    let all = BBox {
+                        x: 0,
+                        y: 0,
+                        w: 639,
+                        h: 479,
+                    };
+                    refine_icp(&mesh, &start, &depth, None, &k, &all, &params);
+                }
+                refine_icp(&mesh, &start, &depth, None, &k, &bbox, &params)
+            })
+            .join()
+            .unwrap()
+        };
+        assert_eq!(run(true), run(false));
+    }
+
+    #[test]
+    fn mirroring_copies_the_upper_triangle() {
+        let mut a = [[0.0; 6]; 6];
+        for (r, row) in a.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate().skip(r) {
+                *v = (r * 6 + c) as f64;
+            }
+        }
+        mirror_lower(&mut a);
+        let t = a;
+        for (r, row) in a.iter().enumerate() {
+            for (c, v) in row.iter().enumerate() {
+                assert_eq!(*v, t[c][r], "({r}, {c})");
+            }
+        }
+        assert_eq!(a[5][0], 5.0);
     }
 
     #[test]
