@@ -81,7 +81,7 @@ def main():
         ("taught tray: images with an `ok`; first pick right", lambda t: detect_cells(path(t, "tray", "json"), a.accept)[2]),
         ("empty, plane / taught tray: images with an `ok`", lambda t: f"{images_with_ok(path(t, 'empty', 'csv'), a.accept)} / {images_with_ok(path(t, 'emptytray', 'csv'), a.accept)}"),
         ("parts not configured; T-LESS parts: images with an `ok`", lambda t: f"{images_with_ok(path(t, 'other', 'csv'), a.accept)}; {images_with_ok(path(t, 'tless', 'csv'), a.accept)}"),
-        ("real frames (5): images with an `ok`", lambda t: str(images_with_ok(path(t, "real", "csv"), a.accept))),
+        ("real frames (5): tool defaults; daemon config", lambda t: f"{images_with_ok(path(t, 'real', 'csv'), a.accept)}; {images_with_ok(path(t, 'realcfg', 'csv'), a.accept)}"),
         ("ground-truth boxes: tabletop; pile", lambda t: "{:.3f}; {:.3f}".format(scored(path(t, "gt_tabletop", "json"))[0]["instance_vsd_recall"], scored(path(t, "gt_pile", "json"))[0]["instance_vsd_recall"])),
     ]
     print(f"| {a.set} | " + " | ".join(a.tags) + " |")

@@ -24,11 +24,14 @@
 # models (the ten test parts, or the development parts) and calibrates
 # its acceptance (`dcspose calibrate accept`, the defaults; docs/calibration.md); parts
 # whose bank and calibration exist are skipped, so a stopped run resumes; CALIBRATE=0
-# builds the banks only (raw scores, for runs with `--raw-scores`).
+# builds the banks only (raw scores, for runs with `--raw-scores`). LEVEL=1 INPLANE=36
+# builds finer banks (5,112 templates, about 20 x the build time; docs/results.md
+# "Session 24" compares them).
 #
 # `run` runs the rows (`dcspose estimate --boxes detect --refine icp --top-k 20 --threads
 # 2 --no-spin`, `--background reference` for the taught tray, `--boxes gt --verify` for
-# the boxes; `dcspose eval`) into WORK/rows/TAG_NAME_*, each row whose set exists; extra options go to every
+# the boxes, the real frames also through the daemon's example config; `dcspose eval`)
+# into WORK/rows/TAG_NAME_*, each row whose set exists; extra options go to every
 # estimate (e.g. a flag under test). `table` prints the summary of one or more TAGs
 # (scripts/clutter_table.py). Nothing here is tuned on the sets it makes.
 # Needs a release build (cargo build --release -p dcspose-tools) and scripts/setup.sh.
@@ -101,7 +104,7 @@ banks)
     n=$((10#${n#obj_}))
     b=$(printf '%s/obj_%06d.bank' "$banks" "$n")
     if [ ! -f "$b" ]; then
-      "$bin" bank build --mesh "$m" --obj-id "$n" --out "$b.part" --level 0 --inplane 12 \
+      "$bin" bank build --mesh "$m" --obj-id "$n" --out "$b.part" --level "${LEVEL:-0}" --inplane "${INPLANE:-12}" \
         --threads 2 --quiet
       mv "$b.part" "$b"
     fi
@@ -138,6 +141,7 @@ run)
   row other other 0 --boxes detect "$@"
   row tless tless 0 --boxes detect "$@"
   row real real 0 --boxes detect "$@"
+  row real realcfg 0 --boxes detect --config config/dcsposed.example.toml "$@"
   row tabletop gt_tabletop 1 --boxes gt --verify "$@"
   row pile gt_pile 1 --boxes gt --verify "$@"
   echo "rows: $rows/${tag}_${name}_*"
