@@ -8,8 +8,10 @@ For each TAG it reads WORK/rows/TAG_SET_<row>.{csv,json} (`dcspose estimate` res
 recall (VSD, all instances), `ok` results and the wrong among them, correct poses
 called `ng`, images with an `ok` and whether each image's best `ok` is right (a bin's
 first pick), and, on the sets where no configured part is (empty, not configured,
-T-LESS, real frames), the images with an `ok`. `ok` is a calibrated confidence of at
-least --accept (0.7: the daemon's `accept = "calibrated"`, docs/calibration.md).
+T-LESS, real frames), the images with an `ok`; then, per part, the instances found of
+the valid ones in each detection and ground-truth-box row. `ok` is a calibrated
+confidence of at least --accept (0.7: the daemon's `accept = "calibrated"`,
+docs/calibration.md).
 """
 
 import argparse
@@ -88,6 +90,16 @@ def main():
     print("|---|" + "---|" * len(a.tags))
     for label, cell in lines:
         print(f"| {label} | " + " | ".join(cell(t) for t in a.tags) + " |")
+    # Per part: instances found (VSD, any score) of the valid ones, each row and TAG.
+    print()
+    for t in a.tags:
+        for row in ("tabletop", "pile", "gt_tabletop", "gt_pile"):
+            rep, _ = scored(path(t, row, "json"))
+            parts = " ".join(
+                f"{o['obj_id']}:{round(o['vsd_recall'] * o['instances'])}/{o['instances']}"
+                for o in rep["objects"]
+            )
+            print(f"{t} {row}, per part found/instances: {parts}")
 
 
 if __name__ == "__main__":
