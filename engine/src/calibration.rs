@@ -280,11 +280,18 @@ pub fn strict_threshold(samples: &[(f32, bool)], floor: f32) -> f32 {
 
 /// The highest score of a negative (0 when there is none).
 pub fn highest_negative(samples: &[(f32, bool)]) -> f32 {
+    highest_negative_index(samples).map_or(0.0, |i| samples[i].0.max(0.0))
+}
+
+/// Where in `samples` the highest-scoring negative is (of equals the last; `None` when
+/// there is none).
+pub fn highest_negative_index(samples: &[(f32, bool)]) -> Option<usize> {
     samples
         .iter()
-        .filter(|x| !x.1 && x.0.is_finite())
-        .map(|x| x.0)
-        .fold(0.0f32, f32::max)
+        .enumerate()
+        .filter(|(_, x)| !x.1 && x.0.is_finite())
+        .max_by(|a, b| a.1 .0.total_cmp(&b.1 .0))
+        .map(|(i, _)| i)
 }
 
 #[cfg(test)]

@@ -25,8 +25,8 @@ use clap::Parser;
 use dcspose_bop::mesh_file::{load_mesh, write_ply};
 use dcspose_engine::bank::Bank;
 use dcspose_engine::calibration::{
-    choose_threshold, highest_negative, path_beside, strict_threshold, Calibration, Evidence,
-    ANCHOR, FORMAT, NEGATIVE_MARGIN,
+    choose_threshold, highest_negative, highest_negative_index, path_beside, strict_threshold,
+    Calibration, Evidence, ANCHOR, FORMAT, NEGATIVE_MARGIN,
 };
 use dcspose_vision::mesh::Units;
 use rand::seq::SliceRandom;
@@ -314,12 +314,7 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
     );
     let (threshold, rule) = decide(&samples, &a, id, true);
     let highest_negative = highest_negative(&samples);
-    let highest_negative_at = samples
-        .iter()
-        .zip(&origins)
-        .filter(|(x, _)| !x.1 && x.0.is_finite())
-        .max_by(|a, b| a.0 .0.total_cmp(&b.0 .0))
-        .map(|(_, at)| at.clone());
+    let highest_negative_at = highest_negative_index(&samples).map(|i| origins[i].clone());
     let count = |correct: bool| {
         samples
             .iter()

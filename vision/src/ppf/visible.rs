@@ -103,14 +103,10 @@ pub fn visible_sides(
     step: f64,
     params: &VisibleParams,
 ) -> Vec<[u32; 2]> {
-    if mesh.vertices.is_empty() || points.is_empty() || step <= 0.0 {
+    let Some((lo, hi)) = mesh.bounds().filter(|_| !points.is_empty() && step > 0.0) else {
         return vec![[0; 2]; points.len()];
-    }
-    let (lo, hi) = mesh.vertices.iter().fold(
-        (DVec3::splat(f64::MAX), DVec3::splat(f64::MIN)),
-        |(lo, hi), v| (lo.min(v.as_dvec3()), hi.max(v.as_dvec3())),
-    );
-    let centre = (lo + hi) * 0.5;
+    };
+    let centre = (lo.as_dvec3() + hi.as_dvec3()) * 0.5;
     let radius = mesh
         .vertices
         .iter()
