@@ -137,6 +137,12 @@ impl Config {
             0.0,
             500.0,
         );
+        c.range(
+            "pipeline.segmentation.fine-edge-mm",
+            s.fine_edge_mm,
+            0.0,
+            100.0,
+        );
         match (s.background, &s.reference) {
             (BackgroundMethod::Reference, Some(r)) => {
                 c.file("pipeline.segmentation.reference", r);

@@ -686,6 +686,10 @@ pub struct SegmentationConfig {
     pub min_area_px: u32,
     /// Depth above the table plane below which pixels count as table (mm).
     pub table_margin_mm: f64,
+    /// Detect mode's proposals: a finer cut at every depth step over this (mm) between
+    /// neighbouring pixels, whose new pieces the point pairs vote within too (stacked
+    /// plates in a pile); 0 turns it off.
+    pub fine_edge_mm: f64,
     /// `plane` (fitted to each frame) or `reference` (the taught empty work area).
     pub background: BackgroundMethod,
     /// `background = "reference"`: a 16-bit depth PNG of the empty work area as the camera
@@ -703,6 +707,7 @@ impl Default for SegmentationConfig {
             max_depth_mm: 1500.0,
             min_area_px: 200,
             table_margin_mm: 5.0,
+            fine_edge_mm: 5.0,
             background: BackgroundMethod::Plane,
             reference: None,
             reference_depth_scale: 1.0,

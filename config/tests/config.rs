@@ -191,7 +191,8 @@ fn out_of_range_values_are_each_reported() {
             ("pipeline.k-coarse", Some(18)),
             ("pipeline.screen-n", Some(19)),
             ("pipeline.segmentation.max-depth-mm", Some(22)),
-            ("logging.level", Some(25)),
+            ("pipeline.segmentation.fine-edge-mm", Some(23)),
+            ("logging.level", Some(26)),
         ],
     );
 }

@@ -78,7 +78,7 @@ pub(crate) fn in_force(
         let pr = &o.proposals.segment;
         out += &format!(
             "; detect: accept {}, top-k {}, max {} instances, hypotheses {}, {} poses, proposals \
-             (max depth {} mm, min area {} px), rank {rank}, support check {}, point-pair cap {}, \
+             (max depth {} mm, min area {} px, finer cut {}), rank {rank}, support check {}, point-pair cap {}, \
              {} voting rounds, {} near-symmetric turns per instance",
             p.accept_score,
             o.top_k,
@@ -90,6 +90,10 @@ pub(crate) fn in_force(
             },
             pr.max_depth_mm,
             pr.min_area_px,
+            match o.proposals.fine_edge_mm {
+                f if f > 0.0 => format!("{f} mm"),
+                _ => "off".to_string(),
+            },
             if o.pool.max_behind < 1.0 { "on" } else { "off" },
             match p.ppf_max_points {
                 0 => "none".to_string(),

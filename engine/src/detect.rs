@@ -268,8 +268,11 @@ impl Engine {
             sc.measured.clear();
             // Without the templates' source the proposals still count (an empty ROI is
             // `empty`), but nothing is cropped, extracted or matched on them.
+            // The finer cut's proposals (after the coarse ones) only vote: crop-match-pose on
+            // them found nothing more on the development sets (docs/pose.md "Proposals").
             let templates = opts.pool.sources.templates;
-            let n_templated = if templates { sc.proposals.len() } else { 0 };
+            let n_coarse = sc.proposals.iter().take_while(|p| !p.fine).count();
+            let n_templated = if templates { n_coarse } else { 0 };
             for p in sc.proposals.iter().take(n_templated) {
                 proposer.mask_into(p, &mut mask);
                 tm.preprocess += self.prepare_crop(rgb, depth, p.bbox, Some(&mask), eo.variant)?;
@@ -281,9 +284,9 @@ impl Engine {
                 tm.pose += t0.elapsed();
             }
             sc.tops.resize_with(ids.len(), Vec::new);
-            if templates && !sc.proposals.is_empty() {
+            if n_templated > 0 {
                 tm.extract += self.extract_queries(
-                    sc.proposals.len(),
+                    n_templated,
                     &sc.rgb_in,
                     &sc.depth_in,
                     &mut sc.features,
@@ -327,7 +330,7 @@ impl Engine {
                 let mut blob_ids: Vec<u32> = Vec::new();
                 for (i, p) in sc.proposals.iter().enumerate() {
                     proposer.mask_into(p, &mut mask);
-                    if pick {
+                    if pick && i < n_templated {
                         let best = sc.tops.iter().map(|t| t[i].best().map(|m| m.score));
                         best_matched(&ids, best, only, &mut blob_ids);
                     }
@@ -337,7 +340,11 @@ impl Engine {
                         k,
                         &mask,
                         Some(p.bbox),
-                        if pick { &blob_ids } else { &ids },
+                        if pick && i < n_templated {
+                            &blob_ids
+                        } else {
+                            &ids
+                        },
                         None,
                         &blob_opts,
                         &mut tm,

@@ -130,6 +130,7 @@ pub fn detect_options(p: &PipelineConfig) -> DetectOptions {
                 min_area_px: p.segmentation.min_area_px as usize,
                 ..base.segment
             },
+            fine_edge_mm: p.segmentation.fine_edge_mm as f32,
             ..base
         },
         pool: PoolOptions {

@@ -14,6 +14,14 @@
 //!    `grow_px` rounds), so that masks cover the parts' rims.
 //! 5. Components of at least `min_area_px` are proposals, largest first, at most
 //!    `max_proposals`.
+//! 6. A finer cut (`fine_edge_mm` > 0; 5 mm by default): every depth step between
+//!    4-neighbours larger than `fine_edge_mm` is an edge as well, whatever the depth (the
+//!    relative step of 2 is 14 mm at 0.7 m: a 4 mm plate lying on another is no edge
+//!    there). Its components that are not a coarse proposal already (mask IoU below
+//!    [`FINE_SAME_IOU`] with the coarse component most of them lie in) are added as
+//!    proposals too, largest first, at most `fine_max`: in a pile the coarse cut keeps
+//!    stacked plates together, the fine one splits them, and a part that the fine cut
+//!    splits into its faces keeps its coarse proposal (docs/pose.md "Proposals").
 //!
 //! A [`Proposer`] owns every buffer (sized on construction for one frame size): proposing
 //! allocates nothing but the growth of its output list up to `max_proposals`.
@@ -41,7 +49,16 @@ pub struct ProposalParams {
     pub grow_px: usize,
     /// Most proposals returned (the largest).
     pub max_proposals: usize,
+    /// The finer cut's least depth step between neighbours (mm; 0: no finer cut).
+    /// Its proposals ([`Proposal::fine`]) come after the coarse ones.
+    pub fine_edge_mm: f32,
+    /// Most proposals the finer cut adds (the largest of those that are new).
+    pub fine_max: usize,
 }
+
+/// A finer cut's component whose mask IoU with its coarse component reaches this is that
+/// proposal again and is not added.
+pub const FINE_SAME_IOU: f64 = 0.8;
 
 impl Default for ProposalParams {
     fn default() -> Self {
@@ -58,6 +75,10 @@ impl Default for ProposalParams {
             concave_step: 3,
             grow_px: 3,
             max_proposals: 24,
+            // Chosen on the development sets (docs/pose.md "Proposals"; 3, 4, 5 and 7 mm
+            // measured by proposal recall, 5 mm by detection).
+            fine_edge_mm: 5.0,
+            fine_max: 24,
         }
     }
 }
@@ -71,6 +92,8 @@ pub struct Proposal {
     pub bbox: BBox,
     /// Its pixels.
     pub area: usize,
+    /// Whether the finer cut made it (step 6 of the module's list).
+    pub fine: bool,
 }
 
 /// Proposes instances; owns the buffers.
@@ -84,7 +107,27 @@ pub struct Proposer {
     labels: Vec<u32>,
     next: Vec<u32>,
     stack: Vec<u32>,
-    comps: Vec<(u32, usize, [u32; 4])>,
+    comps: Vec<Comp>,
+    /// The finer cut's cores, labels and components (empty while it is off).
+    fine_core: Vec<u8>,
+    fine_labels: Vec<u32>,
+    fine_comps: Vec<Comp>,
+    /// Per fine label: the coarse label of its first pixel and the pixels it shares.
+    parent: Vec<(u32, usize)>,
+}
+
+/// A component: its label, its area and its box (`[x_min, y_min, x_max, y_max]`).
+type Comp = (u32, usize, [u32; 4]);
+
+/// What the labelling of a core map needs besides its buffers.
+struct Cut<'a> {
+    d: &'a [f32],
+    w: usize,
+    rect: (usize, usize, usize, usize),
+    /// The depth difference (mm) within which an edge pixel joins a core, at depth `z`.
+    join: &'a dyn Fn(f32) -> f32,
+    grow_px: usize,
+    min_area: usize,
 }
 
 impl Proposer {
@@ -101,6 +144,10 @@ impl Proposer {
             next: vec![0; n],
             stack: Vec::with_capacity(n),
             comps: Vec::with_capacity(1024),
+            fine_core: Vec::new(),
+            fine_labels: Vec::new(),
+            fine_comps: Vec::new(),
+            parent: Vec::new(),
         }
     }
 
@@ -141,7 +188,12 @@ impl Proposer {
         mask.width = self.width;
         mask.height = self.height;
         mask.data.resize(self.labels.len(), 0);
-        for (m, &l) in mask.data.iter_mut().zip(&self.labels) {
+        let labels = if p.fine {
+            &self.fine_labels
+        } else {
+            &self.labels
+        };
+        for (m, &l) in mask.data.iter_mut().zip(labels) {
             *m = u8::from(l == p.label);
         }
     }
@@ -182,131 +234,235 @@ impl Proposer {
                 self.core[i] = if edge { 2 } else { 1 };
             }
         }
-        // 3. Components of the cores.
-        self.labels.iter_mut().for_each(|l| *l = 0);
-        self.comps.clear();
-        let mut label = 0u32;
-        for y in y0..y1 {
-            for x in x0..x1 {
-                let s = y * w + x;
-                if self.core[s] != 1 || self.labels[s] != 0 {
-                    continue;
-                }
-                label += 1;
-                self.labels[s] = label;
-                self.stack.clear();
-                self.stack.push(s as u32);
-                while let Some(i) = self.stack.pop() {
-                    let i = i as usize;
-                    let (px, py) = (i % w, i / w);
-                    let (core, labels, stack) = (&self.core, &mut self.labels, &mut self.stack);
-                    let mut visit = |j: usize| {
-                        if core[j] == 1 && labels[j] == 0 {
-                            labels[j] = label;
-                            stack.push(j as u32);
-                        }
-                    };
-                    if px > x0 {
-                        visit(i - 1);
-                    }
-                    if px + 1 < x1 {
-                        visit(i + 1);
-                    }
-                    if py > y0 {
-                        visit(i - w);
-                    }
-                    if py + 1 < y1 {
-                        visit(i + w);
-                    }
-                }
-            }
-        }
-        // 4. Give edge pixels back to the neighbouring core of the nearest depth.
-        for _ in 0..self.params.grow_px {
-            self.next.copy_from_slice(&self.labels);
-            let mut changed = false;
-            for y in y0..y1 {
-                for x in x0..x1 {
-                    let i = y * w + x;
-                    if self.core[i] != 2 || self.labels[i] != 0 {
-                        continue;
-                    }
-                    let z = d[i];
-                    let mut best = (0u32, f32::INFINITY);
-                    let mut look = |j: usize| {
-                        let l = self.labels[j];
-                        let dz = (d[j] - z).abs();
-                        if l != 0 && dz < best.1 && dz <= ea.max(er * z) * 2.0 {
-                            best = (l, dz);
-                        }
-                    };
-                    if x > x0 {
-                        look(i - 1);
-                    }
-                    if x + 1 < x1 {
-                        look(i + 1);
-                    }
-                    if y > y0 {
-                        look(i - w);
-                    }
-                    if y + 1 < y1 {
-                        look(i + w);
-                    }
-                    if best.0 != 0 {
-                        self.next[i] = best.0;
-                        changed = true;
-                    }
-                }
-            }
-            std::mem::swap(&mut self.labels, &mut self.next);
-            if !changed {
-                break;
-            }
-        }
-        // 5. Areas and boxes, then the proposals.
-        self.comps
-            .resize(label as usize + 1, (0, 0, [u32::MAX, u32::MAX, 0, 0]));
-        for (c, e) in self.comps.iter_mut().enumerate() {
-            *e = (c as u32, 0, [u32::MAX, u32::MAX, 0, 0]);
-        }
-        for y in y0..y1 {
-            for x in x0..x1 {
-                let l = self.labels[y * w + x] as usize;
-                if l == 0 {
-                    continue;
-                }
-                let c = &mut self.comps[l];
-                c.1 += 1;
-                let b = &mut c.2;
-                b[0] = b[0].min(x as u32);
-                b[1] = b[1].min(y as u32);
-                b[2] = b[2].max(x as u32);
-                b[3] = b[3].max(y as u32);
-            }
-        }
-        let min_area = self.params.segment.min_area_px;
-        self.comps.retain(|c| c.0 != 0 && c.1 >= min_area);
-        self.comps.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        // 3-5. Components of the cores, edge pixels given back, areas and boxes.
+        let join = |z: f32| ea.max(er * z) * 2.0;
+        let cut = Cut {
+            d,
+            w,
+            rect: (x0, y0, x1, y1),
+            join: &join,
+            grow_px: self.params.grow_px,
+            min_area: self.params.segment.min_area_px,
+        };
+        label_components(
+            &self.core,
+            &mut self.labels,
+            &mut self.next,
+            &mut self.stack,
+            &mut self.comps,
+            &cut,
+        );
         self.comps.truncate(self.params.max_proposals);
-        // Labels of components that were dropped become 0.
-        let keep = &self.comps;
-        for l in self.labels.iter_mut() {
-            if *l != 0 && !keep.iter().any(|c| c.0 == *l) {
-                *l = 0;
+        keep_labels(&mut self.labels, &self.comps);
+        out.extend(self.comps.iter().map(|&c| proposal(c, false)));
+        // 6. The finer cut: its new components only.
+        let fe = self.params.fine_edge_mm;
+        if fe <= 0.0 || self.params.fine_max == 0 {
+            self.fine_comps.clear();
+            return Ok(());
+        }
+        let n = w * h;
+        self.fine_core.resize(n, 0);
+        self.fine_labels.resize(n, 0);
+        let step = |a: f32, b: f32| b > 0.0 && (a - b).abs() > fe;
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                let c = self.core[i];
+                self.fine_core[i] = if c == 1 {
+                    let z = d[i];
+                    let edge = (x > x0 && step(z, d[i - 1]))
+                        || (x + 1 < x1 && step(z, d[i + 1]))
+                        || (y > y0 && step(z, d[i - w]))
+                        || (y + 1 < y1 && step(z, d[i + w]));
+                    if edge {
+                        2
+                    } else {
+                        1
+                    }
+                } else {
+                    c
+                };
             }
         }
-        out.extend(self.comps.iter().map(|&(label, area, b)| Proposal {
-            label,
-            area,
-            bbox: BBox {
-                x: b[0] as i32,
-                y: b[1] as i32,
-                w: (b[2] - b[0]) as i32,
-                h: (b[3] - b[1]) as i32,
-            },
-        }));
+        label_components(
+            &self.fine_core,
+            &mut self.fine_labels,
+            &mut self.next,
+            &mut self.stack,
+            &mut self.fine_comps,
+            &cut,
+        );
+        // Each fine component against the coarse component its first pixel lies in.
+        let top = self.fine_comps.iter().map(|c| c.0).max().unwrap_or(0) as usize;
+        self.parent.clear();
+        self.parent.resize(top + 1, (u32::MAX, 0));
+        for (&f, &c) in self.fine_labels.iter().zip(&self.labels) {
+            if f == 0 || f as usize > top {
+                continue;
+            }
+            let p = &mut self.parent[f as usize];
+            if p.0 == u32::MAX {
+                p.0 = c;
+            }
+            if p.0 == c && c != 0 {
+                p.1 += 1;
+            }
+        }
+        let (coarse, parent) = (&self.comps, &self.parent);
+        self.fine_comps.retain(|f| {
+            let (c, inter) = parent[f.0 as usize];
+            let area = coarse.iter().find(|k| k.0 == c).map_or(0, |k| k.1);
+            let iou = inter as f64 / (f.1 + area - inter).max(1) as f64;
+            iou < FINE_SAME_IOU
+        });
+        self.fine_comps.truncate(self.params.fine_max);
+        keep_labels(&mut self.fine_labels, &self.fine_comps);
+        out.extend(self.fine_comps.iter().map(|&c| proposal(c, true)));
         Ok(())
     }
+}
+
+/// The proposal of component `c`.
+fn proposal((label, area, b): Comp, fine: bool) -> Proposal {
+    Proposal {
+        label,
+        area,
+        bbox: BBox {
+            x: b[0] as i32,
+            y: b[1] as i32,
+            w: (b[2] - b[0]) as i32,
+            h: (b[3] - b[1]) as i32,
+        },
+        fine,
+    }
+}
+
+/// Labels of components not in `keep` become 0.
+fn keep_labels(labels: &mut [u32], keep: &[Comp]) {
+    for l in labels.iter_mut() {
+        if *l != 0 && !keep.iter().any(|c| c.0 == *l) {
+            *l = 0;
+        }
+    }
+}
+
+/// Calls `f` with the index of each 4-neighbour of pixel `(x, y)` (rows of `w` pixels)
+/// that lies inside `rect` (`(x0, y0, x1, y1)`, exclusive ends).
+fn each_neighbour(
+    x: usize,
+    y: usize,
+    w: usize,
+    (x0, y0, x1, y1): (usize, usize, usize, usize),
+    mut f: impl FnMut(usize),
+) {
+    let i = y * w + x;
+    if x > x0 {
+        f(i - 1);
+    }
+    if x + 1 < x1 {
+        f(i + 1);
+    }
+    if y > y0 {
+        f(i - w);
+    }
+    if y + 1 < y1 {
+        f(i + w);
+    }
+}
+
+/// Labels the 4-connected components of the cores (`core` 1) inside the cut's rectangle
+/// into `labels`, gives edge pixels (`core` 2) back to the neighbouring component of the
+/// nearest depth (within `cut.join` of it, at most `cut.grow_px` rounds), and lists in
+/// `comps` the components of at least `cut.min_area` pixels, largest first.
+fn label_components(
+    core: &[u8],
+    labels: &mut Vec<u32>,
+    next: &mut Vec<u32>,
+    stack: &mut Vec<u32>,
+    comps: &mut Vec<Comp>,
+    cut: &Cut<'_>,
+) {
+    let (d, w) = (cut.d, cut.w);
+    let (x0, y0, x1, y1) = cut.rect;
+    labels.iter_mut().for_each(|l| *l = 0);
+    comps.clear();
+    let mut label = 0u32;
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let s = y * w + x;
+            if core[s] != 1 || labels[s] != 0 {
+                continue;
+            }
+            label += 1;
+            labels[s] = label;
+            stack.clear();
+            stack.push(s as u32);
+            while let Some(i) = stack.pop() {
+                let i = i as usize;
+                let (px, py) = (i % w, i / w);
+                each_neighbour(px, py, w, cut.rect, |j| {
+                    if core[j] == 1 && labels[j] == 0 {
+                        labels[j] = label;
+                        stack.push(j as u32);
+                    }
+                });
+            }
+        }
+    }
+    // Give edge pixels back to the neighbouring core of the nearest depth.
+    next.resize(labels.len(), 0);
+    for _ in 0..cut.grow_px {
+        next.copy_from_slice(labels);
+        let mut changed = false;
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let i = y * w + x;
+                if core[i] != 2 || labels[i] != 0 {
+                    continue;
+                }
+                let z = d[i];
+                let mut best = (0u32, f32::INFINITY);
+                each_neighbour(x, y, w, cut.rect, |j| {
+                    let l = labels[j];
+                    let dz = (d[j] - z).abs();
+                    if l != 0 && dz < best.1 && dz <= (cut.join)(z) {
+                        best = (l, dz);
+                    }
+                });
+                if best.0 != 0 {
+                    next[i] = best.0;
+                    changed = true;
+                }
+            }
+        }
+        std::mem::swap(labels, next);
+        if !changed {
+            break;
+        }
+    }
+    // Areas and boxes.
+    comps.resize(label as usize + 1, (0, 0, [u32::MAX, u32::MAX, 0, 0]));
+    for (c, e) in comps.iter_mut().enumerate() {
+        *e = (c as u32, 0, [u32::MAX, u32::MAX, 0, 0]);
+    }
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let l = labels[y * w + x] as usize;
+            if l == 0 {
+                continue;
+            }
+            let c = &mut comps[l];
+            c.1 += 1;
+            let b = &mut c.2;
+            b[0] = b[0].min(x as u32);
+            b[1] = b[1].min(y as u32);
+            b[2] = b[2].max(x as u32);
+            b[3] = b[3].max(y as u32);
+        }
+    }
+    comps.retain(|c| c.0 != 0 && c.1 >= cut.min_area);
+    comps.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
 }
 
 /// Clears every 4-connected component of the row-major mask `m` (`w` pixels a row;
@@ -373,16 +529,21 @@ mod tests {
     use crate::render::{render, Light, RenderObject};
     use glam::{DMat3, DVec3, Vec3};
 
+    /// The camera pose of a part at `(x, y, z)` on the table (mm, z up), the camera 350 mm
+    /// in front of the table's centre and 600 mm above it, looking at the centre.
+    fn table_frame() -> impl Fn(f64, f64, f64) -> Pose {
+        let eye = DVec3::new(0.0, -350.0, 600.0);
+        let r = look_at(eye, DVec3::ZERO, DVec3::Z);
+        let cam = Pose::new(r, -(r * eye));
+        move |x, y, z| cam.compose(&Pose::new(DMat3::IDENTITY, DVec3::new(x, y, z)))
+    }
+
     /// A table with two touching boxes of different heights (faces not coplanar: coplanar
     /// touching faces leave no depth cue) and a flat plate with a small box lying on it,
     /// seen from above at an angle.
     fn scene() -> (DepthImage, Vec<MaskImage>, Intrinsics) {
         let k = Intrinsics::primesense_vga();
-        let eye = DVec3::new(0.0, -350.0, 600.0);
-        let r = look_at(eye, DVec3::ZERO, DVec3::Z);
-        let cam = Pose::new(r, -(r * eye));
-        let at =
-            |x: f64, y: f64, z: f64| cam.compose(&Pose::new(DMat3::IDENTITY, DVec3::new(x, y, z)));
+        let at = table_frame();
         let table = cuboid(Vec3::new(1500.0, 1500.0, 10.0));
         let tall = cuboid(Vec3::new(50.0, 50.0, 60.0));
         let low = cuboid(Vec3::new(50.0, 50.0, 25.0));
@@ -456,6 +617,7 @@ mod tests {
                 edge_abs_mm: 1e6,
                 edge_rel: 1e6,
                 concave_mm: f32::INFINITY,
+                fine_edge_mm: 0.0,
                 ..ProposalParams::default()
             },
             Background::FittedPlane,
@@ -464,14 +626,81 @@ mod tests {
         assert_eq!(out.len(), 2, "{out:?}");
     }
 
+    /// The best mask IoU of any proposal with each of `truth`.
+    fn best_ious(p: &Proposer, out: &[Proposal], truth: &[MaskImage]) -> Vec<f64> {
+        let mut m = MaskImage::new(0, 0);
+        truth
+            .iter()
+            .map(|t| {
+                out.iter()
+                    .map(|q| {
+                        p.mask_into(q, &mut m);
+                        mask_iou(&m.data, &t.data)
+                    })
+                    .fold(0.0, f64::max)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_finer_cut_splits_a_plate_lying_on_another_and_keeps_the_coarse_proposal() {
+        // A 5 mm plate half on a larger 5 mm plate: the step between them is under the
+        // coarse cut's 12 mm at 0.7 m, and no crease.
+        let k = Intrinsics::primesense_vga();
+        let at = table_frame();
+        let (table, low, top) = (
+            cuboid(Vec3::new(1500.0, 1500.0, 10.0)),
+            cuboid(Vec3::new(120.0, 120.0, 5.0)),
+            cuboid(Vec3::new(60.0, 60.0, 5.0)),
+        );
+        let objects = [
+            (&table, at(0.0, 0.0, -5.0)),
+            (&low, at(0.0, 0.0, 2.5)),
+            (&top, at(30.0, 10.0, 7.5)),
+        ]
+        .map(|(mesh, pose)| RenderObject {
+            mesh,
+            pose,
+            albedo: 0.8,
+        });
+        let rendered = render(&objects, &k, &Light::default());
+        let truth: Vec<MaskImage> = (1..3).map(|i| rendered.mask_of(i)).collect();
+        let mut out = Vec::new();
+        let no_fine = ProposalParams {
+            fine_edge_mm: 0.0,
+            ..ProposalParams::default()
+        };
+        let mut coarse = Proposer::new(640, 480, no_fine, Background::FittedPlane);
+        coarse.propose(&rendered.depth, &k, &mut out).unwrap();
+        assert_eq!(out.len(), 1, "the coarse cut keeps them together: {out:?}");
+        let merged = best_ious(&coarse, &out, &truth);
+        assert!(merged[1] < 0.5, "{merged:?}");
+        let params = ProposalParams {
+            fine_edge_mm: 2.0,
+            ..ProposalParams::default()
+        };
+        let mut fine = Proposer::new(640, 480, params, Background::FittedPlane);
+        fine.propose(&rendered.depth, &k, &mut out).unwrap();
+        assert!(!out[0].fine && out[1..].iter().all(|p| p.fine), "{out:?}");
+        let split = best_ious(&fine, &out, &truth);
+        assert!(split.iter().all(|&u| u > 0.8), "{split:?} of {out:?}");
+        // The coarse proposal is still the first.
+        let mut m = MaskImage::new(0, 0);
+        fine.mask_into(&out[0], &mut m);
+        let union: Vec<u8> = truth[0]
+            .data
+            .iter()
+            .zip(&truth[1].data)
+            .map(|(a, b)| a | b)
+            .collect();
+        assert!(mask_iou(&m.data, &union) > 0.8);
+    }
+
     #[test]
     fn an_empty_table_gives_no_proposals() {
         let k = Intrinsics::primesense_vga();
-        let eye = DVec3::new(0.0, -350.0, 600.0);
-        let r = look_at(eye, DVec3::ZERO, DVec3::Z);
-        let cam = Pose::new(r, -(r * eye));
         let table = cuboid(Vec3::new(1500.0, 1500.0, 10.0));
-        let pose = cam.compose(&Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, -5.0)));
+        let pose = table_frame()(0.0, 0.0, -5.0);
         let out = render(
             &[RenderObject {
                 mesh: &table,
@@ -491,6 +720,7 @@ mod tests {
                 h: 1,
             },
             area: 1,
+            fine: false,
         }];
         p.propose(&out.depth, &k, &mut props).unwrap();
         assert!(props.is_empty(), "{props:?}");

@@ -239,6 +239,13 @@ pub struct Args {
     /// Proposal crease threshold (mm; `inf` turns the crease cut off).
     #[arg(long, default_value_t = ProposalParams::default().concave_mm)]
     pub crease_mm: f32,
+    /// Proposals: a finer cut at every depth step over this (mm) between neighbours, its
+    /// new pieces added (0: off; docs/pose.md "Proposals")...
+    #[arg(long, default_value_t = ProposalParams::default().fine_edge_mm)]
+    pub fine_edge_mm: f32,
+    /// ...at most this many.
+    #[arg(long, default_value_t = ProposalParams::default().fine_max)]
+    pub fine_max: usize,
     /// With `--boxes detect`: the hypothesis sources (comma-separated: `templates`,
     /// `ppf`, `ppf-proposals`; docs/ppf.md) [default: `[pipeline] hypotheses`, i.e. all
     /// three].

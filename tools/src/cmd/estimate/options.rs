@@ -90,6 +90,8 @@ pub(super) fn detect_options(
         proposals: ProposalParams {
             concave_mm: a.crease_mm,
             edge_rel: a.edge_rel,
+            fine_edge_mm: a.fine_edge_mm,
+            fine_max: a.fine_max,
             segment: SegmentParams {
                 min_height_mm: a.min_height_mm,
                 ..base.proposals.segment.clone()
