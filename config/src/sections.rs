@@ -688,7 +688,7 @@ pub struct SegmentationConfig {
     pub table_margin_mm: f64,
     /// Detect mode's proposals: a finer cut at every depth step over this (mm) between
     /// neighbouring pixels, whose new pieces the point pairs vote within too (stacked
-    /// plates in a pile); 0 turns it off.
+    /// plates in a pile); 0 (the default) turns it off.
     pub fine_edge_mm: f64,
     /// `plane` (fitted to each frame) or `reference` (the taught empty work area).
     pub background: BackgroundMethod,
@@ -707,7 +707,7 @@ impl Default for SegmentationConfig {
             max_depth_mm: 1500.0,
             min_area_px: 200,
             table_margin_mm: 5.0,
-            fine_edge_mm: 5.0,
+            fine_edge_mm: 0.0,
             background: BackgroundMethod::Plane,
             reference: None,
             reference_depth_scale: 1.0,

@@ -36,7 +36,7 @@ const BASE: &[(&str, &str)] = &[
     ("segmentation.max-depth-mm", "1500.0"),
     ("segmentation.min-area-px", "200"),
     ("segmentation.table-margin-mm", "5.0"),
-    ("segmentation.fine-edge-mm", "5.0"),
+    ("segmentation.fine-edge-mm", "0.0"),
     ("segmentation.background", "\"plane\""),
     ("segmentation.reference", "\"scene/depth/000000.png\""),
     ("segmentation.reference-depth-scale", "0.1"),
@@ -117,9 +117,9 @@ const ROWS: &[(&str, &str, Shows, &str)] = &[
     ),
     (
         "segmentation.fine-edge-mm",
-        "0.0",
+        "5.0",
         Shows::Status,
-        "finer cut off",
+        "finer cut 5 mm",
     ),
     // The recording's first frame (the part and the distractor in front of the board) as
     // the taught background: what the start reads and checks (BASE names its depth PNG).

@@ -14,7 +14,7 @@
 //!    `grow_px` rounds), so that masks cover the parts' rims.
 //! 5. Components of at least `min_area_px` are proposals, largest first, at most
 //!    `max_proposals`.
-//! 6. A finer cut (`fine_edge_mm` > 0; 5 mm by default): every depth step between
+//! 6. A finer cut (`fine_edge_mm` > 0; off by default, 0): every depth step between
 //!    4-neighbours larger than `fine_edge_mm` is an edge as well, whatever the depth (the
 //!    relative step of 2 is 14 mm at 0.7 m: a 4 mm plate lying on another is no edge
 //!    there). Its components that are not a coarse proposal already (mask IoU below
@@ -75,9 +75,10 @@ impl Default for ProposalParams {
             concave_step: 3,
             grow_px: 3,
             max_proposals: 24,
-            // Chosen on the development sets (docs/pose.md "Proposals"; 3, 4, 5 and 7 mm
-            // measured by proposal recall, 5 mm by detection).
-            fine_edge_mm: 5.0,
+            // Off: 5 mm (chosen on the development sets by proposal recall and detection)
+            // gained there but not on the fresh t36, where it let two more wrong pile
+            // poses pass (docs/pose.md "Proposals", docs/results.md "Session 25").
+            fine_edge_mm: 0.0,
             fine_max: 24,
         }
     }
