@@ -118,9 +118,9 @@ fn calibrate_accept_writes_a_threshold_bound_to_its_bank() {
     assert_eq!(c.obj_id, 5);
     assert!((0.5..=0.99).contains(&c.threshold), "{c:?}");
     let e = &c.evidence;
-    // 4 tabletops with the part, 2 piles, 4 tabletops without, 4 empty work areas, 4
-    // tabletops of generated mechanical parts.
-    assert_eq!(e.images, 18, "{c:?}");
+    // 4 tabletops with the part, 2 piles, 4 tabletops without, 12 empty work areas (3 x
+    // --scenes), 4 tabletops of generated mechanical parts.
+    assert_eq!(e.images, 26, "{c:?}");
     assert!(e.positives > 0 && e.negatives > 0, "{c:?}");
     assert!(e.positives_accepted <= e.positives && e.negatives_accepted <= e.negatives);
     // The rule holds on what it saw: at most the target's share of the accepted is wrong,

@@ -105,6 +105,12 @@ pub struct AcceptArgs {
     /// [`MECHANICAL_SEEDS`] + `--seed` x 1000 + i, outside the test sets' 900-999.
     #[arg(long, default_value_t = 12)]
     pub mechanical_negatives: u32,
+    /// Empty work areas (tables and trays) among the negatives [default: 3 x `--scenes`;
+    /// `--scenes` in sessions 20-24, a quarter of it before]. A thin part fitted along an
+    /// empty tray's rim is rare in them and was still met on fresh test sets
+    /// (docs/calibration.md "The scenes").
+    #[arg(long)]
+    pub empty_scenes: Option<u32>,
 }
 
 /// The first part-generator seed of the calibration's mechanical negatives (test sets
@@ -198,10 +204,10 @@ pub fn accept(a: AcceptArgs) -> anyhow::Result<()> {
             name: "neg_empty",
             ids: vec![neg_ids[0]],
             layout: "empty",
-            // As many as the tabletops (a quarter before session 20): a thin part fitted
-            // along an empty tray's rim is rare, and five frames did not show it
-            // (docs/calibration.md "Limits").
-            scenes: n,
+            // Three times the tabletops (as many in sessions 20-24, a quarter before): a
+            // thin part fitted along an empty tray's rim is rare, and 20 frames did not
+            // show it as high as fresh test sets did (docs/calibration.md).
+            scenes: a.empty_scenes.unwrap_or(3 * n).max(1),
             positive: false,
         },
     ];
