@@ -32,7 +32,8 @@
 # 2 --no-spin`, `--background reference` for the taught tray, `--boxes gt --verify` for
 # the boxes, the real frames also through the daemon's example config; `dcspose eval`)
 # into WORK/rows/TAG_NAME_*, each row whose set exists; extra options go to every
-# estimate (e.g. a flag under test). `table` prints the summary of one or more TAGs
+# estimate (e.g. a flag under test). REALCFG names another daemon config for the real
+# frames' second row (an older binary refuses the example's newer keys). `table` prints the summary of one or more TAGs
 # (scripts/clutter_table.py). Nothing here is tuned on the sets it makes.
 # Needs a release build (cargo build --release -p dcspose-tools) and scripts/setup.sh.
 set -euo pipefail
@@ -141,7 +142,7 @@ run)
   row other other 0 --boxes detect "$@"
   row tless tless 0 --boxes detect "$@"
   row real real 0 --boxes detect "$@"
-  row real realcfg 0 --boxes detect --config config/dcsposed.example.toml "$@"
+  row real realcfg 0 --boxes detect --config "${REALCFG:-config/dcsposed.example.toml}" "$@"
   row tabletop gt_tabletop 1 --boxes gt --verify "$@"
   row pile gt_pile 1 --boxes gt --verify "$@"
   echo "rows: $rows/${tag}_${name}_*"
