@@ -33,8 +33,8 @@
 # the boxes, the real frames also through the daemon's example config; `dcspose eval`)
 # into WORK/rows/TAG_NAME_*, each row whose set exists; extra options go to every
 # estimate (e.g. a flag under test). REALCFG names another daemon config for the real
-# frames' second row (an older binary refuses the example's newer keys). `table` prints the summary of one or more TAGs
-# (scripts/clutter_table.py). Nothing here is tuned on the sets it makes.
+# frames' second row (an older binary refuses the example's newer keys). `table` prints
+# the summary of one or more TAGs (scripts/clutter_table.py). Nothing here is tuned on the sets it makes.
 # Needs a release build (cargo build --release -p dcspose-tools) and scripts/setup.sh.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -78,8 +78,8 @@ pub(crate) fn in_force(
         let pr = &o.proposals.segment;
         out += &format!(
             "; detect: accept {}, top-k {}, max {} instances, hypotheses {}, {} poses, proposals \
-             (max depth {} mm, min area {} px, finer cut {}), rank {rank}, support check {}, point-pair cap {}, \
-             {} voting rounds, {} near-symmetric turns per instance",
+             (max depth {} mm, min area {} px, finer cut {}), rank {rank}, support check {}, \
+             point-pair cap {}, {} voting rounds, {} near-symmetric turns per instance",
             p.accept_score,
             o.top_k,
             o.max_instances,

@@ -330,7 +330,9 @@ impl Engine {
                 let mut blob_ids: Vec<u32> = Vec::new();
                 for (i, p) in sc.proposals.iter().enumerate() {
                     proposer.mask_into(p, &mut mask);
-                    if pick && i < n_templated {
+                    // A finer cut's piece has no template matches to pick parts by.
+                    let pick = pick && i < n_templated;
+                    if pick {
                         let best = sc.tops.iter().map(|t| t[i].best().map(|m| m.score));
                         best_matched(&ids, best, only, &mut blob_ids);
                     }
@@ -340,11 +342,7 @@ impl Engine {
                         k,
                         &mask,
                         Some(p.bbox),
-                        if pick && i < n_templated {
-                            &blob_ids
-                        } else {
-                            &ids
-                        },
+                        if pick { &blob_ids } else { &ids },
                         None,
                         &blob_opts,
                         &mut tm,

@@ -50,8 +50,8 @@ pub struct AcceptArgs {
     /// `../shared/data/random_shapes`.
     #[arg(long)]
     pub negatives: PathBuf,
-    /// Tabletop scenes of each kind (piles: half as many; empty work areas as many since
-    /// session 20, a quarter before).
+    /// Tabletop scenes of each kind (piles: half as many; empty work areas three times as
+    /// many unless `--empty-scenes` says otherwise).
     #[arg(long, default_value_t = 20)]
     pub scenes: u32,
     /// Seed of the shapes chosen and of the scenes.
@@ -108,7 +108,7 @@ pub struct AcceptArgs {
     /// Empty work areas (tables and trays) among the negatives [default: 3 x `--scenes`;
     /// `--scenes` in sessions 20-24, a quarter of it before]. A thin part fitted along an
     /// empty tray's rim is rare in them and was still met on fresh test sets
-    /// (docs/calibration.md "The scenes").
+    /// (docs/calibration.md "What the command does").
     #[arg(long)]
     pub empty_scenes: Option<u32>,
 }
